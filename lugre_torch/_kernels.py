@@ -157,16 +157,39 @@ def _mlp(W1, b1, w2, b2, scale, c, net, u0, u1):
     return scale[net, 1] * (s + b2[net])
 
 
+# prior vector of a residual MBNN (model.residual): the analytic bilinear LuGre whose coefficient
+# functions (eqs 14, 16, 17) the nets correct; R_ON = 0: a plain MBNN (the nets alone)
+R_FS, R_FC, R_VS, R_S0, R_S1, R_DELTA, R_STRIBECK, R_ON, R_T = range(9)
+N_PRIOR = 9
+
+
 @njit(cache=True, inline="always")
-def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, v, v_prev, z_prev):
+def analytic_coefficients(pr, v, v_prev):
+    """(theta, varphi, phi) of eqs 17, 16, 14 for the prior's LuGre parameters (friction.bilinear_coefficients)."""
+    s = pr[R_STRIBECK] > 0.5
+    g_k = g_of_v(v, pr[R_FS], pr[R_FC], pr[R_VS], pr[R_DELTA], s)
+    g_p = g_of_v(v_prev, pr[R_FS], pr[R_FC], pr[R_VS], pr[R_DELTA], s)
+    half_t = 0.5 * pr[R_T]
+    den = 1.0 + half_t * pr[R_S0] * abs(v) / g_k
+    return half_t / den, (1.0 - half_t * pr[R_S0] * abs(v_prev) / g_p) / den, pr[R_S0] * (1.0 - pr[R_S1] * abs(v) / g_k)
+
+
+@njit(cache=True, inline="always")
+def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
     """LuGre MBNN, eqs 13-24: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}); T_f = phi z(k) + sigma1 v_k.
 
     Nets 0, 1, 2 are theta_nn(v_k), varphi_nn(v_k, v_{k-1}), phi_nn(v_k); a
-    one-input net has its second input column zero.
+    one-input net has its second input column zero. A residual MBNN adds the
+    prior's analytic coefficient functions to the nets' outputs.
     """
     theta = _mlp(W1, b1, w2, b2, scale, c, 0, v, 0.0)
     varphi = _mlp(W1, b1, w2, b2, scale, c, 1, v, v_prev)
     phi = _mlp(W1, b1, w2, b2, scale, c, 2, v, 0.0)
+    if prior[R_ON] > 0.5:
+        a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
+        theta += a_theta
+        varphi += a_varphi
+        phi += a_phi
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v, z
 
@@ -187,14 +210,14 @@ def observer_step(q, v, z, latched, still, dt):
 
 
 @njit(cache=True, parallel=True)
-def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1,
+def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
                 pos_noise, vel_noise, o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r):
     """The 2 kHz loop of Fig. 6 for a batch of experiments (rows).
 
     At each t_k: encoder (quantization, noise) -> alpha-beta filter -> v_meas;
     optional P position loop; PI velocity loop + nominal feedforward + the
     row's friction compensator -> u (saturated), held over [t_k, t_k + dt)
-    while the real plant is integrated. MBNN weights W1..sig1 have a leading
+    while the real plant is integrated. MBNN weights W1..prior have a leading
     axis of 2 models (0 motion start, 1 velocity reversal).
     """
     nb, n = v_ref.shape
@@ -246,8 +269,8 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             elif kind == COMP_OBSERVER:
                 comp, zo, olatch, ostill = observer_step(q[b], vm, zo, olatch, ostill, dt)
             elif kind >= COMP_MBNN_START:
-                f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], vm, vprev, zn0)
-                f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], vm, vprev, zn1)
+                f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vm, vprev, zn0)
+                f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vm, vprev, zn1)
                 # a network outside its training range can make its z recurrence diverge; keep the
                 # unused one from poisoning the blend (0 * inf = nan) and restart a non-finite state
                 if not math.isfinite(zn0) or not math.isfinite(f0):

@@ -159,7 +159,7 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     assert tuple(rec.u.shape) == (cfg.train_commands, cfg.train_steps), tuple(rec.u.shape)
     rec = rec.to(device)
     nominal = cfg.plant.nominal
-    model = LuGreMBNN(MBNNConfig(init="random"), nominal.friction, loop.dt, stribeck=False)
+    model = LuGreMBNN(MBNNConfig(), nominal.friction, loop.dt, stribeck=False)  # the default (residual) MBNN
     model.reset_random(cfg.seed)
     model.to(device)
     last = {}

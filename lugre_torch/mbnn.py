@@ -8,6 +8,8 @@ bilinear-discretized LuGre model:
 and the bristle state and friction follow eqs 15 and 13/24:
     z(k) = varphi_nn z(k-1) + theta_nn (v_k + v_{k-1}),
     T_f(k) = phi_nn z(k) + sigma1 v_k.
+With ``model.residual`` each net instead adds a learned correction to its
+analytic function for fixed LuGre parameters (the prior, a buffer).
 The input is the measured velocity (m/s). Each net has fixed input and
 output scales (buffers) so its weights are O(1) although phi ~ 1e8 N/m and
 theta ~ 1e-4 s.
@@ -21,6 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import _kernels
 from .errors import ConfigError, require
 from .friction import bilinear_coefficients
 from .params import LuGre
@@ -77,6 +80,10 @@ class MBNNConfig:
     learn_sigma1: bool = True  # sigma_f of eq 24 trainable (starts at the nominal sigma1)
     # each net also sees |v| (and |v_prev|); false: the paper's nets of v alone (see CoefficientNet)
     abs_input: bool = True
+    # each net learns a correction to its analytic coefficient function for the init's LuGre
+    # parameters (the identified or the nominal ones), which stays in the model; false: the paper's
+    # nets replace the functions outright (see LuGreMBNN.use_prior)
+    residual: bool = True
 
     def sizes(self) -> tuple[int, int, int]:
         pick = lambda h: self.hidden if h is None else h  # noqa: E731 - an override of 0 is an error, not "none"
@@ -93,6 +100,9 @@ class MBNNConfig:
             require(math.isfinite(val) and val > 0, f"{path}.{name}", "> 0", val)
         require(self.init in ("identified", "analytic", "random"), f"{path}.init",
                 "one of 'identified', 'analytic', 'random'", self.init)
+        require(not (self.residual and self.init == "random"), f"{path}.residual",
+                "false with model.init=random (a residual net corrects the analytic functions of init "
+                "'identified' or 'analytic')", self.residual)
         return self
 
 
@@ -113,6 +123,11 @@ class LuGreMBNN(nn.Module):
         # sigma_f of eq 24 = nominal sigma1 * sigma1_gain; a dimensionless parameter keeps
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
+        # the analytic LuGre a residual MBNN corrects, as the kernel's prior vector (_kernels.R_*);
+        # a buffer, so checkpoints carry it; all zero until use_prior
+        self.register_buffer("prior", torch.zeros(_kernels.N_PRIOR, dtype=torch.float64))
+        if cfg.residual:  # until use_prior: the nominal functions
+            self._set_prior(nominal)
         gain = torch.tensor(1.0, dtype=torch.float64)
         if cfg.learn_sigma1:
             self.sigma1_gain = nn.Parameter(gain)
@@ -126,11 +141,39 @@ class LuGreMBNN(nn.Module):
 
     # -- coefficient functions -------------------------------------------------------------------
     def coefficients(self, v: Tensor, v_prev: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """(theta, varphi, phi) at every sample, eqs 18-20, shapes of v."""
+        """(theta, varphi, phi) at every sample, eqs 18-20 (plus the prior's, if residual), shapes of v."""
         theta = self.theta_nn(v.unsqueeze(-1))
         varphi = self.varphi_nn(torch.stack([v, v_prev], dim=-1))
         phi = self.phi_nn(v.unsqueeze(-1))
+        if self.cfg.residual:
+            a_theta, a_varphi, a_phi = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
+            theta, varphi, phi = theta + a_theta, varphi + a_varphi, phi + a_phi
         return theta, varphi, phi
+
+    def prior_lugre(self) -> LuGre:
+        """The prior as LuGre parameters (tensors of the buffer)."""
+        p, K = self.prior, _kernels
+        return LuGre(Fs=p[K.R_FS], Fc=p[K.R_FC], vs=p[K.R_VS], sigma0=p[K.R_S0], sigma1=p[K.R_S1], sigma2=0.0,
+                     stribeck_exponent=p[K.R_DELTA])
+
+    def use_prior(self, friction: LuGre) -> None:
+        """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.
+
+        Why: T_f = phi z + sigma1 v is a difference of two ~700 N terms at
+        40 mm/s, so a tanh net of 10 neurons, whose fit of a coefficient
+        function stalls at ~1e-3 relative error (measured, even after 3000
+        L-BFGS iterations), is ~0.5 N off. The analytic functions of the
+        identified parameters score the eq 25 cost ~2x lower than the trained
+        plain nets; nets that start from them and learn only what the
+        analytic model misses keep that.
+        """
+        require(self.cfg.residual, "model.residual", "true for use_prior", self.cfg.residual)
+        self._set_prior(friction)
+        with torch.no_grad():
+            for net in (self.theta_nn, self.varphi_nn, self.phi_nn):
+                net.output_layer.weight.zero_()
+                net.output_layer.bias.zero_()
+            self.sigma1_gain.fill_(friction.sigma1 / float(self.sigma1_nominal))
 
     def forward(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
         """Friction T_f and bristle state z over a record v of shape (..., N), with v(-1) = v(0).
@@ -161,6 +204,15 @@ class LuGreMBNN(nn.Module):
             fs.append(f), zs.append(z)
         return torch.stack(fs, -1), torch.stack(zs, -1)
 
+    def _set_prior(self, friction: LuGre) -> None:
+        K = _kernels
+        values = {K.R_FS: friction.Fs, K.R_FC: friction.Fc, K.R_VS: friction.vs, K.R_S0: friction.sigma0,
+                  K.R_S1: friction.sigma1, K.R_DELTA: friction.stribeck_exponent,
+                  K.R_STRIBECK: float(self.stribeck), K.R_ON: 1.0, K.R_T: self.T}
+        with torch.no_grad():
+            for i, val in values.items():
+                self.prior[i] = float(val)
+
     # -- initialization ------------------------------------------------------------------------
     def fit_analytic(self, nominal: LuGre, iters: int = 300, dv_max: float = 2e-3, seed: int = 0,
                      joint_iters: int = 30) -> dict:
@@ -168,6 +220,8 @@ class LuGreMBNN(nn.Module):
 
         Returns the relative RMS fit error of each net.
         """
+        require(not self.cfg.residual, "model.residual", "false for fit_analytic (a residual MBNN starts from "
+                "use_prior)", self.cfg.residual)
         g = torch.Generator().manual_seed(seed)
         v = (torch.rand(4000, generator=g, dtype=torch.float64) * 2 - 1) * self.cfg.v_max
         v_prev = v + (torch.rand(4000, generator=g, dtype=torch.float64) * 2 - 1) * dv_max
@@ -252,7 +306,8 @@ class LuGreMBNN(nn.Module):
             b2[i] = float(net.output_layer.bias.detach())
             scale[i] = float(net.in_scale), float(net.out_scale)
             c[i] = net.c
-        return dict(W1=W1, b1=b1, w2=w2, b2=b2, scale=scale, c=c, sigma1=float(self.sigma1))
+        return dict(W1=W1, b1=b1, w2=w2, b2=b2, scale=scale, c=c, sigma1=float(self.sigma1.detach()),
+                    prior=self.prior.detach().cpu().numpy().copy())
 
 
 def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
@@ -283,8 +338,8 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     P = sum(p.numel() for p in model.parameters())
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}
     d_sigma1 = torch.zeros(P, *([1] * v.ndim), dtype=v.dtype, device=v.device)
-    with torch.no_grad():
-        outputs = {key: getattr(model, key)(inputs[key]) for key in inputs}
+    with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
+        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model.coefficients(v, v_prev)))
     offset = 0
     for name, p in model.named_parameters():
         k = p.numel()

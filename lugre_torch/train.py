@@ -66,17 +66,20 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
     torch.manual_seed(cfg.seed)
     model = LuGreMBNN(cfg.model, nominal, cfg.plant.dt, cfg.region.stribeck)
     report: dict = {}
-    if cfg.model.init == "analytic":
-        model.fit_analytic(nominal, seed=cfg.seed)
-    elif cfg.model.init == "identified":
+    if cfg.model.init == "random":
+        model.reset_random(cfg.seed)
+        return model, report
+    target = nominal
+    if cfg.model.init == "identified":
         if records is None:
             raise ValueError("build_model: init 'identified' needs the training records")
-        identified, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck)
-        with torch.no_grad():
-            model.sigma1_gain.fill_(identified.sigma1 / nominal.sigma1)
-        model.fit_analytic(identified, seed=cfg.seed)
+        target, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck)
+    if cfg.model.residual:  # the analytic functions stay as the prior; the nets start at zero correction
+        model.use_prior(target)
     else:
-        model.reset_random(cfg.seed)
+        with torch.no_grad():
+            model.sigma1_gain.fill_(target.sigma1 / nominal.sigma1)
+        model.fit_analytic(target, seed=cfg.seed)
     return model, report
 
 

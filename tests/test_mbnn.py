@@ -103,7 +103,7 @@ def fitted(nominal):
     out = {}
     for stribeck in (True, False):
         torch.manual_seed(0)
-        model = LuGreMBNN(MBNNConfig(), nominal.friction, T, stribeck)
+        model = LuGreMBNN(MBNNConfig(residual=False), nominal.friction, T, stribeck)
         report = model.fit_analytic(nominal.friction, joint_iters=0)
         out[stribeck] = (model, report)
     return out
@@ -117,6 +117,19 @@ def _perturbed(model: LuGreMBNN, seed: int, size: float = 0.05) -> LuGreMBNN:
         for p in m.parameters():
             p.mul_(1.0 + size * torch.randn(p.shape, generator=g, dtype=p.dtype))
     return m
+
+
+def _residual_model(cfg: MBNNConfig, nominal, prior: params.LuGre, stribeck: bool, seed: int,
+                    size: float = 0.02) -> LuGreMBNN:
+    """A residual MBNN on ``prior`` whose nets' outputs are small but nonzero (a generic trained state)."""
+    model = LuGreMBNN(cfg, nominal.friction, T, stribeck)
+    model.use_prior(prior)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for net in (model.theta_nn, model.varphi_nn, model.phi_nn):
+            net.output_layer.weight.copy_(size * torch.randn(net.output_layer.weight.shape, generator=g, dtype=F64))
+            net.output_layer.bias.fill_(0.1 * size)
+    return model
 
 
 def _flat_grad(model, loss) -> torch.Tensor:
@@ -161,7 +174,7 @@ def test_coefficient_net_is_eqs_18_to_20_with_scalings():
 
 def test_scale_buffers_keep_float64_values():
     p = params.LuGre(sigma1=math.sqrt(1e5))  # not a float32 number
-    model = LuGreMBNN(MBNNConfig(v_scale=0.05), p, T, True)
+    model = LuGreMBNN(MBNNConfig(v_scale=0.05, residual=False), p, T, True)
     assert float(model.sigma1) == p.sigma1
     assert float(model.theta_nn.in_scale) == 0.05
 
@@ -187,7 +200,7 @@ def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -
         tf = np.zeros(u.shape[1])
         for k in range(u.shape[1]):
             tf[k], z = _kernels.mbnn_step(arr["W1"], arr["b1"], arr["w2"], arr["b2"], arr["scale"], arr["c"],
-                                          arr["sigma1"], vm[row, k], v_prev, z)
+                                          arr["sigma1"], arr["prior"], vm[row, k], v_prev, z)
             v_prev = vm[row, k]
         s = int(rec.start[row])
         vn = vm[row, s]
@@ -378,8 +391,8 @@ def test_single_step_gradients_equal_paper_eqs_26_37(point, init, fitted):
       is the paper's literal architecture (inputs u only).
     """
     v, v_prev, z_prev = point
-    model = fitted[True][0] if init == "fitted" else LuGreMBNN(MBNNConfig(hidden=7, hidden_varphi=4, c=1.6, abs_input=False),
-                                                               params.LuGre(), T, True)
+    plain = MBNNConfig(hidden=7, hidden_varphi=4, c=1.6, abs_input=False, residual=False)
+    model = fitted[True][0] if init == "fitted" else LuGreMBNN(plain, params.LuGre(), T, True)
     if init == "random":
         model.reset_random(21)
     ref, tf_ref, z_ref = paper_dTf_dw(model, v, v_prev, z_prev)
@@ -508,12 +521,16 @@ def _residuals_reference(model, nominal, rec):
     return torch.stack(out)
 
 
-@pytest.mark.parametrize("learn_sigma1", (True, False))
-def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, nominal, rec_reverse):
+@pytest.mark.parametrize("learn_sigma1, residual", ((True, False), (False, False), (True, True)))
+def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, nominal, rec_reverse):
     torch.manual_seed(2)
-    model = LuGreMBNN(MBNNConfig(hidden=4, hidden_phi=3, learn_sigma1=learn_sigma1), nominal.friction, T, False)
-    model.fit_analytic(nominal.friction, iters=15)
-    model = _perturbed(model, seed=3)
+    cfg = MBNNConfig(hidden=4, hidden_phi=3, learn_sigma1=learn_sigma1, residual=residual)
+    if residual:  # the prior (a constant of the coefficients) must not leak into J
+        model = _residual_model(cfg, nominal, params.drifted_table1().friction, False, seed=3)
+    else:
+        model = LuGreMBNN(cfg, nominal.friction, T, False)
+        model.fit_analytic(nominal.friction, iters=15)
+        model = _perturbed(model, seed=3)
     rec = training.Records(rec_reverse.u[:, 120:150].clone(), rec_reverse.v_meas[:, 120:150].clone(),
                            rec_reverse.v[:, 120:150].clone(), rec_reverse.friction[:, 120:150].clone(),
                            torch.tensor([3, 11]), ["a", "b"])
@@ -582,16 +599,18 @@ def test_step_loop_equals_forward(fitted, rec_start, rec_reverse, rec_sliding):
 # ----------------------------------------------------------------------------------------------------
 def test_pair_arrays_kernel_step_equals_model_step(nominal):
     torch.manual_seed(0)
-    start = LuGreMBNN(MBNNConfig(hidden=5, c=0.8), nominal.friction, T, True)
-    reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03),
+    # the start model is a residual MBNN (its prior, the drifted plant's LuGre, is computed in the kernel too)
+    start = _residual_model(MBNNConfig(hidden=5, c=0.8, residual=True), nominal, params.drifted_table1().friction,
+                            True, seed=5)
+    reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03, residual=False),
                         nominal.friction, T, False)
-    start.fit_analytic(nominal.friction, iters=20)
     reverse.reset_random(4)
     with torch.no_grad():
         reverse.sigma1_gain.fill_(1.1)
     arr = pair_arrays(start, reverse)
     assert isinstance(arr, control.MBNNArrays)
     assert arr.W1.shape == (2, 3, 10, 4) and arr.b1.shape == (2, 3, 10) and arr.sigma1.shape == (2,)
+    assert arr.prior.shape == (2, _kernels.N_PRIOR) and arr.prior[0, _kernels.R_ON] == 1 and not arr.prior[1].any()
     rng = np.random.default_rng(0)
     checked = 0
     for i, model in enumerate((start, reverse)):
@@ -600,7 +619,7 @@ def test_pair_arrays_kernel_step_equals_model_step(nominal):
             v_prev = v + float(rng.uniform(-2e-3, 2e-3))
             z_prev = float(rng.uniform(-6e-6, 6e-6))
             f_k, z_k = _kernels.mbnn_step(arr.W1[i], arr.b1[i], arr.w2[i], arr.b2[i], arr.scale[i], arr.c[i],
-                                          arr.sigma1[i], v, v_prev, z_prev)
+                                          arr.sigma1[i], arr.prior[i], v, v_prev, z_prev)
             with torch.no_grad():
                 f_t, z_t = model.step(torch.tensor(v, dtype=F64), torch.tensor(v_prev, dtype=F64),
                                       torch.tensor(z_prev, dtype=F64))
@@ -611,9 +630,9 @@ def test_pair_arrays_kernel_step_equals_model_step(nominal):
     assert checked == 50
     # the two models are really different (the right slot is used for each)
     f0, _ = _kernels.mbnn_step(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0], arr.sigma1[0],
-                               0.02, 0.02, 1e-6)
+                               arr.prior[0], 0.02, 0.02, 1e-6)
     f1, _ = _kernels.mbnn_step(arr.W1[1], arr.b1[1], arr.w2[1], arr.b2[1], arr.scale[1], arr.c[1], arr.sigma1[1],
-                               0.02, 0.02, 1e-6)
+                               arr.prior[1], 0.02, 0.02, 1e-6)
     assert abs(f0 - f1) > 1e-3 * max(abs(f0), abs(f1))
 
 
@@ -654,7 +673,7 @@ def test_fit_analytic_matches_coefficient_functions(stribeck, fitted, nominal):
     assert max(worst.values()) < 0.01, worst
     assert set(report) == {"theta", "varphi", "phi"} and max(report.values()) < 0.01
     # the init is far better than the random init it replaces
-    rand = LuGreMBNN(MBNNConfig(), p, T, stribeck)
+    rand = LuGreMBNN(MBNNConfig(residual=False), p, T, stribeck)
     rand.reset_random(0)
     with torch.no_grad():
         y = rand.coefficients(torch.from_numpy(v), torch.from_numpy(v))[2].numpy()
@@ -678,6 +697,39 @@ def test_mbnn_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ConfigError, match=rf"^{field.replace('.', '[.]')}:"):
         LuGreMBNN(MBNNConfig(**kwargs), params.LuGre(), T, True)
     assert MBNNConfig().validate() is not None  # the defaults are valid
+
+
+def test_residual_needs_analytic_functions_to_correct():
+    with pytest.raises(ConfigError, match=r"^model[.]residual: must be false with model[.]init=random"):
+        MBNNConfig(residual=True, init="random").validate()
+    assert MBNNConfig(residual=True, init="analytic").validate() is not None
+    with pytest.raises(ConfigError, match=r"^model[.]residual:"):  # a plain MBNN has no prior to take
+        LuGreMBNN(MBNNConfig(residual=False), params.LuGre(), T, True).use_prior(params.LuGre())
+
+
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_residual_mbnn_at_zero_correction_is_the_analytic_model(stribeck, nominal, rec_start, rec_sliding):
+    """use_prior: coefficients = eqs 17, 16, 14 written out (numpy), friction = eqs 15 and 13 unrolled."""
+    prior = params.drifted_table1().friction
+    model = LuGreMBNN(MBNNConfig(residual=True), nominal.friction, T, stribeck)
+    model.use_prior(prior)
+    assert float(model.sigma1) == pytest.approx(prior.sigma1, rel=1e-15)
+    v = torch.cat([rec_start.v_meas, rec_sliding.v_meas[:, :400]])
+    v_prev = torch.cat([v[:, :1], v[:, :-1]], 1)
+    with torch.no_grad():
+        coefs = model.coefficients(v, v_prev)
+        f, _ = model(v)
+    want = analytic_coefficients(v.numpy(), v_prev.numpy(), prior, stribeck)
+    for got, ref in zip(coefs, want):
+        assert np.max(np.abs(got.numpy() - ref)) <= 1e-12 * np.max(np.abs(ref))
+    theta, varphi, phi = want
+    vn, vpn = v.numpy(), v_prev.numpy()
+    z, f_ref = np.zeros(v.shape[0]), np.zeros(v.shape)
+    for k in range(v.shape[1]):
+        z = varphi[:, k] * z + theta[:, k] * (vn[:, k] + vpn[:, k])
+        f_ref[:, k] = phi[:, k] * z + prior.sigma1 * vn[:, k]
+    assert np.max(np.abs(f.numpy() - f_ref)) <= 1e-9 * np.max(np.abs(f_ref))
+    assert np.max(np.abs(f_ref)) > 10  # sliding friction, not a trivial record
 
 
 def test_mbnn_config_rejects_zero_override():
@@ -758,7 +810,7 @@ def test_abs_input_fits_the_coefficient_functions_better(fitted, nominal):
     _, with_abs = fitted[False]
     assert fitted[False][0].varphi_nn.abs_input  # the default
     torch.manual_seed(0)
-    plain = LuGreMBNN(MBNNConfig(abs_input=False), nominal.friction, T, False)
+    plain = LuGreMBNN(MBNNConfig(abs_input=False, residual=False), nominal.friction, T, False)
     without = plain.fit_analytic(nominal.friction, joint_iters=0)
     for name in ("theta", "varphi", "phi"):
         assert with_abs[name] < 0.5 * without[name], (name, with_abs[name], without[name])

@@ -91,6 +91,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region=sideways", "region"), ("region.threshold=0", "region.threshold"), ("model.hidden=0", "model.hidden"),
     ("optim.lr=0", "optim.lr"), ("optim.lr=-1", "optim.lr"),
     ("model.init=xavier", "model.init"), ("model.abs_input=maybe", "model.abs_input"),
+    ("model.init=random", "model.residual"),  # a residual net needs analytic functions to correct
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"

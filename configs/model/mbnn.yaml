@@ -11,3 +11,5 @@ init: identified      # identified (fit eqs 14, 16, 17 for LuGre parameters re-i
 learn_sigma1: true    # sigma_f of eq 24 trainable (starts at the nominal sigma1)
 abs_input: true       # each net also sees |v| (|v_prev|): the coefficient functions have a kink at v = 0;
                       # false = the paper's nets of v alone
+residual: true        # each net learns a correction to its analytic function for the init's parameters
+                      # (kept as a prior); false = the paper's nets replace the functions (init=random needs false)

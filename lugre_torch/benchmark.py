@@ -161,6 +161,10 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     nominal = cfg.plant.nominal
     model = LuGreMBNN(MBNNConfig(), nominal.friction, loop.dt, stribeck=False)  # the default (residual) MBNN
     model.reset_random(cfg.seed)
+    with torch.no_grad():  # small random corrections to the nominal prior (O(1) ones make z diverge)
+        for net in (model.theta_nn, model.varphi_nn, model.phi_nn):
+            net.output_layer.weight.mul_(1e-3)
+            net.output_layer.bias.mul_(1e-3)
     model.to(device)
     last = {}
 

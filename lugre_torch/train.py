@@ -60,7 +60,9 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
     """The MBNN of cfg.model for the region, initialized as cfg.model.init says; and a report.
 
     'identified' needs the training records: the analytic functions' LuGre
-    parameters are re-identified on them (``identify_lugre``) before the fit.
+    parameters are re-identified on them (``identify_lugre``). A residual
+    model (``model.residual``) keeps those functions as its prior, its nets
+    start at zero correction; a plain one fits its nets to them.
     """
     nominal = cfg.plant.nominal.friction
     torch.manual_seed(cfg.seed)
@@ -255,6 +257,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "wall_time_s": time.time() - t_start,
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
+        "residual": cfg.model.residual,
         **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),

@@ -194,8 +194,9 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     analytic forms the same cost is a least-squares problem in 3 parameters
     (Fc, sigma0, sigma1; 5 with Stribeck: also Fs - Fc and vs), solved by
     Levenberg-Marquardt over their log-ratios to the nominal values, the
-    Jacobian by forward-mode autograd. The nets are then fitted to the
-    identified functions and trained as usual.
+    Jacobian by forward-mode autograd. The identified functions then become
+    the residual nets' prior (or the plain nets are fitted to them), and the
+    nets are trained as usual.
     """
     from torch.func import jvp
 

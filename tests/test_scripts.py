@@ -43,11 +43,11 @@ def assert_one_line_error(proc, field: str, run_dir: Path | None = None) -> None
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
-    """A tiny trained start and reverse network."""
+    """A tiny trained start network (residual, the default) and reverse network (the paper's plain nets)."""
     base = tmp_path_factory.mktemp("ck")
     run("train.py", "region=start", "region.max_epochs=2", *TINY_TRAIN, f"hydra.run.dir={base / 'start'}")
     run("train.py", "region=reverse", "region.max_epochs=2", *TINY_TRAIN, "region.frequency_hz=[3,5]",
-        f"hydra.run.dir={base / 'reverse'}")
+        "model.residual=false", f"hydra.run.dir={base / 'reverse'}")
     return base / "start" / "checkpoint.pt", base / "reverse" / "checkpoint.pt"
 
 

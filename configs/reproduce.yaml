@@ -12,9 +12,10 @@ defaults:
 
 max_epochs: null       # caps both regions' epochs (null: each region's own, set below)
 start_region:
-  max_epochs: 60       # the whole run stays well under 10 min on 2 cores; the motion-start cost still falls slowly
+  max_epochs: 60
+  min_epochs: 30       # train on past the threshold (met at epoch 11): measured, the closed loop gains (README)
 reverse_region:
-  max_epochs: 30       # the reversal cost has plateaued by then (measured: 0.0419 at 30, 0.0415 at 40 epochs)
+  max_epochs: 60       # the reversal cost still falls (0.0466 at 30, 0.0415 at 60 epochs); ~6 min of the run
 seed: 0
 device: cpu
 patience: 20

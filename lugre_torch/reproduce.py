@@ -48,7 +48,8 @@ class ReproduceConfig:
 
     def train_config(self, region: RegionConfig) -> TrainConfig:
         if self.max_epochs is not None:
-            region = dataclasses.replace(region, max_epochs=self.max_epochs)
+            region = dataclasses.replace(region, max_epochs=self.max_epochs,
+                                         min_epochs=min(region.min_epochs, self.max_epochs))
         return TrainConfig(plant=self.plant, sensors=self.sensors, controller=self.controller, model=self.model,
                            region=region, optim=self.optim, seed=self.seed, device=self.device,
                            patience=self.patience, min_rel_improvement=self.min_rel_improvement,

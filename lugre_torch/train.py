@@ -182,7 +182,8 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         history["initial_cost"] = evaluate(train)
         history["init_report"] = init_report
         _save(ck_path, model, opt, cfg_dict, cfg, 0, history)  # a finite checkpoint exists from the start
-    converged = bool(history["cost"]) and history["cost"][-1] < cfg.region.threshold
+    converged = (len(history["cost"]) >= max(1, cfg.region.min_epochs)
+                 and history["cost"][-1] < cfg.region.threshold)
     stop_reason = "threshold" if converged else "max_epochs"
     bar = tqdm(range(epoch0, cfg.region.max_epochs), initial=epoch0, total=cfg.region.max_epochs,
                desc=f"train {cfg.region.name}", unit="epoch")
@@ -221,6 +222,8 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
         if (epoch + 1) % cfg.checkpoint_every == 0:
             _save(ck_path, model, opt, cfg_dict, cfg, epoch + 1, history)
+        if epoch + 1 < cfg.region.min_epochs:  # neither stop rule applies yet
+            continue
         if e < cfg.region.threshold:
             converged, stop_reason = True, "threshold"
             epoch += 1
@@ -234,6 +237,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         epoch = cfg.region.max_epochs
     bar.close()
     epochs = len(history["cost"])
+    converged = bool(history["cost"]) and history["cost"][-1] < cfg.region.threshold
     _save(ck_path, model, opt, cfg_dict, cfg, epochs, history)
 
     from .plots import plot_cost, plot_friction_estimate

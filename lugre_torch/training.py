@@ -42,6 +42,9 @@ class RegionConfig:
     window: str = "all"  # "all", or "after_first_peak": the cost starts at the first velocity peak
     threshold: float = 0.01  # (mm/s)^2, stop when E < threshold
     max_epochs: int = 200
+    # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
+    # E < threshold, the paper's rule
+    min_epochs: int = 0
     seed: int = 0  # command sampling
 
     @property
@@ -68,6 +71,8 @@ class RegionConfig:
         require(math.isfinite(self.threshold) and self.threshold > 0, f"{path}.threshold", "> 0 (mm/s)^2",
                 self.threshold)
         require(self.max_epochs >= 1, f"{path}.max_epochs", ">= 1", self.max_epochs)
+        require(0 <= self.min_epochs <= self.max_epochs, f"{path}.min_epochs",
+                f"in [0, max_epochs = {self.max_epochs}]", self.min_epochs)
         return self
 
 

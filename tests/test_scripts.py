@@ -92,6 +92,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("optim.lr=0", "optim.lr"), ("optim.lr=-1", "optim.lr"),
     ("model.init=xavier", "model.init"), ("model.abs_input=maybe", "model.abs_input"),
     ("model.init=random", "model.residual"),  # a residual net needs analytic functions to correct
+    ("region.min_epochs=-1", "region.min_epochs"), ("region.min_epochs=300", "region.min_epochs"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -130,6 +131,18 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"
     assert_one_line_error(run("train.py", "resume=true", *TINY_TRAIN, f"hydra.run.dir={d}", check=False), "resume", d)
+
+
+def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
+    """A threshold met at once stops after 1 epoch (the paper's rule), or after min_epochs."""
+    for min_epochs, want in ((0, 1), (3, 3)):
+        out = tmp_path / f"m{min_epochs}"
+        run("train.py", "region=start", "region.threshold=1e6", f"region.min_epochs={min_epochs}",
+            "region.max_epochs=5", *TINY_TRAIN, f"hydra.run.dir={out}")
+        m = json.loads((out / "metrics.json").read_text())
+        assert (m["epochs"], m["converged"], m["stop_reason"]) == (want, True, "threshold")
+        ck = torch.load(out / "checkpoint.pt", weights_only=False)
+        assert len(ck["history"]["cost"]) == want and m["cost"] < m["initial_cost"]
 
 
 def test_train_divergence_keeps_last_finite_checkpoint(tmp_path):

@@ -9,4 +9,5 @@ frequency_hz: [0.5, 5.0]      # f
 window: after_first_peak      # the cost starts at the first velocity peak: the motion start is not this region's
 threshold: 0.02               # (mm/s)^2, the paper's stop value
 max_epochs: 200
+min_epochs: 0                 # epochs before the threshold or the plateau rule may stop (0: the paper's rule)
 seed: 0

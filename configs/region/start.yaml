@@ -9,4 +9,5 @@ frequency_hz: [0.5, 5.0]      # unused here
 window: all                   # the cost covers the whole record
 threshold: 0.01               # (mm/s)^2, the paper's stop value
 max_epochs: 200
+min_epochs: 0                 # epochs before the threshold or the plateau rule may stop (0: the paper's rule)
 seed: 0

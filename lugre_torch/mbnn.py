@@ -34,7 +34,9 @@ Tensor = torch.Tensor
 
 def scaled_tanh(x: Tensor, c: float) -> Tensor:
     """Eq 41: (1/c)(1 - e^{-2cx}) / (1 + e^{-2cx}) = tanh(c x) / c."""
-    return torch.tanh(c * x) / c
+    if c == 1.0:  # the default: two full-size elementwise ops (and their backward) fewer
+        return torch.tanh(x)
+    return torch.tanh(c * x) * (1.0 / c)
 
 
 class CoefficientNet(nn.Module):

@@ -126,7 +126,7 @@ class LuGreMBNN(nn.Module):
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
         # the analytic LuGre a residual MBNN corrects, as the kernel's prior vector (_kernels.R_*);
-        # a buffer, so checkpoints carry it; all zero until use_prior
+        # a buffer, so checkpoints carry it; all zero for a plain MBNN
         self.register_buffer("prior", torch.zeros(_kernels.N_PRIOR, dtype=torch.float64))
         if cfg.residual:  # until use_prior: the nominal functions
             self._set_prior(nominal)

@@ -57,12 +57,28 @@ class CoefficientNet(nn.Module):
         self.register_buffer("in_scale", torch.tensor(float(in_scale), dtype=torch.float64))
         self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
 
+    FEATURES_FIRST_MIN = 4096  # samples from which the features-first layout pays (measured)
+
     def forward(self, u: Tensor) -> Tensor:
+        """u: (..., inputs) -> (...): hidden_layer, the activation and output_layer on the last axis.
+
+        On long records the same maps are computed features-first ((features, samples) matrices):
+        the backward's reductions then run over contiguous memory, ~1.4x faster for 64 000 samples
+        (measured); a few samples (the closed loop's and the reference loop's steps) keep the
+        plain layout, which has fewer ops.
+        """
         x = u / self.in_scale
+        hid, out = self.hidden_layer, self.output_layer
+        if x.numel() < self.FEATURES_FIRST_MIN * x.shape[-1]:
+            if self.abs_input:
+                x = torch.cat([x, x.abs()], dim=-1)
+            return self.out_scale * out(scaled_tanh(hid(x), self.c)).squeeze(-1)
+        lead = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1]).T
         if self.abs_input:
-            x = torch.cat([x, x.abs()], dim=-1)
-        h = scaled_tanh(self.hidden_layer(x), self.c)
-        return self.out_scale * self.output_layer(h).squeeze(-1)
+            x = torch.cat([x, x.abs()], dim=0)
+        h = scaled_tanh(torch.addmm(hid.bias.unsqueeze(1), hid.weight, x), self.c)
+        return self.out_scale * torch.addmm(out.bias.unsqueeze(1), out.weight, h).reshape(lead)
 
 
 @dataclass

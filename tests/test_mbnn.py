@@ -501,6 +501,27 @@ def test_residual_jacobian_matches_cost_and_gradient(which, fitted, nominal, rec
         assert err <= 1e-5, (i, err)
 
 
+@pytest.mark.parametrize("residual", (False, True))
+def test_features_first_layout_changes_no_number(residual, fitted, nominal, rec_sliding, monkeypatch):
+    """Long records take CoefficientNet's features-first path: the cost, its gradient and the LM
+    residuals and Jacobian equal those of the plain layout (forced for every size here)."""
+    if residual:
+        model = _residual_model(MBNNConfig(residual=True), nominal, params.drifted_table1().friction, False, seed=4)
+    else:
+        model = _perturbed(fitted[False][0], seed=5)
+
+    def run(threshold):
+        monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
+        cost = training.cost(model, nominal, rec_sliding)
+        r, J = training.residual_jacobian(model, nominal, rec_sliding)
+        return float(cost), _flat_grad(model, cost), r, J
+
+    plain, first = run(10 ** 9), run(0)
+    assert first[0] == pytest.approx(plain[0], rel=1e-12)
+    for x, y in zip(first[1:], plain[1:]):
+        assert float((x - y).abs().max()) <= 1e-11 * float(y.abs().max())
+
+
 def _residuals_reference(model, nominal, rec):
     """(v_n - v_meas) in mm/s over the window: LuGreMBNN.step per sample, the nominal plant written out."""
     a = math.exp(-nominal.B * T / nominal.J)

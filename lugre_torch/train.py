@@ -182,14 +182,13 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         history["initial_cost"] = evaluate(train)
         history["init_report"] = init_report
         _save(ck_path, model, opt, cfg_dict, cfg, 0, history)  # a finite checkpoint exists from the start
-    converged = (len(history["cost"]) >= max(1, cfg.region.min_epochs)
-                 and history["cost"][-1] < cfg.region.threshold)
-    stop_reason = "threshold" if converged else "max_epochs"
+    # a resumed run that had already met the threshold (past min_epochs) trains no further
+    done = len(history["cost"]) >= max(1, cfg.region.min_epochs) and history["cost"][-1] < cfg.region.threshold
+    stop_reason = "threshold" if done else "max_epochs"
     bar = tqdm(range(epoch0, cfg.region.max_epochs), initial=epoch0, total=cfg.region.max_epochs,
                desc=f"train {cfg.region.name}", unit="epoch")
-    epoch = epoch0
     for epoch in bar:
-        if converged:
+        if done:
             break
         if cfg.optim.name == "lm":
             _, e = opt.step(lambda: residual_jacobian(model, nominal, train), lambda: evaluate(train))
@@ -225,16 +224,12 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         if epoch + 1 < cfg.region.min_epochs:  # neither stop rule applies yet
             continue
         if e < cfg.region.threshold:
-            converged, stop_reason = True, "threshold"
-            epoch += 1
+            stop_reason = "threshold"
             break
         p = cfg.patience
         if p and len(history["cost"]) > p and e > (1 - cfg.min_rel_improvement) * history["cost"][-1 - p]:
             stop_reason = "plateau"
-            epoch += 1
             break
-    else:
-        epoch = cfg.region.max_epochs
     bar.close()
     epochs = len(history["cost"])
     converged = bool(history["cost"]) and history["cost"][-1] < cfg.region.threshold

@@ -8,7 +8,11 @@
   ``batch_repeats``;
 - train_step_speedup: wall time of one training step (forward and backward of
   ``training.cost``) with method 'step' (networks called sample by sample)
-  over method 'scan' (the fast path), both on the same records and model;
+  over method 'scan' (the fast path), both on the same records and model,
+  medians of ``step_repeats`` and ``scan_repeats`` runs taken in interleaved
+  rounds;
+- train_step_speedup_best: the same ratio of the fastest runs (a diagnostic;
+  the target is judged on the medians);
 - train_samples_per_s: commands x steps per wall s of the 'scan' step.
 
 Every figure is a ratio of the raw timings that benchmark.json records
@@ -58,8 +62,8 @@ class BenchmarkConfig:
     batch_repeats: int = 5  # timed runs of the batched call (after two untimed)
     train_commands: int = 16  # records (commands) of the training step
     train_steps: int = 4000  # samples per record
-    scan_repeats: int = 7  # timed 'scan' training steps (after one untimed)
-    step_repeats: int = 2  # timed 'step' training steps (slow: seconds each)
+    scan_repeats: int = 21  # timed 'scan' training steps (after one untimed), spread over the rounds
+    step_repeats: int = 3  # timed 'step' training steps (slow: seconds each), one per round
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
@@ -69,6 +73,9 @@ class BenchmarkConfig:
                          ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1)):
             val = getattr(self, name)
             require(val >= lo, name, f"an integer >= {lo}", val)
+        require(self.scan_repeats >= self.step_repeats, "scan_repeats",
+                f"an integer >= step_repeats = {self.step_repeats} (each round times at least one)",
+                self.scan_repeats)
         if self.threads is not None:
             require(self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
         require(self.device in DEVICES, "device", f"one of {', '.join(DEVICES)}", self.device)
@@ -183,9 +190,17 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     step("scan")  # untimed warm-up of the fast path
     cost_scan, grad_scan = outcome("scan")
     require(math.isfinite(cost_scan), "seed", "a model initialization with a finite cost", cost_scan)
-    scan = _timed(lambda: step("scan"), cfg.scan_repeats, sync, zero)
-    print(f"training step: method 'step' ({cfg.train_steps} sequential samples per call)", flush=True)
-    steps = _timed(lambda: step("step"), cfg.step_repeats, sync, zero, desc="training step, method 'step'")
+    # interleaved rounds (a share of the 'scan' runs, then one 'step' run), so a burst of load on this
+    # shared machine falls on both methods instead of on whichever happened to be running
+    print(f"training step: {cfg.step_repeats} rounds of 'scan' runs and one 'step' run "
+          f"({cfg.train_steps} sequential samples per call)", flush=True)
+    scan, steps = [], []
+    from tqdm import tqdm
+
+    for r in tqdm(range(cfg.step_repeats), desc="training step rounds", unit="round", file=sys.stderr, leave=False):
+        share = cfg.scan_repeats * (r + 1) // cfg.step_repeats - cfg.scan_repeats * r // cfg.step_repeats
+        scan += _timed(lambda: step("scan"), share, sync, zero)
+        steps += _timed(lambda: step("step"), 1, sync, zero)
     cost_step, grad_step = outcome("step")
     timings = {"record": record_s, "train_step_scan": _summary(scan), "train_step_step": _summary(steps)}
     sizes = {"train_commands": cfg.train_commands, "train_steps": cfg.train_steps,
@@ -216,12 +231,15 @@ def environment() -> dict:
 
 
 def figures_from(timings: dict, sizes: dict) -> dict:
-    """The figures as ratios of the raw timings (medians)."""
+    """The figures as ratios of the raw timings (medians; ``_best``: minima)."""
     sim = sizes["simulated_s"]
     return {
         "closed_loop_realtime_factor": sim / timings["closed_loop"]["median"],
         f"closed_loop_realtime_factor_batch{sizes['batch']}": sizes["batch"] * sim / timings["closed_loop_batch"]["median"],
         "train_step_speedup": timings["train_step_step"]["median"] / timings["train_step_scan"]["median"],
+        # the same from the fastest runs: what the code does on a quiet machine (a neighbour's load slows
+        # the fast path's two-thread ops far more than the reference's one-thread small ops)
+        "train_step_speedup_best": timings["train_step_step"]["min"] / timings["train_step_scan"]["min"],
         "train_samples_per_s": sizes["train_samples"] / timings["train_step_scan"]["median"],
     }
 

@@ -4,6 +4,8 @@
 evaluates the same recurrence with a Hillis-Steele associative scan in
 ceil(log2 N) vectorized steps, differentiable by autograd. The pair (a, b)
 composes as (a2, b2) o (a1, b1) = (a2 a1, a2 b1 + b2).
+``linear_recurrence_constant`` is the case of one constant a (the nominal
+plant), a causal convolution with the kernel a^k, by two small matmuls.
 """
 from __future__ import annotations
 
@@ -56,6 +58,33 @@ def linear_recurrence_scan(a: Tensor, b: Tensor, y0: Tensor | float = 0.0, chunk
     _, carry = _hillis_steele(a_cum[..., -1], y_local[..., -1])  # state at the end of each chunk
     incoming = F.pad(carry[..., :-1], (1, 0)).unsqueeze(-1)  # state entering each chunk
     y = y_local + a_cum * incoming
+    return y.reshape(*b.shape[:-1], n_chunks * chunk)[..., :n]
+
+
+def linear_recurrence_constant(a: float, b: Tensor, chunk: int = 64) -> Tensor:
+    """y[k] = a y[k-1] + b[k] with y[-1] = 0 and one constant a, over the last axis of b.
+
+    y[k] = sum_j a^(k-j) b[j], blocked: inside chunks of ``chunk`` samples a
+    (chunk x chunk) lower-triangular Toeplitz matmul, then each chunk's
+    incoming state from the earlier chunks' totals, a second (chunks x
+    chunks) one. Why: a handful of ops (and as many in the backward) instead
+    of the general scan's ~60, the same to rounding (only powers of a, no
+    division, so any a, 0 included, is safe).
+    """
+    n = b.shape[-1]
+    n_chunks = -(-n // chunk)
+    b_c = F.pad(b, (0, n_chunks * chunk - n)).reshape(*b.shape[:-1], n_chunks, chunk)
+    opts = dict(dtype=b.dtype, device=b.device)
+    lag = torch.arange(chunk, **opts)
+    lag = lag.unsqueeze(1) - lag.unsqueeze(0)  # i - j
+    inside = torch.where(lag >= 0, a ** lag.clamp_min(0), 0.0)  # [i, j] = a^(i-j), i >= j
+    y_local = b_c @ inside.T  # each chunk from a zero state
+    lag_c = torch.arange(n_chunks, **opts)
+    lag_c = lag_c.unsqueeze(1) - lag_c.unsqueeze(0)
+    # state entering chunk i: sum over chunks j < i of a^(chunk (i - j - 1)) times chunk j's final local state
+    across = torch.where(lag_c >= 1, (a ** chunk) ** (lag_c - 1).clamp_min(0), 0.0)
+    incoming = y_local[..., -1] @ across.T
+    y = y_local + incoming.unsqueeze(-1) * a ** (torch.arange(chunk, **opts) + 1)
     return y.reshape(*b.shape[:-1], n_chunks * chunk)[..., :n]
 
 

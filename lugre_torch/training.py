@@ -23,7 +23,7 @@ from .mbnn import LuGreMBNN, LevenbergMarquardt, coefficient_jacobian
 from .friction import bilinear_coefficients
 from .params import LuGre, Stage
 from .plant import NominalPlant
-from .scan import linear_recurrence
+from .scan import linear_recurrence, linear_recurrence_constant
 
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 
@@ -121,14 +121,16 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
 
 
 def _nominal_velocity(force: torch.Tensor, rec: Records, plant: NominalPlant, method: str = "scan") -> torch.Tensor:
-    """v_n of the nominal plant driven by ``force`` (..., batch, N), restarted at v_meas at each window start."""
-    n = force.shape[-1]
-    at_start = torch.arange(n, device=force.device) == rec.start.unsqueeze(1)
-    # v_n[k] = a v_n[k-1] + b force[k-1] (exact ZOH); at the window start v_n = v_meas (a = 0 there)
+    """v_n of the nominal plant driven by ``force`` (..., batch, N): v_meas at each window start, zero before it."""
+    k = torch.arange(force.shape[-1], device=force.device)
+    # v_n[k] = a v_n[k-1] + b force[k-1] (exact ZOH); no drive before the window start, so v_n is zero
+    # there and the start's drive v_meas is its value (the recurrence restarts with one constant a)
     drive = torch.cat([torch.zeros_like(force[..., :1]), plant.b * force[..., :-1]], dim=-1)
-    drive = torch.where(at_start, rec.v_meas, drive)
-    coef = torch.where(at_start, torch.zeros_like(drive), torch.full_like(drive, plant.a))
-    return linear_recurrence(coef, drive, 0.0, method)
+    drive = torch.where(k < rec.start.unsqueeze(1), 0.0, drive)
+    drive = torch.where(k == rec.start.unsqueeze(1), rec.v_meas, drive)
+    if method == "scan":
+        return linear_recurrence_constant(plant.a, drive)
+    return linear_recurrence(torch.full_like(drive, plant.a), drive, 0.0, method)
 
 
 def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str = "scan"):

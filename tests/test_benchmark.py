@@ -13,9 +13,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
-        "scan_repeats=2", "step_repeats=1"]
+        "scan_repeats=3", "step_repeats=2"]
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
-           "train_samples_per_s")
+           "train_step_speedup_best", "train_samples_per_s")
 
 
 def run(args: list[str]) -> subprocess.CompletedProcess:
@@ -42,7 +42,8 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
         assert runs and all(positive_finite(r) for r in runs), key
         assert t[key]["median"] == pytest.approx(statistics.median(runs), rel=1e-12)
         assert t[key]["min"] == min(runs)
-    assert len(t["closed_loop"]["runs"]) == 2 and len(t["train_step_step"]["runs"]) == 1
+    assert len(t["closed_loop"]["runs"]) == 2
+    assert len(t["train_step_scan"]["runs"]) == 3 and len(t["train_step_step"]["runs"]) == 2  # every run kept
     assert s["closed_loop_samples"] == 100 and s["simulated_s"] == pytest.approx(0.05)
     assert (s["batch"], s["train_commands"], s["train_steps"], s["train_samples"]) == (3, 2, 64, 128)
     rel = 1e-12
@@ -51,6 +52,8 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
         3 * s["simulated_s"] / t["closed_loop_batch"]["median"], rel=rel)
     assert d["train_step_speedup"] == pytest.approx(t["train_step_step"]["median"] / t["train_step_scan"]["median"],
                                                     rel=rel)
+    assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
+                                                         rel=rel)
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
     # targets: the three, each with a boolean verdict on the figure it names
     assert set(d["targets"]) == {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256",
@@ -70,7 +73,7 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
 
 @pytest.mark.parametrize("arg, field", [("repeats=0", "repeats"), ("train_steps=1", "train_steps"),
                                         ("device=tpu", "device"), ("threads=0", "threads"),
-                                        ("batch=abc", "batch")])
+                                        ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats")])
 def test_benchmark_bad_input_is_one_line_and_writes_nothing(tmp_path, arg, field):
     out = tmp_path / "run"
     proc = run([*TINY, arg, f"hydra.run.dir={out}"])

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from lugre_torch.scan import linear_recurrence, linear_recurrence_loop, linear_recurrence_scan
+from lugre_torch.scan import (linear_recurrence, linear_recurrence_constant, linear_recurrence_loop,
+                              linear_recurrence_scan)
 
 F64 = torch.float64
 LENGTHS = (1, 2, 3, 1000, 4097)  # 4097 = 2^12 + 1: the scan's last doubling step covers a single element
@@ -96,6 +97,23 @@ def test_scan_constant_coefficients_closed_form(a_const):
     y = linear_recurrence_scan(torch.full((n,), a_const, dtype=F64), torch.full((n,), bc, dtype=F64), y0).numpy()
     # the closed form itself is accurate to ~k eps |a^k| (powers); scale by the largest value
     assert np.max(np.abs(y - ref)) / max(1.0, np.max(np.abs(ref))) < 1e-12
+
+
+@pytest.mark.parametrize("n", LENGTHS + (64, 65, 4000))  # 64: one full chunk; 4000: the benchmark's records
+@pytest.mark.parametrize("a_const", (0.99999, 0.9, -0.7, 0.0, 1.002))
+def test_constant_coefficient_recurrence_equals_numpy_loop(a_const, n):
+    """linear_recurrence_constant (blocked Toeplitz matmuls) = the numpy loop, values and gradients."""
+    gen = torch.Generator().manual_seed(n)
+    b = torch.randn((2, 3, n), generator=gen, dtype=F64)
+    ref = torch.from_numpy(numpy_loop(np.full(b.shape, a_const), b.numpy(), 0.0))
+    y = linear_recurrence_constant(a_const, b)
+    assert y.shape == b.shape
+    assert rel_err(y, ref) <= 1e-12, rel_err(y, ref)
+    w = torch.randn(b.shape, generator=gen, dtype=F64)
+    grads = [torch.autograd.grad(_loss(fn(leaf), w), leaf)[0] for fn, leaf in (
+        (lambda x: linear_recurrence_constant(a_const, x), b.clone().requires_grad_(True)),
+        (lambda x: linear_recurrence_loop(torch.full_like(x, a_const), x), b.clone().requires_grad_(True)))]
+    assert float((grads[0] - grads[1]).abs().max() / grads[1].abs().max().clamp_min(1.0)) <= 1e-10
 
 
 def _loss(y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:

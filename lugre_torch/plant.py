@@ -135,7 +135,9 @@ def simulate_open_loop_torch(u: Tensor, stage: Stage, dt: float = 5e-4, substeps
 class NominalPlant(torch.nn.Module):
     """The nominal plant 1/(Js+B), discretized exactly for a zero-order-hold input.
 
-    v[k+1] = a v[k] + b f[k] with a = exp(-B T / J), b = (1 - a) / B.
+    v[k+1] = a v[k] + b f[k] with a = exp(-B T / J), b = (1 - a) / B; the mean
+    velocity over the same sample, (x[k+1] - x[k]) / T = c v[k] + d f[k]
+    (``mean_velocity``), is what an encoder sees.
     """
 
     def __init__(self, J: float, B: float, T: float):
@@ -146,6 +148,14 @@ class NominalPlant(torch.nn.Module):
         self.J, self.B, self.T = J, B, T
         self.a = math.exp(-B * T / J)
         self.b = (1.0 - self.a) / B
+        # x[k+1] - x[k] = integral of v(t) = f/B + (v[k] - f/B) exp(-t/tau) over T, tau = J/B
+        tau = J / B
+        self.c = tau * (1.0 - self.a) / T
+        self.d = (1.0 - self.c) / B
 
     def step(self, v: Tensor, force: Tensor) -> Tensor:
         return self.a * v + self.b * force
+
+    def mean_velocity(self, v: Tensor, force: Tensor) -> Tensor:
+        """(x[k+1] - x[k]) / T from v[k] and the force held over the sample."""
+        return self.c * v + self.d * force

@@ -36,6 +36,7 @@ class ReproduceConfig:
     start_region: RegionConfig = field(default_factory=RegionConfig)
     reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse"))
     max_epochs: Optional[int] = None  # caps both regions' epochs (null: each region's own)
+    nominal_sensor: str = "none"  # train.py's: 'none' (eq 25) | 'alpha_beta' (v_n as the filter sees it)
     seed: int = 0
     device: str = "cpu"
     patience: int = 20
@@ -52,6 +53,7 @@ class ReproduceConfig:
                                          min_epochs=min(region.min_epochs, self.max_epochs))
         return TrainConfig(plant=self.plant, sensors=self.sensors, controller=self.controller, model=self.model,
                            region=region, optim=self.optim, seed=self.seed, device=self.device,
+                           nominal_sensor=self.nominal_sensor,
                            patience=self.patience, min_rel_improvement=self.min_rel_improvement,
                            tensorboard=self.tensorboard)
 

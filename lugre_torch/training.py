@@ -23,6 +23,7 @@ from .mbnn import LuGreMBNN, LevenbergMarquardt, coefficient_jacobian
 from .friction import bilinear_coefficients
 from .params import LuGre, Stage
 from .plant import NominalPlant
+from .sensors import alpha_beta_pole, alpha_beta_response
 from .scan import linear_recurrence, linear_recurrence_constant
 
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
@@ -86,10 +87,13 @@ class Records:
     friction: torch.Tensor  # true friction (for plots only)
     start: torch.Tensor  # (batch,) long: index where the cost window starts
     labels: list[str] = field(default_factory=list)
+    # the learner's model of how v_meas was estimated (train.py's nominal_sensor): the alpha-beta
+    # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
+    sensor_pole: float | None = None
 
     def to(self, device) -> "Records":
-        return Records(self.u.to(device), self.v_meas.to(device), self.v.to(device), self.friction.to(device),
-                       self.start.to(device), self.labels)
+        return replace(self, u=self.u.to(device), v_meas=self.v_meas.to(device), v=self.v.to(device),
+                       friction=self.friction.to(device), start=self.start.to(device))
 
 
 def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
@@ -109,28 +113,54 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
     return cmds, starts
 
 
-def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
-    """Run the region's commands on the real plant (closed loop, no compensation)."""
+def record(loop: Loop, region: RegionConfig, heldout: bool = False, nominal_sensor: str = "none") -> Records:
+    """Run the region's commands on the real plant (closed loop, no compensation).
+
+    nominal_sensor 'alpha_beta': the records carry the loop's alpha-beta filter pole (``sensor_pole``).
+    """
     n = region.n_heldout if heldout else region.n_train
     cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
     res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
                           np.stack([c.x for c in cmds]))
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+    pole = None
+    if nominal_sensor == "alpha_beta":
+        require(loop.sensors.estimator == "alpha_beta", "nominal_sensor",
+                "'none' when the velocity is not estimated by the alpha-beta filter (sensors.estimator)",
+                nominal_sensor)
+        pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
     return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
-                   torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds])
+                   torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole)
 
 
 def _nominal_velocity(force: torch.Tensor, rec: Records, plant: NominalPlant, method: str = "scan") -> torch.Tensor:
-    """v_n of the nominal plant driven by ``force`` (..., batch, N): v_meas at each window start, zero before it."""
+    """v_n of the nominal plant driven by ``force`` (..., batch, N): v_meas at each window start, zero before it.
+
+    With ``rec.sensor_pole``: v_n as the alpha-beta filter would estimate it
+    from the nominal plant's (exact, unquantized) motion, the filter taken as
+    settled on v_meas at the window start (the stage at rest, or at its first
+    velocity peak): there v_hat = v_meas, afterwards v_meas(start) + the
+    filter's response to the mean velocity's departure from it.
+    """
     k = torch.arange(force.shape[-1], device=force.device)
+    start = rec.start.unsqueeze(1)
     # v_n[k] = a v_n[k-1] + b force[k-1] (exact ZOH); no drive before the window start, so v_n is zero
     # there and the start's drive v_meas is its value (the recurrence restarts with one constant a)
     drive = torch.cat([torch.zeros_like(force[..., :1]), plant.b * force[..., :-1]], dim=-1)
-    drive = torch.where(k < rec.start.unsqueeze(1), 0.0, drive)
-    drive = torch.where(k == rec.start.unsqueeze(1), rec.v_meas, drive)
+    drive = torch.where(k < start, 0.0, drive)
+    drive = torch.where(k == start, rec.v_meas, drive)
     if method == "scan":
-        return linear_recurrence_constant(plant.a, drive)
-    return linear_recurrence(torch.full_like(drive, plant.a), drive, 0.0, method)
+        v_n = linear_recurrence_constant(plant.a, drive)
+    else:
+        v_n = linear_recurrence(torch.full_like(drive, plant.a), drive, 0.0, method)
+    if rec.sensor_pole is None:
+        return v_n
+    v0 = rec.v_meas.gather(1, start)
+    # the encoder sees the mean velocity over each sample (index k: over [k-1, k])
+    departure = plant.mean_velocity(v_n[..., :-1], force[..., :-1]) - v0
+    departure = torch.where(k[1:] <= start, 0.0, departure)
+    departure = torch.cat([torch.zeros_like(departure[..., :1]), departure], dim=-1)
+    return torch.where(k < start, 0.0, v0 + alpha_beta_response(departure, rec.sensor_pole, method))
 
 
 def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str = "scan"):

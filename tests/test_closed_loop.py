@@ -217,6 +217,21 @@ def test_alpha_beta_filter_error_dynamics_and_ramp_tracking(f_hz):
     assert np.abs(xh.numpy()[-100:] - x[-100:]).max() <= 1e-15 + 1e-13 * x[-1]
 
 
+@pytest.mark.parametrize("f_hz", [500.0, 50.0])
+@pytest.mark.parametrize("method", ["scan", "loop"])
+def test_alpha_beta_response_equals_the_filter(f_hz, method):
+    """alpha_beta_response of the mean velocities = alpha_beta_filter of the (unquantized) positions."""
+    gen = torch.Generator().manual_seed(int(f_hz))
+    n = 3000
+    v_mean = torch.cumsum(torch.randn(2, n, generator=gen, dtype=torch.float64), -1) * 1e-3
+    v_mean[:, 0] = 0.0  # at rest at the first reading
+    x = 1e-3 + torch.cumsum(v_mean * DT, -1)  # x[k] = x[k-1] + dt v_mean[k]
+    alpha, beta = S.alpha_beta_gains(f_hz, DT)
+    _, ref = S.alpha_beta_filter(x, DT, alpha, beta)
+    got = S.alpha_beta_response(v_mean, S.alpha_beta_pole(f_hz, DT), method)
+    assert float((got - ref).abs().max()) <= 1e-12 * float(ref.abs().max())
+
+
 def test_kernel_sensing_equals_torch_reference():
     """The kernel's v_meas is alpha_beta_filter(quantize(x)) of its own recorded x (BLU 0.0791 um).
 

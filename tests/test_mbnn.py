@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -30,6 +31,7 @@ from torch.func import functional_call
 from lugre_torch import _kernels, control, friction, params, training
 from lugre_torch.errors import ConfigError
 from lugre_torch.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, scaled_tanh
+from lugre_torch.sensors import Sensors, alpha_beta_pole
 
 F64 = torch.float64
 T = 5e-4  # s, the 2 kHz sample time of the loop
@@ -204,16 +206,32 @@ def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -
             v_prev = vm[row, k]
         s = int(rec.start[row])
         vn = vm[row, s]
+        # with a sensor model: the alpha-beta filter (its update written out) on the nominal position,
+        # settled at the start on v_meas (tracking a ramp exactly: x_hat = x, v_hat = v_meas(start))
+        x = xh = 0.0
+        vh = vn
         for k in range(s, u.shape[1]):
-            total += (vn - vm[row, k]) ** 2
+            total += ((vn if rec.sensor_pole is None else vh) - vm[row, k]) ** 2
             count += 1
-            vn = a * vn + b * (u[row, k] - tf[k])
+            f = u[row, k] - tf[k]
+            # exact position increment over the sample: integral of f/B + (vn - f/B) exp(-B t / J)
+            x += T * f / nominal.B + (vn - f / nominal.B) * nominal.J / nominal.B * (1.0 - a)
+            vn = a * vn + b * f
+            if rec.sensor_pole is not None:
+                lam = rec.sensor_pole
+                alpha, beta = 1.0 - lam * lam, (1.0 - lam) ** 2
+                xp = xh + T * vh
+                xh, vh = xp + alpha * (x - xp), vh + beta / T * (x - xp)
     return 0.5 * MM2 * total / count
 
 
+@pytest.mark.parametrize("sensed", (False, True), ids=("plain", "alpha_beta"))
 @pytest.mark.parametrize("which", ("start", "reverse", "sliding"))
-def test_cost_and_gradients_fast_path_equal_step_loop(which, fitted, nominal, records):
+def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, fitted, nominal, records):
+    """Also with the alpha-beta sensor model (train.py's nominal_sensor), against the filter written out."""
     rec = records[which]
+    if sensed:
+        rec = replace(rec, sensor_pole=alpha_beta_pole(Sensors().filter_bandwidth_hz, T))
     model = _perturbed(fitted[which == "start"][0], seed=11)
     costs, grads = {}, {}
     for method in ("scan", "loop", "step"):
@@ -465,12 +483,15 @@ def test_single_step_cost_gradient_is_minus_e_b_dTf_dw(fitted, nominal):
 # ----------------------------------------------------------------------------------------------------
 # e. residuals and their Jacobian (Levenberg-Marquardt)
 # ----------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("sensed", (False, True), ids=("plain", "alpha_beta"))
 @pytest.mark.parametrize("which", ("reverse", "sliding"))
-def test_residual_jacobian_matches_cost_and_gradient(which, fitted, nominal, records):
+def test_residual_jacobian_matches_cost_and_gradient(which, sensed, fitted, nominal, records):
     """(r, J): 1/2 mean r^2 = cost, J^T r / M = grad cost, columns of J = central differences of r."""
     model = _perturbed(fitted[False][0], seed=9)
     n = 400 if which == "reverse" else 800
     rec = _hand_records(records[which], n=n)
+    if sensed:
+        rec = replace(rec, sensor_pole=alpha_beta_pole(Sensors().filter_bandwidth_hz, T))
     assert (rec.start > 0).all() and (rec.start < n).all()
     r, J = training.residual_jacobian(model, nominal, rec)
     P = sum(p.numel() for p in model.parameters())

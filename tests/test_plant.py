@@ -380,3 +380,14 @@ def test_nominal_plant_is_exact_zoh():
     got = float(nom.step(torch.tensor(0.03, dtype=torch.float64), torch.tensor(f, dtype=torch.float64)))
     assert got == pytest.approx(sol.y[0, -1], rel=1e-10)
     assert got == pytest.approx(f / B + (0.03 - f / B) * math.exp(-B * T_ / J), rel=1e-14)
+
+
+def test_nominal_plant_mean_velocity_is_the_exact_position_increment():
+    """mean_velocity = (x(T) - x(0)) / T of J dv/dt = f - B v, dx/dt = v (Radau), for both signs of f - B v."""
+    J, B, T_ = 5.37, 111.65, 5e-4
+    nom = plant.NominalPlant(J, B, T_)
+    for v0, f in ((0.03, 7.5), (-0.02, 30.0), (0.0, -4.0)):
+        sol = solve_ivp(lambda t, y: [(f - B * y[0]) / J, y[0]], (0.0, T_), [v0, 0.0], method="Radau",
+                        rtol=1e-12, atol=1e-18)
+        got = float(nom.mean_velocity(torch.tensor(v0, dtype=torch.float64), torch.tensor(f, dtype=torch.float64)))
+        assert got == pytest.approx(sol.y[1, -1] / T_, rel=1e-9, abs=1e-15)

@@ -93,10 +93,12 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("model.init=xavier", "model.init"), ("model.abs_input=maybe", "model.abs_input"),
     ("model.init=random", "model.residual"),  # a residual net needs analytic functions to correct
     ("region.min_epochs=-1", "region.min_epochs"), ("region.min_epochs=300", "region.min_epochs"),
+    ("nominal_sensor=kalman", "nominal_sensor"),
+    ("nominal_sensor=alpha_beta sensors=ideal", "nominal_sensor"),  # the ideal sensor has no filter to model
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
-    assert_one_line_error(run("train.py", override, f"hydra.run.dir={out}", check=False), field, out)
+    assert_one_line_error(run("train.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)
 
 
 @pytest.mark.parametrize("override, field", [
@@ -128,6 +130,11 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     mc = json.loads((c / "metrics.json").read_text())
     assert mc["epochs"] == 4
     np.testing.assert_allclose(mc["cost"], m["cost"], rtol=1e-9)
+    # a resume that would change the cost (another nominal_sensor) is refused, the run left as it was
+    before = (c / "checkpoint.pt").read_bytes()
+    assert_one_line_error(run("train.py", "region=start", "region.max_epochs=6", "resume=true",
+                              "nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
+    assert (c / "checkpoint.pt").read_bytes() == before
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"
     assert_one_line_error(run("train.py", "resume=true", *TINY_TRAIN, f"hydra.run.dir={d}", check=False), "resume", d)
@@ -143,6 +150,16 @@ def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
         assert (m["epochs"], m["converged"], m["stop_reason"]) == (want, True, "threshold")
         ck = torch.load(out / "checkpoint.pt", weights_only=False)
         assert len(ck["history"]["cost"]) == want and m["cost"] < m["initial_cost"]
+
+
+def test_train_with_the_sensor_model(tmp_path):
+    """nominal_sensor=alpha_beta trains (reverse region, window after the first peak) and says so."""
+    out = tmp_path / "ab"
+    run("train.py", "region=reverse", "nominal_sensor=alpha_beta", "region.max_epochs=2", "region.frequency_hz=[3.0,5.0]",
+        *TINY_TRAIN, f"hydra.run.dir={out}")
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["nominal_sensor"] == "alpha_beta" and m["epochs"] == 2 and m["cost"] < m["initial_cost"]
+    assert torch.load(out / "checkpoint.pt", weights_only=False)["nominal_sensor"] == "alpha_beta"
 
 
 def test_train_divergence_keeps_last_finite_checkpoint(tmp_path):

@@ -17,7 +17,6 @@ start_region:
 reverse_region:
   max_epochs: 60       # the reversal cost still falls (0.0466 at 30, 0.0415 at 60 epochs); ~6 min of the run
 seed: 0
-nominal_sensor: none   # none: v_n itself (eq 25) | alpha_beta: v_n as the stage's alpha-beta filter sees it
 device: cpu
 patience: 20
 min_rel_improvement: 0.01

@@ -11,7 +11,6 @@ defaults:
 seed: 0
 device: cpu            # cpu | cuda | auto
 method: scan           # scan (fast path) | loop | step (plain reference)
-nominal_sensor: none   # none: v_n itself (eq 25) | alpha_beta: v_n as the stage's alpha-beta filter sees it
 resume: false          # continue from checkpoint.pt in hydra.run.dir
 checkpoint_every: 1    # epochs
 patience: 20           # stop when E fell < 1 % over this many epochs (0: never)

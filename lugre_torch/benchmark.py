@@ -199,6 +199,7 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
 
     for r in tqdm(range(cfg.step_repeats), desc="training step rounds", unit="round", file=sys.stderr, leave=False):
         share = cfg.scan_repeats * (r + 1) // cfg.step_repeats - cfg.scan_repeats * r // cfg.step_repeats
+        zero(), step("scan")  # untimed, as before the first round: every round starts warm
         scan += _timed(lambda: step("scan"), share, sync, zero)
         steps += _timed(lambda: step("step"), 1, sync, zero)
     cost_step, grad_step = outcome("step")

@@ -36,7 +36,6 @@ class ReproduceConfig:
     start_region: RegionConfig = field(default_factory=RegionConfig)
     reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse"))
     max_epochs: Optional[int] = None  # caps both regions' epochs (null: each region's own)
-    nominal_sensor: str = "none"  # train.py's: 'none' (eq 25) | 'alpha_beta' (v_n as the filter sees it)
     seed: int = 0
     device: str = "cpu"
     patience: int = 20
@@ -53,7 +52,6 @@ class ReproduceConfig:
                                          min_epochs=min(region.min_epochs, self.max_epochs))
         return TrainConfig(plant=self.plant, sensors=self.sensors, controller=self.controller, model=self.model,
                            region=region, optim=self.optim, seed=self.seed, device=self.device,
-                           nominal_sensor=self.nominal_sensor,
                            patience=self.patience, min_rel_improvement=self.min_rel_improvement,
                            tensorboard=self.tensorboard)
 
@@ -63,6 +61,10 @@ class ReproduceConfig:
         require(self.max_epochs is None or self.max_epochs >= 1, "max_epochs", ">= 1 or null", self.max_epochs)
         self.start_region.validate("start_region")  # first, so an error names the reproduce key
         self.reverse_region.validate("reverse_region")
+        for key, region in (("start_region", self.start_region), ("reverse_region", self.reverse_region)):
+            require(region.nominal_sensor == "none" or self.sensors.estimator == "alpha_beta",
+                    f"{key}.nominal_sensor", "'none' with sensors.estimator=true (no filter to model)",
+                    region.nominal_sensor)
         self.train_config(self.start_region).validate()
         self.train_config(self.reverse_region).validate()
         self.compensate_config("x", "y").validate()

@@ -20,8 +20,8 @@ from .control import Controller
 from .errors import ConfigError, require
 from .mbnn import LuGreMBNN, MBNNConfig
 from .sensors import Sensors
-from .training import (LevenbergMarquardt, OptimConfig, Records, RegionConfig, cost, identify_lugre,
-                       nominal_response, record, resolve_device, residual_jacobian)
+from .training import (LevenbergMarquardt, OptimConfig, Records, RegionConfig, cost, floor_cost,
+                       identify_lugre, nominal_response, record, resolve_device, residual_jacobian)
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -37,10 +37,6 @@ class TrainConfig:
     seed: int = 0  # network initialization
     device: str = "cpu"  # cpu | cuda | auto
     method: str = "scan"  # scan (fast path) | loop | step (reference)
-    # what v_n is compared with v_meas as: 'none', the nominal plant's velocity (the paper's eq 25);
-    # 'alpha_beta', that velocity as the stage's alpha-beta filter would estimate it (its lag is then
-    # not counted as a friction error)
-    nominal_sensor: str = "none"
     resume: bool = False  # continue from checkpoint.pt in the run directory
     checkpoint_every: int = 1  # epochs
     patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
@@ -53,10 +49,9 @@ class TrainConfig:
         self.optim.validate()
         resolve_device(self.device)
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
-        require(self.nominal_sensor in ("none", "alpha_beta"), "nominal_sensor", "one of 'none', 'alpha_beta'",
-                self.nominal_sensor)
-        require(self.nominal_sensor == "none" or self.sensors.estimator == "alpha_beta", "nominal_sensor",
-                "'none' with sensors.estimator=true (no filter to model)", self.nominal_sensor)
+        require(self.region.nominal_sensor == "none" or self.sensors.estimator == "alpha_beta",
+                "region.nominal_sensor", "'none' with sensors.estimator=true (no filter to model)",
+                self.region.nominal_sensor)
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
@@ -126,7 +121,7 @@ def _save(path: Path, model, opt, cfg_dict, cfg: TrainConfig, epoch: int, histor
         "format": "lugre_torch.mbnn/1", "region": cfg.region.name, "epoch": epoch,
         "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "history": history,
         "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
-        "dt": cfg.plant.dt, "nominal_sensor": cfg.nominal_sensor,
+        "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
     }, tmp)
     tmp.replace(path)  # atomic: a kill never leaves a half-written checkpoint
 
@@ -146,13 +141,12 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
                               "pass hydra.run.dir=<the interrupted run's directory>")
         ck = load_checkpoint(ck_path, "resume")
         if (ck["model"] != asdict(cfg.model) or ck["region"] != cfg.region.name
-                or ck.get("nominal_sensor", "none") != cfg.nominal_sensor):
-            raise ConfigError("resume: the checkpoint's model, region or nominal_sensor differs from this config")
+                or ck.get("nominal_sensor", "none") != cfg.region.nominal_sensor):
+            raise ConfigError("resume: the checkpoint's model, region or region.nominal_sensor differs from this config")
 
     print(f"recording {cfg.region.n_train} + {cfg.region.n_heldout} '{cfg.region.name}' commands on the "
           f"'{cfg.plant.simulated}' plant ...")
-    train = record(loop, cfg.region, nominal_sensor=cfg.nominal_sensor)
-    heldout = record(loop, cfg.region, heldout=True, nominal_sensor=cfg.nominal_sensor)
+    train, heldout = record(loop, cfg.region), record(loop, cfg.region, heldout=True)
     if ck is not None:  # the weights come from the checkpoint: skip the (slower) initial fit
         model = LuGreMBNN(cfg.model, nominal.friction, cfg.plant.dt, cfg.region.stribeck)
         init_report = ck["history"].get("init_report", {})
@@ -267,11 +261,13 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
         "residual": cfg.model.residual,
-        "nominal_sensor": cfg.nominal_sensor,
+        "nominal_sensor": cfg.region.nominal_sensor,
+        # the cost if the learner knew the simulated plant exactly (training.floor_cost)
+        "floor_cost": floor_cost(cfg.plant.simulated_stage, train.to("cpu"), cfg.plant.dt),
         **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),
-        "units": "cost, heldout_cost, initial_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
+        "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, held-out {metrics['heldout_cost']:.4g}, "

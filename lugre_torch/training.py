@@ -46,6 +46,10 @@ class RegionConfig:
     # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
     # E < threshold, the paper's rule
     min_epochs: int = 0
+    # what v_n is compared with v_meas as: 'none', the nominal plant's velocity (the paper's eq 25);
+    # 'alpha_beta', that velocity as the stage's alpha-beta filter would estimate it (the filter's lag
+    # is then not counted as a friction error)
+    nominal_sensor: str = "none"
     seed: int = 0  # command sampling
 
     @property
@@ -74,6 +78,8 @@ class RegionConfig:
         require(self.max_epochs >= 1, f"{path}.max_epochs", ">= 1", self.max_epochs)
         require(0 <= self.min_epochs <= self.max_epochs, f"{path}.min_epochs",
                 f"in [0, max_epochs = {self.max_epochs}]", self.min_epochs)
+        require(self.nominal_sensor in ("none", "alpha_beta"), f"{path}.nominal_sensor", "one of 'none', 'alpha_beta'",
+                self.nominal_sensor)
         return self
 
 
@@ -87,7 +93,7 @@ class Records:
     friction: torch.Tensor  # true friction (for plots only)
     start: torch.Tensor  # (batch,) long: index where the cost window starts
     labels: list[str] = field(default_factory=list)
-    # the learner's model of how v_meas was estimated (train.py's nominal_sensor): the alpha-beta
+    # the learner's model of how v_meas was estimated (region.nominal_sensor): the alpha-beta
     # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
     sensor_pole: float | None = None
 
@@ -113,10 +119,10 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
     return cmds, starts
 
 
-def record(loop: Loop, region: RegionConfig, heldout: bool = False, nominal_sensor: str = "none") -> Records:
+def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
     """Run the region's commands on the real plant (closed loop, no compensation).
 
-    nominal_sensor 'alpha_beta': the records carry the loop's alpha-beta filter pole (``sensor_pole``).
+    With region.nominal_sensor 'alpha_beta' the records carry the loop's alpha-beta filter pole.
     """
     n = region.n_heldout if heldout else region.n_train
     cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
@@ -124,10 +130,10 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False, nominal_sens
                           np.stack([c.x for c in cmds]))
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
     pole = None
-    if nominal_sensor == "alpha_beta":
-        require(loop.sensors.estimator == "alpha_beta", "nominal_sensor",
+    if region.nominal_sensor == "alpha_beta":
+        require(loop.sensors.estimator == "alpha_beta", "region.nominal_sensor",
                 "'none' when the velocity is not estimated by the alpha-beta filter (sensors.estimator)",
-                nominal_sensor)
+                region.nominal_sensor)
         pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
     return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
                    torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole)
@@ -181,13 +187,32 @@ def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str
     return v_n, friction
 
 
+def _window_cost(v_n: torch.Tensor, rec: Records) -> torch.Tensor:
+    window = torch.arange(v_n.shape[-1], device=v_n.device).unsqueeze(0) >= rec.start.unsqueeze(1)
+    err2 = (v_n - rec.v_meas).pow(2) * window
+    return 0.5 * MM2 * err2.sum() / window.sum()
+
+
 def cost(model: LuGreMBNN, nominal: Stage, rec: Records, method: str = "scan") -> torch.Tensor:
     """E = 1/2 mean over the window of (v_n - v_meas)^2, in (mm/s)^2 (eq 25)."""
     v_n, _ = nominal_response(model, nominal, rec, method)
-    n = v_n.shape[1]
-    window = torch.arange(n, device=v_n.device).unsqueeze(0) >= rec.start.unsqueeze(1)
-    err2 = (v_n - rec.v_meas).pow(2) * window
-    return 0.5 * MM2 * err2.sum() / window.sum()
+    return _window_cost(v_n, rec)
+
+
+def floor_cost(true: Stage, rec: Records, T: float) -> float:
+    """E of a learner that knew the simulated plant exactly: what the measurement alone costs.
+
+    Its nominal plant has the true J and B, and its friction estimate is the
+    force the stage felt, held over each sample: F[k] = u[k] - (v[k+1] - a v[k]) / b
+    from the true velocity (known in simulation only). With an exact sensor
+    (v_meas = v) this is zero to rounding; the rest is the alpha-beta filter's
+    lag and the encoder's quantization, less with ``rec.sensor_pole``.
+    """
+    plant = NominalPlant(true.J, true.B, T)
+    v = rec.v
+    felt = rec.u[:, :-1] - (v[:, 1:] - plant.a * v[:, :-1]) / plant.b
+    felt = torch.cat([felt, rec.friction[:, -1:]], dim=-1)  # the last sample drives nothing in the window
+    return float(_window_cost(_nominal_velocity(rec.u - felt, rec, plant), rec))
 
 
 # ----------------------------------------------------------------------------

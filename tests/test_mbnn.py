@@ -228,7 +228,7 @@ def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -
 @pytest.mark.parametrize("sensed", (False, True), ids=("plain", "alpha_beta"))
 @pytest.mark.parametrize("which", ("start", "reverse", "sliding"))
 def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, fitted, nominal, records):
-    """Also with the alpha-beta sensor model (train.py's nominal_sensor), against the filter written out."""
+    """Also with the alpha-beta sensor model (region.nominal_sensor), against the filter written out."""
     rec = records[which]
     if sensed:
         rec = replace(rec, sensor_pole=alpha_beta_pole(Sensors().filter_bandwidth_hz, T))
@@ -249,6 +249,20 @@ def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, fitted, nom
             assert scale > 0, name
             err = float((g - g_ref).abs().max()) / scale
             assert err <= 1e-10, (method, name, err)
+
+
+def test_floor_cost_is_zero_with_an_exact_sensor_and_lower_with_the_sensor_model(loop):
+    """floor_cost: the true J, B and the force the stage felt reproduce the true velocity exactly, so
+    with an exact sensor it is zero to rounding; with the paper's sensor it is the filter's (and the
+    encoder's) share, which the alpha-beta sensor model removes most of."""
+    region = training.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
+                                   window="after_first_peak")
+    true = params.drifted_table1()
+    exact = replace(loop, sensors=Sensors(estimator="true", quantization=False)).validate()
+    assert training.floor_cost(true, training.record(exact, region), T) < 1e-20
+    plain = training.floor_cost(true, training.record(loop, region), T)
+    sensed = training.floor_cost(true, training.record(loop, replace(region, nominal_sensor="alpha_beta")), T)
+    assert plain > 1e-3 and sensed < 0.3 * plain, (plain, sensed)
 
 
 def test_cost_window_excludes_samples_before_start(fitted, nominal, rec_reverse):

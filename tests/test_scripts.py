@@ -93,8 +93,8 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("model.init=xavier", "model.init"), ("model.abs_input=maybe", "model.abs_input"),
     ("model.init=random", "model.residual"),  # a residual net needs analytic functions to correct
     ("region.min_epochs=-1", "region.min_epochs"), ("region.min_epochs=300", "region.min_epochs"),
-    ("nominal_sensor=kalman", "nominal_sensor"),
-    ("nominal_sensor=alpha_beta sensors=ideal", "nominal_sensor"),  # the ideal sensor has no filter to model
+    ("region.nominal_sensor=kalman", "region.nominal_sensor"),
+    ("region.nominal_sensor=alpha_beta sensors=ideal", "region.nominal_sensor"),  # no filter to model
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -103,10 +103,11 @@ def test_train_bad_input(tmp_path, override, field):
 
 @pytest.mark.parametrize("override, field", [
     ("start_region.max_epochs=0", "start_region.max_epochs"), ("reverse_region.threshold=-1", "reverse_region.threshold"),
+    ("reverse_region.nominal_sensor=alpha_beta sensors=ideal", "reverse_region.nominal_sensor"),
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"
-    assert_one_line_error(run("reproduce.py", override, f"hydra.run.dir={out}", check=False), field, out)
+    assert_one_line_error(run("reproduce.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)
 
 
 def test_train_outputs_determinism_and_resume(tmp_path):
@@ -115,7 +116,7 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     for name in ("checkpoint.pt", "metrics.json", "cost.png", "friction_heldout.png"):
         assert (a / name).exists(), name
     m = json.loads((a / "metrics.json").read_text())
-    for key in ("cost", "heldout_cost", "epochs", "converged", "wall_time_s"):
+    for key in ("cost", "heldout_cost", "epochs", "converged", "wall_time_s", "floor_cost"):
         assert key in m
     assert m["epochs"] == 4 and m["cost"] < m["initial_cost"]
     ck = torch.load(a / "checkpoint.pt", weights_only=False)
@@ -130,10 +131,10 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     mc = json.loads((c / "metrics.json").read_text())
     assert mc["epochs"] == 4
     np.testing.assert_allclose(mc["cost"], m["cost"], rtol=1e-9)
-    # a resume that would change the cost (another nominal_sensor) is refused, the run left as it was
+    # a resume that would change the cost (another region.nominal_sensor) is refused, the run left as it was
     before = (c / "checkpoint.pt").read_bytes()
     assert_one_line_error(run("train.py", "region=start", "region.max_epochs=6", "resume=true",
-                              "nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
+                              "region.nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
     assert (c / "checkpoint.pt").read_bytes() == before
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"
@@ -153,9 +154,9 @@ def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
 
 
 def test_train_with_the_sensor_model(tmp_path):
-    """nominal_sensor=alpha_beta trains (reverse region, window after the first peak) and says so."""
+    """region.nominal_sensor=alpha_beta trains (reverse region, window after the first peak) and says so."""
     out = tmp_path / "ab"
-    run("train.py", "region=reverse", "nominal_sensor=alpha_beta", "region.max_epochs=2", "region.frequency_hz=[3.0,5.0]",
+    run("train.py", "region=reverse", "region.nominal_sensor=alpha_beta", "region.max_epochs=2", "region.frequency_hz=[3.0,5.0]",
         *TINY_TRAIN, f"hydra.run.dir={out}")
     m = json.loads((out / "metrics.json").read_text())
     assert m["nominal_sensor"] == "alpha_beta" and m["epochs"] == 2 and m["cost"] < m["initial_cost"]

@@ -15,7 +15,7 @@ start_region:
   max_epochs: 60
   min_epochs: 30       # train on past the threshold (met at epoch 11): measured, the closed loop gains (README)
 reverse_region:
-  max_epochs: 60       # the reversal cost still falls (0.0466 at 30, 0.0415 at 60 epochs); ~6 min of the run
+  max_epochs: 60       # the reversal cost still falls (0.0412 at 30, 0.0386 at 60 epochs); ~5 min of the run
 seed: 0
 device: cpu
 patience: 20

@@ -10,5 +10,5 @@ window: after_first_peak      # the cost starts at the first velocity peak: the 
 threshold: 0.02               # (mm/s)^2, the paper's stop value
 max_epochs: 200
 min_epochs: 0                 # epochs before the threshold or the plateau rule may stop (0: the paper's rule)
-nominal_sensor: none          # none: v_n itself (eq 25) | alpha_beta: v_n as the stage's alpha-beta filter sees it
+nominal_sensor: alpha_beta    # v_n as the stage's alpha-beta filter sees it (none: v_n itself, eq 25); measured better on every reversal cell (README)
 seed: 0

@@ -61,10 +61,8 @@ class ReproduceConfig:
         require(self.max_epochs is None or self.max_epochs >= 1, "max_epochs", ">= 1 or null", self.max_epochs)
         self.start_region.validate("start_region")  # first, so an error names the reproduce key
         self.reverse_region.validate("reverse_region")
-        for key, region in (("start_region", self.start_region), ("reverse_region", self.reverse_region)):
-            require(region.nominal_sensor == "none" or self.sensors.estimator == "alpha_beta",
-                    f"{key}.nominal_sensor", "'none' with sensors.estimator=true (no filter to model)",
-                    region.nominal_sensor)
+        self.start_region.check_sensor_model(self.sensors.estimator, "start_region")
+        self.reverse_region.check_sensor_model(self.sensors.estimator, "reverse_region")
         self.train_config(self.start_region).validate()
         self.train_config(self.reverse_region).validate()
         self.compensate_config("x", "y").validate()

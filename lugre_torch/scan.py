@@ -88,6 +88,13 @@ def linear_recurrence_constant(a: float, b: Tensor, chunk: int = 64) -> Tensor:
     return y.reshape(*b.shape[:-1], n_chunks * chunk)[..., :n]
 
 
+def constant_recurrence(a: float, b: Tensor, method: str = "scan") -> Tensor:
+    """y[k] = a y[k-1] + b[k], y[-1] = 0, one constant a: 'scan' blocked matmuls, 'loop' the reference."""
+    if method == "scan":
+        return linear_recurrence_constant(a, b)
+    return linear_recurrence(torch.full_like(b, a), b, 0.0, method)
+
+
 def linear_recurrence(a: Tensor, b: Tensor, y0: Tensor | float = 0.0, method: str = "scan") -> Tensor:
     if method == "scan":
         return linear_recurrence_scan(a, b, y0)

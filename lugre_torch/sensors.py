@@ -54,8 +54,7 @@ def alpha_beta_gains(bandwidth_hz: float, dt: float) -> tuple[float, float]:
     The filter's error dynamics z^2 - (2 - alpha - beta) z + (1 - alpha) then
     equal (z - lambda)^2: alpha = 1 - lambda^2, beta = (1 - lambda)^2.
     """
-    require(bandwidth_hz > 0, "filter_bandwidth_hz", "> 0", bandwidth_hz)
-    lam = math.exp(-2.0 * math.pi * bandwidth_hz * dt)
+    lam = alpha_beta_pole(bandwidth_hz, dt)
     return 1.0 - lam * lam, (1.0 - lam) ** 2
 
 
@@ -75,13 +74,9 @@ def alpha_beta_response(v_mean: Tensor, lam: float, method: str = "scan") -> Ten
     (two constant-coefficient recurrences, differentiable). Equals
     ``alpha_beta_filter`` on an unquantized position record (tests).
     """
-    from .scan import linear_recurrence, linear_recurrence_constant
+    from .scan import constant_recurrence
 
-    beta = (1.0 - lam) ** 2
-    if method == "scan":
-        return beta * linear_recurrence_constant(lam, linear_recurrence_constant(lam, v_mean))
-    a = torch.full_like(v_mean, lam)
-    return beta * linear_recurrence(a, linear_recurrence(a, v_mean, 0.0, method), 0.0, method)
+    return (1.0 - lam) ** 2 * constant_recurrence(lam, constant_recurrence(lam, v_mean, method), method)
 
 
 def quantize(x: Tensor, blu: float) -> Tensor:

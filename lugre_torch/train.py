@@ -49,9 +49,7 @@ class TrainConfig:
         self.optim.validate()
         resolve_device(self.device)
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
-        require(self.region.nominal_sensor == "none" or self.sensors.estimator == "alpha_beta",
-                "region.nominal_sensor", "'none' with sensors.estimator=true (no filter to model)",
-                self.region.nominal_sensor)
+        self.region.check_sensor_model(self.sensors.estimator)
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)

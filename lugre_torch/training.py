@@ -24,7 +24,7 @@ from .friction import bilinear_coefficients
 from .params import LuGre, Stage
 from .plant import NominalPlant
 from .sensors import alpha_beta_pole, alpha_beta_response
-from .scan import linear_recurrence, linear_recurrence_constant
+from .scan import constant_recurrence, linear_recurrence
 
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 
@@ -82,6 +82,11 @@ class RegionConfig:
                 self.nominal_sensor)
         return self
 
+    def check_sensor_model(self, estimator: str, path: str = "region") -> None:
+        """A sensor model needs a filter to model: nominal_sensor 'alpha_beta' only with that estimator."""
+        require(self.nominal_sensor == "none" or estimator == "alpha_beta", f"{path}.nominal_sensor",
+                "'none' with sensors.estimator=true (no filter to model)", self.nominal_sensor)
+
 
 @dataclass
 class Records:
@@ -131,9 +136,7 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
     pole = None
     if region.nominal_sensor == "alpha_beta":
-        require(loop.sensors.estimator == "alpha_beta", "region.nominal_sensor",
-                "'none' when the velocity is not estimated by the alpha-beta filter (sensors.estimator)",
-                region.nominal_sensor)
+        region.check_sensor_model(loop.sensors.estimator)
         pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
     return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
                    torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole)
@@ -155,10 +158,7 @@ def _nominal_velocity(force: torch.Tensor, rec: Records, plant: NominalPlant, me
     drive = torch.cat([torch.zeros_like(force[..., :1]), plant.b * force[..., :-1]], dim=-1)
     drive = torch.where(k < start, 0.0, drive)
     drive = torch.where(k == start, rec.v_meas, drive)
-    if method == "scan":
-        v_n = linear_recurrence_constant(plant.a, drive)
-    else:
-        v_n = linear_recurrence(torch.full_like(drive, plant.a), drive, 0.0, method)
+    v_n = constant_recurrence(plant.a, drive, method)
     if rec.sensor_pole is None:
         return v_n
     v0 = rec.v_meas.gather(1, start)

@@ -211,14 +211,15 @@ def observer_step(q, v, z, latched, still, dt):
 
 @njit(cache=True, parallel=True)
 def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
-                pos_noise, vel_noise, o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r):
+                lead, pos_noise, vel_noise, o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r):
     """The 2 kHz loop of Fig. 6 for a batch of experiments (rows).
 
     At each t_k: encoder (quantization, noise) -> alpha-beta filter -> v_meas;
     optional P position loop; PI velocity loop + nominal feedforward + the
     row's friction compensator -> u (saturated), held over [t_k, t_k + dt)
     while the real plant is integrated. MBNN weights W1..prior have a leading
-    axis of 2 models (0 motion start, 1 velocity reversal).
+    axis of 2 models (0 motion start, 1 velocity reversal); each model's nets see
+    v_meas advanced by its lead (samples): v + lead (v - v_prev).
     """
     nb, n = v_ref.shape
     umax = ctrl[C_UMAX]
@@ -229,7 +230,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
         xh, vh = 0.0, 0.0  # alpha-beta state
         integ = 0.0
         zo, olatch, ostill = 0.0, False, 0.0  # observer state
-        zn0, zn1, vprev = 0.0, 0.0, 0.0  # MBNN states (start, reverse nets) and v_meas(k-1)
+        zn0, zn1, vprev, vprev2 = 0.0, 0.0, 0.0, 0.0  # MBNN states (start, reverse nets), v_meas(k-1), (k-2)
         blend_on, blend_t0, bstill = False, 0.0, 0.0  # state-scheduled blend
         for k in range(n):
             t = k * dt
@@ -252,7 +253,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 xh = xm
                 vm = v + vel_noise[b, k]
             if k == 0:
-                vprev = vm
+                vprev, vprev2 = vm, vm
             # controller
             vcmd = v_ref[b, k] + ctrl[C_KX] * (x_ref[b, k] - xh)
             e = vcmd - vm
@@ -269,8 +270,11 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             elif kind == COMP_OBSERVER:
                 comp, zo, olatch, ostill = observer_step(q[b], vm, zo, olatch, ostill, dt)
             elif kind >= COMP_MBNN_START:
-                f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vm, vprev, zn0)
-                f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vm, vprev, zn1)
+                # the nets' inputs (mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
+                vi0, vp0 = vm + lead[0] * (vm - vprev), vprev + lead[0] * (vprev - vprev2)
+                vi1, vp1 = vm + lead[1] * (vm - vprev), vprev + lead[1] * (vprev - vprev2)
+                f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)
+                f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vi1, vp1, zn1)
                 # a network outside its training range can make its z recurrence diverge; keep the
                 # unused one from poisoning the blend (0 * inf = nan) and restart a non-finite state
                 if not math.isfinite(zn0) or not math.isfinite(f0):
@@ -300,7 +304,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 lim = q[b, Q_CLIP]
                 if lim > 0.0:  # a friction estimate beyond a few break-away forces is a diverged net
                     comp = min(lim, max(-lim, comp))
-            vprev = vm
+            vprev2, vprev = vprev, vm
             u = u_fb + u_ff + comp
             if umax > 0.0:
                 if u > umax:

@@ -120,11 +120,12 @@ class MBNNArrays:
     c: np.ndarray  # (2, 3): activation constant of eq 41
     sigma1: np.ndarray  # (2,)
     prior: np.ndarray  # (2, N_PRIOR): the analytic LuGre a residual MBNN corrects (_kernels.R_*)
+    lead: np.ndarray  # (2,): samples the nets' input velocity is advanced by (model.input_lead)
 
     @staticmethod
     def empty() -> "MBNNArrays":
         return MBNNArrays(np.zeros((2, 3, 1, 4)), np.zeros((2, 3, 1)), np.zeros((2, 3, 1)), np.zeros((2, 3)),
-                          np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)))
+                          np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2))
 
 
 @dataclass
@@ -210,6 +211,6 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     outs = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)] + [np.empty((nb, n)) for _ in range(4)]
     K.closed_loop(v_ref, a_ref, x_ref, plant_vector(loop.plant, loop.switch), loop.dt, int(loop.substeps),
                   loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
-                  mbnn.sigma1, mbnn.prior, pos_noise, vel_noise, *outs)
+                  mbnn.sigma1, mbnn.prior, mbnn.lead, pos_noise, vel_noise, *outs)
     x, v, z, f, s, vm, u, comp, r = outs
     return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r)

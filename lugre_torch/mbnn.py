@@ -32,6 +32,16 @@ from .scan import linear_recurrence
 Tensor = torch.Tensor
 
 
+def previous(v: Tensor) -> Tensor:
+    """v(k-1) along the last axis, with v(-1) = v(0) (the record starts at rest or settled)."""
+    return torch.cat([v[..., :1], v[..., :-1]], dim=-1)
+
+
+def lead_velocity(v: Tensor, lead: float) -> Tensor:
+    """The nets' input: v advanced by ``lead`` samples, v + lead (v - v_prev) (model.input_lead)."""
+    return v if lead == 0 else v + lead * (v - previous(v))
+
+
 def scaled_tanh(x: Tensor, c: float) -> Tensor:
     """Eq 41: (1/c)(1 - e^{-2cx}) / (1 + e^{-2cx}) = tanh(c x) / c."""
     if c == 1.0:  # the default: two full-size elementwise ops (and their backward) fewer
@@ -102,6 +112,14 @@ class MBNNConfig:
     # parameters (the identified or the nominal ones), which stays in the model; false: the paper's
     # nets replace the functions outright (see LuGreMBNN.use_prior)
     residual: bool = True
+    # the nets' input is the measured velocity advanced by this many samples, v + lead (v - v_prev)
+    # (a linear extrapolation); 0: the measured velocity itself (the paper's). Why: the alpha-beta
+    # filter's estimate lags the true velocity, and the bristles follow the true one; 0.5 measured
+    # best of 0.3, 0.5, 0.75, 1 and 2 (larger leads amplify the encoder's quantization noise)
+    input_lead: float = 0.5
+    # with init 'identified': the nominal plant 1/(Js+B) the cost runs through gets J and B
+    # re-identified on the training records too (training.identify_lugre); false: the plant config's
+    identify_plant: bool = True
 
     def sizes(self) -> tuple[int, int, int]:
         pick = lambda h: self.hidden if h is None else h  # noqa: E731 - an override of 0 is an error, not "none"
@@ -116,6 +134,8 @@ class MBNNConfig:
         for name in ("c", "v_scale", "v_max"):
             val = getattr(self, name)
             require(math.isfinite(val) and val > 0, f"{path}.{name}", "> 0", val)
+        require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, f"{path}.input_lead",
+                "in [0, 4] samples", self.input_lead)
         require(self.init in ("identified", "analytic", "random"), f"{path}.init",
                 "one of 'identified', 'analytic', 'random'", self.init)
         require(not (self.residual and self.init == "random"), f"{path}.residual",
@@ -193,26 +213,39 @@ class LuGreMBNN(nn.Module):
                 net.output_layer.bias.zero_()
             self.sigma1_gain.fill_(friction.sigma1 / float(self.sigma1_nominal))
 
-    def forward(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
-        """Friction T_f and bristle state z over a record v of shape (..., N), with v(-1) = v(0).
+    def input_velocity(self, v_meas: Tensor) -> Tensor:
+        """The nets' input over a measured record (..., N): v_meas advanced by model.input_lead samples."""
+        return lead_velocity(v_meas, self.cfg.input_lead)
 
-        Every network output is computed for all steps at once; the z
-        recurrence (eq 15) is a first-order linear recurrence evaluated by
-        ``method`` ('scan' parallel, 'loop' reference).
+    def forward(self, v_meas: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
+        """Friction T_f and bristle state z over a measured record of shape (..., N), with v(-1) = v(0).
+
+        The nets see v = ``input_velocity(v_meas)``. Every network output is
+        computed for all steps at once; the z recurrence (eq 15) is a
+        first-order linear recurrence evaluated by ``method`` ('scan'
+        parallel, 'loop' reference).
         """
-        v_prev = torch.cat([v[..., :1], v[..., :-1]], dim=-1)
+        return self.friction_of_input(self.input_velocity(v_meas), z0, method)
+
+    def friction_of_input(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
+        """``forward`` on the nets' input record v (the lead already applied)."""
+        v_prev = previous(v)
         theta, varphi, phi = self.coefficients(v, v_prev)
         z = linear_recurrence(varphi, theta * (v + v_prev), z0, method)
         return phi * z + self.sigma1 * v, z
 
     def step(self, v: Tensor, v_prev: Tensor, z_prev: Tensor) -> tuple[Tensor, Tensor]:
-        """One sample for the closed loop: (T_f(k), z(k)) from v_k, v_{k-1}, z(k-1)."""
+        """One sample for the closed loop: (T_f(k), z(k)) from the nets' inputs v_k, v_{k-1} and z(k-1).
+
+        v is the input velocity (``input_velocity``: v_meas itself when model.input_lead = 0).
+        """
         theta, varphi, phi = self.coefficients(v, v_prev)
         z = varphi * z_prev + theta * (v + v_prev)
         return phi * z + self.sigma1 * v, z
 
-    def forward_loop(self, v: Tensor, z0: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
+    def forward_loop(self, v_meas: Tensor, z0: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
         """Reference: ``step`` called once per sample (networks evaluated per step)."""
+        v = self.input_velocity(v_meas)
         z = torch.as_tensor(z0, dtype=v.dtype).expand(v.shape[:-1])
         v_prev = v[..., 0]
         fs, zs = [], []
@@ -290,7 +323,7 @@ class LuGreMBNN(nn.Module):
 
         def rms():
             with torch.no_grad():
-                return float((self(v)[0] - target).pow(2).mean().sqrt())
+                return float((self.friction_of_input(v)[0] - target).pow(2).mean().sqrt())
 
         before = rms()
         opt = LevenbergMarquardt(self.parameters())
@@ -325,7 +358,7 @@ class LuGreMBNN(nn.Module):
             scale[i] = float(net.in_scale), float(net.out_scale)
             c[i] = net.c
         return dict(W1=W1, b1=b1, w2=w2, b2=b2, scale=scale, c=c, sigma1=float(self.sigma1.detach()),
-                    prior=self.prior.detach().cpu().numpy().copy())
+                    prior=self.prior.detach().cpu().numpy().copy(), lead=float(self.cfg.input_lead))
 
 
 def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
@@ -343,6 +376,8 @@ def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
 def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     """(r, J) of ``residuals(theta, varphi, phi, sigma1)`` w.r.t. model.parameters(), by autograd.
 
+    v is the nets' input record (``model.input_velocity`` of the measured one).
+
     The nets are pointwise in time, so their per-sample Jacobians
     (torch.func.jacfwd over the small MLPs) are cheap; one forward-mode
     ``torch.func.jvp`` then pushes all P parameter directions at once through
@@ -351,7 +386,7 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     """
     from torch.func import functional_call, jacfwd, jvp
 
-    v_prev = torch.cat([v[..., :1], v[..., :-1]], dim=-1)
+    v_prev = previous(v)
     inputs = {"theta_nn": v.unsqueeze(-1), "varphi_nn": torch.stack([v, v_prev], -1), "phi_nn": v.unsqueeze(-1)}
     P = sum(p.numel() for p in model.parameters())
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}

@@ -140,13 +140,19 @@ class NominalPlant(torch.nn.Module):
     (``mean_velocity``), is what an encoder sees.
     """
 
-    def __init__(self, J: float, B: float, T: float):
+    def __init__(self, J: float | torch.Tensor, B: float | torch.Tensor, T: float):
+        """J, B: numbers, or tensors (one value per direction of a forward-mode Jacobian, see
+        training.identify_lugre), whose coefficients are then tensors too."""
         super().__init__()
-        require(math.isfinite(J) and J > 0, "J", "> 0 and finite", J)
-        require(math.isfinite(B) and B > 0, "B", "> 0 and finite", B)
         require(math.isfinite(T) and T > 0, "T", "> 0 and finite", T)
+        if isinstance(J, torch.Tensor) or isinstance(B, torch.Tensor):
+            exp = torch.exp
+        else:
+            require(math.isfinite(J) and J > 0, "J", "> 0 and finite", J)
+            require(math.isfinite(B) and B > 0, "B", "> 0 and finite", B)
+            exp = math.exp
         self.J, self.B, self.T = J, B, T
-        self.a = math.exp(-B * T / J)
+        self.a = exp(-B * T / J)
         self.b = (1.0 - self.a) / B
         # x[k+1] - x[k] = integral of v(t) = f/B + (v[k] - f/B) exp(-t/tau) over T, tau = J/B
         tau = J / B

@@ -88,11 +88,17 @@ def linear_recurrence_constant(a: float, b: Tensor, chunk: int = 64) -> Tensor:
     return y.reshape(*b.shape[:-1], n_chunks * chunk)[..., :n]
 
 
-def constant_recurrence(a: float, b: Tensor, method: str = "scan") -> Tensor:
-    """y[k] = a y[k-1] + b[k], y[-1] = 0, one constant a: 'scan' blocked matmuls, 'loop' the reference."""
+def constant_recurrence(a: float | Tensor, b: Tensor, method: str = "scan") -> Tensor:
+    """y[k] = a y[k-1] + b[k], y[-1] = 0, a constant in time: 'scan' blocked matmuls, 'loop' the reference.
+
+    a may be a tensor that broadcasts against b with a time axis of size 1 (one a per row, e.g. per
+    direction of a forward-mode Jacobian); that case takes the general scan.
+    """
+    if isinstance(a, Tensor) and a.ndim > 0:
+        return linear_recurrence(a.expand_as(b), b, 0.0, method)
     if method == "scan":
         return linear_recurrence_constant(a, b)
-    return linear_recurrence(torch.full_like(b, a), b, 0.0, method)
+    return linear_recurrence(torch.full_like(b, float(a)), b, 0.0, method)
 
 
 def linear_recurrence(a: Tensor, b: Tensor, y0: Tensor | float = 0.0, method: str = "scan") -> Tensor:

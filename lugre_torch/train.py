@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -19,6 +19,7 @@ from .config import PlantConfig
 from .control import Controller
 from .errors import ConfigError, require
 from .mbnn import LuGreMBNN, MBNNConfig
+from .params import Stage
 from .sensors import Sensors
 from .training import (LevenbergMarquardt, OptimConfig, Records, RegionConfig, cost, floor_cost,
                        identify_lugre, nominal_response, record, resolve_device, residual_jacobian)
@@ -76,7 +77,9 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
     if cfg.model.init == "identified":
         if records is None:
             raise ValueError("build_model: init 'identified' needs the training records")
-        target, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck)
+        identified, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck,
+                                            input_lead=cfg.model.input_lead, identify_plant=cfg.model.identify_plant)
+        target = identified.friction
     if cfg.model.residual:  # the analytic functions stay as the prior; the nets start at zero correction
         model.use_prior(target)
     else:
@@ -84,6 +87,11 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
             model.sigma1_gain.fill_(target.sigma1 / nominal.sigma1)
         model.fit_analytic(target, seed=cfg.seed)
     return model, report
+
+
+def training_plant(cfg: TrainConfig, init_report: dict) -> Stage:
+    """The nominal plant the cost runs through: the config's, with J and B re-identified if init did so."""
+    return replace(cfg.plant.nominal, **init_report.get("identified_plant", {}))
 
 
 def load_checkpoint(path: Path, field_name: str = "checkpoint") -> dict:
@@ -113,13 +121,15 @@ def model_from_checkpoint(ck: dict, field_name: str = "checkpoint") -> LuGreMBNN
     return model
 
 
-def _save(path: Path, model, opt, cfg_dict, cfg: TrainConfig, epoch: int, history: dict) -> None:
+def _save(path: Path, model, opt, cfg_dict, cfg: TrainConfig, nominal: Stage, epoch: int, history: dict) -> None:
     tmp = path.with_suffix(".tmp")
     torch.save({
         "format": "lugre_torch.mbnn/1", "region": cfg.region.name, "epoch": epoch,
         "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "history": history,
         "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
         "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
+        # the nominal plant the cost ran through (J, B re-identified with model.identify_plant)
+        "nominal_plant": {"J": nominal.J, "B": nominal.B},
     }, tmp)
     tmp.replace(path)  # atomic: a kill never leaves a half-written checkpoint
 
@@ -128,7 +138,6 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     t_start = time.time()
     device = resolve_device(cfg.device)
     loop = cfg.plant.loop(cfg.sensors, cfg.controller)
-    nominal = cfg.plant.nominal
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True) if raw_cfg is not None else asdict(cfg)
     ck_path = out / CHECKPOINT
 
@@ -146,13 +155,13 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
           f"'{cfg.plant.simulated}' plant ...")
     train, heldout = record(loop, cfg.region), record(loop, cfg.region, heldout=True)
     if ck is not None:  # the weights come from the checkpoint: skip the (slower) initial fit
-        model = LuGreMBNN(cfg.model, nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
         init_report = ck["history"].get("init_report", {})
     else:
         model, init_report = build_model(cfg, train)
         if init_report:
-            print("identified LuGre parameters: " + ", ".join(f"{k} = {v:.4g}"
-                                                               for k, v in init_report["identified"].items()))
+            print("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in init_report["identified"].items()))
+    nominal = training_plant(cfg, init_report)
     if cfg.optim.name == "lm":
         opt = LevenbergMarquardt(model.parameters(), cfg.optim.lm_lambda)
     elif cfg.optim.name == "adam":
@@ -183,7 +192,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     if epoch0 == 0:
         history["initial_cost"] = evaluate(train)
         history["init_report"] = init_report
-        _save(ck_path, model, opt, cfg_dict, cfg, 0, history)  # a finite checkpoint exists from the start
+        _save(ck_path, model, opt, cfg_dict, cfg, nominal, 0, history)  # a finite checkpoint exists from the start
     # a resumed run that had already met the threshold (past min_epochs) trains no further
     done = len(history["cost"]) >= max(1, cfg.region.min_epochs) and history["cost"][-1] < cfg.region.threshold
     stop_reason = "threshold" if done else "max_epochs"
@@ -222,7 +231,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
                 writer.add_scalar(f"train/{key}", val, epoch + 1)
         bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
         if (epoch + 1) % cfg.checkpoint_every == 0:
-            _save(ck_path, model, opt, cfg_dict, cfg, epoch + 1, history)
+            _save(ck_path, model, opt, cfg_dict, cfg, nominal, epoch + 1, history)
         if epoch + 1 < cfg.region.min_epochs:  # neither stop rule applies yet
             continue
         if e < cfg.region.threshold:
@@ -235,7 +244,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     bar.close()
     epochs = len(history["cost"])
     converged = bool(history["cost"]) and history["cost"][-1] < cfg.region.threshold
-    _save(ck_path, model, opt, cfg_dict, cfg, epochs, history)
+    _save(ck_path, model, opt, cfg_dict, cfg, nominal, epochs, history)
 
     from .plots import plot_cost, plot_friction_estimate
 
@@ -262,7 +271,8 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "nominal_sensor": cfg.region.nominal_sensor,
         # the cost if the learner knew the simulated plant exactly (training.floor_cost)
         "floor_cost": floor_cost(cfg.plant.simulated_stage, train.to("cpu"), cfg.plant.dt),
-        **({"identified_lugre": init_report["identified"],
+        "nominal_plant": {"J": nominal.J, "B": nominal.B},  # what the cost ran through (kg, N s/m)
+        **({"identified_lugre": {k: v for k, v in init_report["identified"].items() if k not in ("J", "B")},
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",

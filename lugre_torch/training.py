@@ -19,7 +19,7 @@ import torch
 from .commands import motion_start, sine, time_grid
 from .control import Loop, run_closed_loop
 from .errors import require
-from .mbnn import LuGreMBNN, LevenbergMarquardt, coefficient_jacobian
+from .mbnn import LuGreMBNN, LevenbergMarquardt, coefficient_jacobian, lead_velocity, previous
 from .friction import bilinear_coefficients
 from .params import LuGre, Stage
 from .plant import NominalPlant
@@ -27,6 +27,7 @@ from .sensors import alpha_beta_pole, alpha_beta_response
 from .scan import constant_recurrence, linear_recurrence
 
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
+WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
 
 
 @dataclass
@@ -40,7 +41,9 @@ class RegionConfig:
     amplitude_mm_s: tuple[float, float] = (25.0, 40.0)
     rate: tuple[float, float] = (2.0, 9.0)  # 1/s, eq 42's m (start)
     frequency_hz: tuple[float, float] = (0.5, 5.0)  # (reverse)
-    window: str = "all"  # "all", or "after_first_peak": the cost starts at the first velocity peak
+    # "all"; "after_first_peak": the cost starts at the command's first velocity peak;
+    # "after_measured_peak": at the stage's first velocity peak (see ``measured_peak``)
+    window: str = "all"
     threshold: float = 0.01  # (mm/s)^2, stop when E < threshold
     max_epochs: int = 200
     # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
@@ -66,9 +69,8 @@ class RegionConfig:
             lo, hi = getattr(self, key)
             require(math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi, f"{path}.{key}",
                     "a range [lo, hi] with 0 < lo <= hi", [lo, hi])
-        require(self.window in ("all", "after_first_peak"), f"{path}.window", "one of 'all', 'after_first_peak'",
-                self.window)
-        if self.name == "reverse" and self.window == "after_first_peak":
+        require(self.window in WINDOWS, f"{path}.window", "one of " + ", ".join(map(repr, WINDOWS)), self.window)
+        if self.name == "reverse" and self.window != "all":
             first_peak = 0.25 / self.frequency_hz[0]
             require(self.duration > 2 * first_peak, f"{path}.duration",
                     f"> {2 * first_peak:g} s so the window after the first peak at {self.frequency_hz[0]:g} Hz "
@@ -108,7 +110,11 @@ class Records:
 
 
 def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
-    """n commands of the region's family with uniformly sampled parameters; returns (commands, window starts)."""
+    """n commands of the region's family with uniformly sampled parameters; returns (commands, window starts).
+
+    The starts are the command's first velocity peak (window 'after_first_peak' or
+    'after_measured_peak', which ``record`` then moves to the stage's peak) or 0.
+    """
     rng = np.random.default_rng(seed)
     t = time_grid(region.duration, dt)
     amps = rng.uniform(*region.amplitude_mm_s, n)
@@ -120,8 +126,21 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
         else:
             f = rng.uniform(*region.frequency_hz)
             cmds.append(sine(t, amps[i], 2 * math.pi * f))
-            starts.append(int(round(0.25 / f / dt)) if region.window == "after_first_peak" else 0)
+            starts.append(int(round(0.25 / f / dt)) if region.window != "all" else 0)
     return cmds, starts
+
+
+def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> int:
+    """Window 'after_measured_peak': the largest v_meas within half a period after the command's first peak.
+
+    Why: a stage that stuck through the command's peak is still breaking away there (measured: a
+    4.9 Hz, 30 mm/s command's stage peaks 32 ms later), and there the sensor model's premise, the
+    alpha-beta filter settled on v_meas at the window start, fails: that one command scored 5x the
+    others' cost. At the stage's own peak its acceleration is zero. The search stops at the middle of
+    what is left of the record, so the window keeps at least half of it.
+    """
+    end = min(command_peak + half_period, (command_peak + v_meas.shape[-1]) // 2)
+    return command_peak + int(np.argmax(v_meas[command_peak:max(end, command_peak + 1)]))
 
 
 def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
@@ -133,6 +152,8 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
     cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
     res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
                           np.stack([c.x for c in cmds]))
+    if region.window == "after_measured_peak":  # the command's quarter period is its first peak
+        starts = [measured_peak(res.v_meas[b], k, 2 * k) for b, k in enumerate(starts)]
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
     pole = None
     if region.nominal_sensor == "alpha_beta":
@@ -218,18 +239,20 @@ def floor_cost(true: Stage, rec: Records, T: float) -> float:
 # ----------------------------------------------------------------------------
 # Jacobian of the residuals by forward-mode autograd (for Levenberg-Marquardt)
 # ----------------------------------------------------------------------------
-def _coefficient_residuals(nominal: Stage, rec: Records, T: float):
-    """residuals(theta, varphi, phi, sigma1): (v_n - v_meas) in mm/s over the window, from coefficient
-    sequences (any leading dims broadcast). Shared by the nets' Jacobian and ``identify_lugre``."""
+def _coefficient_residuals(nominal: Stage, rec: Records, T: float, input_lead: float = 0.0):
+    """residuals(theta, varphi, phi, sigma1[, nominal_plant]): (v_n - v_meas) in mm/s over the window,
+    from coefficient sequences (any leading dims broadcast) at the nets' input (v_meas advanced by
+    ``input_lead`` samples), through ``nominal``'s plant unless another is given. Shared by the nets'
+    Jacobian and ``identify_lugre``."""
     plant = NominalPlant(nominal.J, nominal.B, T)
-    v = rec.v_meas
-    v_prev = torch.cat([v[..., :1], v[..., :-1]], dim=-1)
+    v = lead_velocity(rec.v_meas, input_lead)
+    v_prev = previous(v)
     window = torch.arange(v.shape[-1], device=v.device).unsqueeze(0) >= rec.start.unsqueeze(1)
 
-    def residuals(theta, varphi, phi, sigma1):
+    def residuals(theta, varphi, phi, sigma1, nominal_plant: NominalPlant | None = None):
         z = linear_recurrence(varphi, theta * (v + v_prev), 0.0, "scan")
-        v_n = _nominal_velocity(rec.u - (phi * z + sigma1 * v), rec, plant)
-        return ((v_n - v) * 1e3)[..., window]
+        v_n = _nominal_velocity(rec.u - (phi * z + sigma1 * v), rec, nominal_plant or plant)
+        return ((v_n - rec.v_meas) * 1e3)[..., window]
 
     return residuals
 
@@ -241,13 +264,15 @@ def residual_jacobian(model: LuGreMBNN, nominal: Stage, rec: Records):
     each net w.r.t. its weights, pushed through the z recurrence and the
     nominal plant by one forward-mode jvp carrying all P directions at once.
     """
-    return coefficient_jacobian(model, rec.v_meas, _coefficient_residuals(nominal, rec, model.T))
+    return coefficient_jacobian(model, model.input_velocity(rec.v_meas),
+                                _coefficient_residuals(nominal, rec, model.T, model.cfg.input_lead))
 
 
 # ----------------------------------------------------------------------------
 # Re-identifying the LuGre parameters (model.init = 'identified')
 # ----------------------------------------------------------------------------
-def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters: int = 20) -> tuple[LuGre, dict]:
+def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters: int = 20,
+                   input_lead: float = 0.0, identify_plant: bool = False) -> tuple[Stage, dict]:
     """LuGre parameters of the analytic bilinear model (eqs 13-17) that minimize the cost (eq 25) on ``rec``.
 
     Why: the real plant's friction has drifted from Table 1 (by tens of %),
@@ -259,27 +284,35 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     Jacobian by forward-mode autograd. The identified functions then become
     the residual nets' prior (or the plain nets are fitted to them), and the
     nets are trained as usual.
+
+    With ``identify_plant`` the nominal plant's J and B are identified too
+    (2 more log-ratios): the nets cannot represent an inertia error, whose
+    force J' dv/dt at 5 Hz reversals is worth ~0.008 (mm/s)^2 of cost for a
+    1 % error (measured with the true friction). Returns ``nominal`` with the
+    identified friction (and J, B), and a report.
     """
     from torch.func import jvp
 
     p0 = nominal.friction
-    names = ["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else [])
-    coefficient_residuals = _coefficient_residuals(nominal, rec, T)
-    v = rec.v_meas
-    v_prev = torch.cat([v[..., :1], v[..., :-1]], dim=-1)
+    names = ["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []) + (["J", "B"] if identify_plant else [])
+    coefficient_residuals = _coefficient_residuals(nominal, rec, T, input_lead)
+    v = lead_velocity(rec.v_meas, input_lead)  # the analytic model sees what the nets will see
+    v_prev = previous(v)
 
-    def params(q: torch.Tensor) -> LuGre:
+    def params(q: torch.Tensor) -> tuple[LuGre, dict]:
         """LuGre with each parameter = nominal * exp(q_i); q has a leading dim (one row per direction)."""
         col = {n: q[:, i].reshape(-1, 1, 1) for i, n in enumerate(names)}
         Fc = p0.Fc * torch.exp(col["Fc"])
         Fs = Fc + (p0.Fs - p0.Fc) * torch.exp(col["Fs"]) if stribeck else Fc  # keeps Fs >= Fc
         vs = p0.vs * torch.exp(col["vs"]) if stribeck else torch.full_like(Fc, p0.vs)
+        plant = {n: getattr(nominal, n) * torch.exp(col[n]) for n in ("J", "B")} if identify_plant else {}
         return replace(p0, Fc=Fc, Fs=Fs, vs=vs, sigma0=p0.sigma0 * torch.exp(col["sigma0"]),
-                       sigma1=p0.sigma1 * torch.exp(col["sigma1"]))
+                       sigma1=p0.sigma1 * torch.exp(col["sigma1"])), plant
 
     def residuals(q: torch.Tensor) -> torch.Tensor:
-        p = params(q)
-        return coefficient_residuals(*bilinear_coefficients(v, v_prev, T, p, stribeck), p.sigma1)
+        p, plant = params(q)
+        nominal_plant = NominalPlant(plant["J"], plant["B"], T) if plant else None
+        return coefficient_residuals(*bilinear_coefficients(v, v_prev, T, p, stribeck), p.sigma1, nominal_plant)
 
     q = torch.nn.Parameter(torch.zeros(len(names), dtype=torch.float64, device=v.device))
     k = len(names)
@@ -300,10 +333,15 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
         if e1 >= e0 * (1 - 1e-6):  # converged (or no further step accepted)
             break
     with torch.no_grad():
-        p = params(q.detach().unsqueeze(0))
-    identified = replace(p0, **{n: float(getattr(p, n).reshape(-1)[0]) for n in ("Fc", "Fs", "vs", "sigma0", "sigma1")})
+        p, plant = params(q.detach().unsqueeze(0))
+    one = lambda x: float(x.reshape(-1)[0])  # noqa: E731
+    friction = replace(p0, **{n: one(getattr(p, n)) for n in ("Fc", "Fs", "vs", "sigma0", "sigma1")})
+    identified = replace(nominal, friction=friction, **{n: one(x) for n, x in plant.items()})
     report = {"cost_nominal_params": before, "cost_identified_params": float(cost_fn()),
-              "identified": {n: getattr(identified, n) for n in names}}
+              "identified": {n: getattr(friction, n) if n not in ("J", "B") else getattr(identified, n)
+                             for n in names}}
+    if identify_plant:
+        report["identified_plant"] = {"J": identified.J, "B": identified.B}
     return identified, report
 
 

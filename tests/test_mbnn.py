@@ -190,20 +190,22 @@ def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -
     Nominal plant J dv/dt = u - B v, force held over a sample: v(k+1) = a v(k) + b f(k),
     a = exp(-B T / J), b = (1 - a) / B. At the window start v_n = v_meas, afterwards
     v_n is driven by u - T_f_hat; T_f_hat is the MBNN on v_meas from sample 0 with z(-1) = 0,
-    v(-1) = v(0).
+    v(-1) = v(0), its nets' input advanced by model.input_lead samples: v + lead (v - v_prev).
     """
     arr = model.export()
+    lead = arr["lead"]
     a = math.exp(-nominal.B * T / nominal.J)
     b = (1.0 - a) / nominal.B
     u, vm = rec.u.numpy(), rec.v_meas.numpy()
     total, count = 0.0, 0
     for row in range(u.shape[0]):
-        z, v_prev = 0.0, vm[row, 0]
+        z, v_prev, v_prev2 = 0.0, vm[row, 0], vm[row, 0]
         tf = np.zeros(u.shape[1])
         for k in range(u.shape[1]):
+            v_in, v_in_prev = vm[row, k] + lead * (vm[row, k] - v_prev), v_prev + lead * (v_prev - v_prev2)
             tf[k], z = _kernels.mbnn_step(arr["W1"], arr["b1"], arr["w2"], arr["b2"], arr["scale"], arr["c"],
-                                          arr["sigma1"], arr["prior"], vm[row, k], v_prev, z)
-            v_prev = vm[row, k]
+                                          arr["sigma1"], arr["prior"], v_in, v_in_prev, z)
+            v_prev2, v_prev = v_prev, vm[row, k]
         s = int(rec.start[row])
         vn = vm[row, s]
         # with a sensor model: the alpha-beta filter (its update written out) on the nominal position,
@@ -225,14 +227,20 @@ def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -
     return 0.5 * MM2 * total / count
 
 
-@pytest.mark.parametrize("sensed", (False, True), ids=("plain", "alpha_beta"))
+SENSED_LEAD = pytest.mark.parametrize("sensed, lead", ((False, 0.0), (True, 0.0), (True, 0.5)),
+                                      ids=("plain", "alpha_beta", "alpha_beta_lead"))
+
+
+@SENSED_LEAD
 @pytest.mark.parametrize("which", ("start", "reverse", "sliding"))
-def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, fitted, nominal, records):
-    """Also with the alpha-beta sensor model (region.nominal_sensor), against the filter written out."""
+def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, lead, fitted, nominal, records):
+    """Also with the alpha-beta sensor model (region.nominal_sensor), against the filter written out,
+    and with an input lead (model.input_lead)."""
     rec = records[which]
     if sensed:
         rec = replace(rec, sensor_pole=alpha_beta_pole(Sensors().filter_bandwidth_hz, T))
     model = _perturbed(fitted[which == "start"][0], seed=11)
+    model.cfg = replace(model.cfg, input_lead=lead)
     costs, grads = {}, {}
     for method in ("scan", "loop", "step"):
         model.zero_grad()
@@ -497,11 +505,12 @@ def test_single_step_cost_gradient_is_minus_e_b_dTf_dw(fitted, nominal):
 # ----------------------------------------------------------------------------------------------------
 # e. residuals and their Jacobian (Levenberg-Marquardt)
 # ----------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("sensed", (False, True), ids=("plain", "alpha_beta"))
+@SENSED_LEAD
 @pytest.mark.parametrize("which", ("reverse", "sliding"))
-def test_residual_jacobian_matches_cost_and_gradient(which, sensed, fitted, nominal, records):
+def test_residual_jacobian_matches_cost_and_gradient(which, sensed, lead, fitted, nominal, records):
     """(r, J): 1/2 mean r^2 = cost, J^T r / M = grad cost, columns of J = central differences of r."""
     model = _perturbed(fitted[False][0], seed=9)
+    model.cfg = replace(model.cfg, input_lead=lead)
     n = 400 if which == "reverse" else 800
     rec = _hand_records(records[which], n=n)
     if sensed:
@@ -558,16 +567,19 @@ def test_features_first_layout_changes_no_number(residual, fitted, nominal, rec_
 
 
 def _residuals_reference(model, nominal, rec):
-    """(v_n - v_meas) in mm/s over the window: LuGreMBNN.step per sample, the nominal plant written out."""
+    """(v_n - v_meas) in mm/s over the window: LuGreMBNN.step per sample on the nets' input (v_meas advanced
+    by model.input_lead samples, written out), the nominal plant written out."""
     a = math.exp(-nominal.B * T / nominal.J)
     b = (1.0 - a) / nominal.B
+    lead = model.cfg.input_lead
     out = []
     for row in range(rec.u.shape[0]):
         v = rec.v_meas[row]
-        z, v_prev, tfs = torch.zeros((), dtype=F64), v[0], []
+        v_in = [v[k] + lead * (v[k] - v[max(k - 1, 0)]) for k in range(v.shape[0])]
+        z, v_prev, tfs = torch.zeros((), dtype=F64), v_in[0], []
         for k in range(v.shape[0]):
-            tf, z = model.step(v[k], v_prev, z)
-            v_prev = v[k]
+            tf, z = model.step(v_in[k], v_prev, z)
+            v_prev = v_in[k]
             tfs.append(tf)
         s = int(rec.start[row])
         vn = v[s]
@@ -631,12 +643,15 @@ def test_step_loop_equals_forward(fitted, rec_start, rec_reverse, rec_sliding):
     v = torch.cat([rec_start.v_meas, rec_reverse.v_meas[:, :400], rec_sliding.v_meas[:, 600:1000]])
     assert float(v.abs().max()) > 0.02
     z0 = torch.tensor([0.0, 1e-6, -2e-6, 5e-7, 0.0, 3e-6], dtype=F64)
+    lead = model.cfg.input_lead
+    assert lead > 0  # the default: the nets see v_meas advanced by lead samples
     with torch.no_grad():
-        # reference: step written as a loop here, v(-1) = v(0)
+        # reference: step written as a loop here on the nets' input, v(-1) = v(0)
         z, v_prev, fs, zs = z0.clone(), v[:, 0], [], []
         for k in range(v.shape[1]):
-            f, z = model.step(v[:, k], v_prev, z)
-            v_prev = v[:, k]
+            v_in = v[:, k] + lead * (v[:, k] - v[:, max(k - 1, 0)])
+            f, z = model.step(v_in, v_prev, z)
+            v_prev = v_in
             fs.append(f), zs.append(z)
         f_ref, z_ref = torch.stack(fs, -1), torch.stack(zs, -1)
         for f, zz in (model(v, z0), model(v, z0, method="loop"), model.forward_loop(v, z0)):
@@ -690,6 +705,42 @@ def test_pair_arrays_kernel_step_equals_model_step(nominal):
     f1, _ = _kernels.mbnn_step(arr.W1[1], arr.b1[1], arr.w2[1], arr.b2[1], arr.scale[1], arr.c[1], arr.sigma1[1],
                                arr.prior[1], 0.02, 0.02, 1e-6)
     assert abs(f0 - f1) > 1e-3 * max(abs(f0), abs(f1))
+
+
+@pytest.mark.parametrize("lead", (0.0, 1.5))
+def test_closed_loop_compensation_is_the_model_on_the_loops_v_meas(lead, loop, nominal):
+    """The kernel's MBNN estimate at each sample equals the torch model run afterwards on the v_meas it recorded.
+
+    Both models carry model.input_lead = ``lead``; the torch side applies it as
+    v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here, through
+    friction_of_input (no lead inside), so the kernel's own past samples are checked.
+    """
+    start = _residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead), nominal,
+                            params.drifted_table1().friction, True, seed=2)
+    reverse = _residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead), nominal,
+                              params.drifted_table1().friction, False, seed=3)
+    arr = pair_arrays(start, reverse)
+    assert arr.lead.tolist() == [lead, lead]
+    t = np.arange(1200) * T
+    v_ref = 0.035 * np.sin(2 * math.pi * 2.0 * t)  # breaks away, slides, reverses
+    a_ref = 0.035 * 2 * math.pi * 2.0 * np.cos(2 * math.pi * 2.0 * t)
+    x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
+    comps = [control.Compensator("mbnn_start"), control.Compensator("mbnn_reverse")]
+    res = control.run_closed_loop(loop, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
+                                  comps, arr)
+    for row, model in enumerate((start, reverse)):
+        vm = res.v_meas[row]
+        assert np.abs(vm).max() > 0.02
+        v_in = vm + lead * (vm - np.concatenate([vm[:1], vm[:-1]]))
+        with torch.no_grad():
+            f, _ = model.friction_of_input(torch.from_numpy(v_in))
+            f_lead, _ = model(torch.from_numpy(vm))  # forward applies the same lead itself
+        np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
+        np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
+    if lead:  # the lead changes the estimate (by more than rounding)
+        with torch.no_grad():
+            f0, _ = reverse.friction_of_input(torch.from_numpy(res.v_meas[1]))
+        assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -746,6 +797,9 @@ def test_fit_analytic_matches_coefficient_functions(stribeck, fitted, nominal):
     (dict(c=float("nan")), "model.c"),
     (dict(init="xavier"), "model.init"),
     (dict(v_scale=0.0), "model.v_scale"),
+    (dict(input_lead=-0.5), "model.input_lead"),
+    (dict(input_lead=5.0), "model.input_lead"),
+    (dict(input_lead=float("nan")), "model.input_lead"),
 ])
 def test_mbnn_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ConfigError, match=rf"^{field.replace('.', '[.]')}: must be"):
@@ -774,7 +828,7 @@ def test_residual_mbnn_at_zero_correction_is_the_analytic_model(stribeck, nomina
     v_prev = torch.cat([v[:, :1], v[:, :-1]], 1)
     with torch.no_grad():
         coefs = model.coefficients(v, v_prev)
-        f, _ = model(v)
+        f, _ = model.friction_of_input(v)  # forward on v_meas would first advance it by model.input_lead
     want = analytic_coefficients(v.numpy(), v_prev.numpy(), prior, stribeck)
     for got, ref in zip(coefs, want):
         assert np.max(np.abs(got.numpy() - ref)) <= 1e-12 * np.max(np.abs(ref))
@@ -887,6 +941,53 @@ def test_identify_lugre_recovers_the_drifted_plant(region, records, nominal):
     identified, report = training.identify_lugre(nominal, rec, T, stribeck)
     assert sorted(report["identified"]) == sorted(["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []))
     assert report["cost_identified_params"] < 0.01 * report["cost_nominal_params"]
-    assert identified.Fc == pytest.approx(true.Fc, rel=0.05)
-    assert identified.sigma0 == pytest.approx(true.sigma0, rel=0.05)
-    assert identified.Fs >= identified.Fc  # the parametrization keeps g(v) >= Fc
+    assert (identified.J, identified.B) == (nominal.J, nominal.B)  # without identify_plant: the config's
+    p = identified.friction
+    assert p.Fc == pytest.approx(true.Fc, rel=0.05)
+    assert p.sigma0 == pytest.approx(true.sigma0, rel=0.05)
+    assert p.Fs >= p.Fc  # the parametrization keeps g(v) >= Fc
+
+
+def test_identify_lugre_with_the_plant_recovers_the_drifted_mass_and_damping(records, nominal):
+    """identify_plant: J and B of the nominal plant come out near the real plant's (J +1 %, B +3 % from Table 1),
+    and the cost falls far below what the friction parameters alone reach. Measured on the 1-1.5 Hz sliding
+    records: J +0.7 %, B +0.3 %, the cost 0.0312 -> 0.0023 (mm/s)^2."""
+    rec = records["sliding"]
+    real = params.drifted_table1()
+    friction_only, r0 = training.identify_lugre(nominal, rec, T, False)
+    identified, report = training.identify_lugre(nominal, rec, T, False, identify_plant=True)
+    assert sorted(report["identified"]) == ["B", "Fc", "J", "sigma0", "sigma1"]
+    assert report["identified_plant"] == {"J": identified.J, "B": identified.B}
+    assert identified.J == pytest.approx(real.J, rel=0.01)
+    assert identified.B == pytest.approx(real.B, rel=0.01)
+    assert abs(identified.B - real.B) < 0.5 * abs(nominal.B - real.B)  # closer than Table 1's
+    assert report["cost_identified_params"] < 0.2 * r0["cost_identified_params"]
+    assert identified.friction.Fc == pytest.approx(real.friction.Fc, rel=0.05)
+
+
+def test_measured_peak_is_the_stages_first_peak():
+    """after_measured_peak: the largest v_meas within half a period after the command's peak, at most
+    halfway to the record's end."""
+    v = np.zeros(1000)
+    v[200:260] = np.sin(np.linspace(0, np.pi, 60))  # the stage peaks at ~229, after a command peak at 100
+    assert training.measured_peak(v, 100, 200) == 200 + int(np.argmax(v[200:260]))
+    assert training.measured_peak(v, 100, 50) == 100  # beyond the search: the command's own peak (ties: first)
+    v2 = np.arange(1000.0)  # rising to the end: stops halfway from the command peak to the end
+    assert training.measured_peak(v2, 100, 2000) == (100 + 1000) // 2 - 1
+
+
+def test_after_measured_peak_starts_where_the_stage_peaks(loop):
+    """On a command the stuck stage follows late (4.9 Hz, 30 mm/s: it breaks away after the command's
+    peak), the window starts at the stage's first peak: later than the command's, at a zero of its
+    acceleration, and v_meas there is the record's largest in that half cycle."""
+    region = training.RegionConfig(name="reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
+                                   frequency_hz=(4.9, 4.9), window="after_measured_peak")
+    cmd_region = replace(region, window="after_first_peak")
+    rec, cmd = training.record(loop, region), training.record(loop, cmd_region)
+    k, k_cmd = int(rec.start[0]), int(cmd.start[0])
+    assert k_cmd == round(0.25 / 4.9 / T)
+    assert k > k_cmd + 20  # measured: 63 samples (32 ms) later
+    v = rec.v[0].numpy()
+    acc = np.diff(v) / T
+    assert abs(acc[k - 1: k + 1]).min() < 0.05 * np.abs(acc[k_cmd - 20: k]).max()
+    assert rec.v_meas[0, k] == rec.v_meas[0, k_cmd: k_cmd + 2 * k_cmd].max()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from lugre_torch.scan import (linear_recurrence, linear_recurrence_constant, linear_recurrence_loop,
+from lugre_torch.scan import (constant_recurrence, linear_recurrence, linear_recurrence_constant, linear_recurrence_loop,
                               linear_recurrence_scan)
 
 F64 = torch.float64
@@ -114,6 +114,19 @@ def test_constant_coefficient_recurrence_equals_numpy_loop(a_const, n):
         (lambda x: linear_recurrence_constant(a_const, x), b.clone().requires_grad_(True)),
         (lambda x: linear_recurrence_loop(torch.full_like(x, a_const), x), b.clone().requires_grad_(True)))]
     assert float((grads[0] - grads[1]).abs().max() / grads[1].abs().max().clamp_min(1.0)) <= 1e-10
+
+
+def test_constant_recurrence_with_one_a_per_row_equals_numpy_loop():
+    """constant_recurrence with a tensor a of shape (rows, 1, 1) (identify_lugre's Jacobian directions)."""
+    gen = torch.Generator().manual_seed(3)
+    b = torch.randn((3, 2, 300), generator=gen, dtype=F64)
+    a = torch.tensor([0.9, -0.5, 0.99999], dtype=F64).reshape(3, 1, 1)
+    ref = torch.from_numpy(numpy_loop(np.broadcast_to(a.numpy(), b.shape).copy(), b.numpy(), 0.0))
+    for method in ("scan", "loop"):
+        y = constant_recurrence(a, b, method)
+        assert y.shape == b.shape and rel_err(y, ref) <= 1e-12
+    assert rel_err(constant_recurrence(a[1, 0, 0], b), torch.from_numpy(numpy_loop(np.full(b.shape, -0.5), b.numpy(),
+                                                                                0.0))) <= 1e-12
 
 
 def _loss(y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:

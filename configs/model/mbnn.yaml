@@ -13,3 +13,7 @@ abs_input: true       # each net also sees |v| (|v_prev|): the coefficient funct
                       # false = the paper's nets of v alone
 residual: true        # each net learns a correction to its analytic function for the init's parameters
                       # (kept as a prior); false = the paper's nets replace the functions (init=random needs false)
+input_lead: 0.5       # samples: the nets see v_meas + input_lead (v_meas - v_meas_prev), a linear
+                      # extrapolation against the alpha-beta filter's lag; 0 = the paper's (v_meas itself)
+identify_plant: true  # init identified also re-identifies the nominal plant's J and B (the plant the cost
+                      # runs through; the loop's controller keeps plant.nominal); false = plant.nominal's

@@ -6,7 +6,7 @@ duration: 1.5                 # s per command (one reversal even at 0.5 Hz: at 1
 amplitude_mm_s: [30.0, 40.0]  # A
 rate: [2.0, 9.0]              # unused here
 frequency_hz: [0.5, 5.0]      # f
-window: after_first_peak      # the cost starts at the first velocity peak: the motion start is not this region's
+window: after_measured_peak   # the cost starts at the stage's first velocity peak (after_first_peak: the command's; all)
 threshold: 0.02               # (mm/s)^2, the paper's stop value
 max_epochs: 200
 min_epochs: 0                 # epochs before the threshold or the plateau rule may stop (0: the paper's rule)

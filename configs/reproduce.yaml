@@ -13,9 +13,9 @@ defaults:
 max_epochs: null       # caps both regions' epochs (null: each region's own, set below)
 start_region:
   max_epochs: 60
-  min_epochs: 30       # train on past the threshold (met at epoch 11): measured, the closed loop gains (README)
+  min_epochs: 30       # train on past the threshold (met at epoch 1): measured, the closed loop gains 0.3-0.5 points (README)
 reverse_region:
-  max_epochs: 60       # the reversal cost still falls (0.0412 at 30, 0.0386 at 60 epochs); ~5 min of the run
+  max_epochs: 60       # a cap: the reversal network meets its threshold at epoch 16 (README)
 seed: 0
 device: cpu
 patience: 20

@@ -112,7 +112,8 @@ def model_from_checkpoint(ck: dict, field_name: str = "checkpoint") -> LuGreMBNN
     """Rebuild the trained network stored in a checkpoint."""
     from .params import LuGre
 
-    mcfg = MBNNConfig(**ck["model"])
+    # checkpoints from before model.input_lead existed were trained on v_meas itself
+    mcfg = MBNNConfig(**{"input_lead": 0.0, **ck["model"]})
     model = LuGreMBNN(mcfg, LuGre(**ck["nominal_friction"]), ck["dt"], ck["region"] == "start")
     try:
         model.load_state_dict(ck["state_dict"])

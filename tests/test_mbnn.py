@@ -743,6 +743,20 @@ def test_closed_loop_compensation_is_the_model_on_the_loops_v_meas(lead, loop, n
         assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
 
 
+def test_checkpoint_from_before_the_input_lead_loads_without_one(nominal):
+    """A checkpoint whose model config has no input_lead (stop 7 and earlier) was trained on v_meas itself."""
+    from dataclasses import asdict
+
+    from lugre_torch.train import model_from_checkpoint
+
+    model = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
+    old = {k: v for k, v in asdict(model.cfg).items() if k not in ("input_lead", "identify_plant")}
+    ck = {"model": old, "nominal_friction": asdict(nominal.friction), "dt": T, "region": "reverse",
+          "state_dict": model.state_dict()}
+    assert model_from_checkpoint(ck).cfg.input_lead == 0.0
+    assert model_from_checkpoint({**ck, "model": asdict(model.cfg)}).cfg.input_lead == 0.5  # the default now
+
+
 # ----------------------------------------------------------------------------------------------------
 # h. analytic initialization and configuration errors
 # ----------------------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ command:
   rate: null            # 1/s, for start (eq 42)
   frequency_hz: null    # for sine
   start_time: 0.0       # s
-compensator: none       # none | coulomb | static | nominal_observer | oracle
+compensator: none       # none | coulomb | static | nominal_observer | oracle | oracle_lead
 plot: true
 
 hydra:

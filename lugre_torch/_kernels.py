@@ -140,8 +140,9 @@ N_CTRL = 10
 COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
 COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
 # compensator row: a plant vector (friction model of static/observer kinds), then the blend
-Q_T1, Q_T2, Q_VEXIT, Q_VSTILL, Q_REARM, Q_BLEND, Q_CLIP = range(N_PLANT, N_PLANT + 7)
-N_COMP = N_PLANT + 7
+# Q_LEAD: samples an observer's input velocity is advanced by, v + lead (v - v_prev)
+Q_T1, Q_T2, Q_VEXIT, Q_VSTILL, Q_REARM, Q_BLEND, Q_CLIP, Q_LEAD = range(N_PLANT, N_PLANT + 8)
+N_COMP = N_PLANT + 8
 
 
 @njit(cache=True, inline="always")
@@ -268,7 +269,8 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 sg = 1.0 if vm > 0 else (-1.0 if vm < 0 else 0.0)
                 comp = g_of_v(vm, q[b, P_FS], q[b, P_FC], q[b, P_VS], q[b, P_DELTA], True) * sg + q[b, P_S2] * vm
             elif kind == COMP_OBSERVER:
-                comp, zo, olatch, ostill = observer_step(q[b], vm, zo, olatch, ostill, dt)
+                vo = vm + q[b, Q_LEAD] * (vm - vprev)
+                comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt)
             elif kind >= COMP_MBNN_START:
                 # the nets' inputs (mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = vm + lead[0] * (vm - vprev), vprev + lead[0] * (vprev - vprev2)

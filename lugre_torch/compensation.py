@@ -23,7 +23,7 @@ from .mbnn import pair_arrays
 from .metrics import indices, reduction
 from .params import Stage
 from .sensors import Sensors
-from .simulate import baseline_compensator
+from .simulate import SIMPLE_COMPENSATORS, baseline_compensator
 
 # the paper's numbers: (without, with, reduction %) in mm/s
 PAPER = {
@@ -35,7 +35,7 @@ PAPER = {
     "table4": {"start": {"emax": (4.61, 2.09, 54.64), "erms": (2.86, 0.69, 75.54)}},
     "table5": {"reversal": {"emax": (3.82, 1.31, 65.75), "erms": (4.47, 0.53, 88.05)}},
 }
-BASELINES = ("none", "coulomb", "static", "nominal_observer", "oracle")
+BASELINES = SIMPLE_COMPENSATORS  # the model-based baselines (simulate.baseline_compensator)
 MBNN_KINDS = ("mbnn_start", "mbnn_reverse", "mbnn_time", "mbnn_state")
 
 

@@ -93,6 +93,7 @@ class Compensator:
     rearm_time: float = 0.5  # s
     blend_time: float = 0.2  # s
     estimate_limit: float = 0.0  # N, clip an MBNN estimate to +-this (0: off)
+    input_lead: float = 0.0  # observer: samples its input v_meas is advanced by, v + lead (v - v_prev)
 
     def row(self) -> np.ndarray:
         if self.kind not in COMPENSATOR_KINDS:
@@ -105,6 +106,9 @@ class Compensator:
         q[K.Q_VEXIT], q[K.Q_VSTILL] = self.exit_velocity, self.standstill_velocity
         q[K.Q_REARM], q[K.Q_BLEND] = self.rearm_time, self.blend_time
         q[K.Q_CLIP] = self.estimate_limit
+        require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, "compensator.input_lead",
+                "in [0, 4] samples", self.input_lead)
+        q[K.Q_LEAD] = self.input_lead
         return q
 
 

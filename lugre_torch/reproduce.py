@@ -92,8 +92,8 @@ def main(cfg: ReproduceConfig, out: Path) -> int:
     for case, data in results["cases"].items():
         for region, comp in data["regions"].items():
             summary["reductions_percent"][f"{case}/{region}"] = {
-                k: {"mbnn": reduction(comp["none"][k], comp["mbnn"][k]),
-                    "oracle": reduction(comp["none"][k], comp["oracle"][k])} for k in ("emax", "erms")}
+                k: {name: reduction(comp["none"][k], comp[name][k]) for name in ("mbnn", "oracle", "oracle_lead")}
+                for k in ("emax", "erms")}
     summary["wall_time_s"] = time.time() - t0
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print("\n== summary")

@@ -13,7 +13,7 @@ from .control import Compensator, ClosedLoopResult, Controller, Loop, run_closed
 from .errors import require
 from .sensors import Sensors
 
-SIMPLE_COMPENSATORS = ("none", "coulomb", "static", "nominal_observer", "oracle")
+SIMPLE_COMPENSATORS = ("none", "coulomb", "static", "nominal_observer", "oracle", "oracle_lead")
 
 
 @dataclass
@@ -37,7 +37,8 @@ class SimulateConfig:
 
 
 def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
-    """The model-based baselines; 'oracle' is the LuGre observer with the simulated plant's true friction."""
+    """The model-based baselines; 'oracle' is the LuGre observer with the simulated plant's true friction,
+    'oracle_lead' the same on v_meas advanced as the MBNN's input is (model.input_lead)."""
     nominal = plant.nominal.friction
     if name == "none":
         return Compensator("none")
@@ -49,6 +50,11 @@ def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
         return Compensator("observer", friction=nominal, switch=plant.stribeck)
     if name == "oracle":
         return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck)
+    if name == "oracle_lead":  # the oracle on the input the MBNN sees by default (model.input_lead)
+        from .mbnn import MBNNConfig
+
+        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck,
+                           input_lead=MBNNConfig().input_lead)
     raise ValueError(name)
 
 

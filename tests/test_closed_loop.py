@@ -408,3 +408,31 @@ def test_commands_reject_bad_input():
         C.make_command("zigzag", C.time_grid(0.1, DT))
     with pytest.raises(ConfigError, match=r"^amplitude_mm_s:"):
         C.motion_start(C.time_grid(0.1, DT), 0.0, 4.0)
+
+
+@pytest.mark.parametrize("lead", (0.0, 0.5))
+def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
+    """compensator.input_lead: the observer's estimate at each sample is observer_step run afterwards on the
+    loop's recorded v_meas advanced by lead samples, v + lead (v - v_prev), written out here."""
+    from lugre_torch import _kernels as K
+    from lugre_torch.params import drifted_table1
+
+    loop = Loop(plant=drifted_table1(), nominal=Stage()).validate()
+    t = C.time_grid(1.0, loop.dt)
+    cmd = C.sine(t, 35.0, 2 * math.pi * 2.0)
+    comp = Compensator("observer", friction=drifted_table1().friction, input_lead=lead)
+    res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [comp])
+    q = comp.row()
+    assert q[K.Q_LEAD] == lead
+    vm = res.v_meas[0]
+    assert np.abs(vm).max() > 0.02 and (vm < -0.02).any()  # slides both ways
+    z, latched, still, ref = 0.0, False, 0.0, np.zeros_like(vm)
+    for k in range(vm.size):
+        v_in = vm[k] + lead * (vm[k] - vm[max(k - 1, 0)])
+        ref[k], z, latched, still = K.observer_step(q, v_in, z, latched, still, loop.dt)
+    np.testing.assert_allclose(res.compensation[0], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_compensator_rejects_a_bad_input_lead():
+    with pytest.raises(ConfigError, match=r"^compensator[.]input_lead: must be in \[0, 4\]"):
+        Compensator("observer", input_lead=-1.0).row()

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 P_J, P_B, P_FS, P_FC, P_VS, P_S0, P_S1, P_S2, P_DELTA, P_MODE, P_VEXIT, P_VSTILL, P_REARM = range(13)

@@ -15,13 +15,12 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .commands import make_command, stack, time_grid
+from .commands import make_command, time_grid
 from .config import PlantConfig
 from .control import Compensator, Controller, Loop, MBNNArrays, run_closed_loop
 from .errors import ConfigError, require
 from .mbnn import pair_arrays
-from .metrics import indices, reduction
-from .params import Stage
+from .metrics import indices
 from .sensors import Sensors
 from .simulate import SIMPLE_COMPENSATORS, baseline_compensator
 

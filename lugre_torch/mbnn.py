@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from . import _kernels
-from .errors import ConfigError, require
+from .errors import require
 from .friction import bilinear_coefficients
 from .params import LuGre
 from .scan import linear_recurrence

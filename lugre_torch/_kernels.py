@@ -195,6 +195,12 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
 
 
 @njit(cache=True, inline="always")
+def lead_velocity(v, v_prev, lead):
+    """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of mbnn.lead_velocity."""
+    return v + lead * (v - v_prev)
+
+
+@njit(cache=True, inline="always")
 def observer_step(q, v, z, latched, still, dt):
     """LuGre model on the measured velocity: exact z-update with v held; returns (F, z, latched, still)."""
     latched, still = update_switch(v, latched, still, q, dt)
@@ -268,12 +274,12 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 sg = 1.0 if vm > 0 else (-1.0 if vm < 0 else 0.0)
                 comp = g_of_v(vm, q[b, P_FS], q[b, P_FC], q[b, P_VS], q[b, P_DELTA], True) * sg + q[b, P_S2] * vm
             elif kind == COMP_OBSERVER:
-                vo = vm + q[b, Q_LEAD] * (vm - vprev)
+                vo = lead_velocity(vm, vprev, q[b, Q_LEAD])
                 comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt)
             elif kind >= COMP_MBNN_START:
                 # the nets' inputs (mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
-                vi0, vp0 = vm + lead[0] * (vm - vprev), vprev + lead[0] * (vprev - vprev2)
-                vi1, vp1 = vm + lead[1] * (vm - vprev), vprev + lead[1] * (vprev - vprev2)
+                vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])
+                vi1, vp1 = lead_velocity(vm, vprev, lead[1]), lead_velocity(vprev, vprev2, lead[1])
                 f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)
                 f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vi1, vp1, zn1)
                 # a network outside its training range can make its z recurrence diverge; keep the

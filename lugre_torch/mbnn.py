@@ -314,7 +314,7 @@ class LuGreMBNN(nn.Module):
         amps = torch.tensor([0.02, 0.1, 0.4, 0.9], dtype=torch.float64) * vmax
         freqs = torch.tensor([1.0, 2.0, 5.0], dtype=torch.float64)
         v = (amps[:, None, None] * torch.sin(2 * math.pi * freqs[None, :, None] * t)).reshape(-1, t.numel())
-        v_prev = torch.cat([v[:, :1], v[:, :-1]], 1)
+        v_prev = previous(v)
         theta, varphi, phi = bilinear_coefficients(v, v_prev, T, nominal, self.stribeck)
         target = phi * linear_recurrence(varphi, theta * (v + v_prev)) + nominal.sigma1 * v
 

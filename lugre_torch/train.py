@@ -161,7 +161,8 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     else:
         model, init_report = build_model(cfg, train)
         if init_report:
-            print("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in init_report["identified"].items()))
+            found = {**init_report["identified"], **init_report.get("identified_plant", {})}
+            print("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items()))
     nominal = training_plant(cfg, init_report)
     if cfg.optim.name == "lm":
         opt = LevenbergMarquardt(model.parameters(), cfg.optim.lm_lambda)
@@ -273,7 +274,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         # the cost if the learner knew the simulated plant exactly (training.floor_cost)
         "floor_cost": floor_cost(cfg.plant.simulated_stage, train.to("cpu"), cfg.plant.dt),
         "nominal_plant": {"J": nominal.J, "B": nominal.B},  # what the cost ran through (kg, N s/m)
-        **({"identified_lugre": {k: v for k, v in init_report["identified"].items() if k not in ("J", "B")},
+        **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",

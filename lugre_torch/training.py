@@ -338,8 +338,7 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     friction = replace(p0, **{n: one(getattr(p, n)) for n in ("Fc", "Fs", "vs", "sigma0", "sigma1")})
     identified = replace(nominal, friction=friction, **{n: one(x) for n, x in plant.items()})
     report = {"cost_nominal_params": before, "cost_identified_params": float(cost_fn()),
-              "identified": {n: getattr(friction, n) if n not in ("J", "B") else getattr(identified, n)
-                             for n in names}}
+              "identified": {n: getattr(friction, n) for n in names if n not in plant}}
     if identify_plant:
         report["identified_plant"] = {"J": identified.J, "B": identified.B}
     return identified, report

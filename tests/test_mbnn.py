@@ -970,7 +970,7 @@ def test_identify_lugre_with_the_plant_recovers_the_drifted_mass_and_damping(rec
     real = params.drifted_table1()
     friction_only, r0 = training.identify_lugre(nominal, rec, T, False)
     identified, report = training.identify_lugre(nominal, rec, T, False, identify_plant=True)
-    assert sorted(report["identified"]) == ["B", "Fc", "J", "sigma0", "sigma1"]
+    assert sorted(report["identified"]) == ["Fc", "sigma0", "sigma1"]  # the LuGre parameters; J, B apart
     assert report["identified_plant"] == {"J": identified.J, "B": identified.B}
     assert identified.J == pytest.approx(real.J, rel=0.01)
     assert identified.B == pytest.approx(real.B, rel=0.01)

@@ -94,6 +94,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("model.init=random", "model.residual"),  # a residual net needs analytic functions to correct
     ("region.min_epochs=-1", "region.min_epochs"), ("region.min_epochs=300", "region.min_epochs"),
     ("region.nominal_sensor=kalman", "region.nominal_sensor"),
+    ("model.input_lead=9", "model.input_lead"), ("region.window=foo", "region.window"),
     ("region.nominal_sensor=alpha_beta sensors=ideal", "region.nominal_sensor"),  # no filter to model
 ])
 def test_train_bad_input(tmp_path, override, field):

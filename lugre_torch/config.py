@@ -18,6 +18,7 @@ from omegaconf.errors import OmegaConfBaseException
 from .commands import COMMAND_KINDS
 from .control import Controller, Loop
 from .errors import ConfigError, require
+from .memory import keep_freed_memory
 from .params import Stage, StribeckSwitch, drifted_table1
 from .sensors import Sensors
 
@@ -101,6 +102,7 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     wrote nothing of its own, and exits non-zero; no traceback.
     """
     out = run_dir()
+    keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
     try:
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:

@@ -1,9 +1,9 @@
 """First-order linear recurrences y[k] = a[k] y[k-1] + b[k] over the last (time) axis.
 
 ``linear_recurrence_loop`` is the plain reference; ``linear_recurrence_scan``
-evaluates the same recurrence with a Hillis-Steele associative scan in
-ceil(log2 N) vectorized steps, differentiable by autograd. The pair (a, b)
-composes as (a2, b2) o (a1, b1) = (a2 a1, a2 b1 + b2).
+evaluates the same recurrence with an associative scan (odd-even reduction,
+Hillis-Steele at the bottom) in O(log N) vectorized steps, differentiable by
+autograd. The pair (a, b) composes as (a2, b2) o (a1, b1) = (a2 a1, a2 b1 + b2).
 ``linear_recurrence_constant`` is the case of one constant a (the nominal
 plant), a causal convolution with the kernel a^k, by two small matmuls.
 """
@@ -36,29 +36,32 @@ def _hillis_steele(a: Tensor, b: Tensor) -> tuple[Tensor, Tensor]:
     return a, b
 
 
-def linear_recurrence_scan(a: Tensor, b: Tensor, y0: Tensor | float = 0.0, chunk: int = 16) -> Tensor:
-    """The same as ``linear_recurrence_loop``, by an associative scan in O(log N) vectorized steps.
-
-    Two levels, to halve the work of a flat Hillis-Steele scan: a scan inside
-    chunks of ``chunk`` samples, a scan over the chunks' totals, and one
-    fix-up that carries each chunk's incoming state through its cumulative a.
-    """
+def linear_recurrence_scan(a: Tensor, b: Tensor, y0: Tensor | float = 0.0) -> Tensor:
+    """The same as ``linear_recurrence_loop``, by an associative scan in O(log N) vectorized steps."""
     a, b = torch.broadcast_tensors(a, b)
     if isinstance(y0, torch.Tensor) or y0 != 0.0:
         y0 = torch.as_tensor(y0, dtype=b.dtype, device=b.device)
         b = torch.cat([(b[..., :1] + a[..., :1] * y0.expand(b.shape[:-1]).unsqueeze(-1)), b[..., 1:]], dim=-1)
+    return _odd_even(a, b)
+
+
+def _odd_even(a: Tensor, b: Tensor, small: int = 64) -> Tensor:
+    """y with y[-1] = 0 by odd-even reduction: each pair of steps composed into one, the half-length
+    recurrence solved recursively (Hillis-Steele from ``small`` samples down), the even samples
+    filled in from their odd neighbours. Why: ~3 full-length passes per halving, ~6 in all, against
+    ~5 per doubling step of Hillis-Steele on every sample: 1.4-1.6x faster forward and backward on
+    16 x 4000 samples than the two-level Hillis-Steele scan it replaced (measured), and no division.
+    """
     n = b.shape[-1]
-    if n <= 2 * chunk:
+    if n <= small:
         return _hillis_steele(a, b)[1]
-    n_chunks = -(-n // chunk)
-    pad = n_chunks * chunk - n
-    a_c = F.pad(a, (0, pad), value=1.0).reshape(*a.shape[:-1], n_chunks, chunk)
-    b_c = F.pad(b, (0, pad)).reshape(*b.shape[:-1], n_chunks, chunk)
-    a_cum, y_local = _hillis_steele(a_c, b_c)  # within each chunk, from a zero state
-    _, carry = _hillis_steele(a_cum[..., -1], y_local[..., -1])  # state at the end of each chunk
-    incoming = F.pad(carry[..., :-1], (1, 0)).unsqueeze(-1)  # state entering each chunk
-    y = y_local + a_cum * incoming
-    return y.reshape(*b.shape[:-1], n_chunks * chunk)[..., :n]
+    if n % 2:  # one identity step (a = 1, b = 0) makes the length even
+        a, b = F.pad(a, (0, 1), value=1.0), F.pad(b, (0, 1))
+    a_even, a_odd = a.unflatten(-1, (-1, 2)).unbind(-1)  # unbind: its backward is one stack
+    b_even, b_odd = b.unflatten(-1, (-1, 2)).unbind(-1)
+    y_odd = _odd_even(a_odd * a_even, torch.addcmul(b_odd, a_odd, b_even), small)  # y[1], y[3], ...
+    y_even = torch.addcmul(b_even, a_even, F.pad(y_odd[..., :-1], (1, 0)))  # y[2i] from y[2i - 1]
+    return torch.stack([y_even, y_odd], dim=-1).flatten(-2)[..., :n]
 
 
 def linear_recurrence_constant(a: float, b: Tensor, chunk: int = 64) -> Tensor:

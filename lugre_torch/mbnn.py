@@ -92,6 +92,21 @@ class CoefficientNet(nn.Module):
 
 
 @dataclass
+class NetInputs:
+    """The record-constant part of the MBNN's coefficients (``LuGreMBNN.prepare``).
+
+    Training evaluates the nets on the same records every epoch; what does not depend on the
+    weights (the features of a long record and the residual's analytic prior) is computed once
+    (training.Records.net_inputs caches it).
+    """
+
+    v: Tensor  # the nets' input velocity (..., N)
+    v_prev: Tensor  # its previous sample
+    features: Tensor | None  # (features, samples) for the stacked map of long records (stacked_maps), else None
+    prior: tuple[Tensor, Tensor, Tensor] | None  # the prior's (theta, varphi, phi) (residual MBNN), else None
+
+
+@dataclass
 class MBNNConfig:
     """Architecture of one LuGre MBNN (Hydra group ``model``)."""
 
@@ -180,13 +195,60 @@ class LuGreMBNN(nn.Module):
     # -- coefficient functions -------------------------------------------------------------------
     def coefficients(self, v: Tensor, v_prev: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(theta, varphi, phi) at every sample, eqs 18-20 (plus the prior's, if residual), shapes of v."""
-        theta = self.theta_nn(v.unsqueeze(-1))
-        varphi = self.varphi_nn(torch.stack([v, v_prev], dim=-1))
-        phi = self.phi_nn(v.unsqueeze(-1))
+        return self.coefficients_of(self.prepare(v, v_prev))
+
+    def prepare(self, v: Tensor, v_prev: Tensor) -> "NetInputs":
+        """What the coefficients need of (v, v_prev) that the weights do not change (see NetInputs)."""
+        features = None
+        if v.numel() >= CoefficientNet.FEATURES_FIRST_MIN:
+            cols = [v, v_prev] + ([v.abs(), v_prev.abs()] if self.cfg.abs_input else []) + [torch.ones_like(v)]
+            features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
+        prior = None
         if self.cfg.residual:
-            a_theta, a_varphi, a_phi = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
-            theta, varphi, phi = theta + a_theta, varphi + a_varphi, phi + a_phi
-        return theta, varphi, phi
+            prior = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
+        return NetInputs(v, v_prev, features, prior)
+
+    def coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
+        """``coefficients`` from prepared inputs: the three nets one by one, or as one stacked map on long ones."""
+        v, v_prev = inp.v, inp.v_prev
+        if inp.features is None:
+            coefs = (self.theta_nn(v.unsqueeze(-1)), self.varphi_nn(torch.stack([v, v_prev], dim=-1)),
+                     self.phi_nn(v.unsqueeze(-1)))
+        else:
+            W1, w2, b2 = self.stacked_maps()
+            h = torch.tanh_(W1.flatten(0, 1) @ inp.features).view(3, W1.shape[1], -1)  # in place: one 15 MB pass fewer
+            out = torch.baddbmm(b2.unsqueeze(-1), w2, h).squeeze(1)
+            coefs = tuple(row.reshape(v.shape) for row in out)
+        if inp.prior is not None:
+            coefs = tuple(c + a for c, a in zip(coefs, inp.prior))
+        return coefs
+
+    def stacked_maps(self) -> tuple[Tensor, Tensor, Tensor]:
+        """The three nets as one map of the features [v, v_prev(, |v|, |v_prev|), 1]: (W1, w2, b2).
+
+        out = bmm(w2, tanh(W1 x)) + b2 gives the rows (theta, varphi, phi). W1 (3, H, features)
+        holds each net's hidden layer, its bias in the column of the constant feature and zero where
+        the net does not take a feature; w2 (3, 1, H) its output layer; H is the largest hidden size
+        (a smaller net's extra rows are zero: tanh(0) w2 = 0). The input and output scales and eq 41's
+        c are folded in (tanh(c s)/c). Why: one matmul, one tanh and one batched matmul (and as many in
+        the backward) instead of three of each, and no bias broadcast: ~1.3x faster on 16 x 4000
+        samples (measured); built from the parameters each call, so autograd reaches them.
+        """
+        features = (4 if self.cfg.abs_input else 2) + 1
+        nets = ((self.theta_nn, (0,)), (self.varphi_nn, (0, 1)), (self.phi_nn, (0,)))
+        H = max(net.hidden_layer.out_features for net, _ in nets)
+        W1, w2, b2 = [], [], []
+        for net, inputs in nets:
+            cols = (inputs + tuple(i + 2 for i in inputs) if net.abs_input else inputs) + (features - 1,)
+            select = torch.zeros(len(cols), features, dtype=net.in_scale.dtype, device=net.in_scale.device)
+            select[range(len(cols)), cols] = 1.0
+            hid = net.hidden_layer
+            W = torch.cat([hid.weight / net.in_scale, hid.bias.unsqueeze(1)], dim=1)
+            pad = H - hid.out_features
+            W1.append(torch.nn.functional.pad(net.c * W @ select, (0, 0, 0, pad)))
+            w2.append(torch.nn.functional.pad((net.out_scale / net.c) * net.output_layer.weight, (0, pad)))
+            b2.append(net.out_scale * net.output_layer.bias)
+        return torch.stack(W1), torch.stack(w2), torch.stack(b2)
 
     def prior_lugre(self) -> LuGre:
         """The prior as LuGre parameters (tensors of the buffer)."""
@@ -229,10 +291,24 @@ class LuGreMBNN(nn.Module):
 
     def friction_of_input(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
         """``forward`` on the nets' input record v (the lead already applied)."""
-        v_prev = previous(v)
-        theta, varphi, phi = self.coefficients(v, v_prev)
-        z = linear_recurrence(varphi, theta * (v + v_prev), z0, method)
-        return phi * z + self.sigma1 * v, z
+        return self.friction_of_prepared(self.prepare(v, previous(v)), z0, method)
+
+    def record_inputs(self, v_meas: Tensor) -> "NetInputs":
+        """``prepare`` for a measured record: the nets' input (``input_velocity``) and its previous sample."""
+        v = self.input_velocity(v_meas)
+        return self.prepare(v, previous(v))
+
+    def input_key(self) -> tuple:
+        """What ``record_inputs`` depends on besides the record (training.Records caches by it)."""
+        return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
+                CoefficientNet.FEATURES_FIRST_MIN, tuple(self.prior.tolist()), str(self.prior.device))
+
+    def friction_of_prepared(self, inp: "NetInputs", z0: Tensor | float = 0.0,
+                             method: str = "scan") -> tuple[Tensor, Tensor]:
+        """``forward`` from prepared inputs (``record_inputs``)."""
+        theta, varphi, phi = self.coefficients_of(inp)
+        z = linear_recurrence(varphi, theta * (inp.v + inp.v_prev), z0, method)
+        return phi * z + self.sigma1 * inp.v, z
 
     def step(self, v: Tensor, v_prev: Tensor, z_prev: Tensor) -> tuple[Tensor, Tensor]:
         """One sample for the closed loop: (T_f(k), z(k)) from the nets' inputs v_k, v_{k-1} and z(k-1).

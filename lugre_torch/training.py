@@ -19,7 +19,7 @@ import torch
 from .commands import motion_start, sine, time_grid
 from .control import Loop, run_closed_loop
 from .errors import require
-from .mbnn import LuGreMBNN, LevenbergMarquardt, coefficient_jacobian, lead_velocity, previous
+from .mbnn import LuGreMBNN, LevenbergMarquardt, NetInputs, coefficient_jacobian, lead_velocity, previous
 from .friction import bilinear_coefficients
 from .params import LuGre, Stage
 from .plant import NominalPlant
@@ -103,6 +103,15 @@ class Records:
     # the learner's model of how v_meas was estimated (region.nominal_sensor): the alpha-beta
     # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
     sensor_pole: float | None = None
+    # the nets' record-constant inputs, by the model's input_key (net_inputs); not carried by ``to``
+    _net_inputs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def net_inputs(self, model: LuGreMBNN) -> NetInputs:
+        """``model.record_inputs(v_meas)``, computed once per model input_key (the last one is kept)."""
+        key = model.input_key()
+        if key not in self._net_inputs:
+            self._net_inputs = {key: model.record_inputs(self.v_meas)}
+        return self._net_inputs[key]
 
     def to(self, device) -> "Records":
         return replace(self, u=self.u.to(device), v_meas=self.v_meas.to(device), v=self.v.to(device),
@@ -202,7 +211,7 @@ def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str
         friction, _ = model.forward_loop(rec.v_meas)
         method = "loop"
     else:
-        friction, _ = model(rec.v_meas, method=method)
+        friction, _ = model.friction_of_prepared(rec.net_inputs(model), method=method)
     plant = NominalPlant(nominal.J, nominal.B, model.T)
     v_n = _nominal_velocity(rec.u - friction, rec, plant, method)
     return v_n, friction

@@ -566,6 +566,59 @@ def test_features_first_layout_changes_no_number(residual, fitted, nominal, rec_
         assert float((x - y).abs().max()) <= 1e-11 * float(y.abs().max())
 
 
+@pytest.mark.parametrize("kwargs", ({}, {"hidden_theta": 3, "hidden_varphi": 7, "c": 2.5},
+                                    {"abs_input": False, "residual": False, "init": "random", "c": 0.5}),
+                         ids=("default", "unequal_sizes_c", "plain_no_abs"))
+def test_stacked_map_equals_the_three_nets(kwargs, nominal, monkeypatch):
+    """LuGreMBNN.stacked_maps (one map for the three nets, on long records): the coefficients and their
+    gradients equal each CoefficientNet's own (eqs 18-20), also for unequal hidden sizes (zero-padded
+    rows), another eq 41 constant c and nets without |v| inputs."""
+    model = LuGreMBNN(MBNNConfig(**kwargs), nominal.friction, T, stribeck=True)
+    model.reset_random(3)
+    g = torch.Generator().manual_seed(8)
+    v = 0.03 * torch.randn(3, 500, generator=g, dtype=F64)
+    v_prev = v + 1e-4 * torch.randn(v.shape, generator=g, dtype=F64)
+    w = torch.randn(3, 3, 500, generator=g, dtype=F64)
+
+    def run(threshold):
+        monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
+        inp = model.prepare(v, v_prev)
+        assert (inp.features is None) == (threshold > v.numel())
+        coefs = model.coefficients_of(inp)
+        loss = sum((wi * c / c.detach().abs().max()).sum() for wi, c in zip(w, coefs))
+        nets = [p for name, p in model.named_parameters() if name != "sigma1_gain"]  # not in the coefficients
+        return coefs, torch.cat([gr.reshape(-1) for gr in torch.autograd.grad(loss, nets)])
+
+    (per_net, g_per_net), (stacked, g_stacked) = run(10 ** 9), run(0)
+    for x, y in zip(stacked, per_net):
+        assert float((x - y).abs().max()) <= 1e-13 * float(y.abs().max())
+    assert float((g_stacked - g_per_net).abs().max()) <= 1e-12 * float(g_per_net.abs().max())
+
+
+def test_records_cache_the_nets_inputs_per_model_key(nominal, rec_sliding):
+    """Records.net_inputs computes the record-constant inputs once per input_key: a new prior or input lead
+    recomputes them, and the cost on cached inputs equals the cost from the model's own forward."""
+    rec = _hand_records(rec_sliding)
+    model = _residual_model(MBNNConfig(), nominal, params.drifted_table1().friction, False, seed=2)
+    first = rec.net_inputs(model)
+    assert rec.net_inputs(model) is first
+    plant = training.NominalPlant(nominal.J, nominal.B, T)
+
+    def direct_cost():  # no cache: the model's forward on v_meas
+        friction_hat, _ = model(rec.v_meas)
+        return float(training._window_cost(training._nominal_velocity(rec.u - friction_hat, rec, plant), rec))
+
+    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    model.use_prior(replace(params.drifted_table1().friction, Fc=20.0))  # another prior: other coefficients
+    assert rec.net_inputs(model) is not first
+    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    model.cfg = replace(model.cfg, input_lead=1.5)
+    second = rec.net_inputs(model)
+    assert float((second.v - first.v).abs().max()) > 0
+    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert rec.to("cpu").net_inputs(model) is not second  # a moved copy computes its own
+
+
 def _residuals_reference(model, nominal, rec):
     """(v_n - v_meas) in mm/s over the window: LuGreMBNN.step per sample on the nets' input (v_meas advanced
     by model.input_lead samples, written out), the nominal plant written out."""

@@ -20,8 +20,8 @@ batch: 256            # experiments in one batched call
 batch_repeats: 5      # timed batched calls (after two untimed warm-ups)
 train_commands: 16    # records of the training step
 train_steps: 4000     # samples per record (2 s at dt = 5e-4 s)
-scan_repeats: 21      # timed fast-path ('scan') steps, after one untimed, spread over the rounds
-step_repeats: 3       # rounds: a share of the 'scan' steps, then one step-by-step ('step') step (seconds)
+scan_repeats: 30      # timed fast-path ('scan') steps, after one untimed, spread over the rounds
+step_repeats: 5       # rounds: half a share of the 'scan' steps, one step-by-step ('step') step (seconds), the other half
 device: cpu           # torch device of the training step: cpu | cuda
 threads: null         # torch intra-op threads; null: torch's default (all cores)
 seed: 0               # model initialization and command sampling

@@ -10,7 +10,10 @@
   ``training.cost``) with method 'step' (networks called sample by sample)
   over method 'scan' (the fast path), both on the same records and model,
   medians of ``step_repeats`` and ``scan_repeats`` runs taken in interleaved
-  rounds;
+  rounds (each: half its share of 'scan' runs, one 'step' run, the other half); the fast path's record-constant inputs (``Records.net_inputs``: the
+  features and the residual's prior, which no weight changes) are computed
+  once beforehand, as training does every run, and timed apart
+  (``train_inputs_prepare``);
 - train_step_speedup_best: the same ratio of the fastest runs (a diagnostic;
   the target is judged on the medians);
 - train_samples_per_s: commands x steps per wall s of the 'scan' step.
@@ -62,8 +65,8 @@ class BenchmarkConfig:
     batch_repeats: int = 5  # timed runs of the batched call (after two untimed)
     train_commands: int = 16  # records (commands) of the training step
     train_steps: int = 4000  # samples per record
-    scan_repeats: int = 21  # timed 'scan' training steps (after one untimed), spread over the rounds
-    step_repeats: int = 3  # timed 'step' training steps (slow: seconds each), one per round
+    scan_repeats: int = 30  # timed 'scan' training steps (after one untimed), spread over the rounds
+    step_repeats: int = 5  # timed 'step' training steps (slow: seconds each), one per round
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
@@ -187,13 +190,15 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
         return float(last[method].detach()), grad
 
     zero = lambda: model.zero_grad(set_to_none=True)  # noqa: E731
+    # the nets' record-constant inputs, computed once per record set as training does (Records.net_inputs)
+    prepare = _timed(lambda: rec.net_inputs(model), 1)[0]
     zero()
     step("scan")  # untimed warm-up of the fast path
     cost_scan, grad_scan = outcome("scan")
     require(math.isfinite(cost_scan), "seed", "a model initialization with a finite cost", cost_scan)
-    # interleaved rounds (a share of the 'scan' runs, then one 'step' run), so a burst of load on this
-    # shared machine falls on both methods instead of on whichever happened to be running
-    print(f"training step: {cfg.step_repeats} rounds of 'scan' runs and one 'step' run "
+    # interleaved rounds: half a share of the 'scan' runs, one 'step' run, the other half, so that the
+    # load on this shared machine while the slow run ran is sampled just before and just after it
+    print(f"training step: {cfg.step_repeats} rounds of 'scan' runs around one 'step' run "
           f"({cfg.train_steps} sequential samples per call)", flush=True)
     scan, steps = [], []
     from tqdm import tqdm
@@ -201,10 +206,11 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     for r in tqdm(range(cfg.step_repeats), desc="training step rounds", unit="round", file=sys.stderr, leave=False):
         share = cfg.scan_repeats * (r + 1) // cfg.step_repeats - cfg.scan_repeats * r // cfg.step_repeats
         zero(), step("scan")  # untimed, as before the first round: every round starts warm
-        scan += _timed(lambda: step("scan"), share, sync, zero)
+        scan += _timed(lambda: step("scan"), share // 2, sync, zero)
         steps += _timed(lambda: step("step"), 1, sync, zero)
+        scan += _timed(lambda: step("scan"), share - share // 2, sync, zero)
     cost_step, grad_step = outcome("step")
-    timings = {"record": record_s, "train_step_scan": _summary(scan), "train_step_step": _summary(steps)}
+    timings = {"record": record_s, "train_inputs_prepare": prepare, "train_step_scan": _summary(scan), "train_step_step": _summary(steps)}
     sizes = {"train_commands": cfg.train_commands, "train_steps": cfg.train_steps,
              "train_samples": cfg.train_commands * cfg.train_steps, "train_device": str(device),
              "train_dtype": str(next(model.parameters()).dtype), "model_parameters": int(grad_scan.numel())}

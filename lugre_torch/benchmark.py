@@ -208,10 +208,10 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
         zero(), step("scan")  # untimed, as before the first round: every round starts warm
         scan += _timed(lambda: step("scan"), share // 2, sync, zero)
         steps += _timed(lambda: step("step"), 1, sync, zero)
+        cost_step, grad_step = outcome("step")  # now: the 'scan' runs below overwrite the gradients
         zero(), step("scan")  # untimed: the first run after a 'step' run is 2-6x slower (measured), as its
         # hundred thousand small tensors leave the caches and the heap cold, which training never sees
         scan += _timed(lambda: step("scan"), share - share // 2, sync, zero)
-    cost_step, grad_step = outcome("step")
     timings = {"record": record_s, "train_inputs_prepare": prepare, "train_step_scan": _summary(scan), "train_step_step": _summary(steps)}
     sizes = {"train_commands": cfg.train_commands, "train_steps": cfg.train_steps,
              "train_samples": cfg.train_commands * cfg.train_steps, "train_device": str(device),

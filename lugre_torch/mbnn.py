@@ -67,7 +67,8 @@ class CoefficientNet(nn.Module):
         self.register_buffer("in_scale", torch.tensor(float(in_scale), dtype=torch.float64))
         self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
 
-    FEATURES_FIRST_MIN = 4096  # samples from which the features-first layout pays (measured)
+    # samples from which the features-first layout (and LuGreMBNN.stacked_maps) pays (measured)
+    FEATURES_FIRST_MIN = 4096
 
     def forward(self, u: Tensor) -> Tensor:
         """u: (..., inputs) -> (...): hidden_layer, the activation and output_layer on the last axis.

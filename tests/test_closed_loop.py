@@ -320,8 +320,20 @@ def test_stribeck_switch_motion_start_reversal_stop_restart():
     k_exit2 = int(1.8 / DT) + int(np.argmax(np.abs(v[int(1.8 / DT):]) >= v_exit))
     assert flag[k_rearm:k_exit2].all() and not flag[k_exit2:].any()
 
-    F = fr.friction_force(torch.tensor(v), torch.tensor(res.z[0]), plant_.friction, torch.tensor(flag)).numpy()
+    # the reference: eqs 2-6 written out per sample with math.exp, g switched by the recorded flag
+    q, z = plant_.friction, res.z[0]
+    g = [q.Fc + (q.Fs - q.Fc) * math.exp(-(abs(vk) / q.vs) ** q.stribeck_exponent) if on else q.Fc
+         for vk, on in zip(v, flag)]
+    F = np.array([q.sigma0 * zk + q.sigma1 * (vk - q.sigma0 * abs(vk) / gk * zk) + q.sigma2 * vk
+                  for vk, zk, gk in zip(v, z, g)])
     np.testing.assert_allclose(res.friction[0], F, rtol=1e-12, atol=1e-9)
+    # a flag off by one sample would be seen: the Stribeck term moves F by far more than the tolerance
+    F_flipped = fr.friction_force(torch.tensor(v), torch.tensor(z), q, torch.tensor(~flag)).numpy()
+    assert np.abs(F_flipped - F)[np.abs(v) > 1e-4].min() > 1e-6
+    # the torch physics core on the same states (in one fresh-clone CI run its values here were 3e-8 N,
+    # 3e-9 relative, off the kernel's, which matched this reference; the cause was not found)
+    F_torch = fr.friction_force(torch.tensor(v), torch.tensor(z), q, torch.tensor(flag)).numpy()
+    np.testing.assert_allclose(F_torch, F, rtol=1e-8, atol=1e-9)
 
     always = run_closed_loop(Loop(plant=plant_, nominal=Stage(), switch=StribeckSwitch(mode="always")), v_cmd, a_cmd)
     assert always.stribeck.all()

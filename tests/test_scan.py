@@ -14,7 +14,9 @@ from lugre_torch.scan import (constant_recurrence, linear_recurrence, linear_rec
                               linear_recurrence_scan)
 
 F64 = torch.float64
-LENGTHS = (1, 2, 3, 1000, 4097)  # 4097 = 2^12 + 1: the scan's last doubling step covers a single element
+# 64 / 65: the odd-even scan's base case (Hillis-Steele up to 64 samples) and one halving above it;
+# 4097 = 2^12 + 1 is odd at every halving (each pads one identity step)
+LENGTHS = (1, 2, 3, 64, 65, 1000, 4097)
 SHAPES = ((), (3,), (2, 3))  # leading (batch) shapes: (N,), (B, N), (B, C, N)
 
 
@@ -99,7 +101,7 @@ def test_scan_constant_coefficients_closed_form(a_const):
     assert np.max(np.abs(y - ref)) / max(1.0, np.max(np.abs(ref))) < 1e-12
 
 
-@pytest.mark.parametrize("n", LENGTHS + (64, 65, 4000))  # 64: one full chunk; 4000: the benchmark's records
+@pytest.mark.parametrize("n", LENGTHS + (4000,))  # 64: one full Toeplitz chunk; 4000: the benchmark's records
 @pytest.mark.parametrize("a_const", (0.99999, 0.9, -0.7, 0.0, 1.002))
 def test_constant_coefficient_recurrence_equals_numpy_loop(a_const, n):
     """linear_recurrence_constant (blocked Toeplitz matmuls) = the numpy loop, values and gradients."""

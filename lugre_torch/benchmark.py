@@ -10,7 +10,8 @@
   ``training.cost``) with method 'step' (networks called sample by sample)
   over method 'scan' (the fast path), both on the same records and model,
   medians of ``step_repeats`` and ``scan_repeats`` runs taken in interleaved
-  rounds (each: half its share of 'scan' runs, one 'step' run, the other half); the fast path's record-constant inputs (``Records.net_inputs``: the
+  rounds (each: half its share of 'scan' runs, one 'step' run, the other
+  half); the fast path's record-constant inputs (``Records.net_inputs``: the
   features and the residual's prior, which no weight changes) are computed
   once beforehand, as training does every run, and timed apart
   (``train_inputs_prepare``);
@@ -212,7 +213,8 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
         zero(), step("scan")  # untimed: the first run after a 'step' run is 2-6x slower (measured), as its
         # hundred thousand small tensors leave the caches and the heap cold, which training never sees
         scan += _timed(lambda: step("scan"), share - share // 2, sync, zero)
-    timings = {"record": record_s, "train_inputs_prepare": prepare, "train_step_scan": _summary(scan), "train_step_step": _summary(steps)}
+    timings = {"record": record_s, "train_inputs_prepare": prepare, "train_step_scan": _summary(scan),
+               "train_step_step": _summary(steps)}
     sizes = {"train_commands": cfg.train_commands, "train_steps": cfg.train_steps,
              "train_samples": cfg.train_commands * cfg.train_steps, "train_device": str(device),
              "train_dtype": str(next(model.parameters()).dtype), "model_parameters": int(grad_scan.numel())}

@@ -246,8 +246,8 @@ class LuGreMBNN(nn.Module):
             hid = net.hidden_layer
             W = torch.cat([hid.weight / net.in_scale, hid.bias.unsqueeze(1)], dim=1)
             pad = H - hid.out_features
-            W1.append(torch.nn.functional.pad(net.c * W @ select, (0, 0, 0, pad)))
-            w2.append(torch.nn.functional.pad((net.out_scale / net.c) * net.output_layer.weight, (0, pad)))
+            W1.append(nn.functional.pad(net.c * W @ select, (0, 0, 0, pad)))
+            w2.append(nn.functional.pad((net.out_scale / net.c) * net.output_layer.weight, (0, pad)))
             b2.append(net.out_scale * net.output_layer.bias)
         return torch.stack(W1), torch.stack(w2), torch.stack(b2)
 
@@ -288,7 +288,7 @@ class LuGreMBNN(nn.Module):
         first-order linear recurrence evaluated by ``method`` ('scan'
         parallel, 'loop' reference).
         """
-        return self.friction_of_input(self.input_velocity(v_meas), z0, method)
+        return self.friction_of_prepared(self.record_inputs(v_meas), z0, method)
 
     def friction_of_input(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
         """``forward`` on the nets' input record v (the lead already applied)."""

@@ -25,15 +25,16 @@ def linear_recurrence_loop(a: Tensor, b: Tensor, y0: Tensor | float = 0.0) -> Te
     return torch.stack(out, dim=-1)
 
 
-def _hillis_steele(a: Tensor, b: Tensor) -> tuple[Tensor, Tensor]:
-    """Inclusive scan of the pairs (a, b) along the last axis; returns (cumulative a, y with y[-1] = 0)."""
+def _hillis_steele(a: Tensor, b: Tensor) -> Tensor:
+    """Inclusive scan of the pairs (a, b) along the last axis; returns y with y[-1] = 0."""
     n = b.shape[-1]
     d = 1
     while d < n:
         b = b + a * F.pad(b[..., :-d], (d, 0))
-        a = a * F.pad(a[..., :-d], (d, 0), value=1.0)
+        if 2 * d < n:  # the cumulative a is needed only by a further doubling step
+            a = a * F.pad(a[..., :-d], (d, 0), value=1.0)
         d *= 2
-    return a, b
+    return b
 
 
 def linear_recurrence_scan(a: Tensor, b: Tensor, y0: Tensor | float = 0.0) -> Tensor:
@@ -54,7 +55,7 @@ def _odd_even(a: Tensor, b: Tensor, small: int = 64) -> Tensor:
     """
     n = b.shape[-1]
     if n <= small:
-        return _hillis_steele(a, b)[1]
+        return _hillis_steele(a, b)
     if n % 2:  # one identity step (a = 1, b = 0) makes the length even
         a, b = F.pad(a, (0, 1), value=1.0), F.pad(b, (0, 1))
     a_even, a_odd = a.unflatten(-1, (-1, 2)).unbind(-1)  # unbind: its backward is one stack

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.config import check_group_choices, run_task, to_schema
-from lugre_torch.simulate import SimulateConfig, main
+from lugre_torch.experiments.config import check_group_choices, run_task, to_schema
+from lugre_torch.experiments.simulate import SimulateConfig, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.config import check_group_choices, run_task, to_schema
-from lugre_torch.train import TrainConfig, main
+from lugre_torch.experiments.config import check_group_choices, run_task, to_schema
+from lugre_torch.experiments.train import main
+from lugre_torch.learning.fit import TrainConfig
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lugre_torch.params import LuGre, Stage
+from lugre_torch.physics.params import LuGre, Stage
 
 # Canudas de Wit, Olsson, Astrom, Lischinsky (1995), IEEE TAC 40(3), section IV:
 # sigma0 = 1e5 N/m, sigma1 = sqrt(1e5) N s/m, sigma2 = 0.4 N s/m, Fc = 1 N,

@@ -13,12 +13,13 @@ import pytest
 import torch
 from scipy import signal
 
-from lugre_torch import commands as C
-from lugre_torch import friction as fr
-from lugre_torch import sensors as S
-from lugre_torch.control import Compensator, Controller, Loop, run_closed_loop
+from lugre_torch.physics import commands as C
+from lugre_torch.physics import friction as fr
+from lugre_torch.physics import sensors as S
+from lugre_torch.physics.loop import Compensator, Controller, Loop, run_closed_loop
+from lugre_torch.learning.sensor_model import alpha_beta_response
 from lugre_torch.errors import ConfigError
-from lugre_torch.params import LuGre, Stage, StribeckSwitch
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch
 
 DT = 5e-4
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2, Verwer et al. (1999)
@@ -228,7 +229,7 @@ def test_alpha_beta_response_equals_the_filter(f_hz, method):
     x = 1e-3 + torch.cumsum(v_mean * DT, -1)  # x[k] = x[k-1] + dt v_mean[k]
     alpha, beta = S.alpha_beta_gains(f_hz, DT)
     _, ref = S.alpha_beta_filter(x, DT, alpha, beta)
-    got = S.alpha_beta_response(v_mean, S.alpha_beta_pole(f_hz, DT), method)
+    got = alpha_beta_response(v_mean, S.alpha_beta_pole(f_hz, DT), method)
     assert float((got - ref).abs().max()) <= 1e-12 * float(ref.abs().max())
 
 
@@ -426,8 +427,8 @@ def test_commands_reject_bad_input():
 def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
     """compensator.input_lead: the observer's estimate at each sample is observer_step run afterwards on the
     loop's recorded v_meas advanced by lead samples, v + lead (v - v_prev), written out here."""
-    from lugre_torch import _kernels as K
-    from lugre_torch.params import drifted_table1
+    from lugre_torch.physics import _kernels as K
+    from lugre_torch.physics.params import drifted_table1
 
     loop = Loop(plant=drifted_table1(), nominal=Stage()).validate()
     t = C.time_grid(1.0, loop.dt)

@@ -1,4 +1,4 @@
-"""LuGre friction model (lugre_torch.friction) against closed forms, Radau and the paper's equations.
+"""LuGre friction model (lugre_torch.physics.friction) against closed forms, Radau and the paper's equations.
 
 All tensors are float64. Equation numbers are the paper's
 (lugre-mbnn-friction-compensator.md); "CdW 1995" is Canudas de Wit, Olsson,
@@ -14,9 +14,9 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from lugre_torch import friction as fr
+from lugre_torch.physics import friction as fr
 from lugre_torch.errors import ConfigError
-from lugre_torch.params import LuGre
+from lugre_torch.physics.params import LuGre
 
 f64 = dict(dtype=torch.float64)
 

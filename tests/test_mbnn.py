@@ -1,4 +1,4 @@
-"""The learning layer: LuGre MBNN (lugre_torch.mbnn, eqs 13-24, 41) and its training cost (training.py, eq 25).
+"""The learning layer: LuGre MBNN (lugre_torch.learning.mbnn, eqs 13-24, 41) and its training cost (learning.objective, eq 25).
 
 References, all independent of the code under test:
 - eq 41 and the bilinear coefficient functions (eqs 14, 16, 17) written out here;
@@ -28,10 +28,13 @@ import pytest
 import torch
 from torch.func import functional_call
 
-from lugre_torch import _kernels, control, friction, params, training
+from lugre_torch.learning import identify, objective
+from lugre_torch.learning import records as R
+from lugre_torch.physics import _kernels, friction, params, plant
+from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
-from lugre_torch.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, scaled_tanh
-from lugre_torch.sensors import Sensors, alpha_beta_pole
+from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, scaled_tanh
+from lugre_torch.physics.sensors import Sensors, alpha_beta_pole
 
 F64 = torch.float64
 T = 5e-4  # s, the 2 kHz sample time of the loop
@@ -57,39 +60,39 @@ def loop(nominal) -> control.Loop:
     return control.Loop(plant=params.drifted_table1(), nominal=nominal).validate()
 
 
-def _hand_records(rec: training.Records, n: int | None = None, start=None) -> training.Records:
+def _hand_records(rec: R.Records, n: int | None = None, start=None) -> R.Records:
     """A Records built by hand from a closed-loop record (optionally cut to n samples / new window starts)."""
     n = n or rec.u.shape[1]
     start = rec.start.clone() if start is None else torch.as_tensor(start, dtype=torch.long)
-    return training.Records(rec.u[:, :n].clone(), rec.v_meas[:, :n].clone(), rec.v[:, :n].clone(),
+    return R.Records(rec.u[:, :n].clone(), rec.v_meas[:, :n].clone(), rec.v[:, :n].clone(),
                             rec.friction[:, :n].clone(), start, list(rec.labels))
 
 
 @pytest.fixture(scope="module")
-def rec_start(loop) -> training.Records:
+def rec_start(loop) -> R.Records:
     """2 motion-start commands (eq 42) x 400 samples (0.2 s), window from sample 0."""
-    rec = training.record(loop, training.RegionConfig(n_train=2, duration=0.2))
+    rec = R.record(loop, R.RegionConfig(n_train=2, duration=0.2))
     assert rec.u.shape == (2, 400) and rec.start.tolist() == [0, 0]
     return _hand_records(rec)
 
 
 @pytest.fixture(scope="module")
-def rec_reverse(loop) -> training.Records:
+def rec_reverse(loop) -> R.Records:
     """2 reversal sinusoids (4-5 Hz) x 600 samples, window from the first velocity peak."""
-    region = training.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
+    region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
                                    duration=0.3)
-    rec = training.record(loop, region)
+    rec = R.record(loop, region)
     # the window starts at the first peak of the command, a quarter period (50-62.5 ms) in
     assert rec.u.shape == (2, 600) and all(100 <= s <= 125 for s in rec.start.tolist())
     return _hand_records(rec)
 
 
 @pytest.fixture(scope="module")
-def rec_sliding(loop) -> training.Records:
+def rec_sliding(loop) -> R.Records:
     """2 reversal sinusoids (1-1.5 Hz) x 1200 samples: break-away and sliding, window from the first peak."""
-    region = training.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
+    region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
                                    duration=0.6)
-    rec = _hand_records(training.record(loop, region))
+    rec = _hand_records(R.record(loop, region))
     assert rec.u.shape == (2, 1200) and float(rec.v_meas.abs().max()) > 0.02  # slides at > 20 mm/s
     return rec
 
@@ -184,7 +187,7 @@ def test_scale_buffers_keep_float64_values():
 # ----------------------------------------------------------------------------------------------------
 # b. fast path == reference loop (cost and gradients), and an independent numpy cost
 # ----------------------------------------------------------------------------------------------------
-def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: training.Records) -> float:
+def numpy_cost(model: LuGreMBNN, nominal: params.Stage, rec: R.Records) -> float:
     """Eq 25 over the window, (mm/s)^2, from the compiled MBNN kernel and the nominal plant written out.
 
     Nominal plant J dv/dt = u - B v, force held over a sample: v(k+1) = a v(k) + b f(k),
@@ -244,7 +247,7 @@ def test_cost_and_gradients_fast_path_equal_step_loop(which, sensed, lead, fitte
     costs, grads = {}, {}
     for method in ("scan", "loop", "step"):
         model.zero_grad()
-        e = training.cost(model, nominal, rec, method)
+        e = objective.cost(model, nominal, rec, method)
         costs[method] = float(e)
         grads[method] = [g.clone() for g in torch.autograd.grad(e, list(model.parameters()))]
     ref = numpy_cost(model, nominal, rec)
@@ -263,13 +266,13 @@ def test_floor_cost_is_zero_with_an_exact_sensor_and_lower_with_the_sensor_model
     """floor_cost: the true J, B and the force the stage felt reproduce the true velocity exactly, so
     with an exact sensor it is zero to rounding; with the paper's sensor it is the filter's (and the
     encoder's) share, which the alpha-beta sensor model removes most of."""
-    region = training.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
+    region = R.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
                                    window="after_first_peak")
     true = params.drifted_table1()
     exact = replace(loop, sensors=Sensors(estimator="true", quantization=False)).validate()
-    assert training.floor_cost(true, training.record(exact, region), T) < 1e-20
-    plain = training.floor_cost(true, training.record(loop, region), T)
-    sensed = training.floor_cost(true, training.record(loop, replace(region, nominal_sensor="alpha_beta")), T)
+    assert objective.floor_cost(true, R.record(exact, region), T) < 1e-20
+    plain = objective.floor_cost(true, R.record(loop, region), T)
+    sensed = objective.floor_cost(true, R.record(loop, replace(region, nominal_sensor="alpha_beta")), T)
     assert plain > 1e-3 and sensed < 0.3 * plain, (plain, sensed)
 
 
@@ -277,14 +280,14 @@ def test_cost_window_excludes_samples_before_start(fitted, nominal, rec_reverse)
     """The window start matters, and the force u before it does not enter the cost (v_n restarts there)."""
     model = fitted[False][0]
     rec = rec_reverse
-    e = float(training.cost(model, nominal, rec))
+    e = float(objective.cost(model, nominal, rec))
     # moving the window start changes the cost: the window is really used
     rec0 = _hand_records(rec, start=[0, 0])
-    assert abs(float(training.cost(model, nominal, rec0)) - e) > 1e-3 * e
+    assert abs(float(objective.cost(model, nominal, rec0)) - e) > 1e-3 * e
     # u before the window start does not enter (v_n restarts at v_meas(start)); T_f there still runs z
     rec_u = _hand_records(rec)
     rec_u.u[:, : int(rec.start.min())] += 100.0
-    assert float(training.cost(model, nominal, rec_u)) == pytest.approx(e, rel=1e-13)
+    assert float(objective.cost(model, nominal, rec_u)) == pytest.approx(e, rel=1e-13)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -296,12 +299,12 @@ class _CostOf(torch.nn.Module):
         self.model, self.nominal, self.rec, self.method = model, nominal, rec, method
 
     def forward(self):
-        return training.cost(self.model, self.nominal, self.rec, self.method)
+        return objective.cost(self.model, self.nominal, self.rec, self.method)
 
 
-def _segment(rec: training.Records, k0: int, n: int, start: int, label: str) -> training.Records:
+def _segment(rec: R.Records, k0: int, n: int, start: int, label: str) -> R.Records:
     sl = slice(k0, k0 + n)
-    return training.Records(rec.u[:1, sl].clone(), rec.v_meas[:1, sl].clone(), rec.v[:1, sl].clone(),
+    return R.Records(rec.u[:1, sl].clone(), rec.v_meas[:1, sl].clone(), rec.v[:1, sl].clone(),
                             rec.friction[:1, sl].clone(), torch.tensor([start]), [label])
 
 
@@ -461,23 +464,23 @@ def test_single_step_cost_gradient_is_minus_e_b_dTf_dw(fitted, nominal):
     - gain: the paper sets the plant gain dv/du to 1; here it is b = (1 - e^{-BT/J})/B ~ T/J > 0,
       so the paper's gradient is ours divided by b (a positive factor absorbed into eta of eq 38);
     - recurrence: the paper's chains treat z(k-1) as a constant (one-step, truncated gradient); that
-      is exact for this single step, while training.cost backpropagates through the whole z
+      is exact for this single step, while objective.cost backpropagates through the whole z
       recurrence (so on longer records the two differ by phi varphi dz(k-1)/dw);
-    - units: training.cost is in (mm/s)^2 (factor MM2) and averages over the window.
-    Checked on training.cost for a 2-sample record (window from 0; v_n(0) = v_meas(0) gives a zero
+    - units: objective.cost is in (mm/s)^2 (factor MM2) and averages over the window.
+    Checked on objective.cost for a 2-sample record (window from 0; v_n(0) = v_meas(0) gives a zero
     residual at k = 0, so cost = MM2/2 * e(1)^2 / 2), and on E built from LuGreMBNN.step with z(k-1) != 0.
     """
     model = _perturbed(fitted[True][0], seed=8)
     a = math.exp(-nominal.B * T / nominal.J)
     b = (1.0 - a) / nominal.B
     v0, v1, u0 = 0.012, 0.0123, 40.0
-    rec = training.Records(torch.tensor([[u0, 0.0]], dtype=F64), torch.tensor([[v0, v1]], dtype=F64),
+    rec = R.Records(torch.tensor([[u0, 0.0]], dtype=F64), torch.tensor([[v0, v1]], dtype=F64),
                            torch.zeros(1, 2, dtype=F64), torch.zeros(1, 2, dtype=F64), torch.tensor([0]), ["2"])
     # sample 0: v_{-1} = v_0, z(-1) = 0, so p_n2 = 0 and the varphi net gets no gradient (eqs 30-33)
     ref, tf0, _ = paper_dTf_dw(model, v0, v0, 0.0)
     e1 = a * v0 + b * (u0 - tf0) - v1
     for method in ("scan", "step"):
-        cost = training.cost(model, nominal, rec, method)
+        cost = objective.cost(model, nominal, rec, method)
         assert float(cost) == pytest.approx(0.5 * MM2 * e1 ** 2 / 2, rel=1e-12)
         grads = torch.autograd.grad(cost, list(model.parameters()))
         for (name, _), g in zip(model.named_parameters(), grads):
@@ -516,11 +519,11 @@ def test_residual_jacobian_matches_cost_and_gradient(which, sensed, lead, fitted
     if sensed:
         rec = replace(rec, sensor_pole=alpha_beta_pole(Sensors().filter_bandwidth_hz, T))
     assert (rec.start > 0).all() and (rec.start < n).all()
-    r, J = training.residual_jacobian(model, nominal, rec)
+    r, J = objective.residual_jacobian(model, nominal, rec)
     P = sum(p.numel() for p in model.parameters())
     M = int(sum(n - s for s in rec.start.tolist()))
     assert r.shape == (M,) and J.shape == (M, P)
-    cost = training.cost(model, nominal, rec)
+    cost = objective.cost(model, nominal, rec)
     assert float(0.5 * (r ** 2).mean()) == pytest.approx(float(cost), rel=1e-12)
     g = _flat_grad(model, cost)
     err = float((J.T @ r / M - g).abs().max() / g.abs().max())
@@ -535,7 +538,7 @@ def test_residual_jacobian_matches_cost_and_gradient(which, sensed, lead, fitted
         for sign in (1.0, -1.0):
             with torch.no_grad():
                 p.view(-1)[flat_index] += sign * h
-            rs.append(training.residual_jacobian(model, nominal, rec)[0])
+            rs.append(objective.residual_jacobian(model, nominal, rec)[0])
             with torch.no_grad():
                 p.view(-1)[flat_index] -= sign * h
         fd = (rs[0] - rs[1]) / (2 * h)
@@ -556,8 +559,8 @@ def test_features_first_layout_changes_no_number(residual, fitted, nominal, rec_
 
     def run(threshold):
         monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
-        cost = training.cost(model, nominal, rec_sliding)
-        r, J = training.residual_jacobian(model, nominal, rec_sliding)
+        cost = objective.cost(model, nominal, rec_sliding)
+        r, J = objective.residual_jacobian(model, nominal, rec_sliding)
         return float(cost), _flat_grad(model, cost), r, J
 
     plain, first = run(10 ** 9), run(0)
@@ -602,20 +605,20 @@ def test_records_cache_the_nets_inputs_per_model_key(nominal, rec_sliding):
     model = _residual_model(MBNNConfig(), nominal, params.drifted_table1().friction, False, seed=2)
     first = rec.net_inputs(model)
     assert rec.net_inputs(model) is first
-    plant = training.NominalPlant(nominal.J, nominal.B, T)
+    nominal_plant = plant.NominalPlant(nominal.J, nominal.B, T)
 
     def direct_cost():  # no cache: the model's forward on v_meas
         friction_hat, _ = model(rec.v_meas)
-        return float(training._window_cost(training._nominal_velocity(rec.u - friction_hat, rec, plant), rec))
+        return float(objective._window_cost(objective._nominal_velocity(rec.u - friction_hat, rec, nominal_plant), rec))
 
-    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
     model.use_prior(replace(params.drifted_table1().friction, Fc=20.0))  # another prior: other coefficients
     assert rec.net_inputs(model) is not first
-    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
     model.cfg = replace(model.cfg, input_lead=1.5)
     second = rec.net_inputs(model)
     assert float((second.v - first.v).abs().max()) > 0
-    assert float(training.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
     assert rec.to("cpu").net_inputs(model) is not second  # a moved copy computes its own
 
 
@@ -652,10 +655,10 @@ def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, nominal,
         model = LuGreMBNN(cfg, nominal.friction, T, False)
         model.fit_analytic(nominal.friction, iters=15)
         model = _perturbed(model, seed=3)
-    rec = training.Records(rec_reverse.u[:, 120:150].clone(), rec_reverse.v_meas[:, 120:150].clone(),
+    rec = R.Records(rec_reverse.u[:, 120:150].clone(), rec_reverse.v_meas[:, 120:150].clone(),
                            rec_reverse.v[:, 120:150].clone(), rec_reverse.friction[:, 120:150].clone(),
                            torch.tensor([3, 11]), ["a", "b"])
-    r, J = training.residual_jacobian(model, nominal, rec)
+    r, J = objective.residual_jacobian(model, nominal, rec)
     names = [n for n, _ in model.named_parameters()]
     shapes = [p.shape for p in model.parameters()]
     sizes = [p.numel() for p in model.parameters()]
@@ -800,7 +803,7 @@ def test_checkpoint_from_before_the_input_lead_loads_without_one(nominal):
     """A checkpoint whose model config has no input_lead (stop 7 and earlier) was trained on v_meas itself."""
     from dataclasses import asdict
 
-    from lugre_torch.train import model_from_checkpoint
+    from lugre_torch.learning.checkpoint import model_from_checkpoint
 
     model = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
     old = {k: v for k, v in asdict(model.cfg).items() if k not in ("input_lead", "identify_plant")}
@@ -1005,7 +1008,7 @@ def test_identify_lugre_recovers_the_drifted_plant(region, records, nominal):
     rec = records[region]
     stribeck = region == "start"
     true = params.drifted_table1().friction
-    identified, report = training.identify_lugre(nominal, rec, T, stribeck)
+    identified, report = identify.identify_lugre(nominal, rec, T, stribeck)
     assert sorted(report["identified"]) == sorted(["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []))
     assert report["cost_identified_params"] < 0.01 * report["cost_nominal_params"]
     assert (identified.J, identified.B) == (nominal.J, nominal.B)  # without identify_plant: the config's
@@ -1021,8 +1024,8 @@ def test_identify_lugre_with_the_plant_recovers_the_drifted_mass_and_damping(rec
     records: J +0.7 %, B +0.3 %, the cost 0.0312 -> 0.0023 (mm/s)^2."""
     rec = records["sliding"]
     real = params.drifted_table1()
-    friction_only, r0 = training.identify_lugre(nominal, rec, T, False)
-    identified, report = training.identify_lugre(nominal, rec, T, False, identify_plant=True)
+    friction_only, r0 = identify.identify_lugre(nominal, rec, T, False)
+    identified, report = identify.identify_lugre(nominal, rec, T, False, identify_plant=True)
     assert sorted(report["identified"]) == ["Fc", "sigma0", "sigma1"]  # the LuGre parameters; J, B apart
     assert report["identified_plant"] == {"J": identified.J, "B": identified.B}
     assert identified.J == pytest.approx(real.J, rel=0.01)
@@ -1037,20 +1040,20 @@ def test_measured_peak_is_the_stages_first_peak():
     halfway to the record's end."""
     v = np.zeros(1000)
     v[200:260] = np.sin(np.linspace(0, np.pi, 60))  # the stage peaks at ~229, after a command peak at 100
-    assert training.measured_peak(v, 100, 200) == 200 + int(np.argmax(v[200:260]))
-    assert training.measured_peak(v, 100, 50) == 100  # beyond the search: the command's own peak (ties: first)
+    assert R.measured_peak(v, 100, 200) == 200 + int(np.argmax(v[200:260]))
+    assert R.measured_peak(v, 100, 50) == 100  # beyond the search: the command's own peak (ties: first)
     v2 = np.arange(1000.0)  # rising to the end: stops halfway from the command peak to the end
-    assert training.measured_peak(v2, 100, 2000) == (100 + 1000) // 2 - 1
+    assert R.measured_peak(v2, 100, 2000) == (100 + 1000) // 2 - 1
 
 
 def test_after_measured_peak_starts_where_the_stage_peaks(loop):
     """On a command the stuck stage follows late (4.9 Hz, 30 mm/s: it breaks away after the command's
     peak), the window starts at the stage's first peak: later than the command's, at a zero of its
     acceleration, and v_meas there is the record's largest in that half cycle."""
-    region = training.RegionConfig(name="reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
+    region = R.RegionConfig(name="reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
                                    frequency_hz=(4.9, 4.9), window="after_measured_peak")
     cmd_region = replace(region, window="after_first_peak")
-    rec, cmd = training.record(loop, region), training.record(loop, cmd_region)
+    rec, cmd = R.record(loop, region), R.record(loop, cmd_region)
     k, k_cmd = int(rec.start[0]), int(cmd.start[0])
     assert k_cmd == round(0.25 / 4.9 / T)
     assert k > k_cmd + 20  # measured: 63 samples (32 ms) later

@@ -1,4 +1,4 @@
-"""The stage (lugre_torch.plant, lugre_torch._kernels) against scipy Radau and closed forms.
+"""The stage (lugre_torch.physics.plant, lugre_torch.physics._kernels) against scipy Radau and closed forms.
 
 Table 1 stage: ``Stage()``. CdW 1995 behaviours: the unit mass with the
 friction of Canudas de Wit et al. (1995), see conftest.CDW. Physics in
@@ -13,10 +13,10 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from lugre_torch import _kernels as K
-from lugre_torch import plant
+from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import plant
 from lugre_torch.errors import ConfigError
-from lugre_torch.params import LuGre, Stage, StribeckSwitch
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch
 
 DT = 5e-4  # the paper's sample time
 

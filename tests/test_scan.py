@@ -1,4 +1,4 @@
-"""First-order linear recurrences y[k] = a[k] y[k-1] + b[k] (lugre_torch.scan).
+"""First-order linear recurrences y[k] = a[k] y[k-1] + b[k] (lugre_torch.learning.scan).
 
 References: a hand-written numpy loop (independent of torch), the closed form
 of the constant-coefficient recurrence, the torch reference loop
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from lugre_torch.scan import (constant_recurrence, linear_recurrence, linear_recurrence_constant, linear_recurrence_loop,
+from lugre_torch.learning.scan import (constant_recurrence, linear_recurrence, linear_recurrence_constant, linear_recurrence_loop,
                               linear_recurrence_scan)
 
 F64 = torch.float64

@@ -61,8 +61,8 @@ def test_simulate_writes_and_replays(tmp_path):
         assert key in d, key
     assert d["t"].shape == d["v"].shape == (1200,)
     # replay: the recorded force through an independent open-loop run of the recorded plant
-    from lugre_torch.params import LuGre, Stage, StribeckSwitch
-    from lugre_torch.plant import simulate_open_loop
+    from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch
+    from lugre_torch.physics.plant import simulate_open_loop
 
     stage = Stage(J=float(d["J"]), B=float(d["B"]), friction=LuGre(
         Fs=float(d["Fs"]), Fc=float(d["Fc"]), vs=float(d["vs"]), sigma0=float(d["sigma0"]),
@@ -200,10 +200,10 @@ def test_compensate_results(tmp_path, checkpoints):
         assert (out / name).exists(), name
     assert "robustness" in res
     # the uncompensated Table 2 numbers, recomputed independently
-    from lugre_torch.commands import make_command, time_grid
-    from lugre_torch.config import PlantConfig
-    from lugre_torch.control import Controller, run_closed_loop
-    from lugre_torch.sensors import Sensors
+    from lugre_torch.physics.commands import make_command, time_grid
+    from lugre_torch.physics.loop import PlantConfig
+    from lugre_torch.physics.loop import Controller, run_closed_loop
+    from lugre_torch.physics.sensors import Sensors
 
     loop = PlantConfig().loop(Sensors(), Controller())
     t = time_grid(2.5, loop.dt)

@@ -15,26 +15,16 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .commands import make_command, time_grid
-from .config import PlantConfig
-from .control import Compensator, Controller, Loop, MBNNArrays, run_closed_loop
-from .errors import ConfigError, require
-from .mbnn import pair_arrays
-from .metrics import indices
-from .sensors import Sensors
-from .simulate import SIMPLE_COMPENSATORS, baseline_compensator
+from ..errors import ConfigError, require
+from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
+from ..learning.mbnn import pair_arrays
+from ..physics.commands import make_command, time_grid
+from ..physics.loop import Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
+from ..physics.metrics import indices
+from ..physics.sensors import Sensors
+from .baselines import SIMPLE_COMPENSATORS, baseline_compensator
 
-# the paper's numbers: (without, with, reduction %) in mm/s
-PAPER = {
-    "table2_3": {
-        "start": {"emax": (6.98, 4.55, 34.87), "erms": (8.98, 4.16, 53.71)},
-        "reversal_1": {"emax": (2.44, 1.25, 48.67), "erms": (1.66, 0.35, 79.11)},
-        "reversal_2": {"emax": (2.07, 0.91, 55.82), "erms": (1.08, 0.10, 90.90)},
-    },
-    "table4": {"start": {"emax": (4.61, 2.09, 54.64), "erms": (2.86, 0.69, 75.54)}},
-    "table5": {"reversal": {"emax": (3.82, 1.31, 65.75), "erms": (4.47, 0.53, 88.05)}},
-}
-BASELINES = SIMPLE_COMPENSATORS  # the model-based baselines (simulate.baseline_compensator)
+BASELINES = SIMPLE_COMPENSATORS  # the model-based baselines (baselines.baseline_compensator)
 MBNN_KINDS = ("mbnn_start", "mbnn_reverse", "mbnn_time", "mbnn_state")
 
 
@@ -111,8 +101,6 @@ class CompensateConfig:
 
 def load_pair(start_path: str, reverse_path: str):
     """Both networks from their checkpoints; a ConfigError names the wrong argument."""
-    from .train import load_checkpoint, model_from_checkpoint
-
     models = []
     for arg, path, region in (("start_checkpoint", start_path, "start"), ("reverse_checkpoint", reverse_path, "reverse")):
         ck = load_checkpoint(Path(path), arg)

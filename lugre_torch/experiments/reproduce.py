@@ -13,17 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from .compensation import BlendConfig, CaseConfig, CompensateConfig, RobustnessConfig, _default_cases
-from .compensation import main as compensate
-from .config import PlantConfig
-from .control import Controller
-from .errors import require
-from .mbnn import MBNNConfig
-from .metrics import reduction
-from .sensors import Sensors
-from .train import TrainConfig
+from ..errors import require
+from ..learning.fit import TrainConfig
+from ..learning.mbnn import MBNNConfig
+from ..learning.optim import OptimConfig
+from ..learning.records import RegionConfig
+from ..physics.loop import Controller, PlantConfig
+from ..physics.metrics import reduction
+from ..physics.sensors import Sensors
+from .compensate import BlendConfig, CaseConfig, CompensateConfig, RobustnessConfig, _default_cases
+from .compensate import main as compensate
 from .train import main as train
-from .training import OptimConfig, RegionConfig
 
 
 @dataclass

@@ -15,61 +15,8 @@ from typing import Any, Callable, Optional
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from .commands import COMMAND_KINDS
-from .control import Controller, Loop
-from .errors import ConfigError, require
+from ..errors import ConfigError
 from .memory import keep_freed_memory
-from .params import Stage, StribeckSwitch, drifted_table1
-from .sensors import Sensors
-
-
-@dataclass
-class PlantConfig:
-    """The two parameter sets. ``nominal`` is Table 1 (what a user would have
-    identified; controller design, feedforward, nominal plant of the
-    learner); ``true`` is what the real plant simulates (by default Table 1
-    after a documented drift, ``params.drifted_table1``). ``simulated`` picks
-    the set the real plant runs: 'true' or 'nominal'."""
-
-    nominal: Stage = field(default_factory=Stage)
-    true: Stage = field(default_factory=drifted_table1)
-    stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
-    simulated: str = "true"
-    dt: float = 5e-4  # s, the servo sample time T
-    substeps: int = 20  # integration sub-steps of the real plant per sample
-
-    def loop(self, sensors: Sensors, controller: Controller) -> Loop:
-        require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
-        real = self.true if self.simulated == "true" else self.nominal
-        return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
-                    controller=controller, dt=self.dt, substeps=self.substeps).validate()
-
-    @property
-    def simulated_stage(self) -> Stage:
-        return self.true if self.simulated == "true" else self.nominal
-
-
-@dataclass
-class CommandConfig:
-    """A velocity command: an evaluation sinusoid by name, or 'start' (eq 42) / 'sine'."""
-
-    name: str = "sin_pi"
-    duration: float = 2.5  # s
-    amplitude_mm_s: Optional[float] = None
-    rate: Optional[float] = None  # 1/s, for 'start'
-    frequency_hz: Optional[float] = None  # for 'sine'
-    start_time: float = 0.0  # s
-
-    def validate(self, path: str = "command") -> "CommandConfig":
-        require(self.name in COMMAND_KINDS, f"{path}.name", f"one of {', '.join(COMMAND_KINDS)}", self.name)
-        require(self.duration > 0 and self.duration < 1e4, f"{path}.duration", "in (0, 1e4) s", self.duration)
-        for key in ("amplitude_mm_s", "rate", "frequency_hz"):
-            val = getattr(self, key)
-            if val is not None:
-                require(val > 0 and val < 1e6, f"{path}.{key}", "> 0 and finite", val)
-        require(0 <= self.start_time < self.duration, f"{path}.start_time", f"in [0, duration = {self.duration})",
-                self.start_time)
-        return self
 
 
 def to_schema(cfg: DictConfig, schema: type) -> Any:
@@ -144,5 +91,4 @@ def check_group_choices(config_dir: Path, argv: list[str] | None = None) -> None
                 sys.exit(2)
 
 
-__all__ = ["PlantConfig", "CommandConfig", "to_schema", "run_task", "run_dir", "check_group_choices",
-           "ConfigError"]
+__all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "ConfigError"]

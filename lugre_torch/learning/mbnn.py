@@ -23,10 +23,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import _kernels
-from .errors import require
-from .friction import bilinear_coefficients
-from .params import LuGre
+from ..errors import require
+from ..physics import _kernels
+from ..physics.friction import bilinear_coefficients
+from ..physics.params import LuGre
+from .optim import LevenbergMarquardt
 from .scan import linear_recurrence
 
 Tensor = torch.Tensor
@@ -440,7 +441,7 @@ class LuGreMBNN(nn.Module):
 
 def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
     """Stack a motion-start and a reversal network into the kernel's MBNNArrays."""
-    from .control import MBNNArrays
+    from ..physics.loop import MBNNArrays
 
     H = max(max(n.hidden_layer.out_features for n in (m.theta_nn, m.varphi_nn, m.phi_nn)) for m in (start, reverse))
     s, r = start.export(H), reverse.export(H)
@@ -448,7 +449,7 @@ def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
 
 
 # ----------------------------------------------------------------------------
-# Jacobians by forward-mode autograd, and Levenberg-Marquardt
+# Jacobians by forward-mode autograd (for Levenberg-Marquardt, learning.optim)
 # ----------------------------------------------------------------------------
 def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     """(r, J) of ``residuals(theta, varphi, phi, sigma1)`` w.r.t. model.parameters(), by autograd.
@@ -493,60 +494,3 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     primals = primals + (sigma1.expand_as(d_sigma1).contiguous(),)
     r, jt = jvp(residuals, primals, (tangents["theta_nn"], tangents["varphi_nn"], tangents["phi_nn"], d_sigma1))
     return r[0], jt.T
-
-
-class LevenbergMarquardt:
-    """Levenberg-Marquardt on the sum of squared residuals, Jacobian from autograd.
-
-    Why: the MBNN's friction phi z + sigma1 v is a difference of two ~500 N
-    terms at 40 mm/s, so the cost is badly conditioned; first-order steps
-    (eq 38, Adam) crawl, while a damped Gauss-Newton step on ~100 weights
-    converges in tens of iterations (MATLAB's trainlm is the classic choice
-    for nets this size). lam adapts: /3 after a successful step, x4 after a
-    rejected one (Marquardt's diagonal scaling).
-    """
-
-    def __init__(self, params, lam: float = 1e-2):
-        self.params = list(params)
-        self.lam = lam
-
-    def state_dict(self) -> dict:
-        return {"lam": self.lam}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.lam = float(state["lam"])
-
-    def _flat(self) -> torch.Tensor:
-        return torch.cat([p.detach().reshape(-1) for p in self.params])
-
-    def _assign(self, flat: torch.Tensor) -> None:
-        i = 0
-        with torch.no_grad():
-            for p in self.params:
-                p.copy_(flat[i:i + p.numel()].reshape(p.shape))
-                i += p.numel()
-
-    def step(self, residual_jacobian_fn, cost_fn, max_tries: int = 30) -> tuple[float, float]:
-        """One iteration; returns (cost before, cost after) in the cost's units."""
-        r, J = residual_jacobian_fn()
-        e0 = float(cost_fn())
-        g = J.T @ r
-        H = J.T @ J
-        d = torch.diagonal(H).clamp_min(1e-12 * float(torch.diagonal(H).max()) + 1e-300)
-        x0 = self._flat()
-        for _ in range(max_tries):
-            try:
-                step = torch.linalg.solve(H + self.lam * torch.diag(d), -g)
-            except RuntimeError:  # singular even with damping: damp more
-                self.lam *= 4.0
-                continue
-            self._assign(x0 + step)
-            e1 = float(cost_fn())
-            if math.isfinite(e1) and e1 < e0:
-                self.lam = max(self.lam / 3.0, 1e-12)
-                return e0, e1
-            self.lam *= 4.0
-        self._assign(x0)
-        return e0, e0
-
-

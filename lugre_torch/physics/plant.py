@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from . import _kernels as K
-from .errors import require
+from ..errors import require
 from .friction import friction_force, stribeck_g
 from .params import Stage, StribeckSwitch
 

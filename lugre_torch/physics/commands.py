@@ -9,10 +9,11 @@ Every command may be delayed by ``start_time`` (zero before it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from .errors import ConfigError, require
+from ..errors import ConfigError, require
 
 MM = 1e-3  # m per mm
 
@@ -85,3 +86,24 @@ def stack(commands: list[Command]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(v, a, x) arrays of shape (batch, N) from commands on one time grid."""
     return (np.stack([c.v for c in commands]), np.stack([c.a for c in commands]),
             np.stack([c.x for c in commands]))
+@dataclass
+class CommandConfig:
+    """A velocity command: an evaluation sinusoid by name, or 'start' (eq 42) / 'sine'."""
+
+    name: str = "sin_pi"
+    duration: float = 2.5  # s
+    amplitude_mm_s: Optional[float] = None
+    rate: Optional[float] = None  # 1/s, for 'start'
+    frequency_hz: Optional[float] = None  # for 'sine'
+    start_time: float = 0.0  # s
+
+    def validate(self, path: str = "command") -> "CommandConfig":
+        require(self.name in COMMAND_KINDS, f"{path}.name", f"one of {', '.join(COMMAND_KINDS)}", self.name)
+        require(self.duration > 0 and self.duration < 1e4, f"{path}.duration", "in (0, 1e4) s", self.duration)
+        for key in ("amplitude_mm_s", "rate", "frequency_hz"):
+            val = getattr(self, key)
+            if val is not None:
+                require(val > 0 and val < 1e6, f"{path}.{key}", "> 0 and finite", val)
+        require(0 <= self.start_time < self.duration, f"{path}.start_time", f"in [0, duration = {self.duration})",
+                self.start_time)
+        return self

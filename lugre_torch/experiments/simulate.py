@@ -7,13 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import make_command, time_grid
-from .config import CommandConfig, PlantConfig
-from .control import Compensator, ClosedLoopResult, Controller, Loop, run_closed_loop
-from .errors import require
-from .sensors import Sensors
-
-SIMPLE_COMPENSATORS = ("none", "coulomb", "static", "nominal_observer", "oracle", "oracle_lead")
+from ..errors import require
+from ..physics.commands import CommandConfig, make_command, time_grid
+from ..physics.loop import ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
+from ..physics.sensors import Sensors
+from .baselines import SIMPLE_COMPENSATORS, baseline_compensator
 
 
 @dataclass
@@ -34,28 +32,6 @@ class SimulateConfig:
 
     def loop(self) -> Loop:
         return self.plant.loop(self.sensors, self.controller)
-
-
-def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
-    """The model-based baselines; 'oracle' is the LuGre observer with the simulated plant's true friction,
-    'oracle_lead' the same on v_meas advanced as the MBNN's input is (model.input_lead)."""
-    nominal = plant.nominal.friction
-    if name == "none":
-        return Compensator("none")
-    if name == "coulomb":
-        return Compensator("coulomb", friction=nominal)
-    if name == "static":
-        return Compensator("static", friction=nominal)
-    if name == "nominal_observer":
-        return Compensator("observer", friction=nominal, switch=plant.stribeck)
-    if name == "oracle":
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck)
-    if name == "oracle_lead":  # the oracle on the input the MBNN sees by default (model.input_lead)
-        from .mbnn import MBNNConfig
-
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck,
-                           input_lead=MBNNConfig().input_lead)
-    raise ValueError(name)
 
 
 def save_trajectory(path: Path, res: ClosedLoopResult, loop: Loop, row: int = 0) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
 
-from .errors import ConfigError, require
+from ..errors import ConfigError, require
 
 
 def _finite(path: str, obj) -> None:

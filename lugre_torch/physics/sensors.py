@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .errors import require
+from ..errors import require
 from .params import _finite
 
 Tensor = torch.Tensor
@@ -62,21 +62,6 @@ def alpha_beta_pole(bandwidth_hz: float, dt: float) -> float:
     """lambda = exp(-w dt), the double pole of the critically damped filter (``alpha_beta_gains``)."""
     require(bandwidth_hz > 0, "filter_bandwidth_hz", "> 0", bandwidth_hz)
     return math.exp(-2.0 * math.pi * bandwidth_hz * dt)
-
-
-def alpha_beta_response(v_mean: Tensor, lam: float, method: str = "scan") -> Tensor:
-    """The critically damped alpha-beta filter's velocity estimate as a linear filter of the motion.
-
-    v_mean[k] = (x[k] - x[k-1]) / dt (zero at k = 0 and before: the filter
-    starts at rest on x[0]). With the gains of ``alpha_beta_gains`` the
-    filter's transfer function is V_hat / X = (beta / dt) z (z - 1) / (z - lam)^2,
-    so v_hat = beta R(R(v_mean)), R the recurrence y[k] = lam y[k-1] + u[k]
-    (two constant-coefficient recurrences, differentiable). Equals
-    ``alpha_beta_filter`` on an unquantized position record (tests).
-    """
-    from .scan import constant_recurrence
-
-    return (1.0 - lam) ** 2 * constant_recurrence(lam, constant_recurrence(lam, v_mean, method), method)
 
 
 def quantize(x: Tensor, blu: float) -> Tensor:

@@ -1,8 +1,8 @@
 """Paper-style Markdown tables from results.json (mm/s), with the paper's numbers beside ours."""
 from __future__ import annotations
 
-from .compensation import PAPER
-from .metrics import reduction
+from ..physics.metrics import reduction
+from .paper import PAPER
 
 REGION_NAMES = {"start": "Motion start", "reversal_1": "1st reversal", "reversal_2": "2nd reversal",
                 "reversal": "Reversal"}

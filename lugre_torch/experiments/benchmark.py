@@ -7,7 +7,7 @@
   the command in one call (aggregate simulated s per wall s), median of
   ``batch_repeats``;
 - train_step_speedup: wall time of one training step (forward and backward of
-  ``training.cost``) with method 'step' (networks called sample by sample)
+  ``objective.cost``) with method 'step' (networks called sample by sample)
   over method 'scan' (the fast path), both on the same records and model,
   medians of ``step_repeats`` and ``scan_repeats`` runs taken in interleaved
   rounds (each: half its share of 'scan' runs, one 'step' run, the other
@@ -38,11 +38,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .commands import make_command, time_grid
-from .config import CommandConfig, PlantConfig
-from .control import Controller, Loop, run_closed_loop
-from .errors import ConfigError, require
-from .sensors import Sensors
+from ..errors import ConfigError, require
+from ..physics.commands import CommandConfig, make_command, time_grid
+from ..physics.loop import Controller, Loop, PlantConfig, run_closed_loop
+from ..physics.sensors import Sensors
 
 DEVICES = ("cpu", "cuda")
 
@@ -156,17 +155,18 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     """
     import torch
 
-    from . import training
-    from .mbnn import LuGreMBNN, MBNNConfig
+    from ..learning.mbnn import LuGreMBNN, MBNNConfig
+    from ..learning.objective import cost
+    from ..learning.records import RegionConfig, record
 
     device = torch.device(cfg.device)
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     # the paper's cost (eq 25, no sensor model): the issue's step, the same for both methods
-    region = training.RegionConfig(name="reverse", n_train=cfg.train_commands, duration=cfg.train_steps * loop.dt,
+    region = RegionConfig(name="reverse", n_train=cfg.train_commands, duration=cfg.train_steps * loop.dt,
                                    nominal_sensor="none", seed=cfg.seed).validate()
     print(f"training step: recording {cfg.train_commands} x {cfg.train_steps} closed-loop samples", flush=True)
     t0 = time.perf_counter()
-    rec = training.record(loop, region)
+    rec = record(loop, region)
     record_s = time.perf_counter() - t0
     assert tuple(rec.u.shape) == (cfg.train_commands, cfg.train_steps), tuple(rec.u.shape)
     rec = rec.to(device)
@@ -181,7 +181,7 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     last = {}
 
     def step(method: str) -> None:
-        e = training.cost(model, nominal, rec, method)
+        e = cost(model, nominal, rec, method)
         e.backward()
         last[method] = e
 

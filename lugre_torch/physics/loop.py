@@ -13,8 +13,8 @@ from typing import Optional
 import numpy as np
 
 from . import _kernels as K
-from .errors import ConfigError, require
-from .params import LuGre, Stage, StribeckSwitch, _finite
+from ..errors import ConfigError, require
+from .params import LuGre, Stage, StribeckSwitch, _finite, drifted_table1
 from .plant import plant_vector
 from .sensors import Sensors, alpha_beta_gains
 
@@ -218,3 +218,27 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
                   mbnn.sigma1, mbnn.prior, mbnn.lead, pos_noise, vel_noise, *outs)
     x, v, z, f, s, vm, u, comp, r = outs
     return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r)
+@dataclass
+class PlantConfig:
+    """The two parameter sets. ``nominal`` is Table 1 (what a user would have
+    identified; controller design, feedforward, nominal plant of the
+    learner); ``true`` is what the real plant simulates (by default Table 1
+    after a documented drift, ``params.drifted_table1``). ``simulated`` picks
+    the set the real plant runs: 'true' or 'nominal'."""
+
+    nominal: Stage = field(default_factory=Stage)
+    true: Stage = field(default_factory=drifted_table1)
+    stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
+    simulated: str = "true"
+    dt: float = 5e-4  # s, the servo sample time T
+    substeps: int = 20  # integration sub-steps of the real plant per sample
+
+    def loop(self, sensors: Sensors, controller: Controller) -> Loop:
+        require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
+        real = self.true if self.simulated == "true" else self.nominal
+        return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
+                    controller=controller, dt=self.dt, substeps=self.substeps).validate()
+
+    @property
+    def simulated_stage(self) -> Stage:
+        return self.true if self.simulated == "true" else self.nominal

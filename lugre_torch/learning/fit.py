@@ -1,0 +1,253 @@
+"""Training a LuGre MBNN on a region's records (Fig. 5): ``fit``, the loop ``scripts/train.py`` runs.
+
+``fit`` records the region's commands on the real plant, builds and
+initializes the model (``build_model``), then runs epochs of the optimizer on
+the cost of eq 25 until the first of:
+- E < ``region.threshold`` (the paper's stop rule), not before ``region.min_epochs``;
+- ``region.max_epochs``;
+- a plateau: E fell less than ``min_rel_improvement`` over ``patience`` epochs;
+- a non-finite cost (``stop_reason == "diverged"``; the last finite checkpoint is kept).
+With ``out`` it writes ``checkpoint.pt`` there every ``checkpoint_every`` epochs
+(atomically), and ``resume`` continues from it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Optional
+
+import torch
+from tqdm import tqdm
+
+from ..errors import ConfigError, require
+from ..physics.loop import Controller, Loop, PlantConfig
+from ..physics.params import Stage
+from ..physics.sensors import Sensors
+from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from .identify import identify_lugre
+from .mbnn import LuGreMBNN, MBNNConfig
+from .objective import cost, residual_jacobian
+from .optim import LevenbergMarquardt, OptimConfig, resolve_device
+from .records import Records, RegionConfig, record
+
+
+@dataclass
+class TrainConfig:
+    """One training run (the schema of ``scripts/train.py``)."""
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    sensors: Sensors = field(default_factory=Sensors)
+    controller: Controller = field(default_factory=Controller)
+    model: MBNNConfig = field(default_factory=MBNNConfig)
+    region: RegionConfig = field(default_factory=RegionConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    seed: int = 0  # network initialization
+    device: str = "cpu"  # cpu | cuda | auto
+    method: str = "scan"  # scan (fast path) | loop | step (reference)
+    resume: bool = False  # continue from checkpoint.pt in the run directory
+    checkpoint_every: int = 1  # epochs
+    patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
+    min_rel_improvement: float = 0.01
+    tensorboard: bool = True
+
+    def validate(self) -> "TrainConfig":
+        self.region.validate()
+        self.model.validate()
+        self.optim.validate()
+        resolve_device(self.device)
+        require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
+        self.region.check_sensor_model(self.sensors.estimator)
+        require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
+        require(self.patience >= 0, "patience", ">= 0", self.patience)
+        require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
+        self.plant.loop(self.sensors, self.controller)
+        return self
+
+
+def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGreMBNN, dict]:
+    """The MBNN of cfg.model for the region, initialized as cfg.model.init says; and a report.
+
+    'identified' needs the training records: the analytic functions' LuGre
+    parameters are re-identified on them (``identify_lugre``). A residual
+    model (``model.residual``) keeps those functions as its prior, its nets
+    start at zero correction; a plain one fits its nets to them.
+    """
+    nominal = cfg.plant.nominal.friction
+    torch.manual_seed(cfg.seed)
+    model = LuGreMBNN(cfg.model, nominal, cfg.plant.dt, cfg.region.stribeck)
+    report: dict = {}
+    if cfg.model.init == "random":
+        model.reset_random(cfg.seed)
+        return model, report
+    target = nominal
+    if cfg.model.init == "identified":
+        if records is None:
+            raise ValueError("build_model: init 'identified' needs the training records")
+        identified, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck,
+                                            input_lead=cfg.model.input_lead, identify_plant=cfg.model.identify_plant)
+        target = identified.friction
+    if cfg.model.residual:  # the analytic functions stay as the prior; the nets start at zero correction
+        model.use_prior(target)
+    else:
+        with torch.no_grad():
+            model.sigma1_gain.fill_(target.sigma1 / nominal.sigma1)
+        model.fit_analytic(target, seed=cfg.seed)
+    return model, report
+
+
+def training_plant(cfg: TrainConfig, init_report: dict) -> Stage:
+    """The nominal plant the cost runs through: the config's, with J and B re-identified if init did so."""
+    return replace(cfg.plant.nominal, **init_report.get("identified_plant", {}))
+
+
+def make_optimizer(cfg: OptimConfig, model: LuGreMBNN):
+    """The optimizer of ``optim.name`` over the model's parameters."""
+    if cfg.name == "lm":
+        return LevenbergMarquardt(model.parameters(), cfg.lm_lambda)
+    if cfg.name == "adam":
+        return torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    return torch.optim.SGD(model.parameters(), lr=cfg.lr)
+
+
+@dataclass
+class FitResult:
+    """What ``fit`` produced. Costs in (mm/s)^2 (eq 25 over the window)."""
+
+    model: LuGreMBNN
+    nominal: Stage  # the nominal plant the cost ran through (J, B re-identified with model.identify_plant)
+    history: dict  # per epoch: cost, heldout_cost, lr (or LM damping), grad_norm; initial_cost, init_report
+    stop_reason: str  # threshold | max_epochs | plateau | diverged
+    train: Records
+    heldout: Records
+    threshold: float
+
+    @property
+    def epochs(self) -> int:
+        return len(self.history["cost"])
+
+    @property
+    def converged(self) -> bool:
+        return bool(self.history["cost"]) and self.history["cost"][-1] < self.threshold
+
+    @property
+    def init_report(self) -> dict:
+        return self.history.get("init_report", {})
+
+
+def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] = None,
+        on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
+        records: Optional[tuple[Records, Records]] = None) -> FitResult:
+    """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
+
+    out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
+    cfg_dict: the resolved config stored in the checkpoint (default ``asdict(cfg)``).
+    on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}), e.g. to log to
+    TensorBoard.
+    records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
+    """
+    cfg.validate()
+    device = resolve_device(cfg.device)
+    loop: Loop = cfg.plant.loop(cfg.sensors, cfg.controller)
+    cfg_dict = asdict(cfg) if cfg_dict is None else cfg_dict
+    ck_path = Path(out) / CHECKPOINT if out is not None else None
+
+    ck = None
+    if cfg.resume:  # checked before any work is done
+        if ck_path is None or not ck_path.exists():
+            raise ConfigError(f"resume: no {CHECKPOINT} in the run directory {str(out)!r}; "
+                              "pass hydra.run.dir=<the interrupted run's directory>")
+        ck = load_checkpoint(ck_path, "resume")
+        if (ck["model"] != asdict(cfg.model) or ck["region"] != cfg.region.name
+                or ck.get("nominal_sensor", "none") != cfg.region.nominal_sensor):
+            raise ConfigError("resume: the checkpoint's model, region or region.nominal_sensor differs from this config")
+
+    say = print if progress else (lambda *a, **k: None)
+    if records is None:
+        say(f"recording {cfg.region.n_train} + {cfg.region.n_heldout} '{cfg.region.name}' commands on the "
+            f"'{cfg.plant.simulated}' plant ...")
+        records = record(loop, cfg.region), record(loop, cfg.region, heldout=True)
+    train, heldout = records
+    if ck is not None:  # the weights come from the checkpoint: skip the (slower) initial fit
+        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+        init_report = ck["history"].get("init_report", {})
+    else:
+        model, init_report = build_model(cfg, train)
+        if init_report:
+            found = {**init_report["identified"], **init_report.get("identified_plant", {})}
+            say("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items()))
+    nominal = training_plant(cfg, init_report)
+    opt = make_optimizer(cfg.optim, model)
+    history: dict = {"cost": [], "heldout_cost": [], "lr": [], "grad_norm": []}
+    epoch0 = 0
+    if ck is not None:
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optimizer"])
+        history, epoch0 = ck["history"], ck["epoch"]
+        say(f"resuming from epoch {epoch0}")
+
+    train, heldout = train.to(device), heldout.to(device)
+    model.to(device)
+
+    def save(epoch: int) -> None:
+        if ck_path is not None:
+            save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history)
+
+    def evaluate(rec):
+        with torch.no_grad():
+            return float(cost(model, nominal, rec, cfg.method))
+
+    if epoch0 == 0:
+        history["initial_cost"] = evaluate(train)
+        history["init_report"] = init_report
+        save(0)  # a finite checkpoint exists from the start
+    # a resumed run that had already met the threshold (past min_epochs) trains no further
+    done = len(history["cost"]) >= max(1, cfg.region.min_epochs) and history["cost"][-1] < cfg.region.threshold
+    stop_reason = "threshold" if done else "max_epochs"
+    bar = tqdm(range(epoch0, cfg.region.max_epochs), initial=epoch0, total=cfg.region.max_epochs,
+               desc=f"train {cfg.region.name}", unit="epoch", disable=not progress)
+    for epoch in bar:
+        if done:
+            break
+        if cfg.optim.name == "lm":
+            _, e = opt.step(lambda: residual_jacobian(model, nominal, train), lambda: evaluate(train))
+            rate = opt.lam
+        else:
+            opt.zero_grad()
+            loss = cost(model, nominal, train, cfg.method)
+            loss.backward()
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                                             cfg.optim.grad_clip or float("inf")))
+            opt.step()
+            e, rate = evaluate(train), cfg.optim.lr
+        if not math.isfinite(e):
+            stop_reason = "diverged"
+            history["diverged_epoch"] = epoch + 1
+            history["diverged_cost"] = e
+            break
+        if cfg.optim.name == "lm":
+            loss = cost(model, nominal, train, cfg.method)
+            grads = torch.autograd.grad(loss, [p for p in model.parameters()])
+            grad_norm = float(torch.sqrt(sum((g * g).sum() for g in grads)))
+        e_ho = evaluate(heldout)
+        values = {"cost": e, "heldout_cost": e_ho, "lr": rate, "grad_norm": grad_norm}
+        for key, val in values.items():
+            history[key].append(val)
+        if on_epoch is not None:
+            on_epoch(epoch + 1, values)
+        bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
+        if (epoch + 1) % cfg.checkpoint_every == 0:
+            save(epoch + 1)
+        if epoch + 1 < cfg.region.min_epochs:  # neither stop rule applies yet
+            continue
+        if e < cfg.region.threshold:
+            stop_reason = "threshold"
+            break
+        p = cfg.patience
+        if p and len(history["cost"]) > p and e > (1 - cfg.min_rel_improvement) * history["cost"][-1 - p]:
+            stop_reason = "plateau"
+            break
+    bar.close()
+    if stop_reason != "diverged":  # a diverged run keeps its last finite checkpoint
+        save(len(history["cost"]))
+    return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold)

@@ -1,0 +1,87 @@
+"""Re-identifying the LuGre parameters and the nominal plant on the records (``model.init='identified'``)."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+
+from ..physics.friction import bilinear_coefficients
+from ..physics.params import LuGre, Stage
+from ..physics.plant import NominalPlant
+from .mbnn import lead_velocity, previous
+from .objective import _coefficient_residuals
+from .optim import LevenbergMarquardt
+from .records import Records
+
+
+def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters: int = 20,
+                   input_lead: float = 0.0, identify_plant: bool = False) -> tuple[Stage, dict]:
+    """LuGre parameters of the analytic bilinear model (eqs 13-17) that minimize the cost (eq 25) on ``rec``.
+
+    Why: the real plant's friction has drifted from Table 1 (by tens of %),
+    and nets started on the nominal coefficient functions have a long way to
+    go through a badly conditioned landscape. With the nets replaced by their
+    analytic forms the same cost is a least-squares problem in 3 parameters
+    (Fc, sigma0, sigma1; 5 with Stribeck: also Fs - Fc and vs), solved by
+    Levenberg-Marquardt over their log-ratios to the nominal values, the
+    Jacobian by forward-mode autograd. The identified functions then become
+    the residual nets' prior (or the plain nets are fitted to them), and the
+    nets are trained as usual.
+
+    With ``identify_plant`` the nominal plant's J and B are identified too
+    (2 more log-ratios): the nets cannot represent an inertia error, whose
+    force J' dv/dt at 5 Hz reversals is worth ~0.008 (mm/s)^2 of cost for a
+    1 % error (measured with the true friction). Returns ``nominal`` with the
+    identified friction (and J, B), and a report.
+    """
+    from torch.func import jvp
+
+    p0 = nominal.friction
+    names = ["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []) + (["J", "B"] if identify_plant else [])
+    coefficient_residuals = _coefficient_residuals(nominal, rec, T, input_lead)
+    v = lead_velocity(rec.v_meas, input_lead)  # the analytic model sees what the nets will see
+    v_prev = previous(v)
+
+    def params(q: torch.Tensor) -> tuple[LuGre, dict]:
+        """LuGre with each parameter = nominal * exp(q_i); q has a leading dim (one row per direction)."""
+        col = {n: q[:, i].reshape(-1, 1, 1) for i, n in enumerate(names)}
+        Fc = p0.Fc * torch.exp(col["Fc"])
+        Fs = Fc + (p0.Fs - p0.Fc) * torch.exp(col["Fs"]) if stribeck else Fc  # keeps Fs >= Fc
+        vs = p0.vs * torch.exp(col["vs"]) if stribeck else torch.full_like(Fc, p0.vs)
+        plant = {n: getattr(nominal, n) * torch.exp(col[n]) for n in ("J", "B")} if identify_plant else {}
+        return replace(p0, Fc=Fc, Fs=Fs, vs=vs, sigma0=p0.sigma0 * torch.exp(col["sigma0"]),
+                       sigma1=p0.sigma1 * torch.exp(col["sigma1"])), plant
+
+    def residuals(q: torch.Tensor) -> torch.Tensor:
+        p, plant = params(q)
+        nominal_plant = NominalPlant(plant["J"], plant["B"], T) if plant else None
+        return coefficient_residuals(*bilinear_coefficients(v, v_prev, T, p, stribeck), p.sigma1, nominal_plant)
+
+    q = torch.nn.Parameter(torch.zeros(len(names), dtype=torch.float64, device=v.device))
+    k = len(names)
+
+    def residual_jacobian_fn():
+        primal = q.detach().unsqueeze(0).expand(k, k).contiguous()
+        r, jt = jvp(residuals, (primal,), (torch.eye(k, dtype=q.dtype, device=q.device),))
+        return r[0], jt.T
+
+    def cost_fn():
+        with torch.no_grad():
+            return 0.5 * residuals(q.detach().unsqueeze(0)).pow(2).mean()
+
+    before = float(cost_fn())
+    opt = LevenbergMarquardt([q])
+    for _ in range(iters):
+        e0, e1 = opt.step(residual_jacobian_fn, cost_fn)
+        if e1 >= e0 * (1 - 1e-6):  # converged (or no further step accepted)
+            break
+    with torch.no_grad():
+        p, plant = params(q.detach().unsqueeze(0))
+    one = lambda x: float(x.reshape(-1)[0])  # noqa: E731
+    friction = replace(p0, **{n: one(getattr(p, n)) for n in ("Fc", "Fs", "vs", "sigma0", "sigma1")})
+    identified = replace(nominal, friction=friction, **{n: one(x) for n, x in plant.items()})
+    report = {"cost_nominal_params": before, "cost_identified_params": float(cost_fn()),
+              "identified": {n: getattr(friction, n) for n in names if n not in plant}}
+    if identify_plant:
+        report["identified_plant"] = {"J": identified.J, "B": identified.B}
+    return identified, report

@@ -1,0 +1,95 @@
+"""Optimizers of the MBNN's weights (Hydra group ``optim``) and the torch device choice.
+
+``lm`` (the default) is Levenberg-Marquardt on the residuals of eq 25 with the
+Jacobian from forward-mode autograd; ``adam`` and ``sgd`` (the paper's eq 38,
+w <- w - eta dE/dw) take the gradient of the cost by backprop-through-time.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from ..errors import require
+
+
+class LevenbergMarquardt:
+    """Levenberg-Marquardt on the sum of squared residuals, Jacobian from autograd.
+
+    Why: the MBNN's friction phi z + sigma1 v is a difference of two ~500 N
+    terms at 40 mm/s, so the cost is badly conditioned; first-order steps
+    (eq 38, Adam) crawl, while a damped Gauss-Newton step on ~100 weights
+    converges in tens of iterations (MATLAB's trainlm is the classic choice
+    for nets this size). lam adapts: /3 after a successful step, x4 after a
+    rejected one (Marquardt's diagonal scaling).
+    """
+
+    def __init__(self, params, lam: float = 1e-2):
+        self.params = list(params)
+        self.lam = lam
+
+    def state_dict(self) -> dict:
+        return {"lam": self.lam}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.lam = float(state["lam"])
+
+    def _flat(self) -> torch.Tensor:
+        return torch.cat([p.detach().reshape(-1) for p in self.params])
+
+    def _assign(self, flat: torch.Tensor) -> None:
+        i = 0
+        with torch.no_grad():
+            for p in self.params:
+                p.copy_(flat[i:i + p.numel()].reshape(p.shape))
+                i += p.numel()
+
+    def step(self, residual_jacobian_fn, cost_fn, max_tries: int = 30) -> tuple[float, float]:
+        """One iteration; returns (cost before, cost after) in the cost's units."""
+        r, J = residual_jacobian_fn()
+        e0 = float(cost_fn())
+        g = J.T @ r
+        H = J.T @ J
+        d = torch.diagonal(H).clamp_min(1e-12 * float(torch.diagonal(H).max()) + 1e-300)
+        x0 = self._flat()
+        for _ in range(max_tries):
+            try:
+                step = torch.linalg.solve(H + self.lam * torch.diag(d), -g)
+            except RuntimeError:  # singular even with damping: damp more
+                self.lam *= 4.0
+                continue
+            self._assign(x0 + step)
+            e1 = float(cost_fn())
+            if math.isfinite(e1) and e1 < e0:
+                self.lam = max(self.lam / 3.0, 1e-12)
+                return e0, e1
+            self.lam *= 4.0
+        self._assign(x0)
+        return e0, e0
+
+
+@dataclass
+class OptimConfig:
+    """Optimizer (Hydra group ``optim``): 'lm' (default), 'adam', or 'sgd' (the paper's eq 38)."""
+
+    name: str = "lm"
+    lr: float = 1e-3  # adam / sgd learning rate (eta of eq 38)
+    lm_lambda: float = 1e-2  # initial Levenberg-Marquardt damping
+    grad_clip: float = 0.0  # adam / sgd: clip the gradient norm (0 = off)
+
+    def validate(self, path: str = "optim") -> "OptimConfig":
+        require(self.name in ("lm", "adam", "sgd"), f"{path}.name", "one of 'lm', 'adam', 'sgd'", self.name)
+        require(math.isfinite(self.lr) and self.lr > 0, f"{path}.lr", "> 0", self.lr)
+        require(math.isfinite(self.lm_lambda) and self.lm_lambda > 0, f"{path}.lm_lambda", "> 0", self.lm_lambda)
+        require(math.isfinite(self.grad_clip) and self.grad_clip >= 0, f"{path}.grad_clip", ">= 0", self.grad_clip)
+        return self
+
+
+def resolve_device(name: str) -> torch.device:
+    require(name in ("cpu", "cuda", "auto"), "device", "one of 'cpu', 'cuda', 'auto'", name)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda":
+        require(torch.cuda.is_available(), "device", "'cpu' or 'auto' (no CUDA device is available)", name)
+    return torch.device(name)

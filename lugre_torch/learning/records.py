@@ -1,0 +1,170 @@
+"""Training records (Fig. 5's data): a region's commands run on the real plant, as tensors.
+
+``RegionConfig`` (Hydra group ``region``) draws the commands: the motion-start
+family of eq 42, v = a (1 - exp(-m t)), or reversal sinusoids v = A sin(2 pi f t).
+``record`` runs them in the closed loop without compensation and returns
+``Records``: the applied force u and the measured velocity v_meas (what the
+learner sees), the true velocity and friction (for plots), and the index
+where each record's cost window starts.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from ..errors import require
+from ..physics.commands import motion_start, sine, time_grid
+from ..physics.loop import Loop, run_closed_loop
+from ..physics.sensors import alpha_beta_pole
+from .mbnn import LuGreMBNN, NetInputs
+
+
+MM2 = 1e6  # (mm/s)^2 per (m/s)^2
+
+
+WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
+
+
+@dataclass
+class RegionConfig:
+    """A training command set (Hydra group ``region``)."""
+
+    name: str = "start"  # "start": eq 42 family; "reverse": sinusoids
+    n_train: int = 16
+    n_heldout: int = 4
+    duration: float = 1.0  # s per command
+    amplitude_mm_s: tuple[float, float] = (25.0, 40.0)
+    rate: tuple[float, float] = (2.0, 9.0)  # 1/s, eq 42's m (start)
+    frequency_hz: tuple[float, float] = (0.5, 5.0)  # (reverse)
+    # "all"; "after_first_peak": the cost starts at the command's first velocity peak;
+    # "after_measured_peak": at the stage's first velocity peak (see ``measured_peak``)
+    window: str = "all"
+    threshold: float = 0.01  # (mm/s)^2, stop when E < threshold
+    max_epochs: int = 200
+    # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
+    # E < threshold, the paper's rule
+    min_epochs: int = 0
+    # what v_n is compared with v_meas as: 'none', the nominal plant's velocity (the paper's eq 25);
+    # 'alpha_beta', that velocity as the stage's alpha-beta filter would estimate it (the filter's lag
+    # is then not counted as a friction error)
+    nominal_sensor: str = "none"
+    seed: int = 0  # command sampling
+
+    @property
+    def stribeck(self) -> bool:
+        """The region's analytic g(v): Stribeck at the motion start only (the paper's modification)."""
+        return self.name == "start"
+
+    def validate(self, path: str = "region") -> "RegionConfig":
+        require(self.name in ("start", "reverse"), f"{path}.name", "one of 'start', 'reverse'", self.name)
+        require(self.n_train >= 1, f"{path}.n_train", ">= 1", self.n_train)
+        require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
+        require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)
+        for key in ("amplitude_mm_s", "rate", "frequency_hz"):
+            lo, hi = getattr(self, key)
+            require(math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi, f"{path}.{key}",
+                    "a range [lo, hi] with 0 < lo <= hi", [lo, hi])
+        require(self.window in WINDOWS, f"{path}.window", "one of " + ", ".join(map(repr, WINDOWS)), self.window)
+        if self.name == "reverse" and self.window != "all":
+            first_peak = 0.25 / self.frequency_hz[0]
+            require(self.duration > 2 * first_peak, f"{path}.duration",
+                    f"> {2 * first_peak:g} s so the window after the first peak at {self.frequency_hz[0]:g} Hz "
+                    "is not empty", self.duration)
+        require(math.isfinite(self.threshold) and self.threshold > 0, f"{path}.threshold", "> 0 (mm/s)^2",
+                self.threshold)
+        require(self.max_epochs >= 1, f"{path}.max_epochs", ">= 1", self.max_epochs)
+        require(0 <= self.min_epochs <= self.max_epochs, f"{path}.min_epochs",
+                f"in [0, max_epochs = {self.max_epochs}]", self.min_epochs)
+        require(self.nominal_sensor in ("none", "alpha_beta"), f"{path}.nominal_sensor", "one of 'none', 'alpha_beta'",
+                self.nominal_sensor)
+        return self
+
+    def check_sensor_model(self, estimator: str, path: str = "region") -> None:
+        """A sensor model needs a filter to model: nominal_sensor 'alpha_beta' only with that estimator."""
+        require(self.nominal_sensor == "none" or estimator == "alpha_beta", f"{path}.nominal_sensor",
+                "'none' with sensors.estimator=true (no filter to model)", self.nominal_sensor)
+
+
+@dataclass
+class Records:
+    """Closed-loop records of a command set, float64 tensors (batch, N), SI units."""
+
+    u: torch.Tensor
+    v_meas: torch.Tensor
+    v: torch.Tensor  # true velocity (for plots only; the learner never sees it)
+    friction: torch.Tensor  # true friction (for plots only)
+    start: torch.Tensor  # (batch,) long: index where the cost window starts
+    labels: list[str] = field(default_factory=list)
+    # the learner's model of how v_meas was estimated (region.nominal_sensor): the alpha-beta
+    # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
+    sensor_pole: float | None = None
+    # the nets' record-constant inputs, by the model's input_key (net_inputs); not carried by ``to``
+    _net_inputs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def net_inputs(self, model: LuGreMBNN) -> NetInputs:
+        """``model.record_inputs(v_meas)``, computed once per model input_key (the last one is kept)."""
+        key = model.input_key()
+        if key not in self._net_inputs:
+            self._net_inputs = {key: model.record_inputs(self.v_meas)}
+        return self._net_inputs[key]
+
+    def to(self, device) -> "Records":
+        return replace(self, u=self.u.to(device), v_meas=self.v_meas.to(device), v=self.v.to(device),
+                       friction=self.friction.to(device), start=self.start.to(device))
+
+
+def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
+    """n commands of the region's family with uniformly sampled parameters; returns (commands, window starts).
+
+    The starts are the command's first velocity peak (window 'after_first_peak' or
+    'after_measured_peak', which ``record`` then moves to the stage's peak) or 0.
+    """
+    rng = np.random.default_rng(seed)
+    t = time_grid(region.duration, dt)
+    amps = rng.uniform(*region.amplitude_mm_s, n)
+    cmds, starts = [], []
+    for i in range(n):
+        if region.name == "start":
+            cmds.append(motion_start(t, amps[i], rng.uniform(*region.rate)))
+            starts.append(0)
+        else:
+            f = rng.uniform(*region.frequency_hz)
+            cmds.append(sine(t, amps[i], 2 * math.pi * f))
+            starts.append(int(round(0.25 / f / dt)) if region.window != "all" else 0)
+    return cmds, starts
+
+
+def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> int:
+    """Window 'after_measured_peak': the largest v_meas within half a period after the command's first peak.
+
+    Why: a stage that stuck through the command's peak is still breaking away there (measured: a
+    4.9 Hz, 30 mm/s command's stage peaks 32 ms later), and there the sensor model's premise, the
+    alpha-beta filter settled on v_meas at the window start, fails: that one command scored 5x the
+    others' cost. At the stage's own peak its acceleration is zero. The search stops at the middle of
+    what is left of the record, so the window keeps at least half of it.
+    """
+    end = min(command_peak + half_period, (command_peak + v_meas.shape[-1]) // 2)
+    return command_peak + int(np.argmax(v_meas[command_peak:max(end, command_peak + 1)]))
+
+
+def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
+    """Run the region's commands on the real plant (closed loop, no compensation).
+
+    With region.nominal_sensor 'alpha_beta' the records carry the loop's alpha-beta filter pole.
+    """
+    n = region.n_heldout if heldout else region.n_train
+    cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
+    res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
+                          np.stack([c.x for c in cmds]))
+    if region.window == "after_measured_peak":  # the command's quarter period is its first peak
+        starts = [measured_peak(res.v_meas[b], k, 2 * k) for b, k in enumerate(starts)]
+    f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+    pole = None
+    if region.nominal_sensor == "alpha_beta":
+        region.check_sensor_model(loop.sensors.estimator)
+        pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
+    return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
+                   torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole)

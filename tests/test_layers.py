@@ -1,0 +1,108 @@
+"""The package's three layers, read from the source: imports point down only and never close a circle.
+
+physics (what would be hardware) < learning (the MBNN and its training) < experiments (the script
+bodies); ``lugre_torch.errors`` is below all three, and ``lugre_torch/__init__.py`` (the public API)
+above them. Every import counts, also one inside a function.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parents[1] / "lugre_torch"
+RANK = {"errors": 0, "physics": 1, "learning": 2, "experiments": 3}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(path: Path) -> set[str]:
+    """The lugre_torch modules a file imports (resolved relative imports; 'from X import name' counts X)."""
+    tree = ast.parse(path.read_text())
+    pkg = module_name(path) if path.name == "__init__.py" else module_name(path).rsplit(".", 1)[0]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("lugre_torch")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if not mod.startswith("lugre_torch"):
+                continue
+            found.add(mod)
+            for alias in node.names:  # 'from lugre_torch.physics import _kernels' imports a module
+                if (PKG.parent / (mod.replace(".", "/") + f"/{alias.name}.py")).exists():
+                    found.add(f"{mod}.{alias.name}")
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    return {module_name(p): imports(p) for p in PKG.rglob("*.py")}
+
+
+def layer(mod: str) -> str | None:
+    parts = mod.split(".")
+    return parts[1] if len(parts) > 1 else None  # None: the package itself (the public API)
+
+
+def test_the_three_layers_exist_as_subpackages():
+    for sub in ("physics", "learning", "experiments"):
+        assert (PKG / sub / "__init__.py").is_file()
+    flat = sorted(p.name for p in PKG.glob("*.py"))
+    assert flat == ["__init__.py", "errors.py"], flat
+
+
+def test_imports_point_down_only():
+    bad = []
+    for mod, deps in graph().items():
+        here = layer(mod)
+        if here is None:
+            continue
+        for dep in deps:
+            there = layer(dep)
+            if there is None or RANK[there] > RANK[here]:
+                bad.append(f"{mod} -> {dep}")
+    assert not bad, "imports that point up: " + ", ".join(sorted(bad))
+
+
+def test_no_import_cycles():
+    g = graph()
+    # a module's package __init__ is imported with it; treat 'a.b' and 'a.b.__init__' as one node
+    state: dict[str, int] = {}
+    cycle: list[str] = []
+
+    def visit(node: str, path: list[str]) -> bool:
+        state[node] = 1
+        for dep in sorted(g.get(node, ())):
+            if dep == node:
+                continue
+            if state.get(dep) == 1:
+                cycle.extend(path[path.index(dep):] + [dep] if dep in path else [node, dep])
+                return True
+            if state.get(dep) is None and visit(dep, path + [dep]):
+                return True
+        state[node] = 2
+        return False
+
+    for node in sorted(g):
+        if state.get(node) is None and visit(node, [node]):
+            break
+    assert not cycle, " -> ".join(cycle)
+
+
+def test_the_rule_catches_an_upward_import(tmp_path):
+    """The checker itself: an import of learning from physics is found as one."""
+    f = tmp_path / "lugre_torch" / "physics" / "x.py"
+    f.parent.mkdir(parents=True)
+    f.write_text("from ..learning.mbnn import LuGreMBNN\n")
+    global PKG
+    saved, PKG = PKG, tmp_path / "lugre_torch"
+    try:
+        assert imports(f) == {"lugre_torch.learning.mbnn"}
+    finally:
+        PKG = saved

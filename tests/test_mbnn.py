@@ -33,7 +33,7 @@ from lugre_torch.learning import records as R
 from lugre_torch.physics import _kernels, friction, params, plant
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
-from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, scaled_tanh
+from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, previous, scaled_tanh
 from lugre_torch.physics.sensors import Sensors, alpha_beta_pole
 
 F64 = torch.float64
@@ -80,7 +80,7 @@ def rec_start(loop) -> R.Records:
 def rec_reverse(loop) -> R.Records:
     """2 reversal sinusoids (4-5 Hz) x 600 samples, window from the first velocity peak."""
     region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
-                                   duration=0.3)
+                            duration=0.3, nominal_sensor="none")
     rec = R.record(loop, region)
     # the window starts at the first peak of the command, a quarter period (50-62.5 ms) in
     assert rec.u.shape == (2, 600) and all(100 <= s <= 125 for s in rec.start.tolist())
@@ -91,7 +91,7 @@ def rec_reverse(loop) -> R.Records:
 def rec_sliding(loop) -> R.Records:
     """2 reversal sinusoids (1-1.5 Hz) x 1200 samples: break-away and sliding, window from the first peak."""
     region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
-                                   duration=0.6)
+                            duration=0.6, nominal_sensor="none")
     rec = _hand_records(R.record(loop, region))
     assert rec.u.shape == (2, 1200) and float(rec.v_meas.abs().max()) > 0.02  # slides at > 20 mm/s
     return rec
@@ -267,7 +267,7 @@ def test_floor_cost_is_zero_with_an_exact_sensor_and_lower_with_the_sensor_model
     with an exact sensor it is zero to rounding; with the paper's sensor it is the filter's (and the
     encoder's) share, which the alpha-beta sensor model removes most of."""
     region = R.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
-                                   window="after_first_peak")
+                            window="after_first_peak", nominal_sensor="none")
     true = params.drifted_table1()
     exact = replace(loop, sensors=Sensors(estimator="true", quantization=False)).validate()
     assert objective.floor_cost(true, R.record(exact, region), T) < 1e-20
@@ -573,7 +573,7 @@ def test_features_first_layout_changes_no_number(residual, fitted, nominal, rec_
                                     {"abs_input": False, "residual": False, "init": "random", "c": 0.5}),
                          ids=("default", "unequal_sizes_c", "plain_no_abs"))
 def test_stacked_map_equals_the_three_nets(kwargs, nominal, monkeypatch):
-    """LuGreMBNN.stacked_maps (one map for the three nets, on long records): the coefficients and their
+    """LuGreMBNN._stacked_maps (one map for the three nets, on long records): the coefficients and their
     gradients equal each CoefficientNet's own (eqs 18-20), also for unequal hidden sizes (zero-padded
     rows), another eq 41 constant c and nets without |v| inputs."""
     model = LuGreMBNN(MBNNConfig(**kwargs), nominal.friction, T, stribeck=True)
@@ -585,9 +585,9 @@ def test_stacked_map_equals_the_three_nets(kwargs, nominal, monkeypatch):
 
     def run(threshold):
         monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
-        inp = model.prepare(v, v_prev)
+        inp = model._prepare(v, v_prev)
         assert (inp.features is None) == (threshold > v.numel())
-        coefs = model.coefficients_of(inp)
+        coefs = model._coefficients_of(inp)
         loss = sum((wi * c / c.detach().abs().max()).sum() for wi, c in zip(w, coefs))
         nets = [p for name, p in model.named_parameters() if name != "sigma1_gain"]  # not in the coefficients
         return coefs, torch.cat([gr.reshape(-1) for gr in torch.autograd.grad(loss, nets)])
@@ -598,28 +598,33 @@ def test_stacked_map_equals_the_three_nets(kwargs, nominal, monkeypatch):
     assert float((g_stacked - g_per_net).abs().max()) <= 1e-12 * float(g_per_net.abs().max())
 
 
-def test_records_cache_the_nets_inputs_per_model_key(nominal, rec_sliding):
-    """Records.net_inputs computes the record-constant inputs once per input_key: a new prior or input lead
-    recomputes them, and the cost on cached inputs equals the cost from the model's own forward."""
+def test_forward_keeps_the_record_constant_inputs_per_record_and_key(nominal, rec_sliding):
+    """forward keeps the prepared inputs (features, prior) of the last record: the same tensor reuses them;
+    a new prior, a new input lead, an in-place change of the record or another tensor recompute them; the
+    cost on kept inputs equals the cost on freshly prepared ones."""
     rec = _hand_records(rec_sliding)
     model = _residual_model(MBNNConfig(), nominal, params.drifted_table1().friction, False, seed=2)
-    first = rec.net_inputs(model)
-    assert rec.net_inputs(model) is first
+    first = model._inputs(rec.v_meas)
+    assert model._inputs(rec.v_meas) is first
     nominal_plant = plant.NominalPlant(nominal.J, nominal.B, T)
 
-    def direct_cost():  # no cache: the model's forward on v_meas
-        friction_hat, _ = model(rec.v_meas)
+    def fresh_cost():  # inputs prepared anew from v_meas
+        v = model._input_velocity(rec.v_meas)
+        friction_hat, _ = model._friction_of(model._prepare(v, previous(v)))
         return float(objective._window_cost(objective._nominal_velocity(rec.u - friction_hat, rec, nominal_plant), rec))
 
-    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(fresh_cost(), rel=1e-14)
     model.use_prior(replace(params.drifted_table1().friction, Fc=20.0))  # another prior: other coefficients
-    assert rec.net_inputs(model) is not first
-    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
+    assert model._inputs(rec.v_meas) is not first
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(fresh_cost(), rel=1e-14)
     model.cfg = replace(model.cfg, input_lead=1.5)
-    second = rec.net_inputs(model)
+    second = model._inputs(rec.v_meas)
     assert float((second.v - first.v).abs().max()) > 0
-    assert float(objective.cost(model, nominal, rec)) == pytest.approx(direct_cost(), rel=1e-14)
-    assert rec.to("cpu").net_inputs(model) is not second  # a moved copy computes its own
+    assert float(objective.cost(model, nominal, rec)) == pytest.approx(fresh_cost(), rel=1e-14)
+    assert model._inputs(rec.v_meas.clone()) is not second  # another record computes its own
+    third = model._inputs(rec.v_meas)
+    rec.v_meas.mul_(1.0)  # modified in place: recomputed
+    assert model._inputs(rec.v_meas) is not third
 
 
 def _residuals_reference(model, nominal, rec):
@@ -710,12 +715,12 @@ def test_step_loop_equals_forward(fitted, rec_start, rec_reverse, rec_sliding):
             v_prev = v_in
             fs.append(f), zs.append(z)
         f_ref, z_ref = torch.stack(fs, -1), torch.stack(zs, -1)
-        for f, zz in (model(v, z0), model(v, z0, method="loop"), model.forward_loop(v, z0)):
+        for f, zz in (model(v, z0), model(v, z0, method="loop"), model(v, z0, method="step")):
             assert float((f - f_ref).abs().max()) <= 1e-12 * float(f_ref.abs().max())
             assert float((zz - z_ref).abs().max()) <= 1e-12 * float(z_ref.abs().max())
         # a scalar z0 and one record of shape (N,)
         f1, z1 = model(v[2], 0.0)
-        f2, z2 = model.forward_loop(v[2], 0.0)
+        f2, z2 = model(v[2], 0.0, method="step")
         assert float((f1 - f2).abs().max()) <= 1e-12 * float(f2.abs().max())
         assert float((z1 - z2).abs().max()) <= 1e-12 * float(z2.abs().max())
     assert float(f_ref.abs().max()) > 1.0  # newtons: a real friction estimate
@@ -769,7 +774,7 @@ def test_closed_loop_compensation_is_the_model_on_the_loops_v_meas(lead, loop, n
 
     Both models carry model.input_lead = ``lead``; the torch side applies it as
     v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here, through
-    friction_of_input (no lead inside), so the kernel's own past samples are checked.
+    the prepared inputs (no lead inside), so the kernel's own past samples are checked.
     """
     start = _residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead), nominal,
                             params.drifted_table1().friction, True, seed=2)
@@ -789,13 +794,13 @@ def test_closed_loop_compensation_is_the_model_on_the_loops_v_meas(lead, loop, n
         assert np.abs(vm).max() > 0.02
         v_in = vm + lead * (vm - np.concatenate([vm[:1], vm[:-1]]))
         with torch.no_grad():
-            f, _ = model.friction_of_input(torch.from_numpy(v_in))
+            f, _ = model._friction_of(model._prepare(torch.from_numpy(v_in), previous(torch.from_numpy(v_in))))
             f_lead, _ = model(torch.from_numpy(vm))  # forward applies the same lead itself
         np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
         np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
     if lead:  # the lead changes the estimate (by more than rounding)
         with torch.no_grad():
-            f0, _ = reverse.friction_of_input(torch.from_numpy(res.v_meas[1]))
+            f0, _ = reverse._friction_of(reverse._prepare(torch.from_numpy(res.v_meas[1]), previous(torch.from_numpy(res.v_meas[1]))))
         assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
 
 
@@ -843,7 +848,7 @@ def test_fit_analytic_matches_coefficient_functions(stribeck, fitted, nominal):
     for dv in (0.0, 1e-3, -1.5e-3):  # v_{k-1} - v_k within the fit's dv_max = 2 mm/s
         targets = analytic_coefficients(v, v + dv, p, stribeck)
         with torch.no_grad():
-            nets = model.coefficients(torch.from_numpy(v), torch.from_numpy(v + dv))
+            nets = model._coefficients(torch.from_numpy(v), torch.from_numpy(v + dv))
         for name, y, tgt in zip(("theta", "varphi", "phi"), nets, targets):
             rel = float(np.sqrt(np.mean((y.numpy() - tgt) ** 2)) / np.max(np.abs(tgt)))
             worst[name] = max(worst.get(name, 0.0), rel)
@@ -853,7 +858,7 @@ def test_fit_analytic_matches_coefficient_functions(stribeck, fitted, nominal):
     rand = LuGreMBNN(MBNNConfig(residual=False), p, T, stribeck)
     rand.reset_random(0)
     with torch.no_grad():
-        y = rand.coefficients(torch.from_numpy(v), torch.from_numpy(v))[2].numpy()
+        y = rand._coefficients(torch.from_numpy(v), torch.from_numpy(v))[2].numpy()
     assert np.sqrt(np.mean((y - analytic_coefficients(v, v, p, stribeck)[2]) ** 2)) / p.sigma0 > 0.1
 
 
@@ -897,8 +902,8 @@ def test_residual_mbnn_at_zero_correction_is_the_analytic_model(stribeck, nomina
     v = torch.cat([rec_start.v_meas, rec_sliding.v_meas[:, :400]])
     v_prev = torch.cat([v[:, :1], v[:, :-1]], 1)
     with torch.no_grad():
-        coefs = model.coefficients(v, v_prev)
-        f, _ = model.friction_of_input(v)  # forward on v_meas would first advance it by model.input_lead
+        coefs = model._coefficients(v, v_prev)
+        f, _ = model._friction_of(model._prepare(v, previous(v)))  # forward on v_meas would first advance it by model.input_lead
     want = analytic_coefficients(v.numpy(), v_prev.numpy(), prior, stribeck)
     for got, ref in zip(coefs, want):
         assert np.max(np.abs(got.numpy() - ref)) <= 1e-12 * np.max(np.abs(ref))
@@ -1051,7 +1056,7 @@ def test_after_measured_peak_starts_where_the_stage_peaks(loop):
     peak), the window starts at the stage's first peak: later than the command's, at a zero of its
     acceleration, and v_meas there is the record's largest in that half cycle."""
     region = R.RegionConfig(name="reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
-                                   frequency_hz=(4.9, 4.9), window="after_measured_peak")
+                            frequency_hz=(4.9, 4.9), window="after_measured_peak", nominal_sensor="none")
     cmd_region = replace(region, window="after_first_peak")
     rec, cmd = R.record(loop, region), R.record(loop, cmd_region)
     k, k_cmd = int(rec.start[0]), int(cmd.start[0])

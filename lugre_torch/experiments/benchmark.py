@@ -11,7 +11,7 @@
   over method 'scan' (the fast path), both on the same records and model,
   medians of ``step_repeats`` and ``scan_repeats`` runs taken in interleaved
   rounds (each: half its share of 'scan' runs, one 'step' run, the other
-  half); the fast path's record-constant inputs (``Records.net_inputs``: the
+  half); the fast path's record-constant inputs (``LuGreMBNN._inputs``: the
   features and the residual's prior, which no weight changes) are computed
   once beforehand, as training does every run, and timed apart
   (``train_inputs_prepare``);
@@ -163,7 +163,7 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     # the paper's cost (eq 25, no sensor model): the issue's step, the same for both methods
     region = RegionConfig(name="reverse", n_train=cfg.train_commands, duration=cfg.train_steps * loop.dt,
-                                   nominal_sensor="none", seed=cfg.seed).validate()
+                          window="all", nominal_sensor="none", seed=cfg.seed).validate()
     print(f"training step: recording {cfg.train_commands} x {cfg.train_steps} closed-loop samples", flush=True)
     t0 = time.perf_counter()
     rec = record(loop, region)
@@ -191,8 +191,8 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
         return float(last[method].detach()), grad
 
     zero = lambda: model.zero_grad(set_to_none=True)  # noqa: E731
-    # the nets' record-constant inputs, computed once per record set as training does (Records.net_inputs)
-    prepare = _timed(lambda: rec.net_inputs(model), 1)[0]
+    # the nets' record-constant inputs, computed once per record set as training does (LuGreMBNN._inputs)
+    prepare = _timed(lambda: model._inputs(rec.v_meas), 1)[0]
     zero()
     step("scan")  # untimed warm-up of the fast path
     cost_scan, grad_scan = outcome("scan")

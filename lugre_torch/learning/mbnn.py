@@ -68,7 +68,7 @@ class CoefficientNet(nn.Module):
         self.register_buffer("in_scale", torch.tensor(float(in_scale), dtype=torch.float64))
         self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
 
-    # samples from which the features-first layout (and LuGreMBNN.stacked_maps) pays (measured)
+    # samples from which the features-first layout (and LuGreMBNN._stacked_maps) pays (measured)
     FEATURES_FIRST_MIN = 4096
 
     def forward(self, u: Tensor) -> Tensor:
@@ -95,16 +95,12 @@ class CoefficientNet(nn.Module):
 
 @dataclass
 class NetInputs:
-    """The record-constant part of the MBNN's coefficients (``LuGreMBNN.prepare``).
-
-    Training evaluates the nets on the same records every epoch; what does not depend on the
-    weights (the features of a long record and the residual's analytic prior) is computed once
-    (training.Records.net_inputs caches it).
-    """
+    """The record-constant part of the MBNN's coefficients (``LuGreMBNN._prepare``): what does not
+    depend on the weights (the features of a long record and the residual's analytic prior)."""
 
     v: Tensor  # the nets' input velocity (..., N)
     v_prev: Tensor  # its previous sample
-    features: Tensor | None  # (features, samples) for the stacked map of long records (stacked_maps), else None
+    features: Tensor | None  # (features, samples) for the stacked map of long records (_stacked_maps), else None
     prior: tuple[Tensor, Tensor, Tensor] | None  # the prior's (theta, varphi, phi) (residual MBNN), else None
 
 
@@ -195,11 +191,11 @@ class LuGreMBNN(nn.Module):
         return self.sigma1_nominal * self.sigma1_gain
 
     # -- coefficient functions -------------------------------------------------------------------
-    def coefficients(self, v: Tensor, v_prev: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def _coefficients(self, v: Tensor, v_prev: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(theta, varphi, phi) at every sample, eqs 18-20 (plus the prior's, if residual), shapes of v."""
-        return self.coefficients_of(self.prepare(v, v_prev))
+        return self._coefficients_of(self._prepare(v, v_prev))
 
-    def prepare(self, v: Tensor, v_prev: Tensor) -> "NetInputs":
+    def _prepare(self, v: Tensor, v_prev: Tensor) -> "NetInputs":
         """What the coefficients need of (v, v_prev) that the weights do not change (see NetInputs)."""
         features = None
         if v.numel() >= CoefficientNet.FEATURES_FIRST_MIN:
@@ -210,14 +206,14 @@ class LuGreMBNN(nn.Module):
             prior = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
         return NetInputs(v, v_prev, features, prior)
 
-    def coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
-        """``coefficients`` from prepared inputs: the three nets one by one, or as one stacked map on long ones."""
+    def _coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
+        """``_coefficients`` from prepared inputs: the three nets one by one, or as one stacked map on long ones."""
         v, v_prev = inp.v, inp.v_prev
         if inp.features is None:
             coefs = (self.theta_nn(v.unsqueeze(-1)), self.varphi_nn(torch.stack([v, v_prev], dim=-1)),
                      self.phi_nn(v.unsqueeze(-1)))
         else:
-            W1, w2, b2 = self.stacked_maps()
+            W1, w2, b2 = self._stacked_maps()
             h = torch.tanh_(W1.flatten(0, 1) @ inp.features).view(3, W1.shape[1], -1)  # in place: one 15 MB pass fewer
             out = torch.baddbmm(b2.unsqueeze(-1), w2, h).squeeze(1)
             coefs = tuple(row.reshape(v.shape) for row in out)
@@ -225,7 +221,7 @@ class LuGreMBNN(nn.Module):
             coefs = tuple(c + a for c, a in zip(coefs, inp.prior))
         return coefs
 
-    def stacked_maps(self) -> tuple[Tensor, Tensor, Tensor]:
+    def _stacked_maps(self) -> tuple[Tensor, Tensor, Tensor]:
         """The three nets as one map of the features [v, v_prev(, |v|, |v_prev|), 1]: (W1, w2, b2).
 
         out = bmm(w2, tanh(W1 x)) + b2 gives the rows (theta, varphi, phi). W1 (3, H, features)
@@ -277,53 +273,68 @@ class LuGreMBNN(nn.Module):
                 net.output_layer.bias.zero_()
             self.sigma1_gain.fill_(friction.sigma1 / float(self.sigma1_nominal))
 
-    def input_velocity(self, v_meas: Tensor) -> Tensor:
-        """The nets' input over a measured record (..., N): v_meas advanced by model.input_lead samples."""
-        return lead_velocity(v_meas, self.cfg.input_lead)
-
     def forward(self, v_meas: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
-        """Friction T_f and bristle state z over a measured record of shape (..., N), with v(-1) = v(0).
+        """Friction T_f (N) and bristle state z (m) over a measured velocity record (..., N) in m/s.
 
-        The nets see v = ``input_velocity(v_meas)``. Every network output is
-        computed for all steps at once; the z recurrence (eq 15) is a
-        first-order linear recurrence evaluated by ``method`` ('scan'
-        parallel, 'loop' reference).
+        The nets see v = v_meas + input_lead (v_meas - v_meas_prev), with v(-1) = v(0). method 'scan'
+        (the fast path) and 'loop' compute every network output for all samples at once and evaluate
+        the z recurrence (eq 15) as a parallel scan or a sequential loop; 'step' is the plain
+        reference, ``step`` called once per sample. The record-constant inputs (the features of a
+        long record, the residual's analytic prior) are kept for the last record seen (the same
+        tensor, unmodified) and recomputed when the prior, the input lead or the record changes.
         """
-        return self.friction_of_prepared(self.record_inputs(v_meas), z0, method)
-
-    def friction_of_input(self, v: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
-        """``forward`` on the nets' input record v (the lead already applied)."""
-        return self.friction_of_prepared(self.prepare(v, previous(v)), z0, method)
-
-    def record_inputs(self, v_meas: Tensor) -> "NetInputs":
-        """``prepare`` for a measured record: the nets' input (``input_velocity``) and its previous sample."""
-        v = self.input_velocity(v_meas)
-        return self.prepare(v, previous(v))
-
-    def input_key(self) -> tuple:
-        """What ``record_inputs`` depends on besides the record (training.Records caches by it)."""
-        return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
-                CoefficientNet.FEATURES_FIRST_MIN, tuple(self.prior.tolist()), str(self.prior.device))
-
-    def friction_of_prepared(self, inp: "NetInputs", z0: Tensor | float = 0.0,
-                             method: str = "scan") -> tuple[Tensor, Tensor]:
-        """``forward`` from prepared inputs (``record_inputs``)."""
-        theta, varphi, phi = self.coefficients_of(inp)
-        z = linear_recurrence(varphi, theta * (inp.v + inp.v_prev), z0, method)
-        return phi * z + self.sigma1 * inp.v, z
+        require(method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", method)
+        if method == "step":
+            return self._forward_steps(v_meas, z0)
+        return self._friction_of(self._inputs(v_meas), z0, method)
 
     def step(self, v: Tensor, v_prev: Tensor, z_prev: Tensor) -> tuple[Tensor, Tensor]:
-        """One sample for the closed loop: (T_f(k), z(k)) from the nets' inputs v_k, v_{k-1} and z(k-1).
+        """One sample for a loop: (T_f(k), z(k)) from the nets' inputs v_k, v_{k-1} (m/s) and z(k-1) (m).
 
-        v is the input velocity (``input_velocity``: v_meas itself when model.input_lead = 0).
+        v is the input velocity: v_meas(k) + input_lead (v_meas(k) - v_meas(k-1)), v_meas itself
+        when model.input_lead = 0 (``lead_velocity``). z(k) = varphi z(k-1) + theta (v_k + v_{k-1})
+        (eq 15), T_f(k) = phi z(k) + sigma1 v_k (eqs 13, 24).
         """
-        theta, varphi, phi = self.coefficients(v, v_prev)
+        theta, varphi, phi = self._coefficients(v, v_prev)
         z = varphi * z_prev + theta * (v + v_prev)
         return phi * z + self.sigma1 * v, z
 
-    def forward_loop(self, v_meas: Tensor, z0: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
-        """Reference: ``step`` called once per sample (networks evaluated per step)."""
-        v = self.input_velocity(v_meas)
+    # -- internals: the nets' inputs, and the record-constant part kept between calls ----------------
+    def _input_velocity(self, v_meas: Tensor) -> Tensor:
+        """The nets' input over a measured record (..., N): v_meas advanced by model.input_lead samples."""
+        return lead_velocity(v_meas, self.cfg.input_lead)
+
+    def _input_key(self) -> tuple:
+        """What the record-constant inputs depend on besides the record (no device sync: the prior's
+        storage and version stand for its values)."""
+        return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
+                CoefficientNet.FEATURES_FIRST_MIN, self.prior.data_ptr(), self.prior._version)
+
+    def _inputs(self, v_meas: Tensor) -> "NetInputs":
+        """The prepared inputs of a measured record, reused while the record and ``_input_key`` are unchanged.
+
+        Why: training evaluates the nets on the same records every epoch, and the features and the
+        prior are ~2-8 ms of a ~20 ms step. A record that requires grad is never kept.
+        """
+        key = (v_meas.data_ptr(), tuple(v_meas.shape), v_meas._version, self._input_key())
+        kept = getattr(self, "_kept_inputs", None)
+        if kept is not None and kept[0] is v_meas and kept[1] == key:
+            return kept[2]
+        v = self._input_velocity(v_meas)
+        inp = self._prepare(v, previous(v))
+        if not v_meas.requires_grad:
+            self._kept_inputs = (v_meas, key, inp)
+        return inp
+
+    def _friction_of(self, inp: "NetInputs", z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
+        """``forward`` from prepared inputs."""
+        theta, varphi, phi = self._coefficients_of(inp)
+        z = linear_recurrence(varphi, theta * (inp.v + inp.v_prev), z0, method)
+        return phi * z + self.sigma1 * inp.v, z
+
+    def _forward_steps(self, v_meas: Tensor, z0: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
+        """The reference: ``step`` called once per sample (networks evaluated per step)."""
+        v = self._input_velocity(v_meas)
         z = torch.as_tensor(z0, dtype=v.dtype).expand(v.shape[:-1])
         v_prev = v[..., 0]
         fs, zs = [], []
@@ -401,7 +412,7 @@ class LuGreMBNN(nn.Module):
 
         def rms():
             with torch.no_grad():
-                return float((self.friction_of_input(v)[0] - target).pow(2).mean().sqrt())
+                return float((self._friction_of(self._prepare(v, v_prev))[0] - target).pow(2).mean().sqrt())
 
         before = rms()
         opt = LevenbergMarquardt(self.parameters())
@@ -454,7 +465,7 @@ def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
 def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     """(r, J) of ``residuals(theta, varphi, phi, sigma1)`` w.r.t. model.parameters(), by autograd.
 
-    v is the nets' input record (``model.input_velocity`` of the measured one).
+    v is the nets' input record (the measured one advanced by model.input_lead).
 
     The nets are pointwise in time, so their per-sample Jacobians
     (torch.func.jacfwd over the small MLPs) are cheap; one forward-mode
@@ -470,7 +481,7 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}
     d_sigma1 = torch.zeros(P, *([1] * v.ndim), dtype=v.dtype, device=v.device)
     with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
-        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model.coefficients(v, v_prev)))
+        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev)))
     offset = 0
     for name, p in model.named_parameters():
         k = p.numel()

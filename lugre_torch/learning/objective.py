@@ -55,13 +55,9 @@ def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str
     plain reference: ``LuGreMBNN.step`` called sample by sample, sequential
     nominal plant).
     """
-    if method == "step":
-        friction, _ = model.forward_loop(rec.v_meas)
-        method = "loop"
-    else:
-        friction, _ = model.friction_of_prepared(rec.net_inputs(model), method=method)
+    friction, _ = model(rec.v_meas, method=method)
     plant = NominalPlant(nominal.J, nominal.B, model.T)
-    v_n = _nominal_velocity(rec.u - friction, rec, plant, method)
+    v_n = _nominal_velocity(rec.u - friction, rec, plant, "loop" if method == "step" else method)
     return v_n, friction
 
 
@@ -121,5 +117,5 @@ def residual_jacobian(model: LuGreMBNN, nominal: Stage, rec: Records):
     each net w.r.t. its weights, pushed through the z recurrence and the
     nominal plant by one forward-mode jvp carrying all P directions at once.
     """
-    return coefficient_jacobian(model, model.input_velocity(rec.v_meas),
+    return coefficient_jacobian(model, model._input_velocity(rec.v_meas),
                                 _coefficient_residuals(nominal, rec, model.T, model.cfg.input_lead))

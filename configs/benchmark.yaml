@@ -2,29 +2,13 @@
 # Figures (benchmark.json in the run directory): closed_loop_realtime_factor,
 # closed_loop_realtime_factor_batch<batch>, train_step_speedup ('step' / 'scan'),
 # train_samples_per_s; every one a ratio of the recorded median timings.
+# The values are the schema's: lugre_torch.experiments.benchmark.BenchmarkConfig.
 defaults:
+  - benchmark_schema
   - plant: table1
   - sensors: paper
   - controller: paper
   - _self_
-
-command:              # the closed-loop experiment, no compensation
-  name: sin_pi        # 40 sin(pi t) mm/s
-  duration: 2.5       # s
-  amplitude_mm_s: null
-  rate: null
-  frequency_hz: null
-  start_time: 0.0
-repeats: 7            # timed single experiments (after one untimed JIT warm-up)
-batch: 256            # experiments in one batched call
-batch_repeats: 5      # timed batched calls (after two untimed warm-ups)
-train_commands: 16    # records of the training step
-train_steps: 4000     # samples per record (2 s at dt = 5e-4 s)
-scan_repeats: 30      # timed fast-path ('scan') steps, after one untimed, spread over the rounds
-step_repeats: 5       # rounds: half a share of the 'scan' steps, one step-by-step ('step') step (seconds), the other half
-device: cpu           # torch device of the training step: cpu | cuda
-threads: null         # torch intra-op threads; null: torch's default (all cores)
-seed: 0               # model initialization and command sampling
 
 hydra:
   run:
@@ -32,3 +16,5 @@ hydra:
   sweep:
     dir: multirun/benchmark/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,14 +1,12 @@
-# python scripts/compensate.py start_checkpoint=PATH reverse_checkpoint=PATH
+# python scripts/compensate.py start_checkpoint=PATH reverse_checkpoint=PATH [blend.default=state]
+# The values (blend, the evaluation cases of Tables 2-5, robustness) are the schema's:
+# lugre_torch.experiments.compensate.CompensateConfig.
 defaults:
+  - compensate_schema
   - plant: table1
   - sensors: paper
   - controller: paper
-  - evaluation@_here_: paper
   - _self_
-
-start_checkpoint: ""     # checkpoint.pt of a region=start training run
-reverse_checkpoint: ""   # checkpoint.pt of a region=reverse training run
-plots: true
 
 hydra:
   run:

@@ -1,5 +1,9 @@
-# python scripts/train.py region=start|reverse [model.hidden=20] [optim=adam] [resume=true hydra.run.dir=...]
+# python scripts/train.py region=start|reverse [model.hidden=20] [optim=adam] [experiment=plain_nets]
+#                         [resume=true hydra.run.dir=...]
+# The values are the schema's (lugre_torch.learning.fit.TrainConfig, registered by
+# lugre_torch.experiments.store); this file picks the group options and the run directory.
 defaults:
+  - train_schema
   - plant: table1
   - sensors: paper
   - controller: paper
@@ -7,15 +11,7 @@ defaults:
   - region: start
   - optim: lm
   - _self_
-
-seed: 0
-device: cpu            # cpu | cuda | auto
-method: scan           # scan (fast path) | loop | step (plain reference)
-resume: false          # continue from checkpoint.pt in hydra.run.dir
-checkpoint_every: 1    # epochs
-patience: 20           # stop when E fell < 1 % over this many epochs (0: never)
-min_rel_improvement: 0.01
-tensorboard: true
+  - experiment: null
 
 hydra:
   run:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_group_choices, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, run_task, to_schema
 from lugre_torch.experiments.simulate import SimulateConfig, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -18,5 +18,5 @@ def app(cfg) -> None:
 
 
 if __name__ == "__main__":
-    check_group_choices(CONFIGS)
+    check_overrides(CONFIGS, "simulate")
     app()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_group_choices, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, run_task, to_schema
 from lugre_torch.experiments.train import main
 from lugre_torch.learning.fit import TrainConfig
 
@@ -20,5 +20,5 @@ def app(cfg) -> None:
 
 
 if __name__ == "__main__":
-    check_group_choices(CONFIGS)
+    check_overrides(CONFIGS, "train")
     app()

@@ -391,3 +391,15 @@ def test_nominal_plant_mean_velocity_is_the_exact_position_increment():
                         rtol=1e-12, atol=1e-18)
         got = float(nom.mean_velocity(torch.tensor(v0, dtype=torch.float64), torch.tensor(f, dtype=torch.float64)))
         assert got == pytest.approx(sol.y[1, -1] / T_, rel=1e-9, abs=1e-15)
+
+
+def test_drifted_table1_is_table1_times_the_documented_drift():
+    """The default 'true' plant's decimals equal Table 1 times params.DRIFT (to rounding of the product)."""
+    from lugre_torch.physics.params import DRIFT, drifted_table1
+
+    true, table1 = drifted_table1(), Stage()
+    for name, factor in DRIFT.items():
+        got = getattr(true, name) if name in ("J", "B") else getattr(true.friction, name)
+        ref = getattr(table1, name) if name in ("J", "B") else getattr(table1.friction, name)
+        assert got == pytest.approx(ref * factor, rel=1e-12), name
+    assert true.friction.sigma2 == table1.friction.sigma2 == 0.0

@@ -58,6 +58,11 @@ class BlendConfig:
 
 
 def _default_cases() -> dict[str, CaseConfig]:
+    """The commands of Tables 2-5 and their region windows [t0, t1) in s (eqs 43-44 are taken over these).
+
+    table2_3: 40 sin(pi t) mm/s, reversals at 1 s and 2 s; table4: 40 sin(0.4 pi t) mm/s;
+    table5: 70 sin(2 pi t) mm/s, reversals every 0.5 s.
+    """
     return {
         "table2_3": CaseConfig("sin_pi", 2.5, 0.0, {"start": [0.0, 0.5], "reversal_1": [0.8, 1.2],
                                                      "reversal_2": [1.8, 2.2]}),

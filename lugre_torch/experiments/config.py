@@ -6,6 +6,7 @@ dotted name in a one-line message (``run_task``).
 """
 from __future__ import annotations
 
+import difflib
 import shutil
 import sys
 from dataclasses import dataclass, field
@@ -71,24 +72,121 @@ def _remove_if_untouched(out: Path) -> None:
         shutil.rmtree(out, ignore_errors=True)
 
 
+def group_options(config_dir: Path, group: str) -> list[str] | None:
+    """The options of a config group: its YAML files under ``config_dir`` and its ConfigStore entries
+    (``experiments.store``); None if there is no such group."""
+    from hydra.core.config_store import ConfigStore
+
+    names = set()
+    if (config_dir / group).is_dir():
+        names |= {p.stem for p in (config_dir / group).glob("*.yaml")}
+    node = ConfigStore.instance().repo
+    for part in group.split("/"):
+        node = node.get(part) if isinstance(node, dict) else None
+    if isinstance(node, dict):
+        names |= {name.removesuffix(".yaml") for name, entry in node.items() if not isinstance(entry, dict)}
+    return sorted(names) if names or (config_dir / group).is_dir() else None
+
+
 def check_group_choices(config_dir: Path, argv: list[str] | None = None) -> None:
     """Fail in one line on an unknown config-group option (e.g. ``region=foo``) before Hydra composes.
 
     Hydra's own message spans many lines; this names the field and the choices.
     """
+    from . import store  # noqa: F401 - the groups the schemas provide
+
     argv = sys.argv[1:] if argv is None else argv
     for arg in argv:
-        if "=" not in arg or arg.startswith(("hydra.", "+", "~")):
+        if "=" not in arg or arg.startswith(("hydra.", "hydra/", "+", "~")):
             continue
         key, value = arg.split("=", 1)
-        group = config_dir / key
-        if not group.is_dir():
+        choices = group_options(config_dir, key)
+        if choices is None:
             continue
-        choices = sorted(p.stem for p in group.glob("*.yaml"))
         for v in value.split(","):
             if v not in choices:
                 print(f"error: {key}: must be one of {', '.join(choices)} (got {v!r})", file=sys.stderr)
                 sys.exit(2)
 
 
-__all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "ConfigError"]
+def _overrides(argv: list[str]) -> list[str]:
+    """The command line's config overrides (not Hydra's flags, nor hydra.* settings)."""
+    return [a for a in argv if "=" in a and not a.startswith(("-", "hydra.", "hydra/"))]
+
+
+def _one_line(exc: BaseException, script: str, known: list[str]) -> str:
+    """Hydra's multi-line composition error as ``<key>: <what is wrong>``."""
+    cause = exc.__cause__ or exc
+    key = getattr(cause, "full_key", None) or ""
+    text = str(cause).splitlines()[0] if str(cause) else type(cause).__name__
+    head = str(exc).splitlines()[0] if str(exc) else ""
+    if head.startswith("Could not override '") or "not in struct" in text:
+        key = head.split("'")[1] if head.startswith("Could not override '") else key
+        near = difflib.get_close_matches(key, known, n=3)
+        hint = f" (did you mean {', '.join(near)}?)" if near else ""
+        return f"{key}: not a setting of {script}{hint}"
+    return f"{key or 'config'}: {text}"
+
+
+def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None = None) -> None:
+    """Fail in one line, before Hydra starts the run, on an override that cannot compose.
+
+    An unknown group option (``region=foo``), an unknown key (``foo=1``) or a value of the wrong
+    type (``batch=abc``) prints ``error: <key>: ...`` and exits 2 (Hydra's own message spans many
+    lines). A sweep (``-m model.hidden=5,10``) is checked value by value.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    argv = sys.argv[1:] if argv is None else argv
+    check_group_choices(config_dir, argv)
+    script = f"{config_name}.py"
+    try:
+        parsed = OverridesParser.create().parse_overrides(_overrides(argv))
+    except Exception as exc:  # noqa: BLE001 - a malformed override is the same user error
+        print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        sys.exit(2)
+    base, sweeps = [], []
+    for o in parsed:
+        if o.is_sweep_override():
+            values = list(o.sweep_string_iterator())
+            base.append(f"{o.get_key_element()}={values[0]}")
+            sweeps.append((len(base) - 1, o.get_key_element(), values[1:]))
+        else:
+            base.append(o.input_line)
+    variants = [base] + [base[:i] + [f"{key}={v}"] + base[i + 1:] for i, key, values in sweeps for v in values]
+    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+        known: list[str] = []
+        for overrides in variants:
+            try:
+                cfg = compose(config_name=config_name, overrides=overrides)
+                known = known or _keys(cfg)
+            except Exception as exc:  # noqa: BLE001 - every composition error is bad input here
+                if not known:
+                    try:
+                        known = _keys(compose(config_name=config_name))
+                    except Exception:  # noqa: BLE001
+                        known = []
+                print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
+                sys.exit(2)
+
+
+def _keys(cfg) -> list[str]:
+    """Every dotted key of a composed config (for 'did you mean')."""
+    out = []
+
+    def walk(node, prefix):
+        for k in node:
+            if k == "hydra":
+                continue
+            path = f"{prefix}{k}"
+            out.append(path)
+            child = node[k]
+            if OmegaConf.is_dict(child):
+                walk(child, path + ".")
+
+    walk(cfg, "")
+    return out
+
+
+__all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "check_overrides", "ConfigError"]

@@ -33,8 +33,11 @@ class ReproduceConfig:
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    start_region: RegionConfig = field(default_factory=RegionConfig)
-    reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse"))
+    # the motion-start network trains 30 epochs past its threshold (met at epoch 1: the identified analytic
+    # model already scores below it); the reversal network until its threshold, at most 60 epochs
+    start_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="start", max_epochs=60,
+                                                                            min_epochs=30))
+    reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse", max_epochs=60))
     max_epochs: Optional[int] = None  # caps both regions' epochs (null: each region's own)
     seed: int = 0
     device: str = "cpu"

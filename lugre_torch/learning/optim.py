@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import torch
 
@@ -74,16 +75,35 @@ class OptimConfig:
     """Optimizer (Hydra group ``optim``): 'lm' (default), 'adam', or 'sgd' (the paper's eq 38)."""
 
     name: str = "lm"
-    lr: float = 1e-3  # adam / sgd learning rate (eta of eq 38)
-    lm_lambda: float = 1e-2  # initial Levenberg-Marquardt damping
-    grad_clip: float = 0.0  # adam / sgd: clip the gradient norm (0 = off)
+    lr: Optional[float] = None  # adam / sgd: learning rate (eta of eq 38)
+    lm_lambda: Optional[float] = None  # lm: initial damping
+    grad_clip: Optional[float] = None  # adam / sgd: clip the gradient norm (0 = off)
+
+    def __post_init__(self) -> None:
+        for key, value in OPTIM_DEFAULTS.get(self.name, {}).items():
+            if getattr(self, key) is None:
+                setattr(self, key, value)
 
     def validate(self, path: str = "optim") -> "OptimConfig":
-        require(self.name in ("lm", "adam", "sgd"), f"{path}.name", "one of 'lm', 'adam', 'sgd'", self.name)
-        require(math.isfinite(self.lr) and self.lr > 0, f"{path}.lr", "> 0", self.lr)
-        require(math.isfinite(self.lm_lambda) and self.lm_lambda > 0, f"{path}.lm_lambda", "> 0", self.lm_lambda)
-        require(math.isfinite(self.grad_clip) and self.grad_clip >= 0, f"{path}.grad_clip", ">= 0", self.grad_clip)
+        require(self.name in OPTIM_DEFAULTS, f"{path}.name", "one of " + ", ".join(map(repr, OPTIM_DEFAULTS)),
+                self.name)
+        for key in ("lr", "lm_lambda", "grad_clip"):
+            value, used = getattr(self, key), key in OPTIM_DEFAULTS[self.name]
+            if not used:
+                require(value is None, f"{path}.{key}", f"null for optim '{self.name}' (it does not use it)", value)
+                continue
+            low = 0.0 if key == "grad_clip" else None
+            require(value is not None and math.isfinite(value) and (value >= 0 if low == 0.0 else value > 0),
+                    f"{path}.{key}", ">= 0" if low == 0.0 else "> 0", value)
         return self
+
+
+# each optimizer's settings and their defaults (OptimConfig.__post_init__); the others stay null
+OPTIM_DEFAULTS = {
+    "lm": {"lm_lambda": 1e-2},
+    "adam": {"lr": 1e-4, "grad_clip": 0.0},
+    "sgd": {"lr": 1e-6, "grad_clip": 1e3},  # the paper's eq 38; the clip guards its first steps
+}
 
 
 def resolve_device(name: str) -> torch.device:

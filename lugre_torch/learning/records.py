@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Optional
 
 import numpy as np
 import torch
@@ -19,30 +20,47 @@ from ..errors import require
 from ..physics.commands import motion_start, sine, time_grid
 from ..physics.loop import Loop, run_closed_loop
 from ..physics.sensors import alpha_beta_pole
-from .mbnn import LuGreMBNN, NetInputs
 
 
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 
 
 WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
+# what a region's fields left None default to (RegionConfig.__post_init__)
+REGION_DEFAULTS = {
+    "start": {"duration": 1.0, "amplitude_mm_s": (25.0, 40.0), "rate": (2.0, 9.0), "window": "all", "threshold": 0.01, "nominal_sensor": "none"},
+    "reverse": {"duration": 1.5, "amplitude_mm_s": (30.0, 40.0), "frequency_hz": (0.5, 5.0), "window": "after_measured_peak", "threshold": 0.02,
+                # v_n as the stage's alpha-beta filter sees it: without, the threshold lies below the cost
+                # a learner that knew the plant exactly would score (docs/results.md)
+                "nominal_sensor": "alpha_beta"},
+}
 
 
 @dataclass
 class RegionConfig:
-    """A training command set (Hydra group ``region``)."""
+    """A training command set (Hydra group ``region``: ``start`` or ``reverse``).
 
-    name: str = "start"  # "start": eq 42 family; "reverse": sinusoids
+    The fields left None take the defaults of the region ``name`` (``REGION_DEFAULTS``), so
+    ``RegionConfig(name="reverse")`` is the reversal experiment of ``configs``/``region=reverse``:
+    - start: eq 42, v = a (1 - exp(-m t)), a in amplitude_mm_s, m in ``rate`` (1/s); 1 s records,
+      the cost over the whole record, the paper's threshold 0.01 (mm/s)^2;
+    - reverse: v = A sin(2 pi f t), A in amplitude_mm_s, f in ``frequency_hz``; 1.5 s records (one
+      reversal even at 0.5 Hz), the cost from the stage's own first velocity peak with the sensor
+      model, the paper's threshold 0.02 (mm/s)^2.
+    ``rate`` belongs to start only and ``frequency_hz`` to reverse only (null for the other).
+    """
+
+    name: str = "start"
     n_train: int = 16
     n_heldout: int = 4
-    duration: float = 1.0  # s per command
-    amplitude_mm_s: tuple[float, float] = (25.0, 40.0)
-    rate: tuple[float, float] = (2.0, 9.0)  # 1/s, eq 42's m (start)
-    frequency_hz: tuple[float, float] = (0.5, 5.0)  # (reverse)
-    # "all"; "after_first_peak": the cost starts at the command's first velocity peak;
-    # "after_measured_peak": at the stage's first velocity peak (see ``measured_peak``)
-    window: str = "all"
-    threshold: float = 0.01  # (mm/s)^2, stop when E < threshold
+    duration: Optional[float] = None  # s per command
+    amplitude_mm_s: Optional[tuple[float, float]] = None  # mm/s, a (start) or A (reverse)
+    rate: Optional[tuple[float, float]] = None  # 1/s, eq 42's m (start only)
+    frequency_hz: Optional[tuple[float, float]] = None  # f (reverse only)
+    # where each record's cost window starts: "all" (sample 0); "after_first_peak" (the command's first
+    # velocity peak); "after_measured_peak" (the stage's own first peak, see ``measured_peak``)
+    window: Optional[str] = None
+    threshold: Optional[float] = None  # (mm/s)^2, stop when E < threshold
     max_epochs: int = 200
     # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
     # E < threshold, the paper's rule
@@ -50,8 +68,17 @@ class RegionConfig:
     # what v_n is compared with v_meas as: 'none', the nominal plant's velocity (the paper's eq 25);
     # 'alpha_beta', that velocity as the stage's alpha-beta filter would estimate it (the filter's lag
     # is then not counted as a friction error)
-    nominal_sensor: str = "none"
+    nominal_sensor: Optional[str] = None
     seed: int = 0  # command sampling
+
+    def __post_init__(self) -> None:
+        for key, value in REGION_DEFAULTS.get(self.name, {}).items():
+            if getattr(self, key) is None:
+                setattr(self, key, value)
+        for key in ("amplitude_mm_s", "rate", "frequency_hz"):  # a config gives lists
+            value = getattr(self, key)
+            if isinstance(value, list):
+                setattr(self, key, tuple(value))
 
     @property
     def stribeck(self) -> bool:
@@ -59,12 +86,18 @@ class RegionConfig:
         return self.name == "start"
 
     def validate(self, path: str = "region") -> "RegionConfig":
-        require(self.name in ("start", "reverse"), f"{path}.name", "one of 'start', 'reverse'", self.name)
+        require(self.name in REGION_DEFAULTS, f"{path}.name", "one of " + ", ".join(map(repr, REGION_DEFAULTS)),
+                self.name)
         require(self.n_train >= 1, f"{path}.n_train", ">= 1", self.n_train)
         require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
         require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)
-        for key in ("amplitude_mm_s", "rate", "frequency_hz"):
-            lo, hi = getattr(self, key)
+        own, other = ("rate", "frequency_hz") if self.name == "start" else ("frequency_hz", "rate")
+        require(getattr(self, other) is None, f"{path}.{other}", f"null for region '{self.name}' (it uses {own})",
+                getattr(self, other))
+        for key in ("amplitude_mm_s", own):
+            value = getattr(self, key)
+            require(value is not None and len(value) == 2, f"{path}.{key}", "a range [lo, hi]", value)
+            lo, hi = value
             require(math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi, f"{path}.{key}",
                     "a range [lo, hi] with 0 < lo <= hi", [lo, hi])
         require(self.window in WINDOWS, f"{path}.window", "one of " + ", ".join(map(repr, WINDOWS)), self.window)
@@ -101,16 +134,6 @@ class Records:
     # the learner's model of how v_meas was estimated (region.nominal_sensor): the alpha-beta
     # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
     sensor_pole: float | None = None
-    # the nets' record-constant inputs, by the model's input_key (net_inputs); not carried by ``to``
-    _net_inputs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
-
-    def net_inputs(self, model: LuGreMBNN) -> NetInputs:
-        """``model.record_inputs(v_meas)``, computed once per model input_key (the last one is kept)."""
-        key = model.input_key()
-        if key not in self._net_inputs:
-            self._net_inputs = {key: model.record_inputs(self.v_meas)}
-        return self._net_inputs[key]
-
     def to(self, device) -> "Records":
         return replace(self, u=self.u.to(device), v_meas=self.v_meas.to(device), v=self.v.to(device),
                        friction=self.friction.to(device), start=self.start.to(device))

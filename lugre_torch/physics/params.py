@@ -104,19 +104,14 @@ def drifted_table1() -> Stage:
 
     Friction changes with humidity and temperature (the paper, section 3.3):
     Fc +25 %, Fs +30 %, vs -20 %, sigma0 -40 %, sigma1 +30 %; the mass and
-    damping are off by J +1 %, B +3 %.
+    damping are off by J +1 %, B +3 %. The values are written out as decimals
+    (``DRIFT`` times Table 1, rounded to the last digit the product has), so the
+    plant is the same number whether it is built here or read from a config.
     """
-    n = LuGre()
-    return Stage(
-        J=5.37 * 1.01,
-        B=111.65 * 1.03,
-        friction=LuGre(
-            Fs=n.Fs * 1.30,
-            Fc=n.Fc * 1.25,
-            vs=n.vs * 0.80,
-            sigma0=n.sigma0 * 0.60,
-            sigma1=n.sigma1 * 1.30,
-            sigma2=0.0,
-            stribeck_exponent=n.stribeck_exponent,
-        ),
-    )
+    return Stage(J=5.4237, B=114.9995,
+                 friction=LuGre(Fs=27.937, Fc=16.275, vs=0.004008, sigma0=1.566e6, sigma1=1.664e4, sigma2=0.0,
+                                stribeck_exponent=1.0))
+
+
+# the drift of ``drifted_table1`` as factors on Table 1
+DRIFT = {"J": 1.01, "B": 1.03, "Fs": 1.30, "Fc": 1.25, "vs": 0.80, "sigma0": 0.60, "sigma1": 1.30}

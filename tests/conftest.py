@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 from scipy.integrate import solve_ivp
 
 from lugre_torch.physics.params import LuGre, Stage
@@ -83,3 +84,17 @@ def ref():
     return SimpleNamespace(CDW=CDW, CDW_B=CDW_B, RADAU=RADAU, cdw_lugre=cdw_lugre, cdw_stage=cdw_stage,
                            g_ref=g_ref, lugre_force_ref=lugre_force_ref, stage_ode=stage_ode,
                            radau_held_force=radau_held_force)
+
+
+def residual_model(cfg, nominal: Stage, prior: LuGre, stribeck: bool, seed: int, size: float = 0.02, T: float = 5e-4):
+    """A residual MBNN on ``prior`` whose nets' outputs are small but nonzero (a generic trained state)."""
+    from lugre_torch.learning.mbnn import LuGreMBNN
+
+    model = LuGreMBNN(cfg, nominal.friction, T, stribeck)
+    model.use_prior(prior)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for net in (model.theta_nn, model.varphi_nn, model.phi_nn):
+            net.output_layer.weight.copy_(size * torch.randn(net.output_layer.weight.shape, generator=g, dtype=torch.float64))
+            net.output_layer.bias.fill_(0.1 * size)
+    return model

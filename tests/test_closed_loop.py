@@ -233,34 +233,6 @@ def test_alpha_beta_response_equals_the_filter(f_hz, method):
     assert float((got - ref).abs().max()) <= 1e-12 * float(ref.abs().max())
 
 
-def test_kernel_sensing_equals_torch_reference():
-    """The kernel's v_meas is alpha_beta_filter(quantize(x)) of its own recorded x (BLU 0.0791 um).
-
-    A friction-loaded Table 1 loop on 40 sin(pi t) mm/s for 1 s; the torch
-    reference is fed the recorded true positions. With estimator 'true' and
-    velocity noise the measured velocity is v + N(0, sigma^2): its sample
-    std matches sigma within 5 % (2000 samples: ~3 standard errors; seed fixed).
-    """
-    loop = Loop(plant=Stage(), nominal=Stage(), sensors=S.Sensors()).validate()
-    t = C.time_grid(1.0, DT)
-    cmd = C.make_command("sin_pi", t)
-    res = run_closed_loop(loop, cmd.v, cmd.a)
-    alpha, beta = S.alpha_beta_gains(loop.sensors.filter_bandwidth_hz, DT)
-    xq = S.quantize(torch.tensor(res.x[0]), loop.sensors.blu)
-    _, vh = S.alpha_beta_filter(xq, DT, alpha, beta)
-    np.testing.assert_allclose(res.v_meas[0], vh.numpy(), rtol=0, atol=1e-12)
-    # quantization really acts: the measured velocity is not the true one
-    assert np.abs(res.v_meas[0] - res.v[0]).max() > 1e-5
-
-    sigma = 2e-4
-    noisy = Loop(plant=Stage(), nominal=Stage(),
-                 sensors=S.Sensors(estimator="true", quantization=False, velocity_noise_std=sigma, seed=3)).validate()
-    res = run_closed_loop(noisy, cmd.v[:2000], cmd.a[:2000])
-    d = res.v_meas[0] - res.v[0]
-    assert abs(d.mean()) < 4 * sigma / math.sqrt(len(d))
-    assert d.std() == pytest.approx(sigma, rel=0.05)
-
-
 # ---------------------------------------------------------------------------
 # 8. The paper's Stribeck switch in closed loop
 # ---------------------------------------------------------------------------

@@ -33,8 +33,10 @@ from lugre_torch.learning import records as R
 from lugre_torch.physics import _kernels, friction, params, plant
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
-from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, pair_arrays, previous, scaled_tanh
+from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, previous, scaled_tanh
 from lugre_torch.physics.sensors import Sensors, alpha_beta_pole
+
+from conftest import residual_model as _residual_model
 
 F64 = torch.float64
 T = 5e-4  # s, the 2 kHz sample time of the loop
@@ -122,19 +124,6 @@ def _perturbed(model: LuGreMBNN, seed: int, size: float = 0.05) -> LuGreMBNN:
         for p in m.parameters():
             p.mul_(1.0 + size * torch.randn(p.shape, generator=g, dtype=p.dtype))
     return m
-
-
-def _residual_model(cfg: MBNNConfig, nominal, prior: params.LuGre, stribeck: bool, seed: int,
-                    size: float = 0.02) -> LuGreMBNN:
-    """A residual MBNN on ``prior`` whose nets' outputs are small but nonzero (a generic trained state)."""
-    model = LuGreMBNN(cfg, nominal.friction, T, stribeck)
-    model.use_prior(prior)
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for net in (model.theta_nn, model.varphi_nn, model.phi_nn):
-            net.output_layer.weight.copy_(size * torch.randn(net.output_layer.weight.shape, generator=g, dtype=F64))
-            net.output_layer.bias.fill_(0.1 * size)
-    return model
 
 
 def _flat_grad(model, loss) -> torch.Tensor:
@@ -729,79 +718,6 @@ def test_step_loop_equals_forward(fitted, rec_start, rec_reverse, rec_sliding):
 # ----------------------------------------------------------------------------------------------------
 # g. export to the compiled closed-loop kernel
 # ----------------------------------------------------------------------------------------------------
-def test_pair_arrays_kernel_step_equals_model_step(nominal):
-    torch.manual_seed(0)
-    # the start model is a residual MBNN (its prior, the drifted plant's LuGre, is computed in the kernel too)
-    start = _residual_model(MBNNConfig(hidden=5, c=0.8, residual=True), nominal, params.drifted_table1().friction,
-                            True, seed=5)
-    reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03, residual=False),
-                        nominal.friction, T, False)
-    reverse.reset_random(4)
-    with torch.no_grad():
-        reverse.sigma1_gain.fill_(1.1)
-    arr = pair_arrays(start, reverse)
-    assert isinstance(arr, control.MBNNArrays)
-    assert arr.W1.shape == (2, 3, 10, 4) and arr.b1.shape == (2, 3, 10) and arr.sigma1.shape == (2,)
-    assert arr.prior.shape == (2, _kernels.N_PRIOR) and arr.prior[0, _kernels.R_ON] == 1 and not arr.prior[1].any()
-    rng = np.random.default_rng(0)
-    checked = 0
-    for i, model in enumerate((start, reverse)):
-        for _ in range(25):
-            v = float(rng.uniform(-0.06, 0.06))
-            v_prev = v + float(rng.uniform(-2e-3, 2e-3))
-            z_prev = float(rng.uniform(-6e-6, 6e-6))
-            f_k, z_k = _kernels.mbnn_step(arr.W1[i], arr.b1[i], arr.w2[i], arr.b2[i], arr.scale[i], arr.c[i],
-                                          arr.sigma1[i], arr.prior[i], v, v_prev, z_prev)
-            with torch.no_grad():
-                f_t, z_t = model.step(torch.tensor(v, dtype=F64), torch.tensor(v_prev, dtype=F64),
-                                      torch.tensor(z_prev, dtype=F64))
-            assert f_k == pytest.approx(float(f_t), rel=1e-12, abs=0.0)
-            # z is a sum of two terms that may cancel: tolerance relative to the terms (theta <= T/2)
-            assert z_k == pytest.approx(float(z_t), rel=1e-12, abs=1e-12 * (abs(z_prev) + T / 2 * abs(v + v_prev)))
-            checked += 1
-    assert checked == 50
-    # the two models are really different (the right slot is used for each)
-    f0, _ = _kernels.mbnn_step(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0], arr.sigma1[0],
-                               arr.prior[0], 0.02, 0.02, 1e-6)
-    f1, _ = _kernels.mbnn_step(arr.W1[1], arr.b1[1], arr.w2[1], arr.b2[1], arr.scale[1], arr.c[1], arr.sigma1[1],
-                               arr.prior[1], 0.02, 0.02, 1e-6)
-    assert abs(f0 - f1) > 1e-3 * max(abs(f0), abs(f1))
-
-
-@pytest.mark.parametrize("lead", (0.0, 1.5))
-def test_closed_loop_compensation_is_the_model_on_the_loops_v_meas(lead, loop, nominal):
-    """The kernel's MBNN estimate at each sample equals the torch model run afterwards on the v_meas it recorded.
-
-    Both models carry model.input_lead = ``lead``; the torch side applies it as
-    v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here, through
-    the prepared inputs (no lead inside), so the kernel's own past samples are checked.
-    """
-    start = _residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead), nominal,
-                            params.drifted_table1().friction, True, seed=2)
-    reverse = _residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead), nominal,
-                              params.drifted_table1().friction, False, seed=3)
-    arr = pair_arrays(start, reverse)
-    assert arr.lead.tolist() == [lead, lead]
-    t = np.arange(1200) * T
-    v_ref = 0.035 * np.sin(2 * math.pi * 2.0 * t)  # breaks away, slides, reverses
-    a_ref = 0.035 * 2 * math.pi * 2.0 * np.cos(2 * math.pi * 2.0 * t)
-    x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
-    comps = [control.Compensator("mbnn_start"), control.Compensator("mbnn_reverse")]
-    res = control.run_closed_loop(loop, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
-                                  comps, arr)
-    for row, model in enumerate((start, reverse)):
-        vm = res.v_meas[row]
-        assert np.abs(vm).max() > 0.02
-        v_in = vm + lead * (vm - np.concatenate([vm[:1], vm[:-1]]))
-        with torch.no_grad():
-            f, _ = model._friction_of(model._prepare(torch.from_numpy(v_in), previous(torch.from_numpy(v_in))))
-            f_lead, _ = model(torch.from_numpy(vm))  # forward applies the same lead itself
-        np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
-        np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
-    if lead:  # the lead changes the estimate (by more than rounding)
-        with torch.no_grad():
-            f0, _ = reverse._friction_of(reverse._prepare(torch.from_numpy(res.v_meas[1]), previous(torch.from_numpy(res.v_meas[1]))))
-        assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
 
 
 def test_checkpoint_from_before_the_input_lead_loads_without_one(nominal):

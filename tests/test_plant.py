@@ -74,30 +74,6 @@ def test_table1_stage_matches_radau_through_start_and_reversals(ref):
     assert rms(sim.friction[0] - F_ref) <= 1e-2 * stage.friction.Fc
 
 
-def test_torch_stage_equals_numba_kernel():
-    """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
-
-    A batch of three force sequences (sticking, breaking away, reversing) on
-    Table 1, Stribeck always on (switch None and mode 'always' alike).
-    """
-    stage = Stage()
-    n = 1000
-    t = np.arange(n) * DT
-    U = np.stack([30.0 * np.sin(2 * np.pi * t), -40.0 * np.sin(3 * np.pi * t), np.full(n, 12.0)])
-    sim = plant.simulate_open_loop(U, stage)
-    sim2 = plant.simulate_open_loop(U, stage, StribeckSwitch(mode="always"))
-    for a, b in ((sim.x, sim2.x), (sim.v, sim2.v), (sim.z, sim2.z)):
-        np.testing.assert_array_equal(a, b)
-    assert sim.stribeck.all()
-    with torch.no_grad():
-        x, v, z, f = (s.numpy() for s in plant.simulate_open_loop_torch(torch.tensor(U), stage))
-    np.testing.assert_allclose(x, sim.x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(v, sim.v, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(z, sim.z, rtol=0, atol=1e-12 * stage.friction.Fs / stage.friction.sigma0)
-    np.testing.assert_allclose(f, sim.friction, rtol=0, atol=1e-12 * np.abs(sim.friction).max())
-    assert np.abs(sim.v[0]).max() > 0.1 and np.abs(sim.v[2]).max() < 1e-3  # moved / stuck (12 N < Fc)
-
-
 # ---------------------------------------------------------------------------
 # 2. Stability at any step size
 # ---------------------------------------------------------------------------

@@ -1,0 +1,339 @@
+"""Every compiled (numba) kernel of ``lugre_torch.physics._kernels`` against its torch twin, one test each.
+
+The kernels are the speed path (the 2 kHz loop in nopython mode); the torch functions are the
+differentiable references: friction (``physics.friction``), the stage (``physics.plant``), sensing
+(``physics.sensors``), the MBNN (``learning.mbnn``). ``test_every_kernel_has_its_parity_test`` keeps
+the list complete: a new kernel without a test here fails it.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, lead_velocity, pair_arrays, previous
+from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import commands as C
+from lugre_torch.physics import friction as fr
+from lugre_torch.physics import plant as P
+from lugre_torch.physics import sensors as S
+from lugre_torch.physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
+from lugre_torch.physics.plant import plant_vector
+
+from conftest import residual_model
+
+F64 = torch.float64
+T = 5e-4  # s, the 2 kHz sample time
+DT = T
+PARAMS = {"table1": LuGre(), "cdw_delta2": LuGre(Fs=1.5, Fc=1.0, vs=1e-3, sigma0=1e5, sigma1=math.sqrt(1e5),
+                                                  sigma2=0.4, stribeck_exponent=2.0),
+          "delta1.5": LuGre(stribeck_exponent=1.5, sigma2=3.0)}
+RNG = np.random.default_rng(20261216)
+V = np.concatenate([[0.0, 1e-9, -1e-9], RNG.uniform(-0.08, 0.08, 200), RNG.uniform(-2e-3, 2e-3, 100)])
+
+
+@pytest.fixture(scope="module")
+def nominal() -> Stage:
+    return Stage()
+
+
+@pytest.fixture(scope="module")
+def loop(nominal) -> Loop:
+    return Loop(plant=drifted_table1(), nominal=nominal).validate()
+
+
+def _vec(p: LuGre, J: float = 5.37, B: float = 111.65) -> np.ndarray:
+    return plant_vector(Stage(J=J, B=B, friction=p), StribeckSwitch())
+
+
+@pytest.mark.parametrize("name", PARAMS)
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_g_of_v_equals_stribeck_g(name, stribeck):
+    p = PARAMS[name]
+    ref = fr.stribeck_g(torch.tensor(V), p, stribeck).numpy()
+    got = np.array([K.g_of_v(v, p.Fs, p.Fc, p.vs, p.stribeck_exponent, stribeck) for v in V])
+    np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0)
+
+
+@pytest.mark.parametrize("name", PARAMS)
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_friction_at_equals_friction_force(name, stribeck):
+    p = PARAMS[name]
+    z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0  # up to past the bristles' steady deflection
+    ref = fr.friction_force(torch.tensor(V), torch.tensor(z), p, stribeck).numpy()
+    got = np.array([K.friction_at(v, zk, _vec(p), stribeck) for v, zk in zip(V, z)])
+    # F is a sum of terms of up to sigma1 |v| ~ 1e3 N that cancel: the tolerance is relative to them
+    scale = p.sigma0 * np.abs(z) + p.sigma1 * (np.abs(V) + p.sigma0 * np.abs(V * z) / p.Fc) + p.sigma2 * np.abs(V)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14 * scale.max())
+
+
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_rhs_equals_the_torch_stage_rhs(stribeck):
+    stage = drifted_table1()
+    p = stage.friction
+    z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
+    u = RNG.uniform(-40.0, 40.0, V.size)
+    vdot, zdot = (x.numpy() for x in P._rhs(torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck))
+    for k in range(V.size):
+        kv, kz, a = K._rhs(V[k], z[k], u[k], _vec(p, stage.J, stage.B), stribeck, 1.0 / stage.J)
+        assert kz == pytest.approx(zdot[k], rel=1e-12, abs=1e-12 * (abs(V[k]) + 1e-9))
+        assert kv == pytest.approx(vdot[k], rel=1e-10, abs=1e-12 * (abs(u[k]) + p.sigma1 * abs(V[k])) / stage.J)
+        assert a == pytest.approx(p.sigma0 * abs(V[k]) / float(fr.stribeck_g(torch.tensor(V[k]), p, stribeck)),
+                                  rel=1e-14)
+
+
+@pytest.mark.parametrize("substeps", (1, 20))
+def test_stage_substeps_equals_stage_step(substeps):
+    """One held-force sample of ROS2 from many states: the kernel equals ``plant.stage_step`` to 1e-12."""
+    stage = drifted_table1()
+    p = stage.friction
+    n = 60
+    v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
+    x0, u = RNG.uniform(-0.01, 0.01, n), RNG.uniform(-40.0, 40.0, n)
+    with torch.no_grad():
+        x, v, z = (t.numpy() for t in P.stage_step(torch.tensor(x0), torch.tensor(v0), torch.tensor(z0),
+                                                   torch.tensor(u), stage, DT, substeps))
+    for k in range(n):
+        kx, kv, kz = K.stage_substeps(x0[k], v0[k], z0[k], u[k], _vec(p, stage.J, stage.B), True, DT, substeps)
+        assert kx == pytest.approx(x[k], rel=0, abs=1e-15)
+        assert kv == pytest.approx(v[k], rel=0, abs=1e-13)
+        assert kz == pytest.approx(z[k], rel=0, abs=1e-12 * p.Fs / p.sigma0)
+
+
+def _switch_reference(v, mode_paper, v_exit, v_still, rearm, dt):
+    """``params.StribeckSwitch`` written out: latched (Stribeck off) once |v| >= v_exit; re-armed after
+    |v| < v_still for rearm seconds; returns the 'latched' flags after each sample."""
+    out, latched, still = [], False, 0.0
+    for vk in v:
+        if not mode_paper:
+            latched, still = False, 0.0
+        elif not latched:
+            if abs(vk) >= v_exit:
+                latched, still = True, 0.0
+        elif abs(vk) < v_still:
+            still += dt
+            if still >= rearm:
+                latched, still = False, 0.0
+        else:
+            still = 0.0
+        out.append(latched)
+    return out
+
+
+@pytest.mark.parametrize("mode", ("paper", "always"))
+def test_update_switch_equals_the_stribeck_switch_rule(mode):
+    sw = StribeckSwitch(mode=mode, rearm_time=0.01)
+    q = plant_vector(Stage(), sw)
+    # start, pass the exit velocity, slow down, stand still past the re-arm time, restart
+    v = np.concatenate([np.linspace(0, 0.03, 40), np.linspace(0.03, 0.0, 40), np.zeros(30), np.linspace(0, 0.03, 40)])
+    got, latched, still = [], False, 0.0
+    for vk in v:
+        latched, still = K.update_switch(vk, latched, still, q, DT)
+        got.append(latched)
+    ref = _switch_reference(v, mode == "paper", sw.exit_velocity(Stage().friction), sw.standstill_velocity,
+                            sw.rearm_time, DT)
+    assert got == ref
+    if mode == "paper":
+        assert any(ref) and not all(ref) and ref[-1]  # latched, re-armed and latched again
+
+
+def test_open_loop_equals_simulate_open_loop_torch():
+    """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
+
+    A batch of three force sequences (sticking, breaking away, reversing) on
+    Table 1, Stribeck always on (switch None and mode 'always' alike).
+    """
+    stage = Stage()
+    n = 1000
+    t = np.arange(n) * DT
+    U = np.stack([30.0 * np.sin(2 * np.pi * t), -40.0 * np.sin(3 * np.pi * t), np.full(n, 12.0)])
+    sim = P.simulate_open_loop(U, stage)
+    sim2 = P.simulate_open_loop(U, stage, StribeckSwitch(mode="always"))
+    for a, b in ((sim.x, sim2.x), (sim.v, sim2.v), (sim.z, sim2.z)):
+        np.testing.assert_array_equal(a, b)
+    assert sim.stribeck.all()
+    with torch.no_grad():
+        x, v, z, f = (s.numpy() for s in P.simulate_open_loop_torch(torch.tensor(U), stage))
+    np.testing.assert_allclose(x, sim.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v, sim.v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(z, sim.z, rtol=0, atol=1e-12 * stage.friction.Fs / stage.friction.sigma0)
+    np.testing.assert_allclose(f, sim.friction, rtol=0, atol=1e-12 * np.abs(sim.friction).max())
+    assert np.abs(sim.v[0]).max() > 0.1 and np.abs(sim.v[2]).max() < 1e-3  # moved / stuck (12 N < Fc)
+
+
+@pytest.mark.parametrize("c, abs_input", ((1.0, True), (0.7, True), (2.5, False)))
+def test_mlp_equals_coefficient_net(c, abs_input):
+    """The kernel's net (one of pair_arrays' slots) equals each CoefficientNet's forward."""
+    torch.manual_seed(3)
+    model = LuGreMBNN(MBNNConfig(hidden=7, hidden_varphi=4, c=c, abs_input=abs_input, residual=False), LuGre(), T,
+                      True)
+    model.reset_random(3)
+    arr = pair_arrays(model, model)
+    v, v_prev = V[:80], V[:80] + RNG.uniform(-2e-3, 2e-3, 80)
+    with torch.no_grad():
+        refs = (model.theta_nn(torch.tensor(v).unsqueeze(-1)),
+                model.varphi_nn(torch.stack([torch.tensor(v), torch.tensor(v_prev)], -1)),
+                model.phi_nn(torch.tensor(v).unsqueeze(-1)))
+    for net, ref in enumerate(refs):
+        got = np.array([K._mlp(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0], net, a,
+                               b if net == 1 else 0.0) for a, b in zip(v, v_prev)])
+        np.testing.assert_allclose(got, ref.numpy(), rtol=1e-12, atol=1e-12 * float(ref.abs().max()))
+
+
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_analytic_coefficients_equal_bilinear_coefficients(stribeck):
+    """The kernel's residual prior (eqs 17, 16, 14) equals ``friction.bilinear_coefficients``."""
+    p = drifted_table1().friction
+    model = LuGreMBNN(MBNNConfig(residual=True), LuGre(), T, stribeck)
+    model.use_prior(p)
+    prior = model.export()["prior"]
+    v, v_prev = V, V + RNG.uniform(-2e-3, 2e-3, V.size)
+    refs = fr.bilinear_coefficients(torch.tensor(v), torch.tensor(v_prev), T, p, stribeck)
+    got = np.array([K.analytic_coefficients(prior, a, b) for a, b in zip(v, v_prev)]).T
+    for g, r in zip(got, refs):
+        np.testing.assert_allclose(g, r.numpy(), rtol=1e-13, atol=1e-13 * float(r.abs().max()))
+
+
+def test_mbnn_step_equals_model_step(nominal):
+    """The kernel's MBNN step for each slot of pair_arrays equals LuGreMBNN.step of that model (to 1e-12)."""
+    torch.manual_seed(0)
+    # the start model is a residual MBNN (its prior, the drifted plant's LuGre, is computed in the kernel too)
+    start = residual_model(MBNNConfig(hidden=5, c=0.8, residual=True), nominal, drifted_table1().friction,
+                            True, seed=5)
+    reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03, residual=False),
+                        nominal.friction, T, False)
+    reverse.reset_random(4)
+    with torch.no_grad():
+        reverse.sigma1_gain.fill_(1.1)
+    arr = pair_arrays(start, reverse)
+    assert isinstance(arr, MBNNArrays)
+    assert arr.W1.shape == (2, 3, 10, 4) and arr.b1.shape == (2, 3, 10) and arr.sigma1.shape == (2,)
+    assert arr.prior.shape == (2, K.N_PRIOR) and arr.prior[0, K.R_ON] == 1 and not arr.prior[1].any()
+    rng = np.random.default_rng(0)
+    checked = 0
+    for i, model in enumerate((start, reverse)):
+        for _ in range(25):
+            v = float(rng.uniform(-0.06, 0.06))
+            v_prev = v + float(rng.uniform(-2e-3, 2e-3))
+            z_prev = float(rng.uniform(-6e-6, 6e-6))
+            f_k, z_k = K.mbnn_step(arr.W1[i], arr.b1[i], arr.w2[i], arr.b2[i], arr.scale[i], arr.c[i],
+                                          arr.sigma1[i], arr.prior[i], v, v_prev, z_prev)
+            with torch.no_grad():
+                f_t, z_t = model.step(torch.tensor(v, dtype=F64), torch.tensor(v_prev, dtype=F64),
+                                      torch.tensor(z_prev, dtype=F64))
+            assert f_k == pytest.approx(float(f_t), rel=1e-12, abs=0.0)
+            # z is a sum of two terms that may cancel: tolerance relative to the terms (theta <= T/2)
+            assert z_k == pytest.approx(float(z_t), rel=1e-12, abs=1e-12 * (abs(z_prev) + T / 2 * abs(v + v_prev)))
+            checked += 1
+    assert checked == 50
+    # the two models are really different (the right slot is used for each)
+    f0, _ = K.mbnn_step(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0], arr.sigma1[0],
+                               arr.prior[0], 0.02, 0.02, 1e-6)
+    f1, _ = K.mbnn_step(arr.W1[1], arr.b1[1], arr.w2[1], arr.b2[1], arr.scale[1], arr.c[1], arr.sigma1[1],
+                               arr.prior[1], 0.02, 0.02, 1e-6)
+    assert abs(f0 - f1) > 1e-3 * max(abs(f0), abs(f1))
+
+
+@pytest.mark.parametrize("lead", (0.0, 0.5, 2.0))
+def test_lead_velocity_equals_mbnn_lead_velocity(lead):
+    v = torch.tensor(V)
+    ref = lead_velocity(v, lead).numpy()
+    prev = previous(v).numpy()
+    got = np.array([K.lead_velocity(a, b, lead) for a, b in zip(V, prev)])
+    np.testing.assert_allclose(got, ref, rtol=1e-15, atol=1e-18)
+
+
+def test_observer_step_equals_the_torch_z_update_and_friction():
+    """The LuGre observer's sample: exact z-update with v held (``friction.z_update_exact``), then F."""
+    stage = drifted_table1()
+    sw = StribeckSwitch(mode="always")
+    q = np.zeros(K.N_COMP)
+    q[:K.N_PLANT] = plant_vector(stage, sw)
+    v, z = V[:120], RNG.uniform(-1.0, 1.0, 120) * stage.friction.Fs / stage.friction.sigma0
+    with torch.no_grad():
+        z_ref = fr.z_update_exact(torch.tensor(z), torch.tensor(v), DT, stage.friction, True)
+        f_ref = fr.friction_force(torch.tensor(v), z_ref, stage.friction, True).numpy()
+    for k in range(v.size):
+        f, zk, latched, still = K.observer_step(q, v[k], z[k], False, 0.0, DT)
+        assert not latched
+        assert zk == pytest.approx(float(z_ref[k]), rel=1e-12, abs=1e-14 * stage.friction.Fs / stage.friction.sigma0)
+        assert f == pytest.approx(f_ref[k], rel=1e-10, abs=1e-10 * stage.friction.Fs)
+
+
+@pytest.mark.parametrize("lead", (0.0, 1.5))
+def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
+    """The compiled loop against its torch twins, on the two things it computes beyond the plant:
+
+    - sensing: its v_meas is ``alpha_beta_filter(quantize(x))`` of its own recorded x (BLU 0.0791 um),
+      on a friction-loaded Table 1 loop, 40 sin(pi t) mm/s for 1 s; with estimator 'true' and velocity
+      noise, v_meas = v + N(0, sigma^2) (sample std within 5 %: 2000 samples, ~3 standard errors);
+    - compensation: the MBNN estimate at each sample equals the torch model run afterwards on the v_meas
+      it recorded, both models with model.input_lead = ``lead``, which the torch side applies as
+      v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here (the kernel's own past samples checked).
+    """
+    DT = T
+
+    table1 = Loop(plant=Stage(), nominal=Stage(), sensors=S.Sensors()).validate()
+    t = C.time_grid(1.0, DT)
+    cmd = C.make_command("sin_pi", t)
+    res = run_closed_loop(table1, cmd.v, cmd.a)
+    alpha, beta = S.alpha_beta_gains(table1.sensors.filter_bandwidth_hz, DT)
+    xq = S.quantize(torch.tensor(res.x[0]), table1.sensors.blu)
+    _, vh = S.alpha_beta_filter(xq, DT, alpha, beta)
+    np.testing.assert_allclose(res.v_meas[0], vh.numpy(), rtol=0, atol=1e-12)
+    # quantization really acts: the measured velocity is not the true one
+    assert np.abs(res.v_meas[0] - res.v[0]).max() > 1e-5
+
+    sigma = 2e-4
+    noisy = Loop(plant=Stage(), nominal=Stage(),
+                 sensors=S.Sensors(estimator="true", quantization=False, velocity_noise_std=sigma, seed=3)).validate()
+    res = run_closed_loop(noisy, cmd.v[:2000], cmd.a[:2000])
+    d = res.v_meas[0] - res.v[0]
+    assert abs(d.mean()) < 4 * sigma / math.sqrt(len(d))
+    assert d.std() == pytest.approx(sigma, rel=0.05)
+
+    start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead), nominal,
+                            drifted_table1().friction, True, seed=2)
+    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead), nominal,
+                              drifted_table1().friction, False, seed=3)
+    arr = pair_arrays(start, reverse)
+    assert arr.lead.tolist() == [lead, lead]
+    t = np.arange(1200) * T
+    v_ref = 0.035 * np.sin(2 * math.pi * 2.0 * t)  # breaks away, slides, reverses
+    a_ref = 0.035 * 2 * math.pi * 2.0 * np.cos(2 * math.pi * 2.0 * t)
+    x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
+    comps = [Compensator("mbnn_start"), Compensator("mbnn_reverse")]
+    res = run_closed_loop(loop, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
+                                  comps, arr)
+    for row, model in enumerate((start, reverse)):
+        vm = res.v_meas[row]
+        assert np.abs(vm).max() > 0.02
+        v_in = vm + lead * (vm - np.concatenate([vm[:1], vm[:-1]]))
+        with torch.no_grad():
+            f, _ = model._friction_of(model._prepare(torch.from_numpy(v_in), previous(torch.from_numpy(v_in))))
+            f_lead, _ = model(torch.from_numpy(vm))  # forward applies the same lead itself
+        np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
+        np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
+    if lead:  # the lead changes the estimate (by more than rounding)
+        with torch.no_grad():
+            f0, _ = reverse._friction_of(reverse._prepare(torch.from_numpy(res.v_meas[1]), previous(torch.from_numpy(res.v_meas[1]))))
+        assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
+
+
+def test_every_kernel_has_its_parity_test():
+    """Each compiled function of _kernels has exactly one test named test_<kernel>_equal(s)_... in this file."""
+    import inspect
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    kernels = {name.lstrip("_") for name, obj in vars(K).items() if isinstance(obj, CPUDispatcher)}
+    tests = [name for name, obj in inspect.getmembers(sys.modules[__name__], inspect.isfunction)
+             if name.startswith("test_") and name != "test_every_kernel_has_its_parity_test"]
+    for kernel in kernels:
+        mine = [t for t in tests if t.startswith(f"test_{kernel}_equal")]
+        assert len(mine) == 1, (kernel, mine)
+    assert len(tests) == len(kernels), sorted(set(tests) - {f"test_{k}" for k in kernels})

@@ -233,11 +233,11 @@ class LuGreMBNN(nn.Module):
         samples (measured); built from the parameters each call, so autograd reaches them.
         """
         features = (4 if self.cfg.abs_input else 2) + 1
-        nets = ((self.theta_nn, (0,)), (self.varphi_nn, (0, 1)), (self.phi_nn, (0,)))
-        H = max(net.hidden_layer.out_features for net, _ in nets)
+        nets = self._nets()
+        H = max(net.hidden_layer.out_features for net in nets)
         W1, w2, b2 = [], [], []
-        for net, inputs in nets:
-            cols = (inputs + tuple(i + 2 for i in inputs) if net.abs_input else inputs) + (features - 1,)
+        for net in nets:
+            cols = self._columns(net) + (features - 1,)
             select = torch.zeros(len(cols), features, dtype=net.in_scale.dtype, device=net.in_scale.device)
             select[range(len(cols)), cols] = 1.0
             hid = net.hidden_layer
@@ -247,6 +247,18 @@ class LuGreMBNN(nn.Module):
             w2.append(nn.functional.pad((net.out_scale / net.c) * net.output_layer.weight, (0, pad)))
             b2.append(net.out_scale * net.output_layer.bias)
         return torch.stack(W1), torch.stack(w2), torch.stack(b2)
+
+    def _nets(self) -> tuple[CoefficientNet, CoefficientNet, CoefficientNet]:
+        """theta_nn (eq 17), varphi_nn (eq 16), phi_nn (eq 14): the order of every stacked layout."""
+        return self.theta_nn, self.varphi_nn, self.phi_nn
+
+    def _columns(self, net: CoefficientNet) -> tuple[int, ...]:
+        """The one weight layout: which input feature each column of ``net``'s hidden-layer weight reads,
+        numbered v = 0, v_prev = 1, |v| = 2, |v_prev| = 3 (the kernel's W1 columns and the first features
+        of ``_stacked_maps``). theta_nn and phi_nn read v, varphi_nn reads v and v_prev; with abs_input
+        the absolute values follow."""
+        inputs = (0, 1) if net is self.varphi_nn else (0,)
+        return inputs + tuple(i + 2 for i in inputs) if net.abs_input else inputs
 
     def prior_lugre(self) -> LuGre:
         """The prior as LuGre parameters (tensors of the buffer)."""
@@ -429,18 +441,14 @@ class LuGreMBNN(nn.Module):
     # -- export for the compiled closed loop ---------------------------------------------------
     def export(self, hidden_max: int | None = None) -> dict[str, np.ndarray]:
         """Weights as the kernel's arrays for one model (see control.MBNNArrays)."""
-        nets = (self.theta_nn, self.varphi_nn, self.phi_nn)
+        nets = self._nets()
         H = hidden_max or max(n.hidden_layer.out_features for n in nets)
         # W1 columns: v, v_prev, |v|, |v_prev| (zero where a net does not take that input)
         W1, b1, w2 = np.zeros((3, H, 4)), np.zeros((3, H)), np.zeros((3, H))
         b2, scale, c = np.zeros(3), np.zeros((3, 2)), np.zeros(3)
         for i, net in enumerate(nets):
             h = net.hidden_layer.out_features
-            W = net.hidden_layer.weight.detach().cpu().double().numpy()
-            k = W.shape[1] // 2 if net.abs_input else W.shape[1]  # 1 (theta, phi) or 2 (varphi) inputs
-            W1[i, :h, :k] = W[:, :k]
-            if net.abs_input:
-                W1[i, :h, 2:2 + k] = W[:, k:]
+            W1[i][:h, list(self._columns(net))] = net.hidden_layer.weight.detach().cpu().double().numpy()
             b1[i, :h] = net.hidden_layer.bias.detach().cpu().double().numpy()
             w2[i, :h] = net.output_layer.weight.detach().cpu().double().numpy()[0]
             b2[i] = float(net.output_layer.bias.detach())

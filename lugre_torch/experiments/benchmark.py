@@ -148,7 +148,7 @@ def closed_loop_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict]:
 
 
 def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict]:
-    """Raw timings (s) of one forward + backward of ``training.cost`` by 'scan' and by 'step'.
+    """Raw timings (s) of one forward + backward of ``learning.objective.cost`` by 'scan' and by 'step'.
 
     Also the sizes, and how well the two methods agree (cost and gradient of
     the same model on the same records).

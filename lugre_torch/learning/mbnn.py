@@ -127,11 +127,11 @@ class MBNNConfig:
     residual: bool = True
     # the nets' input is the measured velocity advanced by this many samples, v + lead (v - v_prev)
     # (a linear extrapolation); 0: the measured velocity itself (the paper's). Why: the alpha-beta
-    # filter's estimate lags the true velocity, and the bristles follow the true one; 0.5 measured
-    # best of 0.3, 0.5, 0.75, 1 and 2 (larger leads amplify the encoder's quantization noise)
+    # filter's estimate lags the true velocity, and the bristles follow the true one; a larger lead
+    # amplifies the encoder's quantization noise by 1 + 2 lead (the measurements: docs/results.md)
     input_lead: float = 0.5
     # with init 'identified': the nominal plant 1/(Js+B) the cost runs through gets J and B
-    # re-identified on the training records too (training.identify_lugre); false: the plant config's
+    # re-identified on the training records too (learning.identify.identify_lugre); false: the plant config's
     identify_plant: bool = True
 
     def sizes(self) -> tuple[int, int, int]:
@@ -440,7 +440,7 @@ class LuGreMBNN(nn.Module):
 
     # -- export for the compiled closed loop ---------------------------------------------------
     def export(self, hidden_max: int | None = None) -> dict[str, np.ndarray]:
-        """Weights as the kernel's arrays for one model (see control.MBNNArrays)."""
+        """Weights as the kernel's arrays for one model (see physics.loop.MBNNArrays)."""
         nets = self._nets()
         H = hidden_max or max(n.hidden_layer.out_features for n in nets)
         # W1 columns: v, v_prev, |v|, |v_prev| (zero where a net does not take that input)

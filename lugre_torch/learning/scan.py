@@ -50,8 +50,8 @@ def _odd_even(a: Tensor, b: Tensor, small: int = 64) -> Tensor:
     """y with y[-1] = 0 by odd-even reduction: each pair of steps composed into one, the half-length
     recurrence solved recursively (Hillis-Steele from ``small`` samples down), the even samples
     filled in from their odd neighbours. Why: ~3 full-length passes per halving, ~6 in all, against
-    ~5 per doubling step of Hillis-Steele on every sample: 1.4-1.6x faster forward and backward on
-    16 x 4000 samples than the two-level Hillis-Steele scan it replaced (measured), and no division.
+    ~5 per doubling step of Hillis-Steele on every sample (1.4-1.6x faster forward and backward on
+    16 x 4000 samples, docs/benchmarks.md), and no division.
     """
     n = b.shape[-1]
     if n <= small:

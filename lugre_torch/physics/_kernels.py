@@ -196,7 +196,7 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
 
 @njit(cache=True, inline="always")
 def lead_velocity(v, v_prev, lead):
-    """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of mbnn.lead_velocity."""
+    """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of learning.mbnn.lead_velocity."""
     return v + lead * (v - v_prev)
 
 
@@ -277,7 +277,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 vo = lead_velocity(vm, vprev, q[b, Q_LEAD])
                 comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt)
             elif kind >= COMP_MBNN_START:
-                # the nets' inputs (mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
+                # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])
                 vi1, vp1 = lead_velocity(vm, vprev, lead[1]), lead_velocity(vprev, vprev2, lead[1])
                 f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)

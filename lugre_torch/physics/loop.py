@@ -114,7 +114,7 @@ class Compensator:
 
 @dataclass
 class MBNNArrays:
-    """Two LuGre MBNNs (0: motion start, 1: reversal) as the kernel's arrays, see ``mbnn.export``."""
+    """Two LuGre MBNNs (0: motion start, 1: reversal) as the kernel's arrays, see ``learning.mbnn.LuGreMBNN.export``."""
 
     W1: np.ndarray  # (2, 3, H, 4): inputs v, v_prev, |v|, |v_prev|
     b1: np.ndarray  # (2, 3, H)

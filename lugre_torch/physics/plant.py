@@ -142,7 +142,7 @@ class NominalPlant(torch.nn.Module):
 
     def __init__(self, J: float | torch.Tensor, B: float | torch.Tensor, T: float):
         """J, B: numbers, or tensors (one value per direction of a forward-mode Jacobian, see
-        training.identify_lugre), whose coefficients are then tensors too."""
+        learning.identify.identify_lugre), whose coefficients are then tensors too."""
         super().__init__()
         require(math.isfinite(T) and T > 0, "T", "> 0 and finite", T)
         if isinstance(J, torch.Tensor) or isinstance(B, torch.Tensor):

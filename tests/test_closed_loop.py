@@ -303,10 +303,15 @@ def test_stribeck_switch_motion_start_reversal_stop_restart():
     # a flag off by one sample would be seen: the Stribeck term moves F by far more than the tolerance
     F_flipped = fr.friction_force(torch.tensor(v), torch.tensor(z), q, torch.tensor(~flag)).numpy()
     assert np.abs(F_flipped - F)[np.abs(v) > 1e-4].min() > 1e-6
-    # the torch physics core on the same states (in one fresh-clone CI run its values here were 3e-8 N,
-    # 3e-9 relative, off the kernel's, which matched this reference; the cause was not found)
-    F_torch = fr.friction_force(torch.tensor(v), torch.tensor(z), q, torch.tensor(flag)).numpy()
-    np.testing.assert_allclose(F_torch, F, rtol=1e-8, atol=1e-9)
+    # the torch physics core on the same states: twice, so that a failure tells an evaluation that is not
+    # repeatable in this process (two fresh-clone CI runs once saw it 3e-8 N, 3e-9 relative, off the
+    # reference that the kernel matched) from one that is repeatably off
+    states = (torch.tensor(v), torch.tensor(z), q, torch.tensor(flag))
+    F_torch, F_again = (fr.friction_force(*states).numpy() for _ in range(2))
+    bad = np.flatnonzero(~np.isclose(F_torch, F, rtol=1e-8, atol=1e-9))
+    assert bad.size == 0, (f"torch friction off at samples {bad[:5].tolist()}: v {v[bad[:5]].tolist()}, "
+                           f"z {z[bad[:5]].tolist()}, flag {flag[bad[:5]].tolist()}, torch {F_torch[bad[:5]].tolist()}, "
+                           f"reference {F[bad[:5]].tolist()}, repeatable: {np.array_equal(F_torch, F_again)}")
 
     always = run_closed_loop(Loop(plant=plant_, nominal=Stage(), switch=StribeckSwitch(mode="always")), v_cmd, a_cmd)
     assert always.stribeck.all()

@@ -140,6 +140,7 @@ def test_update_switch_equals_the_stribeck_switch_rule(mode):
         assert any(ref) and not all(ref) and ref[-1]  # latched, re-armed and latched again
 
 
+@pytest.mark.slow
 def test_open_loop_equals_simulate_open_loop_torch():
     """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
 

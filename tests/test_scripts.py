@@ -51,6 +51,7 @@ def checkpoints(tmp_path_factory):
     return base / "start" / "checkpoint.pt", base / "reverse" / "checkpoint.pt"
 
 
+@pytest.mark.slow
 def test_simulate_writes_and_replays(tmp_path):
     out = tmp_path / "sim"
     run("simulate.py", "command.duration=0.6", f"hydra.run.dir={out}")
@@ -111,6 +112,7 @@ def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     assert_one_line_error(run("reproduce.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)
 
 
+@pytest.mark.slow
 def test_train_outputs_determinism_and_resume(tmp_path):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     run("train.py", "region=start", "region.max_epochs=4", *TINY_TRAIN, f"hydra.run.dir={a}")
@@ -142,6 +144,7 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     assert_one_line_error(run("train.py", "resume=true", *TINY_TRAIN, f"hydra.run.dir={d}", check=False), "resume", d)
 
 
+@pytest.mark.slow
 def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
     """A threshold met at once stops after 1 epoch (the paper's rule), or after min_epochs."""
     for min_epochs, want in ((0, 1), (3, 3)):
@@ -154,6 +157,7 @@ def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
         assert len(ck["history"]["cost"]) == want and m["cost"] < m["initial_cost"]
 
 
+@pytest.mark.slow
 def test_train_with_the_sensor_model(tmp_path):
     """region.nominal_sensor=alpha_beta trains (reverse region, window after the first peak) and says so."""
     out = tmp_path / "ab"
@@ -164,6 +168,7 @@ def test_train_with_the_sensor_model(tmp_path):
     assert torch.load(out / "checkpoint.pt", weights_only=False)["nominal_sensor"] == "alpha_beta"
 
 
+@pytest.mark.slow
 def test_train_divergence_keeps_last_finite_checkpoint(tmp_path):
     out = tmp_path / "nan"
     proc = run("train.py", "region=start", "optim=sgd", "optim.lr=1e6", "optim.grad_clip=0", "region.max_epochs=30",
@@ -174,6 +179,7 @@ def test_train_divergence_keeps_last_finite_checkpoint(tmp_path):
     assert all(np.isfinite(ck["history"]["cost"]))
 
 
+@pytest.mark.slow
 def test_train_sweep(tmp_path):
     tiny = [a for a in TINY_TRAIN if not a.startswith("model.hidden")]
     run("train.py", "-m", "region=start", "model.hidden=2,3", "region.max_epochs=1", *tiny,
@@ -183,6 +189,7 @@ def test_train_sweep(tmp_path):
     assert sorted(json.loads(p.read_text())["hidden"][0] for p in metrics) == [2, 3]
 
 
+@pytest.mark.slow
 def test_compensate_results(tmp_path, checkpoints):
     start, reverse = checkpoints
     out = tmp_path / "comp"
@@ -216,6 +223,7 @@ def test_compensate_results(tmp_path, checkpoints):
     assert got["erms"] == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_compensate_bad_checkpoints(tmp_path, checkpoints):
     start, reverse = checkpoints
     out = tmp_path / "bad"
@@ -243,6 +251,7 @@ def test_compensate_bad_checkpoints(tmp_path, checkpoints):
     assert_one_line_error(bad, "start_checkpoint", out)
 
 
+@pytest.mark.slow
 def test_reproduce_tiny(tmp_path):
     out = tmp_path / "rep"
     tiny = [a.replace("region.", "start_region.") for a in TINY_TRAIN if a.startswith("region.")]

@@ -13,6 +13,7 @@ import pytest
 import torch
 from scipy import signal
 
+from lugre_torch.physics import _kernels as K
 from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
 from lugre_torch.physics import sensors as S
@@ -426,3 +427,60 @@ def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
 def test_compensator_rejects_a_bad_input_lead():
     with pytest.raises(ConfigError, match=r"^compensator[.]input_lead: must be in \[0, 4\]"):
         Compensator("observer", input_lead=-1.0).row()
+
+
+# ---------------------------------------------------------------------------
+# 10. A sampled loop that is unstable is refused; one that diverges stops
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("estimator", ["alpha_beta", "true"])
+def test_sampled_loop_matrix_is_the_frictionless_loop(estimator):
+    """Loop.sampled_loop_matrix's controller and filter rows, with the plant's own ROS2 map in its plant rows,
+    iterated from the compiled loop's first sample, give the loop's velocities; the exact-ZOH matrix has
+    the same spectral radius to 1e-4.
+
+    A one-sample kick of the command (1 mm/s at k = 0, then zero), friction negligible, feedforward off,
+    the position loop and the integrator on: after k = 0 the loop is s[k+1] = A s[k] with
+    s[1] = (x_1, v_1, xh_0 = 0, vh_0 = 0, I_0 = Ki dt e_0). The radius then says which loops are refused:
+    inside the unit circle validate() passes, beyond it validate() names controller.bandwidth_hz.
+    """
+    for bandwidth in (5.0, 150.0, 250.0):
+        loop = Loop(plant=Stage(friction=NO_FRICTION), nominal=Stage(),
+                    sensors=S.Sensors(quantization=False, estimator=estimator),
+                    controller=Controller(bandwidth_hz=bandwidth, feedforward=False), divergence_factor=1e300)
+        A = loop.sampled_loop_matrix()
+        # the plant rows by ROS2's sample map (what the kernel integrates): y+ = Phi y + Gamma u, u = row 4 of A
+        phi, gam = ros2_sample_map(5.37, 111.65, DT, loop.substeps)
+        kp, ki = loop.controller_vector()[K.C_KP], loop.controller_vector()[K.C_KI]
+        e_row = (A[4] - np.eye(5)[4]) / (ki * DT)  # I_k = I_{k-1} + Ki dt e_k
+        u_row = kp * e_row + A[4]  # u_k = Kp e_k + I_k
+        A_ros2 = A.copy()
+        A_ros2[0] = phi[0, 0] * np.eye(5)[0] + phi[0, 1] * np.eye(5)[1] + gam[0] * u_row
+        A_ros2[1] = phi[1, 0] * np.eye(5)[0] + phi[1, 1] * np.eye(5)[1] + gam[1] * u_row
+        t = C.time_grid(0.2, DT)
+        v_ref = np.where(t < DT / 2, 1e-3, 0.0)
+        res = run_closed_loop(loop, v_ref, np.zeros_like(t), np.zeros_like(t))
+        s = np.array([res.x[0, 1], res.v[0, 1], 0.0, 0.0, ki * DT * 1e-3])
+        pred = [s[1]]
+        for _ in range(len(t) - 2):
+            s = A_ros2 @ s
+            pred.append(s[1])
+        np.testing.assert_allclose(res.v[0, 1:], pred, rtol=0, atol=1e-9 * np.abs(pred).max())
+        # the exact ZOH and ROS2's map differ by ~4e-9 per sample in the pole: radii agree to 1e-4 (2e-5 at 250 Hz)
+        assert np.abs(np.linalg.eigvals(A_ros2)).max() == pytest.approx(np.abs(np.linalg.eigvals(A)).max(), rel=1e-4)
+        rho = float(np.abs(np.linalg.eigvals(A)).max())
+        if rho < 1:
+            loop.validate()
+        else:
+            with pytest.raises(ConfigError, match=r"^controller\.bandwidth_hz: must be low enough"):
+                loop.validate()
+            assert np.abs(res.v[0, -50:]).max() > 10 * np.abs(res.v[0, 1:50]).max()  # it does grow
+
+
+def test_a_diverging_closed_loop_stops_with_one_line():
+    """A run whose |v| exceeds divergence_factor x the command's peak raises ConfigError naming the time."""
+    loop = Loop(plant=Stage(), nominal=Stage(), controller=Controller(bandwidth_hz=1e3))  # not validated: unstable
+    t = C.time_grid(0.5, DT)
+    cmd = C.make_command("sin_pi", t)
+    with pytest.raises(ConfigError, match=r"^closed_loop: diverged at t = [0-9.e-]+ s"):
+        run_closed_loop(loop, cmd.v, cmd.a, cmd.x)
+    run_closed_loop(Loop(plant=Stage(), nominal=Stage()).validate(), cmd.v, cmd.a, cmd.x)  # the paper's loop does not

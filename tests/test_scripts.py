@@ -82,10 +82,16 @@ def test_simulate_writes_and_replays(tmp_path):
     ("plant.dt=0", "plant.dt"), ("plant.substeps=0", "plant.substeps"), ("plant.true.friction.Fs=1", "plant.true.friction.Fs"),
     ("plant.true.J=nan", "plant.true.J"), ("plant.nominal.friction.vs=inf", "plant.nominal.friction.vs"),
     ("command.name=bogus", "command.name"), ("plant=bogus", "plant"),
+    # a sampled loop that is unstable on the nominal plant, whether by its gains or by its sample time
+    ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("plant.dt=0.1 plant.substeps=1", "controller.bandwidth_hz"),
+    ("plant.dt=1", "plant.dt"), ("command.name=sine command.frequency_hz=5000", "command.frequency_hz"),
+    ("foo=1", "foo: not a setting of simulate.py"), ("model.hidden=3", "model.hidden: not a setting of simulate.py"),
+    ("region=start", "region: not a setting of simulate.py"), ("plant.true.J=abc", "plant.true.J"),
+    ("sensors.seed=-1", "sensors.seed"), ("sensors.quantization=-1", "sensors.quantization"), ("plot=2", "plot"),
 ])
 def test_simulate_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
-    assert_one_line_error(run("simulate.py", override, f"hydra.run.dir={out}", check=False), field, out)
+    assert_one_line_error(run("simulate.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)
 
 
 @pytest.mark.parametrize("override, field", [
@@ -97,6 +103,10 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region.nominal_sensor=kalman", "region.nominal_sensor"),
     ("model.input_lead=9", "model.input_lead"), ("region.window=foo", "region.window"),
     ("region.nominal_sensor=alpha_beta sensors=ideal", "region.nominal_sensor"),  # no filter to model
+    ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("region.seed=-1", "region.seed"), ("seed=-1", "seed"),
+    ("region.amplitude_mm_s=[]", "region.amplitude_mm_s"), ("model.foo=1", "model.foo: not a setting of train.py"),
+    ("region=reverse region.frequency_hz=[1,2000]", "region.frequency_hz"), ("region=reverse region.rate=[1,2]", "region.rate"),
+    ("optim=adam optim.lm_lambda=1", "optim.lm_lambda"), ("tensorboard=2", "tensorboard"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -249,6 +259,19 @@ def test_compensate_bad_checkpoints(tmp_path, checkpoints):
     bad = run("compensate.py", f"start_checkpoint={corrupt}", f"reverse_checkpoint={reverse}", f"hydra.run.dir={out}",
               check=False)
     assert_one_line_error(bad, "start_checkpoint", out)
+    # networks trained at 0.5 ms in a loop sampled at 1 ms; a checkpoint without its model config
+    slow_loop = run("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "plant.dt=0.001",
+                    f"hydra.run.dir={out}", check=False)
+    assert_one_line_error(slow_loop, "start_checkpoint", out)
+    ck = torch.load(start, weights_only=False)
+    del ck["model"]
+    no_model = tmp_path / "no_model.pt"
+    torch.save(ck, no_model)
+    assert_one_line_error(run("compensate.py", f"start_checkpoint={no_model}", f"reverse_checkpoint={reverse}",
+                              f"hydra.run.dir={out}", check=False), "start_checkpoint", out)
+    assert_one_line_error(run("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}",
+                              "robustness.mass_damping_error=1.5", f"hydra.run.dir={out}", check=False),
+                          "robustness.mass_damping_error", out)
 
 
 @pytest.mark.slow

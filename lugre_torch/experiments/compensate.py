@@ -8,6 +8,7 @@ compensator of a case runs on the same loop, in one batch.
 from __future__ import annotations
 
 import dataclasses
+import math
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 from ..errors import ConfigError, require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
 from ..learning.mbnn import pair_arrays
-from ..physics.commands import make_command, time_grid
+from ..physics.commands import EVALUATION_COMMANDS, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
 from ..physics.metrics import indices
 from ..physics.sensors import Sensors
@@ -53,6 +54,7 @@ class BlendConfig:
 
     def validate(self, path: str = "blend") -> "BlendConfig":
         require(0 <= self.t1 < self.t2, f"{path}.t2", f"> t1 = {self.t1} >= 0", self.t2)
+        require(self.estimate_limit_fs >= 0, f"{path}.estimate_limit_fs", ">= 0 (0: off)", self.estimate_limit_fs)
         require(self.default in ("time", "state"), f"{path}.default", "one of 'time', 'state'", self.default)
         return self
 
@@ -79,6 +81,14 @@ class RobustnessConfig:
     position_noise_std: float = 2e-8  # m
     late_start_time: float = 0.7  # s: a command that starts late (state blend vs time blend)
 
+    def validate(self, path: str = "robustness") -> "RobustnessConfig":
+        require(0 <= self.mass_damping_error < 1, f"{path}.mass_damping_error", "in [0, 1) (a relative error)",
+                self.mass_damping_error)
+        for key in ("velocity_noise_std", "position_noise_std", "late_start_time"):
+            value = getattr(self, key)
+            require(math.isfinite(value) and value >= 0, f"{path}.{key}", ">= 0", value)
+        return self
+
 
 @dataclass
 class CompensateConfig:
@@ -96,7 +106,11 @@ class CompensateConfig:
         require(bool(self.start_checkpoint), "start_checkpoint", "a path to a region=start checkpoint.pt")
         require(bool(self.reverse_checkpoint), "reverse_checkpoint", "a path to a region=reverse checkpoint.pt")
         self.blend.validate()
+        self.robustness.validate()
         for name, case in self.cases.items():
+            require(case.command in EVALUATION_COMMANDS, f"cases.{name}.command",
+                    f"one of {', '.join(EVALUATION_COMMANDS)}", case.command)
+            check_sampling(command_frequency_hz(case.command), self.plant.dt, "plant.dt")
             for region, win in case.regions.items():
                 require(len(win) == 2 and 0 <= win[0] < win[1] <= case.duration, f"cases.{name}.regions.{region}",
                         f"[t0, t1] with 0 <= t0 < t1 <= duration = {case.duration}", list(win))
@@ -104,13 +118,20 @@ class CompensateConfig:
         return self
 
 
-def load_pair(start_path: str, reverse_path: str):
-    """Both networks from their checkpoints; a ConfigError names the wrong argument."""
+def load_pair(start_path: str, reverse_path: str, dt: float | None = None):
+    """Both networks from their checkpoints; a ConfigError names the wrong argument.
+
+    With ``dt`` (the loop's sample time, s) each network must have been trained at it: the MBNN's
+    coefficient functions are those of the bilinear discretization at its own T (eqs 14-17).
+    """
     models = []
     for arg, path, region in (("start_checkpoint", start_path, "start"), ("reverse_checkpoint", reverse_path, "reverse")):
         ck = load_checkpoint(Path(path), arg)
         if ck.get("region") != region:
             raise ConfigError(f"{arg}: {path!r} was trained on region '{ck.get('region')}', expected '{region}'")
+        if dt is not None and ck.get("dt") is not None and abs(ck["dt"] - dt) > 1e-12 * dt:
+            raise ConfigError(f"{arg}: {path!r} was trained at a sample time of {ck['dt']:g} s; the loop runs at "
+                              f"plant.dt = {dt:g} s")
         models.append(model_from_checkpoint(ck, arg))
     return models
 
@@ -147,7 +168,7 @@ def case_table(case: CaseConfig, cmd, names, res) -> dict[str, Any]:
 
 
 def main(cfg: CompensateConfig, out: Path) -> dict:
-    start_model, reverse_model = load_pair(cfg.start_checkpoint, cfg.reverse_checkpoint)
+    start_model, reverse_model = load_pair(cfg.start_checkpoint, cfg.reverse_checkpoint, cfg.plant.dt)
     arrays = pair_arrays(start_model, reverse_model)
     loop = cfg.plant.loop(cfg.sensors, cfg.controller)
     comps = compensators(cfg, loop)

@@ -160,6 +160,7 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
             try:
                 cfg = compose(config_name=config_name, overrides=overrides)
                 known = known or _keys(cfg)
+                _check_booleans(cfg, overrides)
             except Exception as exc:  # noqa: BLE001 - every composition error is bad input here
                 if not known:
                     try:
@@ -168,6 +169,15 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
                         known = []
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
+
+
+def _check_booleans(cfg, overrides: list[str]) -> None:
+    """A boolean setting takes only true or false (OmegaConf would also read 2 or -1 as true)."""
+    for override in overrides:
+        key, value = override.lstrip("+~").split("=", 1)
+        if isinstance(OmegaConf.select(cfg, key, default=None), bool) and value.strip().lower() not in ("true", "false"):
+            print(f"error: {key}: must be true or false (got {value!r})", file=sys.stderr)
+            sys.exit(2)
 
 
 def _keys(cfg) -> list[str]:

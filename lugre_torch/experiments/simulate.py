@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import require
-from ..physics.commands import CommandConfig, make_command, time_grid
+from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
 from .baselines import SIMPLE_COMPENSATORS, baseline_compensator
@@ -25,6 +25,9 @@ class SimulateConfig:
 
     def validate(self) -> "SimulateConfig":
         self.command.validate()
+        c = self.command
+        check_sampling(command_frequency_hz(c.name, c.frequency_hz), self.plant.dt,
+                       "command.frequency_hz" if c.name == "sine" else "plant.dt")
         require(self.compensator in SIMPLE_COMPENSATORS, "compensator", f"one of {', '.join(SIMPLE_COMPENSATORS)}",
                 self.compensator)
         self.loop()

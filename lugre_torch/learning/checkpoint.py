@@ -37,9 +37,15 @@ def load_checkpoint(path: Path, field_name: str = "checkpoint") -> dict:
 
 def model_from_checkpoint(ck: dict, field_name: str = "checkpoint") -> LuGreMBNN:
     """Rebuild the trained network stored in a checkpoint (a dict from ``load_checkpoint``)."""
+    missing = [key for key in ("model", "nominal_friction", "dt", "region", "state_dict") if key not in ck]
+    if missing:
+        raise ConfigError(f"{field_name}: the checkpoint lacks {', '.join(missing)} (not written by lugre_torch's fit)")
     # checkpoints without model.input_lead were trained on v_meas itself
-    mcfg = MBNNConfig(**{"input_lead": 0.0, **ck["model"]})
-    model = LuGreMBNN(mcfg, LuGre(**ck["nominal_friction"]), ck["dt"], ck["region"] == "start")
+    try:
+        mcfg = MBNNConfig(**{"input_lead": 0.0, **ck["model"]})
+        model = LuGreMBNN(mcfg, LuGre(**ck["nominal_friction"]), ck["dt"], ck["region"] == "start")
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{field_name}: the checkpoint's model does not build ({str(exc).splitlines()[0]})") from None
     try:
         model.load_state_dict(ck["state_dict"])
     except RuntimeError as exc:

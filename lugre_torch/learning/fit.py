@@ -21,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 from ..errors import ConfigError, require
+from ..physics.commands import check_sampling
 from ..physics.loop import Controller, Loop, PlantConfig
 from ..physics.params import Stage
 from ..physics.sensors import Sensors
@@ -58,10 +59,13 @@ class TrainConfig:
         resolve_device(self.device)
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
         self.region.check_sensor_model(self.sensors.estimator)
+        require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
-        self.plant.loop(self.sensors, self.controller)
+        loop = self.plant.loop(self.sensors, self.controller)
+        if self.region.name == "reverse":
+            check_sampling(self.region.frequency_hz[1], loop.dt, "region.frequency_hz")
         return self
 
 

@@ -89,6 +89,7 @@ class RegionConfig:
         require(self.name in REGION_DEFAULTS, f"{path}.name", "one of " + ", ".join(map(repr, REGION_DEFAULTS)),
                 self.name)
         require(self.n_train >= 1, f"{path}.n_train", ">= 1", self.n_train)
+        require(self.seed >= 0, f"{path}.seed", "an integer >= 0", self.seed)
         require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
         require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)
         own, other = ("rate", "frequency_hz") if self.name == "start" else ("frequency_hz", "rate")

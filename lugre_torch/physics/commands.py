@@ -82,6 +82,28 @@ def make_command(name: str, t: np.ndarray, amplitude_mm_s: float | None = None, 
     raise ConfigError(f"command.name: must be one of {', '.join(COMMAND_KINDS)} (got {name!r})")
 
 
+def command_frequency_hz(name: str, frequency_hz: float | None = None) -> float | None:
+    """The frequency (Hz) of a sinusoidal command by name (None for 'start', which has no period)."""
+    if name in EVALUATION_COMMANDS:
+        return EVALUATION_COMMANDS[name][1] / (2 * np.pi)
+    return (frequency_hz or 1.0) if name == "sine" else None
+
+
+def check_sampling(frequency_hz: float | None, dt: float, field: str) -> None:
+    """A sinusoid sampled at dt needs at least 10 samples per period (1 / (10 dt) Hz; Nyquist is 1 / (2 dt)).
+
+    ``field`` names the setting to change: the frequency itself, or plant.dt for a named command.
+    """
+    if frequency_hz is None:
+        return
+    if field == "plant.dt":
+        require(10 * frequency_hz * dt <= 1.0, field, f"<= {1 / (10 * frequency_hz):g} s: at least 10 samples per "
+                f"period of the {frequency_hz:g} Hz command", dt)
+    else:
+        require(10 * frequency_hz * dt <= 1.0, field, f"<= {1 / (10 * dt):g} Hz: at least 10 samples per period at "
+                f"plant.dt = {dt:g} s (the Nyquist limit is {1 / (2 * dt):g} Hz)", frequency_hz)
+
+
 def stack(commands: list[Command]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(v, a, x) arrays of shape (batch, N) from commands on one time grid."""
     return (np.stack([c.v for c in commands]), np.stack([c.a for c in commands]),

@@ -160,6 +160,8 @@ class Loop:
     controller: Controller = field(default_factory=Controller)
     dt: float = 5e-4
     substeps: int = 20
+    # a run stops as diverged once |v| exceeds this many times the command's peak velocity (at least 1 mm/s)
+    divergence_factor: float = 100.0
 
     def validate(self) -> "Loop":
         require(math.isfinite(self.dt) and self.dt > 0, "plant.dt", "> 0", self.dt)
@@ -172,7 +174,41 @@ class Loop:
         self.sensors.validate("sensors")
         self.controller.validate("controller")
         self.controller.gains(self.nominal)
+        require(math.isfinite(self.divergence_factor) and self.divergence_factor > 1, "plant.divergence_factor", "> 1",
+                self.divergence_factor)
+        radius = float(np.abs(np.linalg.eigvals(self.sampled_loop_matrix())).max())
+        require(radius < 1.0, "controller.bandwidth_hz",
+                f"low enough for a stable sampled loop at plant.dt = {self.dt:g} s (the closed loop's largest pole "
+                f"on the nominal plant is |z| = {radius:.4g} >= 1; lower controller.bandwidth_hz or "
+                "controller.position_bandwidth_hz, or plant.dt)", self.controller.bandwidth_hz)
         return self
+
+    def sampled_loop_matrix(self) -> np.ndarray:
+        """A of the sampled loop on the nominal plant without friction: s[k+1] = A s[k], zero command.
+
+        The state is s[k] = (x_k, v_k, xh_{k-1}, vh_{k-1}, I_{k-1}): the plant's position and velocity, the
+        alpha-beta filter's previous estimates and the integrator, in the order ``_kernels.closed_loop``
+        updates them: filter on x_k, e = -Kx xh_k - vh_k, I_k = I_{k-1} + Ki dt e, u = Kp e + I_k held over
+        the sample, then the exact ZOH of J v' = u - B v. With estimator 'true', xh_k = x_k and vh_k = v_k.
+        The loop is stable iff every eigenvalue lies inside the unit circle.
+        """
+        c = self.controller_vector()
+        kp, ki, kx, alpha, beta = c[K.C_KP], c[K.C_KI], c[K.C_KX], c[K.C_ALPHA], c[K.C_BETA]
+        J, B, dt = self.nominal.J, self.nominal.B, self.dt
+        a = math.exp(-B * dt / J)
+        b, cx = (1.0 - a) / B, J / B * (1.0 - a)  # v' = a v + b u; x' = x + cx v + (dt - cx) / B u
+        # rows: xh_k, vh_k as combinations of s[k]
+        if c[K.C_ESTIMATOR] > 0.5:
+            xh = np.array([alpha, 0.0, 1.0 - alpha, (1.0 - alpha) * dt, 0.0])
+            vh = np.array([beta / dt, 0.0, -beta / dt, 1.0 - beta, 0.0])
+        else:
+            xh, vh = np.array([1.0, 0, 0, 0, 0]), np.array([0, 1.0, 0, 0, 0])
+        e = -kx * xh - vh
+        integ = np.array([0, 0, 0, 0, 1.0]) + ki * dt * e
+        u = kp * e + integ
+        x_next = np.array([1.0, cx, 0, 0, 0]) + (dt - cx) / B * u
+        v_next = np.array([0, a, 0, 0, 0]) + b * u
+        return np.stack([x_next, v_next, xh, vh, integ])
 
     def controller_vector(self) -> np.ndarray:
         kp, ki = self.controller.gains(self.nominal)
@@ -217,6 +253,14 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
                   loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, pos_noise, vel_noise, *outs)
     x, v, z, f, s, vm, u, comp, r = outs
+    bound = loop.divergence_factor * max(float(np.abs(v_ref).max()), 1e-3)
+    beyond = ~(np.abs(v) <= bound)  # NaN counts as beyond
+    if beyond.any():
+        k = int(np.argmax(beyond.any(axis=0)))
+        row = int(np.argmax(beyond[:, k]))
+        raise ConfigError(f"closed_loop: diverged at t = {k * loop.dt:.6g} s (|v| = {abs(v[row, k]):.3g} m/s exceeds "
+                          f"plant.divergence_factor = {loop.divergence_factor:g} x the command's peak velocity); "
+                          "check controller.*, plant.dt and the compensator")
     return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r)
 @dataclass
 class PlantConfig:
@@ -232,12 +276,14 @@ class PlantConfig:
     simulated: str = "true"
     dt: float = 5e-4  # s, the servo sample time T
     substeps: int = 20  # integration sub-steps of the real plant per sample
+    divergence_factor: float = 100.0  # a run whose |v| exceeds this x the command's peak stops as diverged
 
     def loop(self, sensors: Sensors, controller: Controller) -> Loop:
         require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
         real = self.true if self.simulated == "true" else self.nominal
         return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
-                    controller=controller, dt=self.dt, substeps=self.substeps).validate()
+                    controller=controller, dt=self.dt, substeps=self.substeps,
+                    divergence_factor=self.divergence_factor).validate()
 
     @property
     def simulated_stage(self) -> Stage:

@@ -45,6 +45,7 @@ class Sensors:
         require(self.filter_bandwidth_hz > 0, f"{path}.filter_bandwidth_hz", "> 0", self.filter_bandwidth_hz)
         require(self.position_noise_std >= 0, f"{path}.position_noise_std", ">= 0", self.position_noise_std)
         require(self.velocity_noise_std >= 0, f"{path}.velocity_noise_std", ">= 0", self.velocity_noise_std)
+        require(isinstance(self.seed, int) and self.seed >= 0, f"{path}.seed", "an integer >= 0", self.seed)
         return self
 
 

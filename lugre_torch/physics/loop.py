@@ -176,12 +176,24 @@ class Loop:
         self.controller.gains(self.nominal)
         require(math.isfinite(self.divergence_factor) and self.divergence_factor > 1, "plant.divergence_factor", "> 1",
                 self.divergence_factor)
-        radius = float(np.abs(np.linalg.eigvals(self.sampled_loop_matrix())).max())
+        radius = self.sampled_loop_radius()
         require(radius < 1.0, "controller.bandwidth_hz",
                 f"low enough for a stable sampled loop at plant.dt = {self.dt:g} s (the closed loop's largest pole "
                 f"on the nominal plant is |z| = {radius:.4g} >= 1; lower controller.bandwidth_hz or "
                 "controller.position_bandwidth_hz, or plant.dt)", self.controller.bandwidth_hz)
         return self
+
+    def sampled_loop_radius(self) -> float:
+        """The largest |pole| of the sampled loop (``sampled_loop_matrix``); < 1 is stable.
+
+        Without the position loop the position is not fed back: shifting x and the filter's x_hat by a
+        constant changes nothing, a pole at exactly 1 that is left out (the velocity loop is what must
+        be stable then).
+        """
+        poles = np.linalg.eigvals(self.sampled_loop_matrix())
+        if not self.controller.position_loop:
+            poles = np.delete(poles, int(np.argmin(np.abs(poles - 1.0))))
+        return float(np.abs(poles).max())
 
     def sampled_loop_matrix(self) -> np.ndarray:
         """A of the sampled loop on the nominal plant without friction: s[k+1] = A s[k], zero command.

@@ -11,7 +11,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from ..physics.commands import make_command, time_grid
 from ..physics.loop import Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
 from ..physics.metrics import indices
 from ..physics.sensors import Sensors
-from .baselines import SIMPLE_COMPENSATORS, baseline_compensator
+from .baselines import SIMPLE_COMPENSATORS, BlendConfig, baseline_compensator, mbnn_compensator
 
 BASELINES = SIMPLE_COMPENSATORS  # the model-based baselines (baselines.baseline_compensator)
 MBNN_KINDS = ("mbnn_start", "mbnn_reverse", "mbnn_time", "mbnn_state")
@@ -36,25 +36,6 @@ class CaseConfig:
     duration: float = 2.5
     start_time: float = 0.0
     regions: dict[str, list[float]] = field(default_factory=dict)
-
-
-@dataclass
-class BlendConfig:
-    """Blending of the two networks: by time (eqs 39-40) and by the motion's state."""
-
-    t1: float = 0.4  # s
-    t2: float = 0.6  # s
-    default: str = "time"  # what 'mbnn' in the tables means: time | state
-    exit_velocity: Optional[float] = None  # m/s; null: the nominal Stribeck exit velocity (params.StribeckSwitch)
-    standstill_velocity: float = 1e-4  # m/s
-    rearm_time: float = 0.5  # s
-    blend_time: Optional[float] = None  # s; null: t2 - t1
-    estimate_limit_fs: float = 3.0  # clip MBNN estimates to +- this many nominal Fs (a diverged net); 0: off
-
-    def validate(self, path: str = "blend") -> "BlendConfig":
-        require(0 <= self.t1 < self.t2, f"{path}.t2", f"> t1 = {self.t1} >= 0", self.t2)
-        require(self.default in ("time", "state"), f"{path}.default", "one of 'time', 'state'", self.default)
-        return self
 
 
 def _default_cases() -> dict[str, CaseConfig]:
@@ -112,14 +93,9 @@ def load_pair(start_path: str, reverse_path: str):
 
 def compensators(cfg: CompensateConfig, loop: Loop) -> dict[str, Compensator]:
     """Every compensator of the comparison, by the name used in results.json."""
-    exit_v = cfg.blend.exit_velocity or cfg.plant.stribeck.exit_velocity(cfg.plant.nominal.friction)
-    blend = dict(t1=cfg.blend.t1, t2=cfg.blend.t2, exit_velocity=exit_v,
-                 standstill_velocity=cfg.blend.standstill_velocity, rearm_time=cfg.blend.rearm_time,
-                 blend_time=cfg.blend.blend_time or cfg.blend.t2 - cfg.blend.t1,
-                 estimate_limit=cfg.blend.estimate_limit_fs * cfg.plant.nominal.friction.Fs)
     out = {name: baseline_compensator(name, cfg.plant) for name in BASELINES}
     for kind in MBNN_KINDS:
-        out[kind] = Compensator(kind, **blend)
+        out[kind] = mbnn_compensator(kind, cfg.blend, cfg.plant)
     out["mbnn"] = out["mbnn_time" if cfg.blend.default == "time" else "mbnn_state"]
     return out
 

@@ -1,0 +1,500 @@
+"""The closed loop's MBNN compensator as dependency-free C99 and as an ONNX graph.
+
+Both are generated from one weight layout, the kernel's ``MBNNArrays`` (``mbnn.pair_arrays``,
+``LuGreMBNN.export``), and compute per sample what ``_kernels.closed_loop`` computes for the
+compensator kinds mbnn_start, mbnn_reverse, mbnn_time and mbnn_state:
+
+    v_i(k)    = v_meas(k) + lead (v_meas(k) - v_meas(k-1))        the nets' input (model.input_lead)
+    v_i(k-1)  = v_meas(k-1) + lead (v_meas(k-1) - v_meas(k-2))    v_meas(-1) = v_meas(-2) = v_meas(0)
+    theta, varphi, phi = nets (eqs 18-20, activation eq 41) [+ eqs 17, 16, 14 of the prior]
+    z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))            eq 15, m
+    T_f(k) = phi z(k) + sigma1 v_i(k)                             eqs 13/24, N
+    a non-finite z or T_f restarts that network at z = 0, T_f = 0
+    F(k) = (1 - r) T_f,start + r T_f,reverse                     eqs 39-40 (time) or the state blend
+    F(k) clipped to +-estimate_limit (when > 0)
+
+SI units: v in m/s, t in s, forces in N. The C file has no dependency beyond <math.h>, no
+allocation and no mutable globals: all state is in ``lugre_mbnn_state``, owned by the caller.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..physics import _kernels as K
+from ..physics.loop import Compensator, MBNNArrays
+
+# blend -> (the kernel's compensator kind, the model slots it needs: 0 motion start, 1 reversal)
+BLENDS = {"time": ("mbnn_time", (0, 1)), "state": ("mbnn_state", (0, 1)),
+          "start": ("mbnn_start", (0,)), "reverse": ("mbnn_reverse", (1,))}
+SLOT_NAMES = ("start", "reverse")
+ONNX_OPSET = 17  # ONNX operator set of the graph (onnxruntime >= 1.13 runs it)
+ONNX_IR_VERSION = 8
+
+
+@dataclass
+class StepSpec:
+    """What one exported step computes: the networks, the blend law and its parameters, the sample time."""
+
+    arrays: MBNNArrays  # both slots; a slot a blend does not use may hold zeros (``single_arrays``)
+    blend: str  # time | state | start | reverse
+    compensator: Compensator  # t1, t2, exit/standstill velocity, rearm and blend time, estimate_limit
+    dt: float  # s, the sample time (the state blend's standstill timer counts it)
+    provenance: dict = field(default_factory=dict)  # slot name -> {"path", "sha256"}
+
+    def __post_init__(self):
+        if self.blend not in BLENDS:
+            raise ConfigError(f"blend: must be one of {', '.join(BLENDS)} (got {self.blend!r})")
+        if self.compensator.kind != BLENDS[self.blend][0]:
+            raise ConfigError(f"blend: compensator kind {self.compensator.kind!r} is not {BLENDS[self.blend][0]!r}")
+        for name in ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "lead"):
+            if not np.isfinite(getattr(self.arrays, name)[list(self.slots)]).all():
+                raise ConfigError(f"{SLOT_NAMES[self.slots[0]]}_checkpoint: non-finite network weights ({name})")
+
+    @property
+    def slots(self) -> tuple[int, ...]:
+        return BLENDS[self.blend][1]
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.compensator.row()
+
+    def hidden(self, slot: int) -> list[int]:
+        """Rows computed per net: trailing rows whose output weight is zero add exactly 0 and are left out."""
+        w2 = self.arrays.w2[slot]
+        return [int(np.flatnonzero(w2[n])[-1]) + 1 if w2[n].any() else 0 for n in range(3)]
+
+
+def single_arrays(export: dict, slot: int) -> MBNNArrays:
+    """One network's ``LuGreMBNN.export()`` in its kernel slot, zeros in the other (which then yields T_f = 0)."""
+    H = export["W1"].shape[1]
+    empty = MBNNArrays(np.zeros((2, 3, H, 4)), np.zeros((2, 3, H)), np.zeros((2, 3, H)), np.zeros((2, 3)),
+                       np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2))
+    for key, value in export.items():
+        getattr(empty, key)[slot] = value
+    return empty
+
+
+# ----------------------------------------------------------------------------------------------
+# C
+# ----------------------------------------------------------------------------------------------
+def _lit(x: float) -> str:
+    """A C double literal that reads back as exactly x (Python's shortest round-trip repr)."""
+    x = float(x)
+    assert math.isfinite(x), x
+    s = repr(x)
+    return s if ("." in s or "e" in s) else s + ".0"
+
+
+def _array(values: np.ndarray, indent: str = "    ") -> str:
+    a = np.asarray(values, dtype=np.float64)
+    if a.ndim == 1:
+        return "{" + ", ".join(_lit(v) for v in a) + "}"
+    inner = (",\n" + indent).join(_array(row, indent + "    ") for row in a)
+    return "{\n" + indent + inner + "}"
+
+
+def _provenance_lines(spec: StepSpec) -> list[str]:
+    lines = []
+    for slot in spec.slots:
+        p = spec.provenance.get(SLOT_NAMES[slot], {})
+        lines.append(f"  {SLOT_NAMES[slot]} network: {p.get('path', '(not from a file)')}")
+        lines.append(f"    sha256 {p.get('sha256', '-')}")
+    return lines
+
+
+def _blend_lines(spec: StepSpec) -> list[str]:
+    q = spec.q
+    if spec.blend == "time":
+        return [f"  blend: time, eqs 39-40: r = min(1, max(0, (t - t1) / (t2 - t1))), t1 = {_lit(q[K.Q_T1])} s, "
+                f"t2 = {_lit(q[K.Q_T2])} s"]
+    if spec.blend == "state":
+        return ["  blend: state: r ramps 0 -> 1 over blend_time from the sample where |v_meas| >= exit_velocity,",
+                "    r = min(1, (t - t_on) / blend_time); back to r = 0 (re-armed) after |v_meas| < standstill_velocity",
+                f"    for rearm_time (counted in steps of dt): exit_velocity = {_lit(q[K.Q_VEXIT])} m/s, "
+                f"standstill_velocity = {_lit(q[K.Q_VSTILL])} m/s,",
+                f"    rearm_time = {_lit(q[K.Q_REARM])} s, blend_time = {_lit(q[K.Q_BLEND])} s"]
+    return [f"  blend: {spec.blend}: the {spec.blend} network alone (r = {0 if spec.blend == 'start' else 1})"]
+
+
+def _comment(spec: StepSpec, title: str) -> str:
+    q, nets = spec.q, spec.slots
+    body = [
+        f"{title}",
+        "Generated by lugre_torch (lugre_torch.learning.export) from trained LuGre MBNN checkpoints; do not edit.",
+        "",
+        "One sample of the LuGre MBNN friction compensator of the 2 kHz closed loop, as",
+        "lugre_torch's compiled loop (_kernels.closed_loop) runs it. SI units: v in m/s, t in s, force in N.",
+        f"Sample time dt = {_lit(spec.dt)} s ({1.0 / spec.dt:g} Hz); call lugre_mbnn_step once per sample, in order.",
+        "",
+        "Per network (0 motion start, 1 velocity reversal), with its input lead L (samples):",
+        "  v_i(k)   = v_meas(k) + L (v_meas(k) - v_meas(k-1)),  v_meas(-1) = v_meas(-2) = v_meas(0)",
+        "  v_i(k-1) = v_meas(k-1) + L (v_meas(k-1) - v_meas(k-2))",
+        "  net(u0, u1) = out_scale (sum_j w2_j tanh(c pre_j) / c + b2)                    eqs 18-20, 41",
+        "    pre_j = W1_j . [u0/in_scale, u1/in_scale, |u0/in_scale|, |u1/in_scale|] + b1_j",
+        "  theta = net_theta(v_i(k), 0), varphi = net_varphi(v_i(k), v_i(k-1)), phi = net_phi(v_i(k), 0)",
+        "  residual networks add the analytic functions of their prior LuGre (eqs 14, 16, 17):",
+        "    g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta) (Fc without Stribeck), h = T/2,",
+        "    den = 1 + h sigma0 |v_i(k)| / g(v_i(k)),  theta += h / den,",
+        "    varphi += (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,  phi += sigma0 (1 - sigma1 |v_i(k)| / g(v_i(k)))",
+        "  z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))                              eq 15, m",
+        "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
+        "  a non-finite z(k) or T_f(k) restarts that network: z = 0, T_f = 0",
+        "The force: F = (1 - r) T_f,start + r T_f,reverse",
+        *_blend_lines(spec),
+    ]
+    if q[K.Q_CLIP] > 0:
+        body.append(f"  F is clipped to +-{_lit(q[K.Q_CLIP])} N (an estimate beyond that is a diverged network)")
+    body += ["", "Networks (hidden rows per net: theta, varphi, phi; input lead in samples):"]
+    for slot in nets:
+        body.append(f"  {SLOT_NAMES[slot]}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
+                    f"residual {'yes' if spec.arrays.prior[slot, K.R_ON] > 0.5 else 'no'}")
+    body += ["", "Checkpoints:", *_provenance_lines(spec)]
+    return "/*\n" + "\n".join((" * " + line).rstrip() for line in body) + "\n */\n"
+
+
+def c_header(spec: StepSpec) -> str:
+    """lugre_mbnn.h: the state struct and the three functions."""
+    n = len(spec.slots)
+    state_extra = ""
+    if spec.blend == "state":
+        state_extra = ("    int blend_on;        /* 1 from the sample |v_meas| reached exit_velocity until re-armed */\n"
+                       "    double blend_t0;     /* s, the time blend_on was set */\n"
+                       "    double blend_still;  /* s, standing still (|v_meas| < standstill_velocity) so far */\n")
+    return (_comment(spec, "lugre_mbnn.h - LuGre MBNN friction compensator, one sample per call (C99).")
+            + f"""#ifndef LUGRE_MBNN_H
+#define LUGRE_MBNN_H
+
+#define LUGRE_MBNN_DT {_lit(spec.dt)}  /* s, the sample time the networks were trained for */
+#define LUGRE_MBNN_NETWORKS {n}
+
+/* Everything the step remembers between samples; the caller owns it (no globals, no allocation). */
+typedef struct {{
+    double z[LUGRE_MBNN_NETWORKS];  /* m, bristle states z(k-1): {', '.join(SLOT_NAMES[s] for s in spec.slots)} */
+    double v_prev;       /* m/s, v_meas(k-1) */
+    double v_prev2;      /* m/s, v_meas(k-2) */
+    int started;         /* 0 before the first sample (which sets v_prev = v_prev2 = v_meas) */
+{state_extra}}} lugre_mbnn_state;
+
+/* Prepare a state before its first use (the same as a reset). */
+void lugre_mbnn_init(lugre_mbnn_state *s);
+/* Start over at rest: bristle states 0, no velocity history, blend at the start network. */
+void lugre_mbnn_reset(lugre_mbnn_state *s);
+/* The compensation force (N) for the sample at time t (s) whose measured velocity is v_meas (m/s). */
+double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double t);
+
+#endif /* LUGRE_MBNN_H */
+""")
+
+
+def _model_arrays(spec: StepSpec, slot: int) -> str:
+    a, P = spec.arrays, SLOT_NAMES[slot].upper()
+    H = a.W1.shape[2]
+    hidden = spec.hidden(slot)
+    return f"""/* {SLOT_NAMES[slot]} network */
+static const double {P}_W1[3][{H}][4] = {_array(a.W1[slot])};
+static const double {P}_B1[3][{H}] = {_array(a.b1[slot])};
+static const double {P}_W2[3][{H}] = {_array(a.w2[slot])};
+static const double {P}_B2[3] = {_array(a.b2[slot])};
+static const double {P}_SCALE[3][2] = {_array(a.scale[slot])};  /* input scale (m/s), output scale */
+static const double {P}_C[3] = {_array(a.c[slot])};  /* activation constant of eq 41 */
+static const double {P}_PRIOR[{K.N_PRIOR}] = {_array(a.prior[slot])};
+static const int {P}_HIDDEN[3] = {{{hidden[0]}, {hidden[1]}, {hidden[2]}}};
+static const lm_model {P} = {{{P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_PRIOR, {P}_HIDDEN,
+                             {_lit(a.sigma1[slot])}, {_lit(a.lead[slot])}}};
+"""
+
+
+def _blend_code(spec: StepSpec) -> str:
+    q = spec.q
+    if spec.blend == "time":
+        return (f"    r = (t - {_lit(q[K.Q_T1])}) / ({_lit(q[K.Q_T2])} - {_lit(q[K.Q_T1])});\n"
+                "    r = LM_MIN(1.0, LM_MAX(0.0, r));\n"
+                "    force = (1.0 - r) * f[0] + r * f[1];\n")
+    if spec.blend == "state":
+        return f"""    if (!s->blend_on) {{
+        if (fabs(v_meas) >= {_lit(q[K.Q_VEXIT])}) {{
+            s->blend_on = 1; s->blend_t0 = t; s->blend_still = 0.0;
+        }}
+    }} else {{
+        if (fabs(v_meas) < {_lit(q[K.Q_VSTILL])}) {{
+            s->blend_still += LUGRE_MBNN_DT;
+            if (s->blend_still >= {_lit(q[K.Q_REARM])}) {{
+                s->blend_on = 0; s->blend_still = 0.0;
+            }}
+        }} else {{
+            s->blend_still = 0.0;
+        }}
+    }}
+    r = s->blend_on ? LM_MIN(1.0, (t - s->blend_t0) / {_lit(q[K.Q_BLEND])}) : 0.0;
+    force = (1.0 - r) * f[0] + r * f[1];
+"""
+    fixed = "0.0" if spec.blend == "start" else "1.0"
+    return f"    (void)t;  /* one network: no blend */\n    r = {fixed};\n    force = f[0];\n"
+
+
+def c_source(spec: StepSpec) -> str:
+    """lugre_mbnn.c: the weights as static const arrays and the step, line for line the kernel's."""
+    q = spec.q
+    R = {name: getattr(K, name) for name in ("R_FS", "R_FC", "R_VS", "R_S0", "R_S1", "R_DELTA", "R_STRIBECK",
+                                              "R_ON", "R_T")}
+    H = spec.arrays.W1.shape[2]
+    models = "".join(_model_arrays(spec, slot) for slot in spec.slots)
+    calls = "".join(
+        f"    vi = v_meas + {P}.lead * (v_meas - s->v_prev);\n"
+        f"    vp = s->v_prev + {P}.lead * (s->v_prev - s->v_prev2);\n"
+        f"    f[{i}] = lm_mbnn(&{P}, vi, vp, &s->z[{i}]);\n"
+        for i, P in enumerate(SLOT_NAMES[slot].upper() for slot in spec.slots))
+    clip = ""
+    if q[K.Q_CLIP] > 0:
+        lim = _lit(q[K.Q_CLIP])
+        clip = f"    force = LM_MIN({lim}, LM_MAX(-{lim}, force));  /* a larger estimate is a diverged network */\n"
+    reset_extra = "    s->blend_on = 0;\n    s->blend_t0 = 0.0;\n    s->blend_still = 0.0;\n" if spec.blend == "state" else ""
+    enum = ", ".join(f"{k} = {v}" for k, v in R.items())
+    return (_comment(spec, "lugre_mbnn.c - LuGre MBNN friction compensator, one sample per call (C99).") + f"""
+#include <math.h>
+
+#include "lugre_mbnn.h"
+
+/* min(a, b) and max(a, b) as Python's builtins (the kernel's): the first argument unless the second is less / greater */
+#define LM_MIN(a, b) ((b) < (a) ? (b) : (a))
+#define LM_MAX(a, b) ((b) > (a) ? (b) : (a))
+
+/* the prior vector: the analytic LuGre a residual network corrects */
+enum {{ {enum} }};
+
+typedef struct {{
+    const double (*W1)[{H}][4];  /* per net: hidden rows x inputs (v, v_prev, |v|, |v_prev|) */
+    const double (*b1)[{H}];
+    const double (*w2)[{H}];
+    const double *b2;
+    const double (*scale)[2];
+    const double *c;
+    const double *prior;
+    const int *hidden;
+    double sigma1;  /* N s/m, sigma_f of eq 24 */
+    double lead;    /* samples the input velocity is advanced by */
+}} lm_model;
+
+{models}
+/* eq 6: g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta), N; Fc alone without the Stribeck term */
+static double lm_g(const double *pr, double v)
+{{
+    double r, p;
+    if (!(pr[R_STRIBECK] > 0.5)) return pr[R_FC];
+    r = fabs(v) / pr[R_VS];
+    p = pr[R_DELTA] == 1.0 ? r : (pr[R_DELTA] == 2.0 ? r * r : pow(r, pr[R_DELTA]));
+    return pr[R_FC] + (pr[R_FS] - pr[R_FC]) * exp(-p);
+}}
+
+/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41 */
+static double lm_net(const lm_model *m, int net, double u0, double u1)
+{{
+    const double *sc = m->scale[net];
+    double s = 0.0, i0 = u0 / sc[0], i1 = u1 / sc[0], pre;
+    int j;
+    for (j = 0; j < m->hidden[net]; ++j) {{
+        const double *w = m->W1[net][j];
+        pre = w[0] * i0 + w[1] * i1 + w[2] * fabs(i0) + w[3] * fabs(i1) + m->b1[net][j];
+        s += m->w2[net][j] * tanh(m->c[net] * pre) / m->c[net];
+    }}
+    return sc[1] * (s + m->b2[net]);
+}}
+
+/* eqs 13-24: updates *z from z(k-1) to z(k) and returns T_f(k) in N; restarts a non-finite network */
+static double lm_mbnn(const lm_model *m, double v, double v_prev, double *z)
+{{
+    double theta = lm_net(m, 0, v, 0.0), varphi = lm_net(m, 1, v, v_prev), phi = lm_net(m, 2, v, 0.0);
+    double zn, f;
+    if (m->prior[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14 */
+        const double *pr = m->prior;
+        double g_k = lm_g(pr, v), g_p = lm_g(pr, v_prev), half_t = 0.5 * pr[R_T];
+        double den = 1.0 + half_t * pr[R_S0] * fabs(v) / g_k;
+        theta += half_t / den;
+        varphi += (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
+        phi += pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
+    }}
+    zn = varphi * *z + theta * (v + v_prev);
+    f = phi * zn + m->sigma1 * v;
+    if (!isfinite(zn) || !isfinite(f)) {{
+        zn = 0.0;
+        f = 0.0;
+    }}
+    *z = zn;
+    return f;
+}}
+
+void lugre_mbnn_reset(lugre_mbnn_state *s)
+{{
+    int i;
+    for (i = 0; i < LUGRE_MBNN_NETWORKS; ++i) s->z[i] = 0.0;
+    s->v_prev = 0.0;
+    s->v_prev2 = 0.0;
+    s->started = 0;
+{reset_extra}}}
+
+void lugre_mbnn_init(lugre_mbnn_state *s)
+{{
+    lugre_mbnn_reset(s);
+}}
+
+double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double t)
+{{
+    double f[LUGRE_MBNN_NETWORKS], vi, vp, r, force;
+    if (!s->started) {{
+        s->v_prev = v_meas;
+        s->v_prev2 = v_meas;
+        s->started = 1;
+    }}
+{calls}{_blend_code(spec)}    (void)r;
+{clip}    s->v_prev2 = s->v_prev;
+    s->v_prev = v_meas;
+    return force;
+}}
+""")
+
+
+# ----------------------------------------------------------------------------------------------
+# ONNX
+# ----------------------------------------------------------------------------------------------
+ONNX_DOC = """One sample of the LuGre MBNN compensator (lugre_torch), float64, SI units.
+Inputs: v_meas [1] (m/s), t [1] (s), v_prev [2] = (v_meas(k-1), v_meas(k-2)) (m/s), z [M] (bristle states
+z(k-1) of the exported networks, m){state}.
+Outputs: force [1] (N), v_prev_next [2], z_next [M]{state_out}, blend_weight [1] (r).
+At the first sample pass v_prev = (v_meas, v_meas), z = 0{state_init}; then feed the *_next outputs back."""
+
+
+def onnx_model(spec: StepSpec):
+    """The same one-sample step as an ONNX graph (float64), checked by ``onnx.checker``."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    slots = list(spec.slots)
+    M = len(slots)
+    a, q = spec.arrays, spec.q
+    D = TensorProto.DOUBLE
+    nodes, inits = [], []
+    counter = [0]
+
+    def const(name: str, value) -> str:
+        inits.append(numpy_helper.from_array(np.asarray(value, dtype=np.float64), name))
+        return name
+
+    def iconst(name: str, value) -> str:
+        inits.append(numpy_helper.from_array(np.asarray(value, dtype=np.int64), name))
+        return name
+
+    def op(kind: str, *inputs: str, out: str | None = None, **attrs) -> str:
+        counter[0] += 1
+        out = out or f"{kind.lower()}_{counter[0]}"
+        nodes.append(helper.make_node(kind, list(inputs), [out], **attrs))
+        return out
+
+    W1, b1, w2 = a.W1[slots], a.b1[slots], a.w2[slots]  # (M, 3, H, 4), (M, 3, H), (M, 3, H)
+    c = a.c[slots]
+    prior = a.prior[slots]
+    on = prior[:, K.R_ON] > 0.5
+    # a plain network's prior row is replaced by harmless values and multiplied by 0
+    safe = lambda col, dummy: np.where(on, prior[:, col], dummy)  # noqa: E731
+    fc, fs, vs, delta = safe(K.R_FC, 1.0), safe(K.R_FS, 1.0), safe(K.R_VS, 1.0), safe(K.R_DELTA, 1.0)
+    stribeck = on & (prior[:, K.R_STRIBECK] > 0.5)
+    half_t = 0.5 * safe(K.R_T, 0.0)
+    s0, s1 = safe(K.R_S0, 0.0), safe(K.R_S1, 0.0)
+
+    idx0 = iconst("idx0", [0])
+    one, zero = const("one", [1.0]), const("zero", [0.0])
+    col = lambda values: np.asarray(values, dtype=np.float64)[:, None]  # noqa: E731 - (M, 1) per network
+    # rows: networks; columns: the nets' inputs (v_i(k), v_i(k-1)), each v + lead (v - v_previous)
+    cur = op("Concat", "v_meas", op("Gather", "v_prev", idx0, axis=0), axis=0)  # v_meas(k), v_meas(k-1)
+    VT = op("Add", cur, op("Mul", const("lead", col(a.lead[slots])), op("Sub", cur, "v_prev")))  # (M, 2)
+    absVT = op("Abs", VT)
+    # the three nets of every network at once: [v, v_prev, |v|, |v_prev|] (M, 1, 1, 4) @ W1^T (M, 3, 4, H),
+    # the input scale and eq 41's c folded into the weights: tanh(c (W1 u / s + b1)) / c
+    feats = op("Reshape", op("Concat", VT, absVT, axis=1), iconst("shape_features", [M, 1, 1, 4]))
+    W1f = np.swapaxes(W1 * (c[:, :, None, None] / a.scale[slots][:, :, 0][:, :, None, None]), -1, -2)
+    pre = op("Add", op("MatMul", feats, const("W1", W1f)), const("b1", (c[:, :, None] * b1)[:, :, None, :]))
+    s = op("MatMul", op("Tanh", pre), const("w2", (w2 / c[:, :, None])[:, :, :, None]))  # (M, 3, 1, 1)
+    net = op("Mul", op("Add", op("Reshape", s, iconst("shape_m3", [M, 3])), const("b2", a.b2[slots])),
+             const("out_scale", a.scale[slots][:, :, 1]))  # (M, 3): theta, varphi, phi of the nets
+    # the prior's analytic coefficients (eqs 17, 16, 14); columns k, k-1
+    g = op("Add", const("Fc", col(fc)),
+           op("Mul", const("FsFc", col(np.where(stribeck, fs - fc, 0.0))),
+              op("Exp", op("Neg", op("Pow", op("Div", absVT, const("vs", col(vs))), const("delta", col(delta)))))))
+    ratio = op("Div", op("Mul", const("half_t_sigma0", col(half_t * s0)), absVT), g)  # h sigma0 |v| / g
+
+    def split(x: str, n: int = 2, axis: int = 1) -> list[str]:
+        outs = [f"{x}_{i}" for i in range(n)]
+        nodes.append(helper.make_node("Split", [x], outs, axis=axis))
+        return outs
+
+    r_k, r_p = split(ratio)
+    av_k, _ = split(absVT)
+    g_k, _ = split(g)
+    vi, vp = split(VT)
+    den = op("Add", one, r_k)
+    a_phi = op("Mul", const("sigma0", col(s0)),
+               op("Sub", one, op("Div", op("Mul", const("sigma1_prior", col(s1)), av_k), g_k)))
+    analytic = op("Mul", op("Concat", op("Div", const("half_t", col(half_t)), den), op("Div", op("Sub", one, r_p), den),
+                            a_phi, axis=1), const("prior_on", col(on.astype(float))))
+    theta, varphi, phi = split(op("Add", net, analytic), 3)  # (M, 1) each
+    zn = op("Add", op("Mul", varphi, op("Unsqueeze", "z", iconst("axes1", [1]))), op("Mul", theta, op("Add", vi, vp)))
+    f = op("Add", op("Mul", phi, zn), op("Mul", const("sigma1", col(a.sigma1[slots])), vi))
+    # zn 0 + f 0 is 0 when both are finite and NaN otherwise (x 0 never overflows)
+    bad = op("IsNaN", op("Add", op("Mul", zn, zero), op("Mul", f, zero)))
+    shape_m = iconst("shape_m", [M])
+    op("Reshape", op("Where", bad, zero, zn), shape_m, out="z_next")
+    f = op("Reshape", op("Where", bad, zero, f), shape_m)
+    # the blend
+    extra_in, extra_out = [], []
+    if spec.blend == "time":
+        r = op("Div", op("Sub", "t", const("t1", [q[K.Q_T1]])), const("t2_minus_t1", [q[K.Q_T2] - q[K.Q_T1]]))
+        r = op("Min", op("Max", r, zero), one, out="blend_weight")
+    elif spec.blend == "state":
+        on_, t0, still = split("blend_state", 3, axis=0)
+        was_on = op("Greater", on_, const("half", [0.5]))
+        speed = op("Abs", "v_meas")
+        leaves = op("GreaterOrEqual", speed, const("exit_velocity", [q[K.Q_VEXIT]]))
+        still_now = op("Less", speed, const("standstill_velocity", [q[K.Q_VSTILL]]))
+        counted = op("Add", still, const("dt", [spec.dt]))
+        rearm = op("And", still_now, op("GreaterOrEqual", counted, const("rearm_time", [q[K.Q_REARM]])))
+        # off: turn on when leaving the start region; on: count standstill, re-arm after rearm_time
+        on_next = op("Or", op("And", was_on, op("Not", rearm)), op("And", op("Not", was_on), leaves))
+        t0_next = op("Where", was_on, t0, op("Where", leaves, "t", t0))
+        still_on = op("Where", still_now, op("Where", rearm, zero, counted), zero)
+        still_next = op("Where", was_on, still_on, op("Where", leaves, zero, still))
+        ramp = op("Min", op("Div", op("Sub", "t", t0_next), const("blend_time", [q[K.Q_BLEND]])), one)
+        r = op("Where", on_next, ramp, zero, out="blend_weight")
+        op("Concat", op("Cast", on_next, to=D), t0_next, still_next, axis=0, out="blend_state_next")
+        extra_in = [helper.make_tensor_value_info("blend_state", D, [3])]
+        extra_out = [helper.make_tensor_value_info("blend_state_next", D, [3])]
+    else:
+        r = op("Identity", const("r_fixed", [0.0 if spec.blend == "start" else 1.0]), out="blend_weight")
+    if M == 2:
+        f0, f1 = split(f, 2, axis=0)
+        force = op("Add", op("Mul", op("Sub", one, r), f0), op("Mul", r, f1))
+    else:
+        force = f
+    lim = q[K.Q_CLIP]
+    op("Min", op("Max", force, const("minus_limit", [-lim])), const("limit", [lim]), out="force") if lim > 0 \
+        else op("Identity", force, out="force")
+    op("Identity", cur, out="v_prev_next")
+    vals = lambda name, n: helper.make_tensor_value_info(name, D, [n])  # noqa: E731
+    state = ", blend_state [3] = (on, t_on, standstill time)" if spec.blend == "state" else ""
+    graph = helper.make_graph(
+        nodes, "lugre_mbnn_step",
+        [vals("v_meas", 1), vals("t", 1), vals("v_prev", 2), vals("z", M), *extra_in],
+        [vals("force", 1), vals("v_prev_next", 2), vals("z_next", M), *extra_out, vals("blend_weight", 1)],
+        inits,
+        doc_string=ONNX_DOC.format(state=state, state_out=", blend_state_next [3]" if state else "",
+                                   state_init=", blend_state = 0" if state else ""))
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", ONNX_OPSET)],
+                              producer_name="lugre_torch", ir_version=ONNX_IR_VERSION)
+    for key, value in (("blend", spec.blend), ("dt_s", repr(spec.dt)), *(
+            (f"{name}_sha256", p.get("sha256", "")) for name, p in spec.provenance.items())):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(model, full_check=True)
+    return model

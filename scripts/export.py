@@ -1,0 +1,25 @@
+"""Real-time deployment: the trained compensator as C99 and as ONNX.
+
+``python scripts/export.py start_checkpoint=PATH reverse_checkpoint=PATH [blend=time|state|start|reverse]``
+writes lugre_mbnn.h, lugre_mbnn.c, lugre_mbnn.onnx and export.json into its Hydra run directory.
+"""
+import sys
+from pathlib import Path
+
+import hydra
+
+from lugre_torch.experiments.config import check_group_choices, run_task, to_schema
+from lugre_torch.experiments.export import ExportConfig, check_run_dir, main
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@hydra.main(config_path=str(CONFIGS), config_name="export", version_base="1.3")
+def app(cfg) -> None:
+    run_task(lambda out: main(to_schema(cfg, ExportConfig), out) and 0)
+
+
+if __name__ == "__main__":
+    check_group_choices(CONFIGS)
+    check_run_dir(sys.argv[1:])
+    app()

@@ -11,7 +11,7 @@ from ..errors import require
 from ..physics.commands import CommandConfig, make_command, time_grid
 from ..physics.loop import ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
-from .baselines import SIMPLE_COMPENSATORS, baseline_compensator
+from .baselines import SIMPLE_COMPENSATORS, BlendParams, baseline_compensator, mbnn_compensator
 
 
 @dataclass
@@ -20,13 +20,22 @@ class SimulateConfig:
     sensors: Sensors = field(default_factory=Sensors)
     controller: Controller = field(default_factory=Controller)
     command: CommandConfig = field(default_factory=CommandConfig)
-    compensator: str = "none"
+    compensator: str = "none"  # a baseline, or mbnn: the trained networks of the checkpoints, blended by ``blend``
+    start_checkpoint: str = ""  # compensator=mbnn: checkpoint.pt of a region=start training run
+    reverse_checkpoint: str = ""  # compensator=mbnn: checkpoint.pt of a region=reverse training run
+    blend: str = "time"  # compensator=mbnn: time (eqs 39-40) | state | start | reverse (that network alone)
+    blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
     plot: bool = True
 
     def validate(self) -> "SimulateConfig":
         self.command.validate()
-        require(self.compensator in SIMPLE_COMPENSATORS, "compensator", f"one of {', '.join(SIMPLE_COMPENSATORS)}",
-                self.compensator)
+        names = SIMPLE_COMPENSATORS + ("mbnn",)
+        require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
+        if self.compensator == "mbnn":
+            from .networks import require_checkpoints
+
+            require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
+            self.blending.validate("blending")
         self.loop()
         return self
 
@@ -50,18 +59,28 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
     c = cfg.command
     t = time_grid(c.duration, cfg.plant.dt)
     cmd = make_command(c.name, t, c.amplitude_mm_s, c.rate, c.frequency_hz, c.start_time)
-    res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [baseline_compensator(cfg.compensator, cfg.plant)])
+    arrays, label = None, cfg.compensator
+    if cfg.compensator == "mbnn":  # compensation[k]: the networks' force from v_meas[k] at t[k]
+        from ..learning.export import BLENDS
+        from .networks import load_networks, network_arrays
+
+        kind = BLENDS[cfg.blend][0]
+        arrays = network_arrays(load_networks(cfg.blend, cfg.start_checkpoint, cfg.reverse_checkpoint, cfg.plant.dt))
+        comp, label = mbnn_compensator(kind, cfg.blending, cfg.plant), f"mbnn (blend={cfg.blend})"
+    else:
+        comp = baseline_compensator(cfg.compensator, cfg.plant)
+    res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [comp], arrays)
     e = (res.v_ref[0] - res.v[0]) * 1e3
     summary = {
-        "command": cmd.label, "compensator": cfg.compensator, "plant_simulated": cfg.plant.simulated,
+        "command": cmd.label, "compensator": label, "plant_simulated": cfg.plant.simulated,
         "emax_mm_s": float(np.abs(e).max()), "erms_mm_s": float(np.sqrt(np.mean(e ** 2))),
     }
     save_trajectory(out / "trajectory.npz", res, loop)
     if cfg.plot:
         from .plots import plot_trajectory
 
-        plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {cfg.compensator}")
+        plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {label}")
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"{cmd.label}: compensator {cfg.compensator}, plant '{cfg.plant.simulated}': "
+    print(f"{cmd.label}: compensator {label}, plant '{cfg.plant.simulated}': "
           f"Emax {summary['emax_mm_s']:.3f} mm/s, Erms {summary['erms_mm_s']:.3f} mm/s -> {out}")
     return summary

@@ -203,8 +203,8 @@ static const double {P}_SCALE[3][2] = {_array(a.scale[slot])};  /* input scale (
 static const double {P}_C[3] = {_array(a.c[slot])};  /* activation constant of eq 41 */
 static const double {P}_PRIOR[{K.N_PRIOR}] = {_array(a.prior[slot])};
 static const int {P}_HIDDEN[3] = {{{hidden[0]}, {hidden[1]}, {hidden[2]}}};
-static const lm_model {P} = {{{P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_PRIOR, {P}_HIDDEN,
-                             {_lit(a.sigma1[slot])}, {_lit(a.lead[slot])}}};
+static const double {P}_SIGMA1 = {_lit(a.sigma1[slot])};  /* N s/m, sigma_f of eq 24 */
+static const double {P}_LEAD = {_lit(a.lead[slot])};  /* samples the nets' input velocity is advanced by */
 """
 
 
@@ -244,9 +244,10 @@ def c_source(spec: StepSpec) -> str:
     H = spec.arrays.W1.shape[2]
     models = "".join(_model_arrays(spec, slot) for slot in spec.slots)
     calls = "".join(
-        f"    vi = v_meas + {P}.lead * (v_meas - s->v_prev);\n"
-        f"    vp = s->v_prev + {P}.lead * (s->v_prev - s->v_prev2);\n"
-        f"    f[{i}] = lm_mbnn(&{P}, vi, vp, &s->z[{i}]);\n"
+        f"    vi = v_meas + {P}_LEAD * (v_meas - s->v_prev);\n"
+        f"    vp = s->v_prev + {P}_LEAD * (s->v_prev - s->v_prev2);\n"
+        f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
+        f"                  vi, vp, &s->z[{i}]);\n"
         for i, P in enumerate(SLOT_NAMES[slot].upper() for slot in spec.slots))
     clip = ""
     if q[K.Q_CLIP] > 0:
@@ -266,19 +267,6 @@ def c_source(spec: StepSpec) -> str:
 /* the prior vector: the analytic LuGre a residual network corrects */
 enum {{ {enum} }};
 
-typedef struct {{
-    const double (*W1)[{H}][4];  /* per net: hidden rows x inputs (v, v_prev, |v|, |v_prev|) */
-    const double (*b1)[{H}];
-    const double (*w2)[{H}];
-    const double *b2;
-    const double (*scale)[2];
-    const double *c;
-    const double *prior;
-    const int *hidden;
-    double sigma1;  /* N s/m, sigma_f of eq 24 */
-    double lead;    /* samples the input velocity is advanced by */
-}} lm_model;
-
 {models}
 /* eq 6: g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta), N; Fc alone without the Stribeck term */
 static double lm_g(const double *pr, double v)
@@ -290,27 +278,30 @@ static double lm_g(const double *pr, double v)
     return pr[R_FC] + (pr[R_FS] - pr[R_FC]) * exp(-p);
 }}
 
-/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41 */
-static double lm_net(const lm_model *m, int net, double u0, double u1)
+/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41; W1 rows: (v, v_prev, |v|, |v_prev|) */
+static double lm_net(const double W1[][4], const double *b1, const double *w2, double b2, const double *scale,
+                     double c, int hidden, double u0, double u1)
 {{
-    const double *sc = m->scale[net];
-    double s = 0.0, i0 = u0 / sc[0], i1 = u1 / sc[0], pre;
+    double s = 0.0, i0 = u0 / scale[0], i1 = u1 / scale[0], pre;
     int j;
-    for (j = 0; j < m->hidden[net]; ++j) {{
-        const double *w = m->W1[net][j];
-        pre = w[0] * i0 + w[1] * i1 + w[2] * fabs(i0) + w[3] * fabs(i1) + m->b1[net][j];
-        s += m->w2[net][j] * tanh(m->c[net] * pre) / m->c[net];
+    for (j = 0; j < hidden; ++j) {{
+        pre = W1[j][0] * i0 + W1[j][1] * i1 + W1[j][2] * fabs(i0) + W1[j][3] * fabs(i1) + b1[j];
+        s += w2[j] * tanh(c * pre) / c;
     }}
-    return sc[1] * (s + m->b2[net]);
+    return scale[1] * (s + b2);
 }}
 
-/* eqs 13-24: updates *z from z(k-1) to z(k) and returns T_f(k) in N; restarts a non-finite network */
-static double lm_mbnn(const lm_model *m, double v, double v_prev, double *z)
+/* eqs 13-24 for one network (nets 0 theta, 1 varphi, 2 phi): updates *z from z(k-1) to z(k) and
+   returns T_f(k) in N; restarts a non-finite network */
+static double lm_mbnn(const double W1[3][{H}][4], const double b1[3][{H}], const double w2[3][{H}], const double *b2,
+                      const double scale[3][2], const double *c, const int *hidden, const double *pr, double sigma1,
+                      double v, double v_prev, double *z)
 {{
-    double theta = lm_net(m, 0, v, 0.0), varphi = lm_net(m, 1, v, v_prev), phi = lm_net(m, 2, v, 0.0);
+    double theta = lm_net(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], hidden[0], v, 0.0);
+    double varphi = lm_net(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], hidden[1], v, v_prev);
+    double phi = lm_net(W1[2], b1[2], w2[2], b2[2], scale[2], c[2], hidden[2], v, 0.0);
     double zn, f;
-    if (m->prior[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14 */
-        const double *pr = m->prior;
+    if (pr[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14 */
         double g_k = lm_g(pr, v), g_p = lm_g(pr, v_prev), half_t = 0.5 * pr[R_T];
         double den = 1.0 + half_t * pr[R_S0] * fabs(v) / g_k;
         theta += half_t / den;
@@ -318,7 +309,7 @@ static double lm_mbnn(const lm_model *m, double v, double v_prev, double *z)
         phi += pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
     }}
     zn = varphi * *z + theta * (v + v_prev);
-    f = phi * zn + m->sigma1 * v;
+    f = phi * zn + sigma1 * v;
     if (!isfinite(zn) || !isfinite(f)) {{
         zn = 0.0;
         f = 0.0;

@@ -1,0 +1,338 @@
+"""The exported compensator (``scripts/export.py``): C99 and ONNX against the torch model and the compiled loop.
+
+References: the torch model's own one-sample ``LuGreMBNN.step`` (through ``forward_loop``) with the
+blend laws written out here from eqs 39-40 and the ``Compensator`` docstring; the compiled closed
+loop (``_kernels.closed_loop``) for the same compensator; ``scripts/compensate.py``'s Table 5 figures.
+The C source is compiled by the system compiler (``cc``) and called through ctypes.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
+from lugre_torch.learning.checkpoint import load_model, save_checkpoint
+from lugre_torch.learning.export import BLENDS, StepSpec, c_header, c_source, onnx_model
+from lugre_torch.learning.fit import TrainConfig
+from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
+from lugre_torch.learning.records import RegionConfig
+from lugre_torch.physics.commands import make_command, time_grid
+from lugre_torch.physics.loop import (Compensator, Controller, PlantConfig, run_closed_loop,
+                                     run_closed_loop_external)
+from lugre_torch.physics.metrics import indices
+from lugre_torch.physics.params import LuGre
+from lugre_torch.physics.sensors import Sensors
+
+ROOT = Path(__file__).resolve().parents[1]
+CC = shutil.which("cc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler 'cc' on PATH: the exported C cannot be compiled here")
+ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed (pip install -e '.[export]')")
+onnx = pytest.importorskip("onnx", reason="onnx not installed (pip install -e '.[export]')")
+PLANT = PlantConfig()
+
+
+def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
+    """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it."""
+    cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig(name=region))
+    net = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+    n = cfg.plant.nominal.friction
+    net.use_prior(LuGre(Fs=n.Fs * 1.2, Fc=n.Fc * 1.2, vs=n.vs * 0.9, sigma0=n.sigma0 * 0.7, sigma1=n.sigma1 * 1.1,
+                        sigma2=0.0, stribeck_exponent=n.stribeck_exponent))
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for layer in (net.theta_nn, net.varphi_nn, net.phi_nn):
+            w = layer.output_layer.weight
+            w.copy_(1e-2 * torch.randn(w.shape, generator=g, dtype=w.dtype))
+            layer.output_layer.bias.fill_(1e-3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(path, net, torch.optim.SGD(net.parameters(), lr=0.1), {}, cfg, cfg.plant.nominal, 1, {})
+    return path
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """A motion-start network (Stribeck prior, lead 0.5) and a reversal network (lead 0.25, 6 varphi neurons)."""
+    base = tmp_path_factory.mktemp("ck")
+    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 1),
+            make_checkpoint(base / "reverse" / "checkpoint.pt", "reverse", 2, hidden_varphi=6, input_lead=0.25))
+
+
+@pytest.fixture(scope="module")
+def models(checkpoints):
+    return tuple(load_model(p) for p in checkpoints)
+
+
+def spec_for(models, blend: str, blending: BlendParams | None = None) -> StepSpec:
+    comp = mbnn_compensator(BLENDS[blend][0], blending or BlendParams(), PLANT)
+    return StepSpec(pair_arrays(*models), blend, comp, PLANT.dt)
+
+
+def loop():
+    """The paper's loop (encoder, alpha-beta filter, PI + P) on the default drifted plant."""
+    return PLANT.loop(Sensors(), Controller())
+
+
+@pytest.fixture(scope="module")
+def recorded(models):
+    """A recorded closed-loop v_meas: Table 5's 70 sin(2 pi t) mm/s with the time blend, 0.6 s at rest, a restart."""
+    t = time_grid(1.5, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    spec = spec_for(models, "time")
+    res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
+    vm = np.concatenate([res.v_meas[0], np.zeros(1200), res.v_meas[0, :1000]])
+    return vm, np.arange(len(vm)) * PLANT.dt
+
+
+@pytest.fixture(scope="module")
+def torch_friction(models, recorded):
+    """T_f of each network from the torch model's one-sample step over the recorded v_meas."""
+    vm = torch.tensor(recorded[0], dtype=torch.float64)
+    with torch.no_grad():
+        out = [m.forward_loop(vm)[0].numpy() for m in models]
+    assert all(np.isfinite(f).all() for f in out)
+    return out
+
+
+def blend_reference(blend: str, vm, t, comp: Compensator, dt: float) -> np.ndarray:
+    """r(k): eqs 39-40 for 'time'; for 'state' the Compensator docstring's rule, written out here."""
+    if blend in ("start", "reverse"):
+        return np.full(len(t), 0.0 if blend == "start" else 1.0)
+    if blend == "time":
+        return np.clip((t - comp.t1) / (comp.t2 - comp.t1), 0.0, 1.0)
+    r, on, t_on, still = np.zeros(len(t)), False, 0.0, 0.0
+    for k in range(len(t)):
+        if not on and abs(vm[k]) >= comp.exit_velocity:
+            on, t_on, still = True, t[k], 0.0
+        elif on:
+            still = still + dt if abs(vm[k]) < comp.standstill_velocity else 0.0
+            if still >= comp.rearm_time:
+                on, still = False, 0.0
+        r[k] = min(1.0, (t[k] - t_on) / comp.blend_time) if on else 0.0
+    return r
+
+
+def torch_force(blend, torch_friction, recorded, spec: StepSpec) -> np.ndarray:
+    vm, t = recorded
+    r = blend_reference(blend, vm, t, spec.compensator, spec.dt)
+    f = (1 - r) * torch_friction[0] + r * torch_friction[1]
+    lim = spec.compensator.estimate_limit
+    return np.clip(f, -lim, lim) if lim > 0 else f
+
+
+class CStep:
+    """The generated C, compiled as a shared library, stepped through ctypes."""
+
+    def __init__(self, header: str, source: str, where: Path):
+        where.mkdir(parents=True, exist_ok=True)
+        (where / "lugre_mbnn.h").write_text(header)
+        (where / "lugre_mbnn.c").write_text(source)
+        lib = where / "liblugre_mbnn.so"
+        subprocess.run([CC, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC",
+                        "-o", str(lib), str(where / "lugre_mbnn.c"), "-lm"], check=True, capture_output=True)
+        self.lib = ctypes.CDLL(str(lib))
+        self.lib.lugre_mbnn_step.restype = ctypes.c_double
+        self.lib.lugre_mbnn_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+        self.state = ctypes.create_string_buffer(512)  # larger than any lugre_mbnn_state
+        self.lib.lugre_mbnn_init(self.state)
+
+    def reset(self):
+        self.lib.lugre_mbnn_reset(self.state)
+
+    def __call__(self, v_meas: float, t: float) -> float:
+        return self.lib.lugre_mbnn_step(self.state, v_meas, t)
+
+    def run(self, vm, t) -> np.ndarray:
+        self.reset()
+        return np.array([self(float(v), float(tk)) for v, tk in zip(vm, t)])
+
+
+def onnx_run(model_bytes: bytes, blend: str, vm, t) -> np.ndarray:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(model_bytes, so, providers=["CPUExecutionProvider"])
+    names = [o.name for o in sess.get_outputs()]
+    M = len(BLENDS[blend][1])
+    v_prev, z, bs, out = np.array([vm[0], vm[0]]), np.zeros(M), np.zeros(3), []
+    for v, tk in zip(vm, t):
+        feeds = {"v_meas": np.array([v]), "t": np.array([tk]), "v_prev": v_prev, "z": z}
+        if blend == "state":
+            feeds["blend_state"] = bs
+        o = dict(zip(names, sess.run(None, feeds)))
+        out.append(o["force"][0])
+        v_prev, z = o["v_prev_next"], o["z_next"]
+        bs = o.get("blend_state_next", bs)
+    return np.array(out)
+
+
+def rel_err(a, ref) -> float:
+    return float(np.abs(a - ref).max() / np.abs(ref).max())
+
+
+@needs_cc
+@pytest.mark.parametrize("blend", list(BLENDS))
+def test_c_step_equals_the_torch_step_and_the_compiled_loop(tmp_path, models, recorded, torch_friction, blend):
+    spec = spec_for(models, blend)
+    step = CStep(c_header(spec), c_source(spec), tmp_path)
+    vm, t = recorded
+    ref = torch_force(blend, torch_friction, recorded, spec)
+    assert np.abs(ref).max() > 5.0  # a real friction estimate, N
+    f = step.run(vm, t)
+    assert rel_err(f, ref) < 1e-12, rel_err(f, ref)
+    np.testing.assert_allclose(f, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    # the compiled loop's own compensator, in its own closed loop (Table 5 command)
+    tt = time_grid(1.5, PLANT.dt)
+    cmd = make_command("sin_2pi", tt)
+    res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
+    f_loop = step.run(res.v_meas[0], res.t)
+    assert rel_err(f_loop, res.compensation[0]) < 1e-14
+    # reset starts over: the same sequence again gives the same forces
+    np.testing.assert_array_equal(step.run(vm[:200], t[:200]), f[:200])
+
+
+def test_onnx_step_equals_the_torch_step(models, recorded, torch_friction):
+    for blend in BLENDS:
+        spec = spec_for(models, blend)
+        model = onnx_model(spec)
+        onnx.checker.check_model(model, full_check=True)
+        f = onnx_run(model.SerializeToString(), blend, *recorded)
+        ref = torch_force(blend, torch_friction, recorded, spec)
+        assert rel_err(f, ref) < 1e-9, (blend, rel_err(f, ref))
+        np.testing.assert_allclose(f, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+def test_blends_see_their_own_parameters(models, recorded, torch_friction):
+    """A state blend with a ramp 5x longer, unclipped: another force, still the reference's (it is no constant)."""
+    blending = BlendParams(blend_time=1.0, estimate_limit_fs=0.0)
+    spec = spec_for(models, "state", blending)
+    f = onnx_run(onnx_model(spec).SerializeToString(), "state", *recorded)
+    ref = torch_force("state", torch_friction, recorded, spec)
+    assert rel_err(f, ref) < 1e-9
+    assert rel_err(f, torch_force("state", torch_friction, recorded, spec_for(models, "state"))) > 1e-3
+
+
+def test_the_external_loop_is_the_compiled_loop():
+    """run_closed_loop_external with a Python Coulomb compensator against the kernel's 'coulomb' kind."""
+    sensors = Sensors(position_noise_std=2e-8, velocity_noise_std=1e-4, seed=3)
+    lp = PLANT.loop(sensors, Controller())
+    t = time_grid(0.8, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    fc = PLANT.nominal.friction.Fc
+    ref = run_closed_loop(lp, cmd.v, cmd.a, cmd.x, [Compensator("coulomb", friction=PLANT.nominal.friction)])
+    ext = run_closed_loop_external(lp, cmd.v, cmd.a, cmd.x, lambda v, tk: fc * float(np.sign(v)))
+    for name in ("v", "x", "v_meas", "u", "compensation", "friction"):
+        np.testing.assert_array_equal(getattr(ext, name), getattr(ref, name), err_msg=name)
+
+
+def run_script(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoints):
+    start, reverse = checkpoints
+    out = tmp_path / "export"
+    proc = run_script("export.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    own = sorted(p.name for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log")
+    assert own == ["export.json", "lugre_mbnn.c", "lugre_mbnn.h", "lugre_mbnn.onnx"]
+    info = json.loads((out / "export.json").read_text())
+    assert info["blend"] == "time" and info["dt_s"] == PLANT.dt
+    for name, path in (("start", start), ("reverse", reverse)):
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        assert info["checkpoints"][name]["sha256"] == sha
+        assert sha in (out / "lugre_mbnn.c").read_text() and sha in (out / "lugre_mbnn.h").read_text()
+    assert info["networks"]["reverse"]["hidden"] == [10, 6, 10] and info["networks"]["start"]["input_lead_samples"] == 0.5
+    for name in ("lugre_mbnn.h", "lugre_mbnn.c", "lugre_mbnn.onnx"):
+        assert info["sha256"][name] == hashlib.sha256((out / name).read_bytes()).hexdigest()
+    # C99 with <math.h> only, no allocation, no mutable globals (nothing in .data or .bss)
+    src = (out / "lugre_mbnn.c").read_text() + (out / "lugre_mbnn.h").read_text()
+    assert set(re.findall(r"#include\s+(\S+)", src)) == {"<math.h>", '"lugre_mbnn.h"'}
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", src)
+    assert "static const double START_W1[3][10][4]" in src
+    obj = tmp_path / "lugre_mbnn.o"
+    subprocess.run([CC, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-c", "-o", str(obj),
+                    str(out / "lugre_mbnn.c")], check=True)
+    if shutil.which("nm"):
+        symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout.split("\n")
+        writable = [s for s in symbols if re.match(r"^\S*\s+[bBdDcC]\s", s)]
+        assert not writable, writable
+    onnx.checker.check_model(str(out / "lugre_mbnn.onnx"), full_check=True)
+    # Table 5 in the closed loop with the exported C step as the compensator, against compensate.py
+    comp_dir = tmp_path / "compensate"
+    proc = run_script("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "~cases.table2_3",
+                      "~cases.table4", "plots=false", f"hydra.run.dir={comp_dir}")
+    assert proc.returncode == 0, proc.stderr
+    table5 = json.loads((comp_dir / "results.json").read_text())["cases"]["table5"]["regions"]["reversal"]
+    step = CStep((out / "lugre_mbnn.h").read_text(), (out / "lugre_mbnn.c").read_text(), tmp_path / "cc")
+    t = time_grid(1.5, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    res = run_closed_loop_external(loop(), cmd.v, cmd.a, cmd.x, step)
+    ours = indices(res.t, res.v_ref[0], res.v[0], (0.9, 1.1))
+    for key in ("emax", "erms"):
+        assert f"{ours[key]:.3f}" == f"{table5['mbnn'][key]:.3f}", (key, ours[key], table5["mbnn"][key])
+        assert ours[key] == pytest.approx(table5["mbnn"][key], rel=1e-9)
+    assert table5["mbnn"]["erms"] != pytest.approx(table5["none"]["erms"], rel=1e-3)  # the compensator acts
+    # simulate.py compensator=mbnn: compensation[k] is the networks' force from v_meas[k] at t[k]
+    sim = tmp_path / "sim"
+    proc = run_script("simulate.py", "compensator=mbnn", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}",
+                      "command.name=sin_2pi", "command.duration=1.5", "plot=false", f"hydra.run.dir={sim}")
+    assert proc.returncode == 0, proc.stderr
+    d = np.load(sim / "trajectory.npz")
+    np.testing.assert_allclose(step.run(d["v_meas"], d["t"]), d["compensation"], rtol=0,
+                               atol=1e-14 * np.abs(d["compensation"]).max())
+    np.testing.assert_allclose(d["v"], res.v[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("case, field", [
+    ("missing", "start_checkpoint"), ("corrupt", "reverse_checkpoint"), ("wrong_region", "reverse_checkpoint"),
+    ("blend_needs_reverse", "reverse_checkpoint"), ("bad_blend", "blend"), ("dt", "start_checkpoint"),
+    ("unwritable", "hydra.run.dir"),
+])
+def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, case, field):
+    start, reverse = map(str, checkpoints)
+    out = tmp_path / "run"
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(Path(reverse).read_bytes()[:300])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    args = {
+        "missing": [f"start_checkpoint={tmp_path / 'nope.pt'}", f"reverse_checkpoint={reverse}"],
+        "corrupt": [f"start_checkpoint={start}", f"reverse_checkpoint={corrupt}"],
+        "wrong_region": [f"start_checkpoint={start}", f"reverse_checkpoint={start}"],
+        "blend_needs_reverse": [f"start_checkpoint={start}", "blend=state"],
+        "bad_blend": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "blend=sometimes"],
+        "dt": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "plant.dt=0.001"],
+        "unwritable": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}"],
+    }[case]
+    if case == "unwritable":
+        out = blocker / "run"
+    proc = run_script("export.py", *args, f"hydra.run.dir={out}")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {field}:"), proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert not out.exists()
+
+
+def test_export_single_network_needs_only_its_checkpoint(tmp_path, checkpoints, models, recorded, torch_friction):
+    """blend=reverse from the reversal checkpoint alone: the reversal network's force, unblended."""
+    out = tmp_path / "run"
+    proc = run_script("export.py", f"reverse_checkpoint={checkpoints[1]}", "blend=reverse", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads((out / "export.json").read_text())
+    assert list(info["checkpoints"]) == ["reverse"] and info["onnx"]["inputs"]["z"] == [1]
+    f = onnx_run((out / "lugre_mbnn.onnx").read_bytes(), "reverse", *recorded)
+    ref = torch_force("reverse", torch_friction, recorded, spec_for(models, "reverse"))
+    assert rel_err(f, ref) < 1e-9

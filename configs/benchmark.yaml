@@ -1,7 +1,8 @@
 # python scripts/benchmark.py [device=cuda] [batch=64] [repeats=11] ...
 # Figures (benchmark.json in the run directory): closed_loop_realtime_factor,
 # closed_loop_realtime_factor_batch<batch>, train_step_speedup ('step' / 'scan'),
-# train_samples_per_s; every one a ratio of the recorded median timings.
+# train_samples_per_s; every one a ratio of the recorded median timings; and (export.enabled) the
+# exported step: export_c_step_ns_median, export_c_step_ns_p99, export_onnx_step_us, torch_step_us.
 defaults:
   - plant: table1
   - sensors: paper
@@ -25,6 +26,12 @@ step_repeats: 5       # rounds: half a share of the 'scan' steps, one step-by-st
 device: cpu           # torch device of the training step: cpu | cuda
 threads: null         # torch intra-op threads; null: torch's default (all cores)
 seed: 0               # model initialization and command sampling
+export:               # the exported compensator step (C and ONNX, scripts/export.py) beside eager torch
+  enabled: true       # needs cc, onnx and onnxruntime
+  c_calls: 1000000    # C step calls in a C loop, each timed (median, p99)
+  onnx_calls: 20000   # onnxruntime runs, one thread
+  torch_calls: 2000   # eager LuGreMBNN.step calls
+  hidden: 10          # neurons per net
 
 hydra:
   run:

@@ -1,8 +1,10 @@
 """scripts/benchmark.py end to end at tiny sizes: the file's structure and its arithmetic, never a speed."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import shutil
 import statistics
 import subprocess
 import sys
@@ -12,10 +14,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
+# the exported-step figures need a C compiler, onnx and onnxruntime
+EXPORT = shutil.which("cc") is not None and all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime"))
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
-        "scan_repeats=3", "step_repeats=2"]
+        "scan_repeats=3", "step_repeats=2", "export.c_calls=1000", "export.onnx_calls=5", "export.torch_calls=3",
+        f"export.enabled={str(EXPORT).lower()}"]
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
            "train_step_speedup_best", "train_samples_per_s")
+EXPORT_FIGURES = ("export_c_step_ns_median", "export_c_step_ns_p99", "export_c_step_ns_mean",
+                  "export_c_timer_ns_median", "export_onnx_step_us", "torch_step_us")
 
 
 def run(args: list[str]) -> subprocess.CompletedProcess:
@@ -55,12 +62,29 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
-    # targets: the issue's three, each with a boolean verdict on the figure it names
-    assert set(d["targets"]) == {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256",
-                                 "train_step_speedup"}
-    for goal in d["targets"].values():
-        assert isinstance(goal["met"], bool) and goal["met"] == (d[goal["figure"]] >= goal["target"])
-        assert goal["at_issue_sizes"] is False
+    # targets: the issue's three lower bounds (and the export's three upper bounds), each with a verdict
+    speed = {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256", "train_step_speedup"}
+    export = {"export_c_step_ns_median", "export_c_step_ns_p99", "export_onnx_step_us"}
+    assert set(d["targets"]) == (speed | export if EXPORT else speed)
+    for name, goal in d["targets"].items():
+        value = d[goal["figure"]]
+        assert isinstance(goal["met"], bool)
+        assert goal["met"] == (value <= goal["target"] if name in export else value >= goal["target"])
+        assert goal["at_issue_sizes"] is (False if name in speed | {"export_c_step_ns_median", "export_c_step_ns_p99"}
+                                          else True)
+    if EXPORT:  # the exported step's figures are the recorded timings' medians and percentiles
+        for name in EXPORT_FIGURES:
+            assert positive_finite(d[name]) and name in proc.stdout, name
+        c = t["export_c_step_ns"]
+        assert c["calls"] == 1000 and c["min"] <= c["median"] <= c["p99"] <= c["max"]
+        assert d["export_c_step_ns_median"] == c["median"] and d["export_c_step_ns_p99"] == c["p99"]
+        assert d["export_c_step_ns_mean"] == pytest.approx(t["export_c_loop_total_ns"] / 1000, rel=1e-12)
+        assert d["export_onnx_step_us"] == pytest.approx(1e6 * t["export_onnx_step"]["median"], rel=1e-12)
+        assert t["export_onnx_step"]["calls"] == 5 and t["torch_step"]["calls"] == 3
+        assert d["torch_step_us"] == pytest.approx(1e6 * t["torch_step"]["median"], rel=1e-12)
+        assert s["sample_budget_us"] == pytest.approx(500.0)
+    else:
+        assert not any(name in d for name in EXPORT_FIGURES)
     assert d["targets"]["closed_loop_realtime_factor_batch256"]["figure"] == "closed_loop_realtime_factor_batch3"
     assert d["issue_sizes"] is False
     # the two training methods compute the same cost and gradient
@@ -73,7 +97,8 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
 
 @pytest.mark.parametrize("arg, field", [("repeats=0", "repeats"), ("train_steps=1", "train_steps"),
                                         ("device=tpu", "device"), ("threads=0", "threads"),
-                                        ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats")])
+                                        ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats"),
+                                        ("export.c_calls=0", "export.c_calls")])
 def test_benchmark_bad_input_is_one_line_and_writes_nothing(tmp_path, arg, field):
     out = tmp_path / "run"
     proc = run([*TINY, arg, f"hydra.run.dir={out}"])

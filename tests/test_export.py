@@ -52,8 +52,8 @@ def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
     with torch.no_grad():
         for layer in (net.theta_nn, net.varphi_nn, net.phi_nn):
             w = layer.output_layer.weight
-            w.copy_(1e-2 * torch.randn(w.shape, generator=g, dtype=w.dtype))
-            layer.output_layer.bias.fill_(1e-3)
+            w.copy_(1e-3 * torch.randn(w.shape, generator=g, dtype=w.dtype))  # 1e-2 makes varphi > 1: z diverges
+            layer.output_layer.bias.fill_(1e-4)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(path, net, torch.optim.SGD(net.parameters(), lr=0.1), {}, cfg, cfg.plant.nominal, 1, {})
     return path

@@ -42,6 +42,7 @@ from ..errors import ConfigError, require
 from ..physics.commands import CommandConfig, make_command, time_grid
 from ..physics.loop import Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
+from .bench_export import ExportBenchConfig
 
 DEVICES = ("cpu", "cuda")
 
@@ -70,6 +71,7 @@ class BenchmarkConfig:
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
+    export: ExportBenchConfig = field(default_factory=ExportBenchConfig)  # the exported C / ONNX step (bench_export)
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
@@ -89,6 +91,7 @@ class BenchmarkConfig:
                 raise ConfigError("device: 'cuda' requested but torch.cuda.is_available() is False "
                                   f"(torch {torch.__version__})")
         self.command.validate()
+        self.export.validate()
         self.loop()
         return self
 
@@ -270,6 +273,12 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
     timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
     figures = figures_from(timings, sizes)
+    export_targets = {}
+    if cfg.export.enabled:
+        from .bench_export import export_timings
+
+        t_ex, s_ex, figures_ex, export_targets = export_timings(cfg.export, cfg.plant, loop, cfg.command, out, cfg.seed)
+        timings, sizes, figures = {**timings, **t_ex}, {**sizes, **s_ex}, {**figures, **figures_ex}
     if hasattr(os, "getloadavg"):
         env["load_average_1m_at_end"] = os.getloadavg()[0]
     issue_sizes = (math.isclose(sizes["simulated_s"], ISSUE_SIZES["command_duration_s"])
@@ -279,6 +288,7 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     targets = {name: {"target": target, "figure": measured[name], "value": figures[measured[name]],
                       "met": bool(figures[measured[name]] >= target), "at_issue_sizes": issue_sizes}
                for name, target in TARGETS.items()}
+    targets.update(export_targets)  # these are upper bounds ("at_most")
     result = {**figures, "issue_sizes": issue_sizes, "targets": targets, "timings_s": timings, "sizes": sizes,
               "checks": checks, "environment": env, "config": asdict(cfg)}
     width = max(map(len, figures))
@@ -286,7 +296,8 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     by_figure = {t["figure"]: t for t in targets.values()}
     for name, value in figures.items():
         goal = by_figure.get(name)
-        mark = f"   target >= {goal['target']:g}: {'met' if goal['met'] else 'NOT met'}" if goal else ""
+        mark = (f"   target {'<=' if goal.get('at_most') else '>='} {goal['target']:g}: "
+                f"{'met' if goal['met'] else 'NOT met'}") if goal else ""
         print(f"  {name:<{width}}  {value:12.4g}{mark}")
     print(f"  timings (median s): closed loop {timings['closed_loop']['median']:.4g}, "
           f"batch {timings['closed_loop_batch']['median']:.4g}, train step scan "

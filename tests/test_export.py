@@ -7,6 +7,7 @@ The C source is compiled by the system compiler (``cc``) and called through ctyp
 """
 from __future__ import annotations
 
+import copy
 import ctypes
 import hashlib
 import json
@@ -44,6 +45,7 @@ PLANT = PlantConfig()
 def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
     """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it."""
     cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig(name=region))
+    torch.manual_seed(seed)  # the hidden layers' initialization
     net = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
     n = cfg.plant.nominal.friction
     net.use_prior(LuGre(Fs=n.Fs * 1.2, Fc=n.Fc * 1.2, vs=n.vs * 0.9, sigma0=n.sigma0 * 0.7, sigma1=n.sigma1 * 1.1,
@@ -197,6 +199,27 @@ def test_c_step_equals_the_torch_step_and_the_compiled_loop(tmp_path, models, re
     assert rel_err(f_loop, res.compensation[0]) < 1e-14
     # reset starts over: the same sequence again gives the same forces
     np.testing.assert_array_equal(step.run(vm[:200], t[:200]), f[:200])
+
+
+@needs_cc
+def test_diverging_networks_restart_and_clip_as_in_the_compiled_loop(tmp_path, models):
+    """varphi corrections 1e4x: the estimates hit the clip and both z recurrences overflow (torch: non-finite)."""
+    wild = tuple(copy.deepcopy(m) for m in models)
+    with torch.no_grad():
+        for m in wild:
+            m.varphi_nn.output_layer.weight.mul_(1e4)
+    spec = spec_for(wild, "time")
+    t = time_grid(1.5, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
+    vm, comp = res.v_meas[0], res.compensation[0]
+    with torch.no_grad():
+        z_rev = wild[1].forward_loop(torch.tensor(vm))[1].numpy()
+    assert not np.isfinite(z_rev).all()  # so the loop restarted the network
+    assert (np.abs(comp) == spec.compensator.estimate_limit).sum() > 100  # and clipped
+    f = CStep(c_header(spec), c_source(spec), tmp_path).run(vm, res.t)
+    assert rel_err(f, comp) < 1e-14
+    assert rel_err(onnx_run(onnx_model(spec).SerializeToString(), "time", vm, res.t), comp) < 1e-9
 
 
 def test_onnx_step_equals_the_torch_step(models, recorded, torch_friction):

@@ -37,8 +37,12 @@ from lugre_torch.physics.sensors import Sensors
 ROOT = Path(__file__).resolve().parents[1]
 CC = shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler 'cc' on PATH: the exported C cannot be compiled here")
-ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed (pip install -e '.[export]')")
-onnx = pytest.importorskip("onnx", reason="onnx not installed (pip install -e '.[export]')")
+try:
+    import onnx
+    import onnxruntime as ort
+except ImportError:
+    onnx = ort = None
+needs_onnx = pytest.mark.skipif(ort is None, reason="onnx / onnxruntime not installed (pip install -e '.[export]')")
 PLANT = PlantConfig()
 
 
@@ -201,6 +205,7 @@ def test_c_step_equals_the_torch_step_and_the_compiled_loop(tmp_path, models, re
     np.testing.assert_array_equal(step.run(vm[:200], t[:200]), f[:200])
 
 
+@needs_onnx
 @needs_cc
 def test_diverging_networks_restart_and_clip_as_in_the_compiled_loop(tmp_path, models):
     """varphi corrections 1e4x: the estimates hit the clip and both z recurrences overflow (torch: non-finite)."""
@@ -222,6 +227,7 @@ def test_diverging_networks_restart_and_clip_as_in_the_compiled_loop(tmp_path, m
     assert rel_err(onnx_run(onnx_model(spec).SerializeToString(), "time", vm, res.t), comp) < 1e-9
 
 
+@needs_onnx
 def test_onnx_step_equals_the_torch_step(models, recorded, torch_friction):
     for blend in BLENDS:
         spec = spec_for(models, blend)
@@ -233,6 +239,7 @@ def test_onnx_step_equals_the_torch_step(models, recorded, torch_friction):
         np.testing.assert_allclose(f, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
 
 
+@needs_onnx
 def test_blends_see_their_own_parameters(models, recorded, torch_friction):
     """A state blend with a ramp 5x longer, unclipped: another force, still the reference's (it is no constant)."""
     blending = BlendParams(blend_time=1.0, estimate_limit_fs=0.0)
@@ -261,6 +268,7 @@ def run_script(script: str, *args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
+@needs_onnx
 @needs_cc
 @pytest.mark.slow
 def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoints):
@@ -318,6 +326,7 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
     np.testing.assert_allclose(d["v"], res.v[0], rtol=0, atol=1e-12)
 
 
+@needs_onnx
 @pytest.mark.parametrize("case, field", [
     ("missing", "start_checkpoint"), ("corrupt", "reverse_checkpoint"), ("wrong_region", "reverse_checkpoint"),
     ("blend_needs_reverse", "reverse_checkpoint"), ("bad_blend", "blend"), ("dt", "start_checkpoint"),
@@ -349,6 +358,7 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, 
     assert not out.exists()
 
 
+@needs_onnx
 def test_export_single_network_needs_only_its_checkpoint(tmp_path, checkpoints, models, recorded, torch_friction):
     """blend=reverse from the reversal checkpoint alone: the reversal network's force, unblended."""
     out = tmp_path / "run"
@@ -359,3 +369,13 @@ def test_export_single_network_needs_only_its_checkpoint(tmp_path, checkpoints, 
     f = onnx_run((out / "lugre_mbnn.onnx").read_bytes(), "reverse", *recorded)
     ref = torch_force("reverse", torch_friction, recorded, spec_for(models, "reverse"))
     assert rel_err(f, ref) < 1e-9
+
+
+def test_blending_defaults_are_compensate_s():
+    """export.yaml's and simulate.yaml's blending.* are evaluation/paper.yaml's blend.* (what compensate.py runs)."""
+    from omegaconf import OmegaConf
+
+    paper = OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / "evaluation" / "paper.yaml"))["blend"]
+    paper.pop("default")
+    for name in ("export.yaml", "simulate.yaml"):
+        assert OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / name))["blending"] == paper, name

@@ -8,6 +8,7 @@ failure leaves no half-written file.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import os
 import sys
@@ -34,6 +35,8 @@ class ExportConfig:
     blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
 
     def validate(self) -> "ExportConfig":
+        if importlib.util.find_spec("onnx") is None:
+            raise ConfigError("onnx: not installed; the export writes an ONNX graph (pip install -e '.[export]')")
         require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
         self.blending.validate("blending")
         self.plant.loop(Sensors(), Controller())

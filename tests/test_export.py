@@ -379,3 +379,14 @@ def test_blending_defaults_are_compensate_s():
     paper.pop("default")
     for name in ("export.yaml", "simulate.yaml"):
         assert OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / name))["blending"] == paper, name
+
+
+def test_a_failed_write_leaves_no_file(tmp_path):
+    """write_atomically: the third file cannot be written (its temporary name is a directory): none is left."""
+    from lugre_torch.errors import ConfigError
+    from lugre_torch.experiments.export import FILES, write_atomically
+
+    (tmp_path / f".{FILES[2]}.tmp").mkdir()
+    with pytest.raises(ConfigError, match=r"^hydra\.run\.dir: cannot write"):
+        write_atomically(tmp_path, {name: b"x" for name in FILES})
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f".{FILES[2]}.tmp"]

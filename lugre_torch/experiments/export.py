@@ -114,7 +114,8 @@ def write_atomically(out: Path, files: dict[str, bytes]) -> None:
             tmp.replace(out / name)
     except OSError as exc:
         for tmp in tmps:
-            tmp.unlink(missing_ok=True)
+            if tmp.is_file():
+                tmp.unlink()
         raise ConfigError(f"hydra.run.dir: cannot write into {str(out)!r} ({exc.strerror or exc})") from None
 
 

@@ -1,0 +1,14 @@
+# python scripts/export.py start_checkpoint=PATH reverse_checkpoint=PATH [blend=time|state|start|reverse]
+# Writes lugre_mbnn.h, lugre_mbnn.c (C99, <math.h> only), lugre_mbnn.onnx and export.json.
+# The values (blend, blending.* as compensate.py's blend.*) are the schema's:
+# lugre_torch.experiments.export.ExportConfig.
+defaults:
+  - export_schema
+  - plant: table1
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/export/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

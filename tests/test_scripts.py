@@ -140,14 +140,23 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     assert (mb["cost"], mb["heldout_cost"]) == (m["cost"], m["heldout_cost"])
     # interrupted after 2 epochs, resumed to 4: the same history as the straight run
     run("train.py", "region=start", "region.max_epochs=2", *TINY_TRAIN, f"hydra.run.dir={c}")
+    first_s = json.loads((c / "metrics.json").read_text())["wall_time_s"]
     run("train.py", "region=start", "region.max_epochs=4", "resume=true", *TINY_TRAIN, f"hydra.run.dir={c}")
     mc = json.loads((c / "metrics.json").read_text())
-    assert mc["epochs"] == 4
+    assert mc["epochs"] == 4 and mc["wall_time_s"] > first_s  # wall time adds up over resumes
     np.testing.assert_allclose(mc["cost"], m["cost"], rtol=1e-9)
     # a resume that would change the cost (another region.nominal_sensor) is refused, the run left as it was
     before = (c / "checkpoint.pt").read_bytes()
     assert_one_line_error(run("train.py", "region=start", "region.max_epochs=6", "resume=true",
                               "region.nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
+    assert (c / "checkpoint.pt").read_bytes() == before
+    # any setting that defines the records or the model is refused too, naming the key and both values
+    for changed, key in (("region.n_train=3", "region.n_train"), ("region.seed=1", "region.seed"),
+                         ("plant.true.J=7", "plant.true.J"), ("optim=adam", "optim.name"), ("seed=2", "seed")):
+        proc = run("train.py", "region=start", "region.max_epochs=6", "resume=true", *TINY_TRAIN, changed,
+                   f"hydra.run.dir={c}", check=False)
+        assert_one_line_error(proc, "resume")
+        assert f"resume: {key} is " in proc.stderr, proc.stderr
     assert (c / "checkpoint.pt").read_bytes() == before
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"

@@ -64,7 +64,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "epochs": epochs,
         "converged": result.converged,
         "stop_reason": result.stop_reason,
-        "wall_time_s": time.time() - t_start,
+        "wall_time_s": result.earlier_s + time.time() - t_start,  # summed over resumes
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
         "residual": cfg.model.residual,

@@ -13,6 +13,7 @@ With ``out`` it writes ``checkpoint.pt`` there every ``checkpoint_every`` epochs
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Optional
@@ -105,6 +106,49 @@ def training_plant(cfg: TrainConfig, init_report: dict) -> Stage:
     return replace(cfg.plant.nominal, **init_report.get("identified_plant", {}))
 
 
+# what defines the records and the model: a resumed run must agree on all of it. The stop rules
+# (region.threshold, max_epochs, min_epochs, patience), the device and the method may change.
+RESUME_KEYS = ("plant", "sensors", "controller", "model", "region", "data", "optim.name", "seed")
+RESUME_FREE = ("region.threshold", "region.max_epochs", "region.min_epochs")
+
+
+def resume_difference(old: dict, new: dict) -> tuple[str, object, object] | None:
+    """The first (dotted key, old value, new value) of ``RESUME_KEYS`` in which two resolved configs differ.
+
+    Keys the old config lacks are skipped (a checkpoint from before they existed); tuples and lists are
+    the same value (a config gives lists).
+    """
+    import json
+
+    def norm(x):
+        return json.loads(json.dumps(x, default=str))
+
+    def walk(a, b, path):
+        if path in RESUME_FREE:
+            return None
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in a:
+                if k in b:
+                    found = walk(a[k], b[k], f"{path}.{k}")
+                    if found:
+                        return found
+            return None
+        return (path, a, b) if a != b else None
+
+    old, new = norm(old), norm(new)
+    for key in RESUME_KEYS:
+        head, _, rest = key.partition(".")
+        a, b = old.get(head), new.get(head)
+        if rest:
+            a, b = (a or {}).get(rest) if isinstance(a, dict) else None, (b or {}).get(rest) if isinstance(b, dict) else None
+        if a is None or b is None:
+            continue
+        found = walk(a, b, key)
+        if found:
+            return found
+    return None
+
+
 def make_optimizer(cfg: OptimConfig, model: LuGreMBNN):
     """The optimizer of ``optim.name`` over the model's parameters."""
     if cfg.name == "lm":
@@ -125,6 +169,7 @@ class FitResult:
     train: Records
     heldout: Records
     threshold: float
+    earlier_s: float = 0.0  # wall time (s) of the runs this one resumed
 
     @property
     def epochs(self) -> int:
@@ -151,6 +196,7 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
     """
     cfg.validate()
+    t0 = time.time()
     device = resolve_device(cfg.device)
     loop: Loop = cfg.plant.loop(cfg.sensors, cfg.controller)
     cfg_dict = asdict(cfg) if cfg_dict is None else cfg_dict
@@ -162,9 +208,13 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             raise ConfigError(f"resume: no {CHECKPOINT} in the run directory {str(out)!r}; "
                               "pass hydra.run.dir=<the interrupted run's directory>")
         ck = load_checkpoint(ck_path, "resume")
-        if (ck["model"] != asdict(cfg.model) or ck["region"] != cfg.region.name
-                or ck.get("nominal_sensor", "none") != cfg.region.nominal_sensor):
-            raise ConfigError("resume: the checkpoint's model, region or region.nominal_sensor differs from this config")
+        changed = resume_difference(ck.get("config", {}), asdict(cfg))
+        if ck["region"] != cfg.region.name:
+            changed = ("region.name", ck["region"], cfg.region.name)
+        if changed:
+            key, old, new = changed
+            raise ConfigError(f"resume: {key} is {new!r} here but {old!r} in the checkpoint's run; resume continues "
+                              "the same experiment (start a new run directory for another)")
 
     say = print if progress else (lambda *a, **k: None)
     if records is None:
@@ -189,11 +239,13 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         opt.load_state_dict(ck["optimizer"])
         history, epoch0 = ck["history"], ck["epoch"]
         say(f"resuming from epoch {epoch0}")
+    earlier_s = history.get("elapsed_s", 0.0)  # the wall time of the runs this one resumes
 
     train, heldout = train.to(device), heldout.to(device)
     model.to(device)
 
     def save(epoch: int) -> None:
+        history["elapsed_s"] = earlier_s + time.time() - t0
         if ck_path is not None:
             save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history)
 
@@ -254,4 +306,4 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     bar.close()
     if stop_reason != "diverged":  # a diverged run keeps its last finite checkpoint
         save(len(history["cost"]))
-    return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold)
+    return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold, earlier_s)

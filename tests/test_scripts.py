@@ -129,6 +129,7 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     for name in ("checkpoint.pt", "metrics.json", "cost.png", "friction_heldout.png"):
         assert (a / name).exists(), name
     m = json.loads((a / "metrics.json").read_text())
+    assert "region start: E = " in (a / "train.log").read_text()  # the log holds what the run printed
     for key in ("cost", "heldout_cost", "epochs", "converged", "wall_time_s", "floor_cost"):
         assert key in m
     assert m["epochs"] == 4 and m["cost"] < m["initial_cost"]
@@ -293,3 +294,11 @@ def test_reproduce_tiny(tmp_path):
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
                  "train_reverse/metrics.json"):
         assert (out / name).exists(), name
+
+
+def test_bad_input_leaves_no_empty_output_parents(tmp_path):
+    """A run refused for bad input in the default run directory leaves no outputs/<script>/ behind."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "simulate.py"), "plant.dt=1"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and proc.stderr.startswith("error: plant.dt:"), proc.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -48,27 +48,71 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     ``error: <message>`` to stderr, removes the run directory if the task
     wrote nothing of its own, and exits non-zero; no traceback.
     """
+    from hydra.core.hydra_config import HydraConfig
+
     out = run_dir()
+    job = HydraConfig.get().job.name
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
+    stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        sys.stdout.log(f"error: {exc}\n")
+        sys.stdout, _ = stdout, sys.stdout.close()
         _remove_if_untouched(out)
         sys.exit(2)
     except KeyboardInterrupt:
-        print("interrupted: the last checkpoint is kept; rerun with resume=true", file=sys.stderr)
+        hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
+        print(f"interrupted: {hint}", file=sys.stderr)
+        sys.stdout, _ = stdout, sys.stdout.close()
         sys.exit(130)
+    sys.stdout, _ = stdout, sys.stdout.close()
     if code:
         sys.exit(code)
     return 0
 
 
+class _Tee:
+    """stdout that is also appended to the run's log file (Hydra's <script>.log), line-buffered."""
+
+    def __init__(self, stream, path: Path):
+        self.stream, self.file = stream, open(path, "a", buffering=1)
+
+    def write(self, text: str) -> int:
+        self.stream.write(text)
+        self.file.write(text)
+        return len(text)
+
+    def log(self, text: str) -> None:
+        self.file.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __getattr__(self, name):  # isatty, encoding, fileno, ...: the terminal's
+        return getattr(self.stream, name)
+
+
 def _remove_if_untouched(out: Path) -> None:
-    """Delete a run directory that holds only Hydra's own bookkeeping."""
+    """Delete a run directory that holds only Hydra's own bookkeeping, and the parents it leaves empty
+    (``outputs/<script>/``, ``outputs/``) below the working directory."""
     own = [p for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log"] if out.exists() else []
-    if not own:
-        shutil.rmtree(out, ignore_errors=True)
+    if own:
+        return
+    shutil.rmtree(out, ignore_errors=True)
+    cwd = Path.cwd().resolve()
+    parent = out.resolve().parent
+    while parent != cwd and cwd in parent.parents:
+        try:
+            parent.rmdir()  # only if empty
+        except OSError:
+            break
+        parent = parent.parent
 
 
 def group_options(config_dir: Path, group: str) -> list[str] | None:

@@ -88,6 +88,8 @@ def test_simulate_writes_and_replays(tmp_path):
     ("foo=1", "foo: not a setting of simulate.py"), ("model.hidden=3", "model.hidden: not a setting of simulate.py"),
     ("region=start", "region: not a setting of simulate.py"), ("plant.true.J=abc", "plant.true.J"),
     ("sensors.seed=-1", "sensors.seed"), ("sensors.quantization=-1", "sensors.quantization"), ("plot=2", "plot"),
+    # too large to allocate: refused before anything is (a 2.5 s command at 1 ns is 2.5e9 samples, 260 GiB)
+    ("plant.dt=1e-9", "plant.dt"), ("command.duration=9000 plant.max_memory_gb=1", "command.duration"),
 ])
 def test_simulate_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -107,6 +109,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region.amplitude_mm_s=[]", "region.amplitude_mm_s"), ("model.foo=1", "model.foo: not a setting of train.py"),
     ("region=reverse region.frequency_hz=[1,2000]", "region.frequency_hz"), ("region=reverse region.rate=[1,2]", "region.rate"),
     ("optim=adam optim.lm_lambda=1", "optim.lm_lambda"), ("tensorboard=2", "tensorboard"),
+    ("region.duration=1e6", "region.duration"), ("plant.dt=1e-9", "plant.dt"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import ConfigError, require
 from ..physics.commands import CommandConfig, make_command, time_grid
-from ..physics.loop import Controller, Loop, PlantConfig, run_closed_loop
+from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
 from .bench_export import ExportBenchConfig
 
@@ -91,6 +91,8 @@ class BenchmarkConfig:
                 raise ConfigError("device: 'cuda' requested but torch.cuda.is_available() is False "
                                   f"(torch {torch.__version__})")
         self.command.validate()
+        self.plant.check_memory(max(self.batch, 1) * self.command.duration, CLOSED_LOOP_BYTES_PER_SAMPLE,
+                                "command.duration")
         self.export.validate()
         self.loop()
         return self

@@ -20,7 +20,7 @@ from ..errors import ConfigError, require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
 from ..learning.mbnn import pair_arrays
 from ..physics.commands import EVALUATION_COMMANDS, check_sampling, command_frequency_hz, make_command, time_grid
-from ..physics.loop import Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
+from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
 from ..physics.metrics import indices
 from ..physics.sensors import Sensors
 from .baselines import SIMPLE_COMPENSATORS, BlendConfig, baseline_compensator, mbnn_compensator
@@ -94,6 +94,9 @@ class CompensateConfig:
             for region, win in case.regions.items():
                 require(len(win) == 2 and 0 <= win[0] < win[1] <= case.duration, f"cases.{name}.regions.{region}",
                         f"[t0, t1] with 0 <= t0 < t1 <= duration = {case.duration}", list(win))
+        rows = len(BASELINES) + len(MBNN_KINDS)
+        seconds = sum(case.duration for case in self.cases.values()) * rows
+        self.plant.check_memory(seconds, CLOSED_LOOP_BYTES_PER_SAMPLE, "cases")
         self.plant.loop(self.sensors, self.controller)
         return self
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import require
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
-from ..physics.loop import ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
+from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
 from .baselines import SIMPLE_COMPENSATORS, BlendParams, baseline_compensator, mbnn_compensator
 
@@ -32,6 +32,7 @@ class SimulateConfig:
         c = self.command
         check_sampling(command_frequency_hz(c.name, c.frequency_hz), self.plant.dt,
                        "command.frequency_hz" if c.name == "sine" else "plant.dt")
+        self.plant.check_memory(c.duration, CLOSED_LOOP_BYTES_PER_SAMPLE, "command.duration")
         names = SIMPLE_COMPENSATORS + ("mbnn",)
         require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
         if self.compensator == "mbnn":

@@ -64,6 +64,9 @@ class TrainConfig:
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
+        r = self.region
+        # training holds the records as tensors and the nets' features, activations and gradients: ~1 kB a sample
+        self.plant.check_memory((r.n_train + r.n_heldout) * r.duration, 1024, "region.duration")
         loop = self.plant.loop(self.sensors, self.controller)
         if self.region.name == "reverse":
             check_sampling(self.region.frequency_hz[1], loop.dt, "region.frequency_hz")

@@ -7,6 +7,7 @@ recorded signals. The same loop serves every compensator.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -56,6 +57,9 @@ class Controller:
                               f"must exceed B/(4 pi zeta J) = {nominal.B / (4 * math.pi * self.damping * nominal.J):.3g} Hz")
         return kp, ki
 
+
+# float64 arrays per sample and experiment of run_closed_loop: the command (3), the noise (2), the outputs (9)
+CLOSED_LOOP_BYTES_PER_SAMPLE = 14 * 8
 
 COMPENSATOR_KINDS = {
     "none": K.COMP_NONE,
@@ -352,6 +356,26 @@ class PlantConfig:
     dt: float = 5e-4  # s, the servo sample time T
     substeps: int = 20  # integration sub-steps of the real plant per sample
     divergence_factor: float = 100.0  # a run whose |v| exceeds this x the command's peak stops as diverged
+    # GiB a run may allocate for its signals before it starts (null: half of this machine's memory)
+    max_memory_gb: Optional[float] = None
+
+    def check_memory(self, seconds: float, bytes_per_sample: float, duration_field: str) -> None:
+        """Refuse, before anything is allocated, a run whose signals would not fit ``max_memory_gb``.
+
+        seconds: experiments x the duration of each (s), so seconds / dt samples; bytes_per_sample: what
+        each sample costs. The error
+        names plant.dt when the sample time is far below the paper's 0.5 ms, else ``duration_field``.
+        """
+        require(math.isfinite(self.dt) and self.dt > 0, "plant.dt", "> 0", self.dt)
+        require(self.max_memory_gb is None or (math.isfinite(self.max_memory_gb) and self.max_memory_gb > 0),
+                "plant.max_memory_gb", "> 0 or null", self.max_memory_gb)
+        budget = self.max_memory_gb or 0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
+        samples = seconds / self.dt
+        need = samples * bytes_per_sample / 2 ** 30
+        field = "plant.dt" if self.dt < 5e-5 else duration_field
+        require(need <= budget, field, f"small enough for the memory budget: {samples:.3g} samples would need "
+                f"{need:.3g} GiB, more than plant.max_memory_gb = {budget:.3g} GiB",
+                self.dt if field == "plant.dt" else None)
 
     def loop(self, sensors: Sensors, controller: Controller) -> Loop:
         require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)

@@ -305,3 +305,31 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and proc.stderr.startswith("error: plant.dt:"), proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_finished_run_is_not_overwritten_without_overwrite_true(tmp_path):
+    out = tmp_path / "run"
+    args = ("command.duration=0.2", "plot=false", f"hydra.run.dir={out}")
+    run("simulate.py", *args)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.suffix != ".log"}
+    proc = run("simulate.py", *args, check=False)
+    assert_one_line_error(proc, "hydra.run.dir")
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.suffix != ".log"} == before
+    run("simulate.py", *args, "overwrite=true")
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]  # no temporary file left
+
+
+def test_atomic_writes_leave_the_old_file_or_none(tmp_path):
+    """files.atomic: a block that fails leaves the previous file as it was and no temporary file."""
+    from lugre_torch.files import atomic, write_text
+
+    target = tmp_path / "metrics.json"
+    write_text(target, "old")
+    with pytest.raises(RuntimeError):
+        with atomic(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("disk full")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"]
+    write_text(target, "new")
+    assert target.read_text() == "new"

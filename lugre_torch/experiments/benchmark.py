@@ -38,6 +38,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ..files import write_text
 from ..errors import ConfigError, require
 from ..physics.commands import CommandConfig, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
@@ -71,6 +72,7 @@ class BenchmarkConfig:
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
     export: ExportBenchConfig = field(default_factory=ExportBenchConfig)  # the exported C / ONNX step (bench_export)
 
     def validate(self) -> "BenchmarkConfig":
@@ -306,6 +308,6 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
           f"{timings['train_step_scan']['median']:.4g}, step {timings['train_step_step']['median']:.4g}")
     print(f"  scan vs step: cost rel diff {checks['cost_rel_diff']:.2e}, "
           f"gradient max rel diff {checks['grad_max_rel_diff']:.2e}")
-    (out / "benchmark.json").write_text(json.dumps(result, indent=2))
+    write_text(out / "benchmark.json", json.dumps(result, indent=2))
     print(f"-> {out / 'benchmark.json'}")
     return result

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..files import write_text
 from ..errors import ConfigError, require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
 from ..learning.mbnn import pair_arrays
@@ -81,6 +82,7 @@ class CompensateConfig:
     cases: dict[str, CaseConfig] = field(default_factory=_default_cases)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
     plots: bool = True
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
     def validate(self) -> "CompensateConfig":
         require(bool(self.start_checkpoint), "start_checkpoint", "a path to a region=start checkpoint.pt")
@@ -160,11 +162,11 @@ def main(cfg: CompensateConfig, out: Path) -> dict:
         runs[name] = (cmd, names, res)
     if cfg.robustness.enabled and "table2_3" in cfg.cases:
         results["robustness"] = robustness(cfg, loop, comps, arrays)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    write_text(out / "results.json", json.dumps(results, indent=2))
     from .report import results_markdown
 
     md = results_markdown(results)
-    (out / "results.md").write_text(md)
+    write_text(out / "results.md", md)
     if cfg.plots:
         from .plots import compensation_figures
 

@@ -55,12 +55,14 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
     stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
+        _refuse_a_finished_run(out)
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.stdout.log(f"error: {exc}\n")
         sys.stdout, _ = stdout, sys.stdout.close()
-        _remove_if_untouched(out)
+        if not isinstance(exc, _Refused):
+            _remove_if_untouched(out)
         sys.exit(2)
     except KeyboardInterrupt:
         hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
@@ -98,11 +100,34 @@ class _Tee:
         return getattr(self.stream, name)
 
 
+def _outputs(out: Path) -> list[str]:
+    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log)."""
+    return sorted(p.name for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log") if out.exists() else []
+
+
+def _refuse_a_finished_run(out: Path) -> None:
+    """A new run (not resume=true, not overwrite=true) into a directory that holds a run's outputs is refused:
+    it would overwrite some of them and leave the others beside its own."""
+    from hydra.core.hydra_config import HydraConfig
+
+    given = {o.split("=", 1)[0].lstrip("+"): o.split("=", 1)[1].lower() for o in HydraConfig.get().overrides.task
+             if "=" in o}
+    if given.get("resume") == "true" or given.get("overwrite") == "true":
+        return
+    found = _outputs(out)
+    if found:
+        raise _Refused(f"hydra.run.dir: {str(out)!r} already holds a run's outputs ({', '.join(found[:4])}"
+                       f"{', ...' if len(found) > 4 else ''}); pass another hydra.run.dir, resume=true or overwrite=true")
+
+
+class _Refused(ConfigError):
+    """Bad input about the run directory itself: nothing of it is removed."""
+
+
 def _remove_if_untouched(out: Path) -> None:
     """Delete a run directory that holds only Hydra's own bookkeeping, and the parents it leaves empty
     (``outputs/<script>/``, ``outputs/``) below the working directory."""
-    own = [p for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log"] if out.exists() else []
-    if own:
+    if _outputs(out):
         return
     shutil.rmtree(out, ignore_errors=True)
     cwd = Path.cwd().resolve()

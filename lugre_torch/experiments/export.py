@@ -33,6 +33,7 @@ class ExportConfig:
     reverse_checkpoint: str = ""  # checkpoint.pt of a region=reverse training run
     blend: str = "time"  # time (eqs 39-40) | state | start | reverse (one network alone)
     blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
     def validate(self) -> "ExportConfig":
         if importlib.util.find_spec("onnx") is None:

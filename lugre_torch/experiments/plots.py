@@ -9,6 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..files import save_figure  # noqa: E402
+
 MM = 1e3  # mm per m
 
 
@@ -33,7 +35,7 @@ def plot_trajectory(res, path: Path, title: str = "", row: int = 0) -> None:
         a.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -55,7 +57,7 @@ def plot_cost(history: dict, threshold: float, path: Path, title: str = "") -> N
     ax.legend()
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -76,7 +78,7 @@ def plot_friction_estimate(rec, f_hat, dt: float, path: Path, row: int = 0):
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -107,7 +109,7 @@ def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
             _zoom(ax, res.t, res, rows, labels, win, styles)
             ax.set_title(f"({tag}) {region}")
         fig.tight_layout()
-        fig.savefig(out / "fig11.png", dpi=120)
+        save_figure(fig, out / "fig11.png", dpi=120)
         plt.close(fig)
         i = names.index("mbnn")
         fig, ax = plt.subplots(figsize=(8, 4))
@@ -120,7 +122,7 @@ def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
         ax.legend(fontsize=8)
         ax.set_title("Fig. 12: estimated friction, " + cmd.label)
         fig.tight_layout()
-        fig.savefig(out / "fig12.png", dpi=120)
+        save_figure(fig, out / "fig12.png", dpi=120)
         plt.close(fig)
     for case, fname, title in (("table4", "fig13.png", "Fig. 13"), ("table5", "fig14.png", "Fig. 14")):
         if case not in runs:
@@ -133,5 +135,5 @@ def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
         ax.set_title(f"{title}: {cmd.label}")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(out / fname, dpi=120)
+        save_figure(fig, out / fname, dpi=120)
         plt.close(fig)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+from ..files import write_text
 from ..errors import require
 from ..learning.fit import TrainConfig
 from ..learning.mbnn import MBNNConfig
@@ -48,6 +49,7 @@ class ReproduceConfig:
     cases: dict[str, CaseConfig] = field(default_factory=_default_cases)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
     plots: bool = True
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
     def train_config(self, region: RegionConfig) -> TrainConfig:
         if self.max_epochs is not None:
@@ -98,7 +100,7 @@ def main(cfg: ReproduceConfig, out: Path) -> int:
                 k: {name: reduction(comp["none"][k], comp[name][k]) for name in ("mbnn", "oracle", "oracle_lead")}
                 for k in ("emax", "erms")}
     summary["wall_time_s"] = time.time() - t0
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
     print("\n== summary")
     for name, m in trained.items():
         print(f"training {name:8s}: E = {m['cost']:.4g} (mm/s)^2 (threshold {m['threshold']:g}), held-out "

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic, write_text
 from ..errors import require
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
@@ -26,6 +27,7 @@ class SimulateConfig:
     blend: str = "time"  # compensator=mbnn: time (eqs 39-40) | state | start | reverse (that network alone)
     blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
     plot: bool = True
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
     def validate(self) -> "SimulateConfig":
         self.command.validate()
@@ -48,14 +50,15 @@ class SimulateConfig:
 
 
 def save_trajectory(path: Path, res: ClosedLoopResult, loop: Loop, row: int = 0) -> None:
-    """trajectory.npz: signals of one experiment and the simulated plant's scalars, SI units."""
-    f = loop.plant.friction
-    np.savez(
-        path, t=res.t, v_ref=res.v_ref[row], v=res.v[row], v_meas=res.v_meas[row], x=res.x[row], u=res.u[row],
-        friction=res.friction[row], z=res.z[row], stribeck=res.stribeck[row], compensation=res.compensation[row],
-        dt=loop.dt, J=loop.plant.J, B=loop.plant.B, Fs=f.Fs, Fc=f.Fc, vs=f.vs, sigma0=f.sigma0, sigma1=f.sigma1,
-        sigma2=f.sigma2, stribeck_exponent=f.stribeck_exponent, substeps=loop.substeps,
-    )
+    """trajectory.npz: signals of one experiment and the simulated plant's scalars, SI units (written atomically)."""
+    p = loop.plant.friction
+    with atomic(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(
+            handle, t=res.t, v_ref=res.v_ref[row], v=res.v[row], v_meas=res.v_meas[row], x=res.x[row], u=res.u[row],
+            friction=res.friction[row], z=res.z[row], stribeck=res.stribeck[row], compensation=res.compensation[row],
+            dt=loop.dt, J=loop.plant.J, B=loop.plant.B, Fs=p.Fs, Fc=p.Fc, vs=p.vs, sigma0=p.sigma0, sigma1=p.sigma1,
+            sigma2=p.sigma2, stribeck_exponent=p.stribeck_exponent, substeps=loop.substeps,
+        )
 
 
 def main(cfg: SimulateConfig, out: Path) -> dict:
@@ -84,7 +87,7 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
         from .plots import plot_trajectory
 
         plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {label}")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
     print(f"{cmd.label}: compensator {label}, plant '{cfg.plant.simulated}': "
           f"Emax {summary['emax_mm_s']:.3f} mm/s, Erms {summary['erms_mm_s']:.3f} mm/s -> {out}")
     return summary

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
+from ..files import write_text
 from ..learning.checkpoint import CHECKPOINT
 from ..learning.fit import TrainConfig, fit
 from ..learning.objective import floor_cost, nominal_response
@@ -77,7 +78,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "hidden": list(cfg.model.sizes()),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2))
     print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, held-out {metrics['heldout_cost']:.4g}, "
           f"{epochs} epochs, converged={result.converged} ({result.stop_reason}), {metrics['wall_time_s']:.0f} s -> {out}")
     return 0

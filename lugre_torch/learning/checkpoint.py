@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 
 from ..errors import ConfigError
+from ..files import atomic
 from ..physics.params import LuGre, Stage
 from .mbnn import LuGreMBNN, MBNNConfig
 
@@ -60,16 +61,15 @@ def load_model(path: Path | str, field_name: str = "checkpoint") -> LuGreMBNN:
 
 def save_checkpoint(path: Path, model: LuGreMBNN, opt, cfg_dict: dict, cfg, nominal: Stage, epoch: int,
                     history: dict) -> None:
-    """Write a checkpoint atomically (a temporary file, then rename): a kill never leaves a half-written one.
+    """Write a checkpoint atomically (``files.atomic``): a kill never leaves a half-written one.
 
     ``cfg`` is the run's TrainConfig, ``nominal`` the nominal plant the cost ran through.
     """
-    tmp = path.with_suffix(".tmp")
-    torch.save({
-        "format": FORMAT, "region": cfg.region.name, "epoch": epoch,
-        "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "history": history,
-        "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
-        "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
-        "nominal_plant": {"J": nominal.J, "B": nominal.B},
-    }, tmp)
-    tmp.replace(path)
+    with atomic(path) as tmp:
+        torch.save({
+            "format": FORMAT, "region": cfg.region.name, "epoch": epoch,
+            "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "history": history,
+            "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
+            "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
+            "nominal_plant": {"J": nominal.J, "B": nominal.B},
+        }, tmp)

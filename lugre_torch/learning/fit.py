@@ -48,6 +48,7 @@ class TrainConfig:
     device: str = "cpu"  # cpu | cuda | auto
     method: str = "scan"  # scan (fast path) | loop | step (reference)
     resume: bool = False  # continue from checkpoint.pt in the run directory
+    overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
     checkpoint_every: int = 1  # epochs
     patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
     min_rel_improvement: float = 0.01

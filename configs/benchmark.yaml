@@ -1,7 +1,8 @@
 # python scripts/benchmark.py [device=cuda] [batch=64] [repeats=11] ...
 # Figures (benchmark.json in the run directory): closed_loop_realtime_factor,
 # closed_loop_realtime_factor_batch<batch>, train_step_speedup ('step' / 'scan'),
-# train_samples_per_s; every one a ratio of the recorded median timings.
+# train_samples_per_s, sweep_parallel_speedup (basic / joblib launcher wall time of
+# a training sweep); every one a ratio of the recorded median timings.
 defaults:
   - plant: table1
   - sensors: paper
@@ -25,6 +26,14 @@ step_repeats: 5       # rounds: half a share of the 'scan' steps, one step-by-st
 device: cpu           # torch device of the training step: cpu | cuda
 threads: null         # torch intra-op threads; null: torch's default (all cores)
 seed: 0               # model initialization and command sampling
+sweep:                # sweep_parallel_speedup (lugre_torch/experiments/bench_sweep.py)
+  enabled: true       # false: skip it (about a minute at these sizes on 2 cores)
+  jobs: 4             # one-epoch training jobs, seed=0..jobs-1
+  max_epochs: 1
+  n_jobs: null        # joblib workers (null: one per core)
+  repeats: 1          # timed runs of each sweep (alternating order)
+  oversubscribed: false  # also joblib workers with threads = cores each
+  overrides: [region=start, region.n_train=8, region.n_heldout=2, region.duration=0.5, patience=0, tensorboard=false]
 
 hydra:
   run:

@@ -13,5 +13,8 @@ plots: true
 hydra:
   run:
     dir: outputs/compensate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/compensate/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -21,10 +21,14 @@ device: cpu
 patience: 20
 min_rel_improvement: 0.01
 tensorboard: true
+threads: null          # torch intra-op threads (null: torch's default; a joblib worker gets cores / n_jobs)
 plots: true
 
 hydra:
   run:
     dir: outputs/reproduce/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/reproduce/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

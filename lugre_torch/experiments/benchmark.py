@@ -17,7 +17,10 @@
   (``train_inputs_prepare``);
 - train_step_speedup_best: the same ratio of the fastest runs (a diagnostic;
   the target is judged on the medians);
-- train_samples_per_s: commands x steps per wall s of the 'scan' step.
+- train_samples_per_s: commands x steps per wall s of the 'scan' step;
+- sweep_parallel_speedup: wall time of a training sweep under Hydra's basic
+  launcher over the same sweep under the joblib launcher (``bench_sweep``;
+  ``sweep.enabled=false`` skips it).
 
 Every figure is a ratio of the raw timings that benchmark.json records
 (``timings_s``), so it can be recomputed from the file. The only file written
@@ -42,6 +45,7 @@ from ..errors import ConfigError, require
 from ..physics.commands import CommandConfig, make_command, time_grid
 from ..physics.loop import Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
+from .bench_sweep import SweepBenchConfig, sweep_benchmark
 
 DEVICES = ("cpu", "cuda")
 
@@ -70,6 +74,7 @@ class BenchmarkConfig:
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
+    sweep: SweepBenchConfig = field(default_factory=SweepBenchConfig)  # sweep_parallel_speedup (bench_sweep)
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
@@ -90,6 +95,7 @@ class BenchmarkConfig:
                                   f"(torch {torch.__version__})")
         self.command.validate()
         self.loop()
+        self.sweep.validate()
         return self
 
     def loop(self) -> Loop:
@@ -270,6 +276,10 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
     timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
     figures = figures_from(timings, sizes)
+    sweep = sweep_benchmark(cfg.sweep, out) if cfg.sweep.enabled else None
+    if sweep is not None:
+        figures.update(sweep["figures"]), timings.update(sweep["timings_s"]), sizes.update(sweep["sizes"])
+        checks.update(sweep["checks"])
     if hasattr(os, "getloadavg"):
         env["load_average_1m_at_end"] = os.getloadavg()[0]
     issue_sizes = (math.isclose(sizes["simulated_s"], ISSUE_SIZES["command_duration_s"])
@@ -279,6 +289,8 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     targets = {name: {"target": target, "figure": measured[name], "value": figures[measured[name]],
                       "met": bool(figures[measured[name]] >= target), "at_issue_sizes": issue_sizes}
                for name, target in TARGETS.items()}
+    if sweep is not None:
+        targets["sweep_parallel_speedup"] = sweep["target"]
     result = {**figures, "issue_sizes": issue_sizes, "targets": targets, "timings_s": timings, "sizes": sizes,
               "checks": checks, "environment": env, "config": asdict(cfg)}
     width = max(map(len, figures))

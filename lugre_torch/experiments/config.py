@@ -89,6 +89,9 @@ def check_group_choices(config_dir: Path, argv: list[str] | None = None) -> None
             if v not in choices:
                 print(f"error: {key}: must be one of {', '.join(choices)} (got {v!r})", file=sys.stderr)
                 sys.exit(2)
+    from .sweep import check_launcher  # hydra/launcher and its n_jobs: groups from the plugins' ConfigStore
+
+    check_launcher(argv, config_dir)
 
 
 __all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "ConfigError"]

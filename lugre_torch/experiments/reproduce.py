@@ -41,6 +41,7 @@ class ReproduceConfig:
     patience: int = 20
     min_rel_improvement: float = 0.01
     tensorboard: bool = True
+    threads: Optional[int] = None  # torch intra-op threads of the training; null: torch's default
     blend: BlendConfig = field(default_factory=BlendConfig)
     cases: dict[str, CaseConfig] = field(default_factory=_default_cases)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
@@ -53,7 +54,7 @@ class ReproduceConfig:
         return TrainConfig(plant=self.plant, sensors=self.sensors, controller=self.controller, model=self.model,
                            region=region, optim=self.optim, seed=self.seed, device=self.device,
                            patience=self.patience, min_rel_improvement=self.min_rel_improvement,
-                           tensorboard=self.tensorboard)
+                           tensorboard=self.tensorboard, threads=self.threads)
 
     def validate(self) -> "ReproduceConfig":
         require(self.start_region.name == "start", "start_region.name", "'start'", self.start_region.name)

@@ -1,7 +1,10 @@
 """The body of ``scripts/train.py``: ``learning.fit`` plus the run directory's files.
 
 Writes into the Hydra run directory: checkpoint.pt (by ``fit``), metrics.json,
-cost.png, friction_heldout.png and TensorBoard events under tb/.
+cost.png, friction_heldout.png and TensorBoard events under tb/ (the scalars
+per epoch, and under tb/hparams the run's hyperparameters with its final
+metrics for TensorBoard's HParams tab: ``tensorboard --logdir SWEEP_DIR``
+compares every job of a sweep).
 """
 from __future__ import annotations
 
@@ -18,9 +21,25 @@ from ..learning.fit import TrainConfig, fit
 from ..learning.objective import floor_cost, nominal_response
 
 
+def hparams(cfg: TrainConfig) -> dict:
+    """The run's hyperparameters as HParams wants them (str, bool, int or float; lists as str)."""
+    out: dict = {"seed": cfg.seed, "method": cfg.method, "threads": cfg.threads or 0}
+    for prefix, sub in (("region", cfg.region), ("model", cfg.model), ("optim", cfg.optim)):
+        for key, val in asdict(sub).items():
+            if isinstance(val, (bool, int, float, str)):
+                out[f"{prefix}.{key}"] = val
+            elif val is None:
+                out[f"{prefix}.{key}"] = "null"
+            elif isinstance(val, (list, tuple)) and all(isinstance(v, (int, float, str)) for v in val):
+                out[f"{prefix}.{key}"] = str(list(val))
+    return out
+
+
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     """Train, then write metrics.json and the figures; 3 if the cost became non-finite."""
     t_start = time.time()
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True) if raw_cfg is not None else asdict(cfg)
     tb: dict = {}  # the SummaryWriter, made at the first epoch: bad input leaves no tb/ behind
 
@@ -51,6 +70,10 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         fig = plot_friction_estimate(heldout, f_hat, cfg.plant.dt, out / "friction_heldout.png")
         if cfg.tensorboard:
             writer().add_figure("heldout/friction", fig, epochs)
+            writer().add_hparams(hparams(cfg), {
+                "hparam/cost": history["cost"][-1] if history["cost"] else history.get("initial_cost"),
+                "hparam/heldout_cost": history["heldout_cost"][-1] if history["heldout_cost"] else float("nan"),
+                "hparam/epochs": epochs, "hparam/converged": float(result.converged)}, run_name="hparams")
     finally:
         if "w" in tb:
             tb["w"].close()
@@ -65,6 +88,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "converged": result.converged,
         "stop_reason": result.stop_reason,
         "wall_time_s": time.time() - t_start,
+        "torch_threads": torch.get_num_threads(),  # intra-op threads it ran with (threads, or torch's default)
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
         "residual": cfg.model.residual,

@@ -50,6 +50,7 @@ class TrainConfig:
     patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
     min_rel_improvement: float = 0.01
     tensorboard: bool = True
+    threads: Optional[int] = None  # torch intra-op threads; null: torch's default (a joblib worker: cores / n_jobs)
 
     def validate(self) -> "TrainConfig":
         self.region.validate()
@@ -59,6 +60,7 @@ class TrainConfig:
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
         self.region.check_sensor_model(self.sensors.estimator)
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
+        require(self.threads is None or self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
         self.plant.loop(self.sensors, self.controller)

@@ -21,7 +21,7 @@ device: cpu
 patience: 20
 min_rel_improvement: 0.01
 tensorboard: true
-threads: null          # torch intra-op threads (null: torch's default; a joblib worker gets cores / n_jobs)
+threads: null          # torch intra-op threads (null: a SLURM job's cpus_per_task, else torch's default; a joblib worker gets cores / n_jobs)
 plots: true
 
 hydra:

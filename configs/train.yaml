@@ -16,7 +16,7 @@ checkpoint_every: 1    # epochs
 patience: 20           # stop when E fell < 1 % over this many epochs (0: never)
 min_rel_improvement: 0.01
 tensorboard: true
-threads: null          # torch intra-op threads (null: torch's default; a joblib worker gets cores / n_jobs)
+threads: null          # torch intra-op threads (null: a SLURM job's cpus_per_task, else torch's default; a joblib worker gets cores / n_jobs)
 
 hydra:
   run:

@@ -1,6 +1,7 @@
 """scripts/benchmark.py end to end at tiny sizes: the file's structure and its arithmetic, never a speed."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import statistics
@@ -14,13 +15,18 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
         "scan_repeats=3", "step_repeats=2"]
+HAVE_JOBLIB = importlib.util.find_spec("hydra_plugins.hydra_joblib_launcher") is not None
+# the sweep figure: two tiny one-epoch trainings per launcher (skipped without the sweep extra)
+SWEEP = (["sweep.jobs=2", 'sweep.overrides=["region.n_train=2","region.n_heldout=1","region.duration=0.3",'
+          '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB
+         else ["sweep.enabled=false"])
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
            "train_step_speedup_best", "train_samples_per_s")
 
 
 def run(args: list[str]) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=400)
 
 
 def positive_finite(x) -> bool:
@@ -29,10 +35,11 @@ def positive_finite(x) -> bool:
 
 def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     out = tmp_path / "run"
-    proc = run([*TINY, "threads=1", f"hydra.run.dir={out}"])
+    proc = run([*TINY, *SWEEP, "threads=1", f"hydra.run.dir={out}"])
     assert proc.returncode == 0, proc.stderr
     d = json.loads((out / "benchmark.json").read_text())
-    assert [p.name for p in out.iterdir() if p.name not in (".hydra", "benchmark.log")] == ["benchmark.json"]
+    written = sorted(p.name for p in out.iterdir() if p.name not in (".hydra", "benchmark.log"))
+    assert written == (["benchmark.json", "sweep_parallel"] if HAVE_JOBLIB else ["benchmark.json"])
     for name in FIGURES:
         assert positive_finite(d[name]), (name, d[name])
         assert name in proc.stdout
@@ -57,11 +64,23 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
     # targets: the issue's three, each with a boolean verdict on the figure it names
     assert set(d["targets"]) == {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256",
-                                 "train_step_speedup"}
+                                 "train_step_speedup"} | ({"sweep_parallel_speedup"} if HAVE_JOBLIB else set())
     for goal in d["targets"].values():
         assert isinstance(goal["met"], bool) and goal["met"] == (d[goal["figure"]] >= goal["target"])
         assert goal["at_issue_sizes"] is False
     assert d["targets"]["closed_loop_realtime_factor_batch256"]["figure"] == "closed_loop_realtime_factor_batch3"
+    if HAVE_JOBLIB:  # the sweep: basic / joblib wall time, both sweeps' jobs complete and computing the same costs
+        b, j = t["sweep_basic"], t["sweep_joblib"]
+        assert len(b["runs"]) == len(j["runs"]) == 1 and all(positive_finite(x) for x in b["runs"] + j["runs"])
+        assert d["sweep_parallel_speedup"] == pytest.approx(b["median"] / j["median"], rel=rel)
+        assert "sweep_parallel_speedup" in proc.stdout
+        goal = d["targets"]["sweep_parallel_speedup"]
+        assert goal["target"] == 1.6 and goal["at_issue_sizes"] is False  # 2 jobs, not the issue's 4
+        for name in ("basic_0", "joblib_1"):
+            assert len(list((out / "sweep_parallel" / name).glob("*/metrics.json"))) == 2
+        assert d["checks"]["sweep_cost_max_rel_diff"] < 1e-9
+        # one worker per core (n_jobs = -1), and loky gives each cores / workers = 1 torch thread
+        assert s["sweep_torch_threads"]["joblib"] == [1]
     assert d["issue_sizes"] is False
     # the two training methods compute the same cost and gradient
     assert d["checks"]["cost_rel_diff"] < 1e-10 and d["checks"]["grad_max_rel_diff"] < 1e-8
@@ -73,7 +92,8 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
 
 @pytest.mark.parametrize("arg, field", [("repeats=0", "repeats"), ("train_steps=1", "train_steps"),
                                         ("device=tpu", "device"), ("threads=0", "threads"),
-                                        ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats")])
+                                        ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats"),
+                                        ("sweep.jobs=1", "sweep.jobs"), ("sweep.n_jobs=0", "sweep.n_jobs")])
 def test_benchmark_bad_input_is_one_line_and_writes_nothing(tmp_path, arg, field):
     out = tmp_path / "run"
     proc = run([*TINY, arg, f"hydra.run.dir={out}"])

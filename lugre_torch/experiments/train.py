@@ -9,6 +9,7 @@ compares every job of a sweep).
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -38,8 +39,9 @@ def hparams(cfg: TrainConfig) -> dict:
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     """Train, then write metrics.json and the figures; 3 if the cost became non-finite."""
     t_start = time.time()
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
+    threads = cfg.threads or int(os.environ.get("SLURM_CPUS_PER_TASK", "0"))  # a SLURM job: its cpus_per_task
+    if threads:
+        torch.set_num_threads(threads)
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True) if raw_cfg is not None else asdict(cfg)
     tb: dict = {}  # the SummaryWriter, made at the first epoch: bad input leaves no tb/ behind
 

@@ -50,7 +50,7 @@ class TrainConfig:
     patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
     min_rel_improvement: float = 0.01
     tensorboard: bool = True
-    threads: Optional[int] = None  # torch intra-op threads; null: torch's default (a joblib worker: cores / n_jobs)
+    threads: Optional[int] = None  # torch intra-op threads; null: SLURM_CPUS_PER_TASK if set, else torch's default
 
     def validate(self) -> "TrainConfig":
         self.region.validate()

@@ -141,7 +141,7 @@ def test_summarize_reproduce_jobs_tables_and_the_worst_seed(tmp_path):
     md = (out / "sweep.md").read_text()
     row = next(ln for ln in md.splitlines() if ln.startswith("| 5 (Emax) |"))
     vals = [reds[s]["table5.reversal.emax"] for s in range(3)]
-    assert f"{np.mean(vals):.2f} +- {np.std(vals, ddof=1):.4g}" in row
+    assert f"{np.mean(vals):.2f} +- {np.std(vals, ddof=1):.2f} |" in row
     assert f"{min(vals):.2f} (seed=2, reverse_region.seed=2)" in row and "no: seed=2" in row
     ok = next(ln for ln in md.splitlines() if ln.startswith("| 2 (Emax) | start |"))
     assert ok.rstrip().endswith("| yes |")

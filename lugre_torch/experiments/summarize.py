@@ -234,8 +234,9 @@ def headline(members: list[dict], seed_keys: list[str]) -> list[str]:
         fails += [(cell, r) for r in losers]
         verdict = "yes" if not losers else "no: " + "; ".join(_seed_label(r, seed_keys) for r in losers)
         table, reg, idx = cell.split(".")
+        std = f"{s['std']:.2f}" if s["n"] > 1 else "-"
         lines.append(f"| {table[5:]} ({idx.capitalize()}) | {reg.replace('_', ' ')} | {PAPER[case][region][index][2]:.2f} | "
-                     f"{s['mean']:.2f} +- {_fmt(s['std']) if s['n'] > 1 else '-'} | {s['min']:.2f} "
+                     f"{s['mean']:.2f} +- {std} | {s['min']:.2f} "
                      f"({_seed_label(worst, seed_keys)}) | {s['max']:.2f} | {verdict} |")
     n = len(members)
     if fails:
@@ -291,6 +292,7 @@ def plot_cost_vs_neurons(rows: list[dict], keys: list[str], path: Path) -> bool:
     import matplotlib.pyplot as plt
 
     series: dict[str, dict[int, list[float]]] = {}
+    thresholds: dict[str, float] = {}  # the paper's stop value of each series' region
     others = [k for k in swept_keys(rows, keys) if not is_seed_key(k) and k != "model.hidden"]
     for r in rows:
         for prefix in ("", "start.", "reverse."):
@@ -298,6 +300,8 @@ def plot_cost_vs_neurons(rows: list[dict], keys: list[str], path: Path) -> bool:
                 name = ", ".join([prefix.rstrip(".") or str(r.get("region", r.get("region.name", "train")))]
                                  + [f"{k}={r.get(k)}" for k in others])
                 series.setdefault(name, {}).setdefault(int(r[f"{prefix}neurons"]), []).append(float(r[f"{prefix}cost"]))
+                if isinstance(r.get(f"{prefix}threshold"), (int, float)):
+                    thresholds[name] = float(r[f"{prefix}threshold"])
     if not series:
         return False
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -308,7 +312,10 @@ def plot_cost_vs_neurons(rows: list[dict], keys: list[str], path: Path) -> bool:
         line = ax.errorbar(ns, means, yerr=stds, marker="o", capsize=4, label=f"{name} (mean +- std)")
         for n in ns:
             ax.plot([n] * len(by_n[n]), by_n[n], ".", color=line[0].get_color(), alpha=0.5)
+        if name in thresholds:
+            ax.axhline(thresholds[name], ls="--", lw=0.8, color=line[0].get_color(), label=f"{name}: threshold")
     ax.set_yscale("log")
+    ax.set_xticks(sorted({n for by_n in series.values() for n in by_n}))
     ax.set_xlabel("neurons per net (model.hidden)")
     ax.set_ylabel("final training cost E ((mm/s)^2)")
     ax.grid(alpha=0.3, which="both")
@@ -348,7 +355,8 @@ def plot_table_cells(rows: list[dict], keys: list[str], path: Path) -> bool:
     ax.plot(range(len(cells)), [PAPER[case][region][index][2] for _, case, region, index in cells], "rx", ms=9,
             label="paper")
     ax.set_xticks(range(len(cells)))
-    ax.set_xticklabels([c[0].replace("table", "T").replace(".", "\n", 1) for c in cells], fontsize=8)
+    ax.set_xticklabels(["T{}\n{}\n{}".format(c[0][5], c[2].replace("_", " "), c[3].capitalize()) for c in cells],
+                       fontsize=8)
     ax.set_ylabel("error reduction with the MBNN (%)")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3, axis="y")

@@ -27,13 +27,13 @@ device: cpu           # torch device of the training step: cpu | cuda
 threads: null         # torch intra-op threads; null: torch's default (all cores)
 seed: 0               # model initialization and command sampling
 sweep:                # sweep_parallel_speedup (lugre_torch/experiments/bench_sweep.py)
-  enabled: true       # false: skip it (about a minute at these sizes on 2 cores)
+  enabled: true       # false: skip it (two sweeps, 1-3 minutes at these sizes on 2 cores)
   jobs: 4             # one-epoch training jobs, seed=0..jobs-1
   max_epochs: 1
   n_jobs: null        # joblib workers (null: one per core)
   repeats: 1          # timed runs of each sweep (alternating order)
-  oversubscribed: false  # also joblib workers with threads = cores each
-  overrides: [region=start, region.n_train=8, region.n_heldout=2, region.duration=0.5, patience=0, tensorboard=false]
+  diagnostics: false  # also joblib with threads = cores, and basic with threads = 1
+  overrides: [region=start, patience=0, tensorboard=false]  # each job's train.py overrides (full sizes)
 
 hydra:
   run:

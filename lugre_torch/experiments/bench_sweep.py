@@ -6,9 +6,11 @@ after another in one process, each with torch's default threads: all cores) and 
 ``hydra/launcher=joblib`` (``n_jobs`` worker processes; loky gives each cores / n_jobs intra-op threads, so
 the workers do not oversubscribe the cores). The figure is the ratio of the two wall times (seconds, each the
 median of ``repeats`` runs taken in alternating order: basic, joblib, joblib, basic, ...), process start and
-imports included, as a user waits for them. Both sweeps must compute the same costs (checks.cost_max_rel_diff:
-the thread count changes only the order of torch's sums). With ``oversubscribed``, a third sweep runs joblib
-workers that each use every core (``threads`` = cores): what the loky thread limit saves.
+imports included, as a user waits for them. Both sweeps must compute the same costs
+(checks.sweep_cost_max_rel_diff: the thread count changes only the order of torch's sums). With
+``diagnostics``, two more sweeps split the figure into its causes: joblib workers that each use every core
+(``threads`` = cores; ``sweep_parallel_speedup_oversubscribed`` = basic / that) and the basic launcher with one
+torch thread (``sweep_parallel_speedup_vs_basic_threads1`` = that / joblib: the gain of the processes alone).
 
 The sweeps write their job directories under ``sweep_parallel/`` of the benchmark's run directory.
 """
@@ -33,9 +35,8 @@ SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "train.py"
 
 
 def _default_overrides() -> list[str]:
-    # a one-epoch training at 8 + 2 commands of 0.5 s: about 15 s a job on one core of the 2-core machine
-    return ["region=start", "region.n_train=8", "region.n_heldout=2", "region.duration=0.5", "patience=0",
-            "tensorboard=false"]
+    # a one-epoch training of the motion-start network at its full sizes (16 + 4 commands of 1 s)
+    return ["region=start", "patience=0", "tensorboard=false"]
 
 
 @dataclass
@@ -45,7 +46,7 @@ class SweepBenchConfig:
     max_epochs: int = 1  # epochs of each job
     n_jobs: Optional[int] = None  # joblib workers; null: one per core (joblib's n_jobs = -1)
     repeats: int = 1  # timed runs of each sweep
-    oversubscribed: bool = False  # also time joblib workers that each use every core (threads = cores)
+    diagnostics: bool = False  # also time joblib with threads = cores and basic with threads = 1
     overrides: list[str] = field(default_factory=_default_overrides)  # every job's train.py overrides
 
     def validate(self) -> "SweepBenchConfig":
@@ -89,8 +90,9 @@ def sweep_benchmark(cfg: SweepBenchConfig, out: Path) -> dict:
     base = [f"seed={','.join(map(str, range(cfg.jobs)))}", f"region.max_epochs={cfg.max_epochs}", *cfg.overrides]
     n_jobs = [] if cfg.n_jobs is None else [f"hydra.launcher.n_jobs={cfg.n_jobs}"]
     variants = {"basic": base, "joblib": [*base, "hydra/launcher=joblib", *n_jobs]}
-    if cfg.oversubscribed:
+    if cfg.diagnostics:
         variants["joblib_oversubscribed"] = [*variants["joblib"], f"threads={cores}"]
+        variants["basic_threads1"] = [*base, "threads=1"]
     order = []
     for r in range(cfg.repeats):  # alternating, so a neighbour's load falls on both sides alike
         order += list(variants) if r % 2 == 0 else list(reversed(variants))
@@ -109,9 +111,11 @@ def sweep_benchmark(cfg: SweepBenchConfig, out: Path) -> dict:
              "sweep_overrides": list(cfg.overrides),
              "sweep_torch_threads": {name: sorted({m["torch_threads"] for m in runs[name]}) for name in variants}}
     figures = {"sweep_parallel_speedup": timings["sweep_basic"]["median"] / timings["sweep_joblib"]["median"]}
-    if cfg.oversubscribed:
+    if cfg.diagnostics:
         figures["sweep_parallel_speedup_oversubscribed"] = (timings["sweep_basic"]["median"]
                                                             / timings["sweep_joblib_oversubscribed"]["median"])
+        figures["sweep_parallel_speedup_vs_basic_threads1"] = (timings["sweep_basic_threads1"]["median"]
+                                                               / timings["sweep_joblib"]["median"])
     at_issue = cfg.jobs == ISSUE_SIZES["jobs"] and cores == ISSUE_SIZES["cpus"] and cfg.max_epochs == 1
     target = {"target": TARGET, "figure": "sweep_parallel_speedup", "value": figures["sweep_parallel_speedup"],
               "met": bool(figures["sweep_parallel_speedup"] >= TARGET), "at_issue_sizes": at_issue}

@@ -23,8 +23,9 @@
   ``sweep.enabled=false`` skips it).
 
 Every figure is a ratio of the raw timings that benchmark.json records
-(``timings_s``), so it can be recomputed from the file. The only file written
-is benchmark.json in the run directory, after every measurement succeeded.
+(``timings_s``), so it can be recomputed from the file. The files written are
+benchmark.json in the run directory, after every measurement succeeded, and the
+timed sweeps' job directories under sweep_parallel/.
 """
 from __future__ import annotations
 

@@ -39,7 +39,8 @@ def hparams(cfg: TrainConfig) -> dict:
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     """Train, then write metrics.json and the figures; 3 if the cost became non-finite."""
     t_start = time.time()
-    threads = cfg.threads or int(os.environ.get("SLURM_CPUS_PER_TASK", "0"))  # a SLURM job: its cpus_per_task
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK", "")
+    threads = cfg.threads or (int(slurm) if slurm.isdigit() else 0)  # null in a SLURM job: its cpus_per_task
     if threads:
         torch.set_num_threads(threads)
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True) if raw_cfg is not None else asdict(cfg)

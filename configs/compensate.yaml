@@ -11,5 +11,8 @@ defaults:
 hydra:
   run:
     dir: outputs/compensate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/compensate/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

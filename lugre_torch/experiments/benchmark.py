@@ -17,11 +17,15 @@
   (``train_inputs_prepare``);
 - train_step_speedup_best: the same ratio of the fastest runs (a diagnostic;
   the target is judged on the medians);
-- train_samples_per_s: commands x steps per wall s of the 'scan' step.
+- train_samples_per_s: commands x steps per wall s of the 'scan' step;
+- sweep_parallel_speedup: wall time of a training sweep under Hydra's basic
+  launcher over the same sweep under the joblib launcher (``bench_sweep``;
+  ``sweep.enabled=false`` skips it).
 
 Every figure is a ratio of the raw timings that benchmark.json records
-(``timings_s``), so it can be recomputed from the file. The only file written
-is benchmark.json in the run directory, after every measurement succeeded.
+(``timings_s``), so it can be recomputed from the file. The files written are
+benchmark.json in the run directory, after every measurement succeeded, and the
+timed sweeps' job directories under sweep_parallel/.
 """
 from __future__ import annotations
 
@@ -44,6 +48,7 @@ from ..physics.commands import CommandConfig, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
 from .bench_export import ExportBenchConfig
+from .bench_sweep import SweepBenchConfig, sweep_benchmark
 
 DEVICES = ("cpu", "cuda")
 
@@ -74,6 +79,7 @@ class BenchmarkConfig:
     seed: int = 0  # model initialization and command sampling
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
     export: ExportBenchConfig = field(default_factory=ExportBenchConfig)  # the exported C / ONNX step (bench_export)
+    sweep: SweepBenchConfig = field(default_factory=SweepBenchConfig)  # sweep_parallel_speedup (bench_sweep)
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
@@ -97,6 +103,7 @@ class BenchmarkConfig:
                                 "command.duration")
         self.export.validate()
         self.loop()
+        self.sweep.validate()
         return self
 
     def loop(self) -> Loop:
@@ -277,6 +284,10 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
     timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
     figures = figures_from(timings, sizes)
+    sweep = sweep_benchmark(cfg.sweep, out) if cfg.sweep.enabled else None
+    if sweep is not None:
+        figures.update(sweep["figures"]), timings.update(sweep["timings_s"]), sizes.update(sweep["sizes"])
+        checks.update(sweep["checks"])
     export_targets = {}
     if cfg.export.enabled:
         from .bench_export import export_timings
@@ -292,6 +303,8 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     targets = {name: {"target": target, "figure": measured[name], "value": figures[measured[name]],
                       "met": bool(figures[measured[name]] >= target), "at_issue_sizes": issue_sizes}
                for name, target in TARGETS.items()}
+    if sweep is not None:
+        targets["sweep_parallel_speedup"] = sweep["target"]
     targets.update(export_targets)  # these are upper bounds ("at_most")
     result = {**figures, "issue_sizes": issue_sizes, "targets": targets, "timings_s": timings, "sizes": sizes,
               "checks": checks, "environment": env, "config": asdict(cfg)}

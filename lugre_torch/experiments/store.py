@@ -4,7 +4,7 @@ The YAML files in ``configs/`` only choose group options, name variants
 (``configs/experiment/``) and set Hydra's run directories; the values are the
 dataclasses' own defaults, registered here:
 - primary schemas ``<script>_schema`` (TrainConfig, SimulateConfig, CompensateConfig, ReproduceConfig,
-  BenchmarkConfig, ExportConfig), each the first entry of its script's defaults list;
+  BenchmarkConfig, ExportConfig, SummarizeConfig), each the first entry of its script's defaults list;
 - groups ``plant`` (table1), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
   ``region`` (start, reverse), ``optim`` (lm, adam, sgd).
 """
@@ -23,9 +23,11 @@ from .compensate import CompensateConfig
 from .export import ExportConfig
 from .reproduce import ReproduceConfig
 from .simulate import SimulateConfig
+from .summarize import SummarizeConfig
 
 SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": CompensateConfig,
-           "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig}
+           "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,
+           "summarize": SummarizeConfig}
 GROUPS = {
     "plant": {"table1": PlantConfig()},
     # ideal: exact position and velocity, for studies that remove the sensor

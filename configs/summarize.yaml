@@ -1,0 +1,11 @@
+# python scripts/summarize.py DIR : sweep.csv, sweep.md, cost_vs_neurons.png, table_cells.png of a multirun dir.
+# The values are the schema's: lugre_torch.experiments.summarize.SummarizeConfig.
+defaults:
+  - summarize_schema
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/summarize/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

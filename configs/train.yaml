@@ -1,10 +1,11 @@
-# python scripts/train.py region=start|reverse [model.hidden=20] [optim=adam] [resume=true hydra.run.dir=...]
+# python scripts/train.py region=start|reverse [data=emps region=all|reverse] [model.hidden=20] [optim=adam] [resume=true hydra.run.dir=...]
 defaults:
   - plant: table1
   - sensors: paper
   - controller: paper
   - model: mbnn
   - region: start
+  - data: simulated
   - optim: lm
   - _self_
 
@@ -16,6 +17,7 @@ checkpoint_every: 1    # epochs
 patience: 20           # stop when E fell < 1 % over this many epochs (0: never)
 min_rel_improvement: 0.01
 tensorboard: true
+objective: default    # paper (Fig. 5, eq 25) | closed_loop (a log re-run through its controller) | default
 
 hydra:
   run:

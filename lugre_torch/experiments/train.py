@@ -1,7 +1,8 @@
 """The body of ``scripts/train.py``: ``learning.fit`` plus the run directory's files.
 
 Writes into the Hydra run directory: checkpoint.pt (by ``fit``), metrics.json,
-cost.png, friction_heldout.png and TensorBoard events under tb/.
+cost.png, friction_heldout.png and TensorBoard events under tb/; on a recorded log
+(``data`` a file config) also windows.png, the region's windows over the log.
 """
 from __future__ import annotations
 
@@ -35,8 +36,24 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         for key, val in values.items():
             writer(epoch).add_scalar(f"train/{key}", val, epoch)
 
+    prep = None
+    fit_kwargs: dict = {}
+    if cfg.data.is_file:
+        from ..learning import log_training
+
+        cfg.validate()  # bad config before reading the file
+        prep = log_training.prepare(cfg.data, cfg.region.name)
+        cfg = log_training.training_config(cfg, prep)
+        info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
+                "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
+                                                                                   prep.train_span[1] - 1)]}
+        fit_kwargs = {"records": (prep.train, prep.validation), "checkpoint_extra": info,
+                      "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
+        print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
+              f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
+              f"{cfg.resolved_objective}")
     try:
-        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None)
+        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **fit_kwargs)
         if result.stop_reason == "diverged":
             h = result.history
             print(f"error: training diverged at epoch {h['diverged_epoch']}: the cost is {h['diverged_cost']}; the "
@@ -44,6 +61,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
             return 3
         history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
         from .plots import plot_cost, plot_friction_estimate
+        from .plots_recorded import plot_windows
 
         plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'")
         with torch.no_grad():
@@ -51,6 +69,8 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         fig = plot_friction_estimate(heldout, f_hat, cfg.plant.dt, out / "friction_heldout.png")
         if cfg.tensorboard:
             writer().add_figure("heldout/friction", fig, epochs)
+        if prep is not None:
+            plot_windows(prep, cfg.region.name, out / "windows.png")
     finally:
         if "w" in tb:
             tb["w"].close()
@@ -70,11 +90,17 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "residual": cfg.model.residual,
         "nominal_sensor": cfg.region.nominal_sensor,
         # the cost if the learner knew the simulated plant exactly (objective.floor_cost)
-        "floor_cost": floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),
+        "floor_cost": None if prep else floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),
         "nominal_plant": {"J": nominal.J, "B": nominal.B},  # what the cost ran through (kg, N s/m)
         **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),
+        "data": cfg.data.name,
+        "objective": cfg.resolved_objective,
+        **({"log": {"path": prep.log.path, "sha256": prep.log.sha256, "J": nominal.J, "B": nominal.B,
+                    "offset": prep.reference.offset, "dt": prep.log.dt,
+                    "coulomb_viscous_train": vars(prep.reference),
+                    "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -53,10 +53,11 @@ def load_model(path: Path | str, field_name: str = "checkpoint") -> LuGreMBNN:
 
 
 def save_checkpoint(path: Path, model: LuGreMBNN, opt, cfg_dict: dict, cfg, nominal: Stage, epoch: int,
-                    history: dict) -> None:
+                    history: dict, log: dict | None = None) -> None:
     """Write a checkpoint atomically (a temporary file, then rename): a kill never leaves a half-written one.
 
-    ``cfg`` is the run's TrainConfig, ``nominal`` the nominal plant the cost ran through.
+    ``cfg`` is the run's TrainConfig, ``nominal`` the nominal plant the cost ran through; ``log``
+    what a recorded log's training adds (its force offset, file and sha256), stored under "log".
     """
     tmp = path.with_suffix(".tmp")
     torch.save({
@@ -65,5 +66,7 @@ def save_checkpoint(path: Path, model: LuGreMBNN, opt, cfg_dict: dict, cfg, nomi
         "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
         "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
         "nominal_plant": {"J": nominal.J, "B": nominal.B},
+        "data": {"kind": cfg.data.kind, "name": cfg.data.name}, "objective": cfg.resolved_objective,
+        **({"log": log} if log is not None else {}),
     }, tmp)
     tmp.replace(path)

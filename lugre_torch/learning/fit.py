@@ -24,6 +24,8 @@ from ..errors import ConfigError, require
 from ..physics.loop import Controller, Loop, PlantConfig
 from ..physics.params import Stage
 from ..physics.sensors import Sensors
+from .closed_loop import LoopWindows, closed_loop_cost
+from .data import DataConfig
 from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from .identify import identify_lugre
 from .mbnn import LuGreMBNN, MBNNConfig
@@ -41,6 +43,11 @@ class TrainConfig:
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
     region: RegionConfig = field(default_factory=RegionConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    # paper: the nominal plant driven by the recorded force (Fig. 5, eq 25); closed_loop: a log's windows
+    # re-run through its controller (learning.closed_loop); default: paper on simulated records, the
+    # measured better one (OBJECTIVE_FOR_LOGS) on a log
+    objective: str = "default"
     optim: OptimConfig = field(default_factory=OptimConfig)
     seed: int = 0  # network initialization
     device: str = "cpu"  # cpu | cuda | auto
@@ -53,6 +60,18 @@ class TrainConfig:
 
     def validate(self) -> "TrainConfig":
         self.region.validate()
+        self.data.validate()
+        require(self.objective in ("default", "paper", "closed_loop"), "objective",
+                "one of 'default', 'paper', 'closed_loop'", self.objective)
+        require(self.data.is_file or self.region.name != "all", "region.name",
+                "'start' or 'reverse' with data=simulated ('all' trains on a recorded log's whole span)",
+                self.region.name)
+        require(self.resolved_objective == "paper" or self.data.is_file, "objective",
+                "'paper' or 'default' with data=simulated (closed_loop re-runs a recorded log's controller)",
+                self.objective)
+        require(self.resolved_objective == "paper" or self.optim.name != "lm", "optim",
+                "adam or sgd with objective=closed_loop (Levenberg-Marquardt needs eq 25's residuals)",
+                self.optim.name)
         self.model.validate()
         self.optim.validate()
         resolve_device(self.device)
@@ -63,6 +82,18 @@ class TrainConfig:
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
         self.plant.loop(self.sensors, self.controller)
         return self
+
+
+OBJECTIVE_FOR_LOGS = "paper"  # objective=default on a recorded log (docs/recorded-data.md: the measurement)
+
+
+def resolved_objective(cfg: "TrainConfig") -> str:
+    if cfg.objective != "default":
+        return cfg.objective
+    return OBJECTIVE_FOR_LOGS if cfg.data.is_file else "paper"
+
+
+TrainConfig.resolved_objective = property(resolved_objective)
 
 
 def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGreMBNN, dict]:
@@ -137,7 +168,9 @@ class FitResult:
 
 def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] = None,
         on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
-        records: Optional[tuple[Records, Records]] = None) -> FitResult:
+        records: Optional[tuple[Records, Records]] = None,
+        closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
+        checkpoint_extra: Optional[dict] = None) -> FitResult:
     """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
@@ -145,6 +178,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}), e.g. to log to
     TensorBoard.
     records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
+    closed_loop: (plant_of, train windows, held-out windows) for objective closed_loop: plant_of(nominal
+    Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
+    checkpoint_extra: stored in the checkpoint under "log" (a log's offset, file and sha256).
     """
     cfg.validate()
     device = resolve_device(cfg.device)
@@ -191,11 +227,23 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
 
     def save(epoch: int) -> None:
         if ck_path is not None:
-            save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history)
+            save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history, checkpoint_extra)
+
+    loop_cost = None
+    if cfg.resolved_objective == "closed_loop":
+        if closed_loop is None:
+            raise ValueError("fit: objective closed_loop needs the log's windows (closed_loop=...)")
+        plant_of, w_train, w_held = closed_loop
+        rplant = plant_of(nominal)
+        w_train, w_held = w_train.to(device), w_held.to(device)
+        loop_cost = lambda rec: closed_loop_cost(model, rplant, w_train if rec is train else w_held)  # noqa: E731
+
+    def objective(rec):
+        return cost(model, nominal, rec, cfg.method) if loop_cost is None else loop_cost(rec)
 
     def evaluate(rec):
         with torch.no_grad():
-            return float(cost(model, nominal, rec, cfg.method))
+            return float(objective(rec))
 
     if epoch0 == 0:
         history["initial_cost"] = evaluate(train)
@@ -214,7 +262,7 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             rate = opt.lam
         else:
             opt.zero_grad()
-            loss = cost(model, nominal, train, cfg.method)
+            loss = objective(train)
             loss.backward()
             grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),
                                                              cfg.optim.grad_clip or float("inf")))

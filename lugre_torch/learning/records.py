@@ -32,7 +32,7 @@ WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
 class RegionConfig:
     """A training command set (Hydra group ``region``)."""
 
-    name: str = "start"  # "start": eq 42 family; "reverse": sinusoids
+    name: str = "start"  # "start": eq 42 family; "reverse": sinusoids; "all": a log's whole training span
     n_train: int = 16
     n_heldout: int = 4
     duration: float = 1.0  # s per command
@@ -59,7 +59,7 @@ class RegionConfig:
         return self.name == "start"
 
     def validate(self, path: str = "region") -> "RegionConfig":
-        require(self.name in ("start", "reverse"), f"{path}.name", "one of 'start', 'reverse'", self.name)
+        require(self.name in ("start", "reverse", "all"), f"{path}.name", "one of 'start', 'reverse', 'all'", self.name)
         require(self.n_train >= 1, f"{path}.n_train", ">= 1", self.n_train)
         require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
         require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)

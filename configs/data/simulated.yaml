@@ -1,0 +1,3 @@
+# Records made by running the region's commands on the simulated plant (learning.records.record).
+kind: simulated
+name: simulated

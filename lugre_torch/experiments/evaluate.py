@@ -1,0 +1,163 @@
+"""The body of ``scripts/evaluate.py``: a trained MBNN beside the baselines on a recorded log.
+
+Models: ``coulomb_viscous`` (the benchmark's reference model, identified by the project on the
+checkpoint's training span of the same record: ``learning.reference``), ``lugre`` (the identified
+analytic LuGre, the MBNN's prior alone) and ``mbnn`` (the checkpoint). Scored span: the held-out
+span (the last data.heldout_fraction) or the whole file (data.split=all).
+
+Relative error = 100 ||y - y_hat|| / ||y|| over the span.
+- inverse_force_error_pct: the force J a + B v + offset + F(v) from the measured motion (the
+  zero-phase v, a) against the applied force; each model's friction driven by the measured velocity
+  (the MBNN's bristle state from the record's start).
+- sim_*: the identified plant with the model's friction re-run from the span's first measured state
+  by the record's reference through the record's controller, the known disturbance added to the
+  controller's output (``physics.record_loop``); its force, velocity (against the zero-phase
+  estimate) and position (RMSE in mm) against the record's.
+Writes evaluation.json, evaluation.md, simulation.png and friction_map.png.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ..errors import ConfigError, require
+from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
+from ..learning.closed_loop import loop_windows, mbnn_friction
+from ..learning.data import DataConfig, Log, load_log, split_index
+from ..learning.mbnn import LuGreMBNN, MBNNConfig
+from ..learning.reference import CoulombViscous, identify_coulomb_viscous
+from ..physics.params import LuGre
+from ..physics.record_loop import RecordPlant, run_record_loop
+
+METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct", "sim_position_rmse_mm")
+WARMUP_S = 0.2  # s of measured velocity before the span that set the MBNN's bristle state in the simulation
+
+
+@dataclass
+class EvaluateConfig:
+    checkpoint: str = ""  # checkpoint.pt of a region=all training run on a log
+    reverse_checkpoint: str = ""  # unsupported here (see docs/recorded-data.md)
+    data: DataConfig = field(default_factory=lambda: DataConfig(kind="file"))
+    plots: bool = True
+
+    def validate(self) -> "EvaluateConfig":
+        require(bool(self.checkpoint), "checkpoint", "the path of a checkpoint.pt trained on a recorded log",
+                self.checkpoint)
+        require(not self.reverse_checkpoint, "reverse_checkpoint",
+                "empty: the start/reversal blend is not implemented for recorded logs", self.reverse_checkpoint)
+        self.data.validate()
+        require(self.data.is_file, "data", "a recorded log (e.g. data=emps)", self.data.kind)
+        require(self.data.controller.kind != "none", "data.controller.kind",
+                "a controller to re-run (emps_cascade)", self.data.controller.kind)
+        return self
+
+
+def rel_error(y_hat: np.ndarray, y: np.ndarray) -> float:
+    return float(100.0 * np.linalg.norm(y - y_hat) / np.linalg.norm(y))
+
+
+def scored_span(log: Log, data: DataConfig) -> tuple[int, int]:
+    k0 = 2 if data.split == "all" else split_index(log, data)  # two past samples for the controller
+    require(log.n - k0 >= 10, "data.heldout_fraction", f"a span of >= 10 samples of {log.path}", data.heldout_fraction)
+    return k0, log.n
+
+
+def _load(cfg: EvaluateConfig) -> tuple[dict, LuGreMBNN]:
+    ck = load_checkpoint(Path(cfg.checkpoint), "checkpoint")
+    data = ck.get("data", {"kind": "simulated"})
+    require(data.get("kind") == "file" and "log" in ck, "checkpoint",
+            f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", cfg.checkpoint)
+    require(ck["region"] == "all", "checkpoint", f"a region=all checkpoint (this one: region {ck['region']!r})",
+            cfg.checkpoint)
+    return ck, model_from_checkpoint(ck, "checkpoint")
+
+
+def prior_model(ck: dict) -> LuGreMBNN:
+    """The identified analytic LuGre of a checkpoint (its prior) as a residual MBNN at zero correction."""
+    ident = ck["history"].get("init_report", {}).get("identified", {})
+    nominal = LuGre(**ck["nominal_friction"])
+    friction = replace(nominal, **ident)
+    model = LuGreMBNN(MBNNConfig(**{**ck["model"], "residual": True, "init": "identified"}), nominal, ck["dt"],
+                      ck["region"] == "start")
+    model.use_prior(friction)
+    return model
+
+
+def score(log: Log, k0: int, k1: int, plant: RecordPlant, inverse_friction: np.ndarray, friction, state) -> tuple[dict, dict]:
+    """The four metrics and the simulated signals of one model."""
+    s = slice(k0, k1)
+    f_hat = plant.J * log.a[s] + plant.B * log.v[s] + plant.offset + inverse_friction
+    w = loop_windows(log, np.array([k0]), k1 - k0, 0.0)
+    with torch.no_grad():
+        res = run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
+    sim = {"force": res.force[0].numpy(), "velocity": res.v[0].numpy(), "position": res.q[0].numpy(),
+           "friction": res.friction[0].numpy()}
+    m = {"inverse_force_error_pct": rel_error(f_hat, log.force[s]),
+         "sim_force_error_pct": rel_error(sim["force"], log.force[s]),
+         "sim_velocity_error_pct": rel_error(sim["velocity"], log.v[s]),
+         "sim_position_rmse_mm": float(1e3 * np.sqrt(np.mean((sim["position"] - log.q[s]) ** 2)))}
+    return m, sim
+
+
+def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, dict, Log, tuple[int, int], dict]:
+    """(metrics by model, simulated signals by model, the log, the span, inverse friction by model)."""
+    ck, mbnn = _load(cfg)
+    log = load_log(cfg.data)
+    require(abs(log.dt - ck["dt"]) <= 0.01 * ck["dt"], "data.time",
+            f"sampled at the checkpoint's dt = {ck['dt']:g} s ({log.path}: {log.dt:g} s)", log.dt)
+    k0, k1 = scored_span(log, cfg.data)
+    train_k1 = split_index(log, cfg.data) if cfg.data.split == "heldout" else log.n
+    ref, _ = identify_coulomb_viscous(log.q[:train_k1], log.force[:train_k1], log.dt)
+    g, info = log.gains, ck["log"]
+    J, B = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"]
+    rp = lambda J_, B_, off: RecordPlant(J_, B_, off, g["kp"], g["kv"], log.drive_gain, g["saturation"], log.dt)  # noqa: E731
+    vt = torch.as_tensor(log.v, dtype=torch.float64)
+    out, sims, maps = {}, {}, {}
+    models = {"coulomb_viscous": None, "lugre": prior_model(ck), "mbnn": mbnn}
+    for name, model in tqdm(models.items(), desc="evaluate", unit="model", disable=not progress):
+        if model is None:
+            plant = rp(ref.M, ref.Fv, ref.offset)
+            inv = ref.friction(log.v[k0:k1])
+            fric, state = (lambda v, vp, s: (ref.Fc * torch.sign(v), s)), None
+        else:
+            plant = rp(J, B, info["offset"])
+            with torch.no_grad():
+                inv = model(vt)[0].numpy()[k0:k1]
+                W = min(int(round(WARMUP_S / log.dt)), k0)
+                fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0])
+        out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state)
+        maps[name] = inv
+    return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"]}
+
+
+def main(cfg: EvaluateConfig, out: Path) -> dict:
+    t_start = time.time()
+    metrics, sims, log, (k0, k1), extra = evaluate_models(cfg)
+    result = {"record": log.path, "sha256": log.sha256, "span_s": [float(log.t[k0]), float(log.t[k1 - 1])],
+              "checkpoint": str(Path(cfg.checkpoint).resolve()), "models": metrics,
+              "coulomb_viscous_params": vars(extra["reference"]),
+              "units": "errors in % (100 ||y - y_hat|| / ||y|| over the span), position RMSE in mm"}
+    (out / "evaluation.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# Evaluation on {Path(log.path).name} ({result['span_s'][0]:.3f} s to {result['span_s'][1]:.3f} s)", "",
+             "| model | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]
+    for name, m in metrics.items():
+        lines.append(f"| {name} | " + " | ".join(f"{m[k]:.4g}" for k in METRICS) + " |")
+    (out / "evaluation.md").write_text("\n".join(lines) + "\n")
+    if cfg.plots:
+        from .plots_recorded import plot_friction_maps, plot_simulations
+
+        s = slice(k0, k1)
+        plot_simulations(log.t[s], {"force": log.force[s], "velocity": log.v[s], "position": log.q[s]}, sims,
+                         out / "simulation.png", f"{Path(log.path).name}: measured and simulated")
+        inverse = log.force[s] - extra["J"] * log.a[s] - extra["B"] * log.v[s] - extra["offset"]
+        plot_friction_maps(log.v[s], inverse, extra["maps"], out / "friction_map.png",
+                           "friction against velocity (inverse-model points: force - J a - B v - offset)")
+    print("\n".join(lines[2:]))
+    print(f"evaluated in {time.time() - t_start:.0f} s -> {out}")
+    return result

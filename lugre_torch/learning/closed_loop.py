@@ -1,0 +1,93 @@
+"""The closed-loop objective (``objective=closed_loop``): windows of a log re-run through its controller.
+
+Each window starts from its measured state (the positions q[k0-2..k0], the velocity v[k0]) and is
+driven by the record's reference through the record's controller (``physics.record_loop``) with
+the model's friction in the identified plant J a + B v + offset + F; the bristle state z at k0 is
+the model run over the ``warmup_s`` of measured velocity before the window (z = 0 at the log's
+start). The cost is the applied-force error expressed as the velocity error the record's velocity
+loop would need to make it,
+    E = 1/2 mean ((u_sim - u) / (kv gain))^2   in (mm/s)^2,
+so that it has eq 25's units; autograd differentiates it end to end through the loop.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop
+from .data import Log
+from .mbnn import LuGreMBNN, previous
+from .records import MM2
+
+Tensor = torch.Tensor
+
+
+@dataclass
+class LoopWindows:
+    """Windows [k0, k0 + L) of a log for the closed loop (float64 tensors, SI)."""
+
+    reference: Tensor  # (batch, L)
+    q_init: Tensor  # (batch, 3): q[k0-2], q[k0-1], q[k0]
+    v0: Tensor  # (batch,)
+    force: Tensor  # (batch, L) the recorded applied force
+    v: Tensor  # (batch, L) the learner's velocity (the record's, for scoring)
+    q: Tensor  # (batch, L) the encoder position
+    disturbance: Tensor  # (batch, L) N
+    warmup: Tensor  # (batch, W) the measured velocity before k0 (z's warm-up), W may be 0
+    starts: np.ndarray
+
+    def to(self, device) -> "LoopWindows":
+        return LoopWindows(*(x.to(device) for x in (self.reference, self.q_init, self.v0, self.force, self.v,
+                                                     self.q, self.disturbance, self.warmup)), self.starts)
+
+
+def loop_windows(log: Log, starts: np.ndarray, L: int, warmup_s: float = 0.2) -> LoopWindows:
+    """The windows of ``starts`` (each >= 2 so two past positions exist; those below 2 move to 2)."""
+    starts = np.maximum(np.asarray(starts, dtype=int), 2)
+    W = min(int(round(warmup_s / log.dt)), int(starts.min()))
+    idx = starts[:, None] + np.arange(L)[None, :]
+    f64 = lambda x: torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float64)  # noqa: E731
+    back = starts[:, None] + np.arange(-W, 0)[None, :]
+    return LoopWindows(f64(log.reference[idx]), f64(log.q[starts[:, None] + np.arange(-2, 1)[None, :]]),
+                       f64(log.v[starts]), f64(log.force[idx]), f64(log.v[idx]), f64(log.q[idx]),
+                       f64(log.disturbance[idx]), f64(log.v[back]), starts)
+
+
+def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor):
+    """(friction callable, its initial state) for ``run_record_loop``: the MBNN one sample at a time.
+
+    The state is (z, the nets' previous input); z starts where the model, run over the measured
+    ``warmup`` velocity (batch, W), leaves it.
+    """
+    lead = model.cfg.input_lead
+    if warmup.shape[-1] > 0:
+        seq = torch.cat([warmup, v0.unsqueeze(-1)], -1)
+        _, z = model(seq)
+        z0, vin_prev = z[..., -2], model.input_velocity(seq)[..., -2]
+    else:
+        z0, vin_prev = torch.zeros_like(v0), v0
+
+    def friction(v, v_prev, state):
+        z, p = state
+        vin = v + lead * (v - v_prev)
+        F, z = model.step(vin, p, z)
+        return F, (z, vin)
+
+    return friction, (z0, vin_prev)
+
+
+def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> RecordLoopResult:
+    friction, state = mbnn_friction(model, w.warmup, w.v0)
+    return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
+
+
+def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> Tensor:
+    """E of the module docstring, (mm/s)^2, averaged over every window's samples."""
+    res = simulate_windows(model, plant, w)
+    err = (res.force - w.force) / (plant.kv * plant.gain)
+    return 0.5 * MM2 * err.pow(2).mean()
+
+
+__all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost", "previous"]

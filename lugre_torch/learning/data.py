@@ -1,0 +1,400 @@
+"""Recorded logs (Hydra group ``data``): loading, checks, velocity estimate, split, windows, Records.
+
+``DataConfig`` describes one log: the file (.mat via ``scipy.io.loadmat``, .npz, .csv with a header
+row; format from the suffix), which variable holds each signal and in which unit (converted to SI on
+load), the record's controller (enough to re-run it in closed loop, ``physics.record_loop``), how the
+learner's velocity is estimated, and the split. ``kind: simulated`` is the default and means no file:
+the region's commands are recorded on the simulated plant (``records.record``).
+
+The learner's velocity (``velocity: zero_phase``, the benchmark's convention): the encoder position
+low-passed by a 4th-order Butterworth filter forward and back (``scipy.signal.filtfilt``, zero phase)
+at ``velocity_cutoff_hz``, then central differences; the acceleration is the central difference of
+that velocity. ``velocity: controller`` uses what the record's controller saw instead.
+
+Split: the last ``heldout_fraction`` of the record is held out (never in a fit); the training span is
+cut into windows of ``segment_s`` (the batch); the last ``validation_fraction`` of the training span's
+windows is the validation part on which selection rules run.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError, require
+from .records import Records
+
+ROOT = Path(__file__).resolve().parents[2]  # the project root: relative data paths resolve against it
+
+# SI factor of each unit a log may use
+UNITS = {
+    "time": {"s": 1.0, "ms": 1e-3},
+    "position": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
+    "velocity": {"m/s": 1.0, "mm/s": 1e-3},
+    "force": {"N": 1.0, "kN": 1e3},
+}
+CONTROLLERS = ("emps_cascade", "none")
+
+
+@dataclass
+class RecordController:
+    """The record's controller, to re-run the record in closed loop (``physics.record_loop``).
+
+    ``emps_cascade`` (EMPS): vir[k] = kv (kp (qg[k] - qm[k]) - dq[k]), dq[k] = (qa[k] - qa[k-1]) / dt the
+    backward difference of the 2-tap average qa[k] = (qm[k] + qm[k-1]) / 2, no computation delay, vir
+    saturated at +-saturation, force = drive_gain * vir. kp (1/s) and kv (drive unit per m/s) are a
+    number or the name of the file's variable that holds it. ``none``: the log cannot be re-run.
+    """
+
+    kind: str = "emps_cascade"
+    kp: str = "kp"
+    kv: str = "kv"
+    saturation: float = 10.0  # drive units (V)
+
+
+@dataclass
+class DataConfig:
+    """One data source (Hydra group ``data``); SI inside, units named per signal."""
+
+    kind: str = "simulated"  # simulated | file
+    name: str = "simulated"
+    path: str = ""  # relative paths resolve against the project root
+    time: str = "t"
+    time_unit: str = "s"
+    position: str = ""  # encoder position variable ("" if the log has velocity only)
+    position_unit: str = "m"
+    velocity: str = ""  # a recorded velocity (used when there is no position)
+    velocity_unit: str = "m/s"
+    force: str = ""  # the applied force; or drive * drive_gain
+    force_unit: str = "N"
+    drive: str = ""
+    drive_gain: str = "1.0"  # force unit per drive unit: a number or a variable name (EMPS: gtau)
+    reference: str = ""  # the controller's reference
+    reference_kind: str = "position"  # position | velocity
+    disturbance: str = ""  # a known disturbance added to the controller's output ("" none)
+    disturbance_scale: float = 1.0  # N per disturbance unit
+    controller: RecordController = field(default_factory=RecordController)
+    velocity_estimate: str = "zero_phase"  # zero_phase | controller
+    velocity_cutoff_hz: float = 100.0  # Butterworth cut-off of the zero-phase estimate
+    split: str = "heldout"  # heldout: the last heldout_fraction is held out | all: score the whole file
+    heldout_fraction: float = 0.2
+    validation_fraction: float = 0.2  # of the training span's windows, for selection rules
+    segment_s: float = 1.0  # s per training window
+
+    @property
+    def is_file(self) -> bool:
+        return self.kind == "file"
+
+    def resolved_path(self) -> Path:
+        p = Path(self.path)
+        return p if p.is_absolute() else (ROOT / p).resolve()
+
+    def validate(self, path: str = "data") -> "DataConfig":
+        require(self.kind in ("simulated", "file"), f"{path}.kind", "one of 'simulated', 'file'", self.kind)
+        if not self.is_file:
+            return self
+        require(bool(self.path), f"{path}.path", "a file path", self.path)
+        require(Path(self.path).suffix.lower() in (".mat", ".npz", ".csv"), f"{path}.path",
+                "a .mat, .npz or .csv file", self.path)
+        for key in ("time", "position", "velocity", "force"):
+            unit = getattr(self, f"{key}_unit")
+            require(unit in UNITS[key], f"{path}.{key}_unit", "one of " + ", ".join(UNITS[key]), unit)
+        require(bool(self.time), f"{path}.time", "the name of the time variable", self.time)
+        require(bool(self.position or self.velocity), f"{path}.position",
+                "the name of a position variable (or data.velocity)", self.position)
+        require(bool(self.force or self.drive), f"{path}.force", "the name of a force variable (or data.drive)",
+                self.force)
+        require(self.reference_kind in ("position", "velocity"), f"{path}.reference_kind",
+                "one of 'position', 'velocity'", self.reference_kind)
+        require(math.isfinite(self.disturbance_scale), f"{path}.disturbance_scale", "a finite number",
+                self.disturbance_scale)
+        require(self.controller.kind in CONTROLLERS, f"{path}.controller.kind", "one of " + ", ".join(CONTROLLERS),
+                self.controller.kind)
+        require(self.controller.saturation > 0, f"{path}.controller.saturation", "> 0", self.controller.saturation)
+        require(self.velocity_estimate in ("zero_phase", "controller"), f"{path}.velocity_estimate",
+                "one of 'zero_phase', 'controller'", self.velocity_estimate)
+        require(math.isfinite(self.velocity_cutoff_hz) and self.velocity_cutoff_hz > 0, f"{path}.velocity_cutoff_hz",
+                "> 0 Hz", self.velocity_cutoff_hz)
+        require(self.split in ("heldout", "all"), f"{path}.split", "one of 'heldout', 'all'", self.split)
+        require(0 < self.heldout_fraction < 1, f"{path}.heldout_fraction", "in (0, 1)", self.heldout_fraction)
+        require(0 <= self.validation_fraction < 1, f"{path}.validation_fraction", "in [0, 1)",
+                self.validation_fraction)
+        require(math.isfinite(self.segment_s) and self.segment_s > 0, f"{path}.segment_s", "> 0 s", self.segment_s)
+        return self
+
+
+@dataclass
+class Log:
+    """One recorded log in SI units, float64 arrays of length N."""
+
+    path: str
+    sha256: str
+    t: np.ndarray  # s
+    q: np.ndarray  # m, encoder position
+    v: np.ndarray  # m/s, the learner's velocity
+    a: np.ndarray  # m/s^2, its central difference
+    force: np.ndarray  # N, the total applied force (disturbance included)
+    drive: np.ndarray | None  # drive units (the controller's output), None if the log has a force only
+    drive_gain: float  # N per drive unit
+    reference: np.ndarray | None  # m (or m/s for a velocity reference)
+    disturbance: np.ndarray  # N, the known disturbance (zeros if none)
+    gains: dict  # the controller's gains (kp, kv, saturation)
+    controller: str
+    reference_kind: str
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def n(self) -> int:
+        return self.t.shape[0]
+
+    def span(self, k0: int, k1: int) -> "Log":
+        """Samples [k0, k1) as a Log (arrays are views)."""
+        cut = lambda x: None if x is None else x[k0:k1]  # noqa: E731
+        return Log(self.path, self.sha256, self.t[k0:k1], self.q[k0:k1], self.v[k0:k1], self.a[k0:k1],
+                   self.force[k0:k1], cut(self.drive), self.drive_gain, cut(self.reference),
+                   self.disturbance[k0:k1], self.gains, self.controller, self.reference_kind)
+
+
+def _read(path: Path, field_name: str) -> dict:
+    """The file's variables as float arrays (or scalars), by name."""
+    if not path.is_file():
+        raise ConfigError(f"{field_name}: no such file {str(path)!r}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".mat":
+            from scipy.io import loadmat
+
+            raw = {k: v for k, v in loadmat(str(path)).items() if not k.startswith("__")}
+        elif suffix == ".npz":
+            with np.load(path) as z:
+                raw = {k: z[k] for k in z.files}
+        else:
+            with path.open(newline="") as fh:
+                rows = list(csv.reader(fh))
+            header, body = [h.strip() for h in rows[0]], rows[1:]
+            cols = np.array(body, dtype=float).reshape(len(body), len(header))
+            raw = {h: cols[:, i] for i, h in enumerate(header)}
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"{field_name}: {str(path)!r} could not be read as {suffix} ({type(exc).__name__})") from None
+    out = {}
+    for k, v in raw.items():
+        try:
+            out[k] = np.asarray(v, dtype=np.float64).ravel()
+        except (TypeError, ValueError):
+            continue
+    return out
+
+
+def _variable(raw: dict, name: str, field_name: str, path: Path) -> np.ndarray:
+    if name not in raw:
+        raise ConfigError(f"{field_name}: {path.name} has no variable {name!r} (it has: {', '.join(sorted(raw))})")
+    return raw[name]
+
+
+def _scalar(raw: dict, value: str, field_name: str, path: Path) -> float:
+    """A number, or the value of the file's scalar variable of that name."""
+    try:
+        return float(value)
+    except ValueError:
+        x = _variable(raw, value, field_name, path)
+        require(x.size == 1 and math.isfinite(float(x[0])), field_name, f"a finite scalar in {path.name}", value)
+        return float(x[0])
+
+
+def zero_phase_velocity(q: np.ndarray, dt: float, cutoff_hz: float, order: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """(v, a): q low-passed by a Butterworth of ``order`` forward and back (zero phase), central differences."""
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(order, cutoff_hz, fs=1.0 / dt)
+    qf = filtfilt(b, a, q)
+    v = np.gradient(qf, dt)
+    return v, np.gradient(v, dt)
+
+
+def controller_velocity(q: np.ndarray, dt: float) -> np.ndarray:
+    """What the EMPS controller saw: the backward difference of the 2-tap average, (q[k] - q[k-2]) / (2 dt)."""
+    qa = 0.5 * (q + np.concatenate([q[:1], q[:-1]]))
+    return np.diff(qa, prepend=qa[:1]) / dt
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def load_log(cfg: DataConfig) -> Log:
+    """Read, check and convert the log of a file config; ConfigError naming the field and the file."""
+    cfg.validate()
+    require(cfg.is_file, "data.kind", "'file' to load a log", cfg.kind)
+    path = cfg.resolved_path()
+    raw = _read(path, "data.path")
+    U = UNITS
+    signals = {"time": _variable(raw, cfg.time, "data.time", path) * U["time"][cfg.time_unit]}
+    if cfg.position:
+        signals["position"] = _variable(raw, cfg.position, "data.position", path) * U["position"][cfg.position_unit]
+    if cfg.velocity:
+        signals["velocity"] = _variable(raw, cfg.velocity, "data.velocity", path) * U["velocity"][cfg.velocity_unit]
+    gain = 1.0
+    if cfg.force:
+        signals["force"] = _variable(raw, cfg.force, "data.force", path) * U["force"][cfg.force_unit]
+    if cfg.drive:
+        gain = _scalar(raw, cfg.drive_gain, "data.drive_gain", path) * U["force"][cfg.force_unit]
+        signals["drive"] = _variable(raw, cfg.drive, "data.drive", path)
+    if cfg.reference:
+        ref_unit = U["position"][cfg.position_unit] if cfg.reference_kind == "position" else U["velocity"][cfg.velocity_unit]
+        signals["reference"] = _variable(raw, cfg.reference, "data.reference", path) * ref_unit
+    if cfg.disturbance:
+        signals["disturbance"] = _variable(raw, cfg.disturbance, "data.disturbance", path) * cfg.disturbance_scale
+    n = signals["time"].shape[0]
+    for key, x in signals.items():
+        require(x.shape[0] == n, f"data.{key}", f"as long as data.time ({n} samples) in {path.name}", x.shape[0])
+        bad = int(np.count_nonzero(~np.isfinite(x)))
+        require(bad == 0, f"data.{key}", f"finite in {path.name} (NaN or inf samples)", f"{bad} non-finite")
+    t = signals["time"]
+    require(n >= 3, "data.time", f"at least 3 samples in {path.name}", n)
+    steps = np.diff(t)
+    require(bool(np.all(steps > 0)), "data.time", f"increasing in {path.name}", f"{int(np.sum(steps <= 0))} steps <= 0")
+    dt = float(np.median(steps))
+    dev = float(np.max(np.abs(steps - dt)) / dt)
+    require(dev <= 0.01, "data.time", f"uniform within 1 % in {path.name}", f"steps deviate by {100 * dev:.3g} %")
+    dt = float((t[-1] - t[0]) / (n - 1))
+    t = t[0] + dt * np.arange(n)  # the uniform grid the recurrences assume
+    if "position" in signals:
+        q = signals["position"]
+    else:  # integrate the recorded velocity (trapezoid) for a position
+        vel = signals["velocity"]
+        q = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt)])
+    if cfg.velocity_estimate == "zero_phase":
+        require(cfg.velocity_cutoff_hz < 0.5 / dt, "data.velocity_cutoff_hz", f"< the Nyquist frequency {0.5 / dt:g} Hz",
+                cfg.velocity_cutoff_hz)
+        v, a = zero_phase_velocity(q, dt, cfg.velocity_cutoff_hz)
+    else:
+        v = controller_velocity(q, dt)
+        a = np.gradient(v, dt)
+    disturbance = signals.get("disturbance", np.zeros(n))
+    drive = signals.get("drive")
+    force = signals["force"] if "force" in signals else gain * drive + disturbance
+    gains = {}
+    if cfg.controller.kind == "emps_cascade":
+        require(drive is not None and "reference" in signals and "position" in signals, "data.controller.kind",
+                "'none' for a log without drive, reference and position (emps_cascade re-runs them)",
+                cfg.controller.kind)
+        gains = {"kp": _scalar(raw, cfg.controller.kp, "data.controller.kp", path),
+                 "kv": _scalar(raw, cfg.controller.kv, "data.controller.kv", path),
+                 "saturation": cfg.controller.saturation}
+    return Log(str(path), file_sha256(path), t, q, v, a, force, drive, gain, signals.get("reference"), disturbance,
+               gains, cfg.controller.kind, cfg.reference_kind)
+
+
+# ---------------------------------------------------------------------------------------------------
+# split and windows
+# ---------------------------------------------------------------------------------------------------
+def split_index(log: Log, cfg: DataConfig) -> int:
+    """First sample of the held-out span (the last heldout_fraction of the record)."""
+    return int(round(log.n * (1.0 - cfg.heldout_fraction)))
+
+
+def window_length(log: Log, cfg: DataConfig, n_span: int, field_name: str = "data.segment_s") -> int:
+    L = int(round(cfg.segment_s / log.dt))
+    require(L >= 2 and L <= n_span, field_name,
+            f"<= the span ({n_span * log.dt:g} s of {Path(log.path).name}) and >= 2 samples", cfg.segment_s)
+    return L
+
+
+def reversal_indices(v: np.ndarray, v_min: float) -> np.ndarray:
+    """Velocity sign changes: where v crosses zero between excursions beyond +-v_min (a hysteresis).
+
+    Why a hysteresis: the zero-phase velocity dithers around zero at standstill; a crossing counts
+    only once the velocity has been beyond v_min on each side. The index is the first sample of the
+    new sign.
+    """
+    state, out, last_zero = 0, [], 0
+    for k, x in enumerate(v):
+        s = 1 if x > v_min else (-1 if x < -v_min else 0)
+        if s and state and s != state:
+            out.append(last_zero)
+        if s:
+            state = s
+        if k and np.sign(v[k]) != np.sign(v[k - 1]):
+            last_zero = k
+    return np.asarray(out, dtype=int)
+
+
+def start_indices(v: np.ndarray, dt: float, v_still: float, still_s: float) -> np.ndarray:
+    """Starts from standstill: the first sample with |v| > v_still after >= still_s of |v| <= v_still."""
+    still = np.abs(v) <= v_still
+    need, run, out = int(round(still_s / dt)), 0, []
+    for k, s in enumerate(still):
+        if s:
+            run += 1
+        else:
+            if run >= need and k > 0:
+                out.append(k)
+            run = 0
+    return np.asarray(out, dtype=int)
+
+
+@dataclass
+class WindowRule:
+    """How region=start and region=reverse windows are located in a log (and region=all cut)."""
+
+    v_still: float = 1e-3  # m/s: standstill when |v| <= v_still ...
+    still_s: float = 0.1  # ... for at least this long (s)
+    v_reverse: float = 5e-3  # m/s, the reversal hysteresis (reversal_indices)
+    before_s: float = 0.1  # s of the window before the event
+    after_s: float = 0.4  # s after it
+
+
+def window_starts(log: Log, region: str, lo: int, hi: int, L: int, rule: WindowRule) -> np.ndarray:
+    """First samples of the windows of ``region`` inside [lo, hi): all (contiguous), start or reverse."""
+    if region == "all":
+        return np.arange(lo, hi - L + 1, L)
+    v = log.v[lo:hi]
+    if region == "start":
+        events = start_indices(v, log.dt, rule.v_still, rule.still_s)
+        what = (f"a start from standstill (|v| <= {rule.v_still * 1e3:g} mm/s for >= {rule.still_s * 1e3:g} ms, "
+                "then moving)")
+    else:
+        events = reversal_indices(v, rule.v_reverse)
+        what = f"a velocity sign change (beyond +-{rule.v_reverse * 1e3:g} mm/s on both sides)"
+    before = int(round(rule.before_s / log.dt))
+    starts = np.array([lo + e - before for e in events if e - before >= 0 and lo + e - before + L <= hi], dtype=int)
+    require(starts.size > 0, "region.name", f"a region found in {Path(log.path).name}: no window of "
+            f"{L * log.dt:g} s holds {what}", region)
+    return starts
+
+
+def event_times(log: Log, region: str, rule: WindowRule) -> np.ndarray:
+    """Times (s) of the region's events over the whole log (for the figure)."""
+    if region == "start":
+        return log.t[start_indices(log.v, log.dt, rule.v_still, rule.still_s)]
+    return log.t[reversal_indices(log.v, rule.v_reverse)]
+
+
+def to_records(log: Log, starts: np.ndarray, L: int, offset: float, J: float = 0.0, B: float = 0.0,
+               labels: list[str] | None = None) -> Records:
+    """Windows [s, s + L) as Records: u = force - offset (the nominal plant's input), v_meas = the learner's v.
+
+    ``friction`` carries the inverse-model friction u - J a - B v (for plots; 0 where J = B = 0), ``v``
+    the learner's velocity too (a log has no true one).
+    """
+    idx = starts[:, None] + np.arange(L)[None, :]
+    f64 = lambda x: torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float64)  # noqa: E731
+    u = log.force[idx] - offset
+    inverse = u - J * log.a[idx] - B * log.v[idx]
+    labels = labels or [f"t={log.t[s]:.2f}s" for s in starts]
+    return Records(f64(u), f64(log.v[idx]), f64(log.v[idx]), f64(inverse), torch.zeros(len(starts), dtype=torch.long),
+                   labels)

@@ -25,6 +25,10 @@ step_repeats: 5       # rounds: half a share of the 'scan' steps, one step-by-st
 device: cpu           # torch device of the training step: cpu | cuda
 threads: null         # torch intra-op threads; null: torch's default (all cores)
 seed: 0               # model initialization and command sampling
+recorded: true        # recorded-data figures: recorded_train_samples_per_s, recorded_train_linearity, evaluate_realtime_factor
+recorded_samples: 100000  # samples of the 1 kHz log of one training step
+evaluate_samples: 5000    # samples of the closed-loop re-run (5 s at 1 kHz)
+recorded_repeats: 3       # timed runs of each
 
 hydra:
   run:

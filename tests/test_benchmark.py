@@ -13,9 +13,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
-        "scan_repeats=3", "step_repeats=2"]
+        "scan_repeats=3", "step_repeats=2", "recorded_samples=64", "evaluate_samples=20", "recorded_repeats=2"]
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
-           "train_step_speedup_best", "train_samples_per_s")
+           "train_step_speedup_best", "train_samples_per_s", "recorded_train_samples_per_s", "recorded_train_linearity",
+           "evaluate_realtime_factor")
 
 
 def run(args: list[str]) -> subprocess.CompletedProcess:
@@ -55,6 +56,12 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
+    assert (s["recorded_samples"], s["recorded_samples_quarter"], s["evaluate_samples"]) == (64, 16, 20)
+    assert len(t["recorded_train_step"]["runs"]) == 2 and len(t["evaluate_rerun"]["runs"]) == 2
+    assert d["recorded_train_samples_per_s"] == pytest.approx(64 / t["recorded_train_step"]["median"], rel=rel)
+    assert d["recorded_train_linearity"] == pytest.approx(
+        (t["recorded_train_step"]["median"] / 64) / (t["recorded_train_step_quarter"]["median"] / 16), rel=rel)
+    assert d["evaluate_realtime_factor"] == pytest.approx(20 * 1e-3 / t["evaluate_rerun"]["median"], rel=rel)
     # targets: the three, each with a boolean verdict on the figure it names
     assert set(d["targets"]) == {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256",
                                  "train_step_speedup"}

@@ -28,3 +28,4 @@ split: heldout             # the last heldout_fraction is never fitted | all: sc
 heldout_fraction: 0.2
 validation_fraction: 0.2   # of the training span: the fit's validation part (selection rules)
 segment_s: 1.0             # s per training window
+warmup_s: 0.1              # s before each window: the friction state runs, no cost (Records.start)

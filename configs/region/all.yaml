@@ -8,7 +8,7 @@ rate: [2.0, 9.0]              # unused
 frequency_hz: [0.5, 5.0]      # unused
 window: all
 threshold: 0.01               # (mm/s)^2
-max_epochs: 200
+max_epochs: 40
 min_epochs: 0
 nominal_sensor: none          # a log's velocity is the zero-phase estimate: no filter to model
 seed: 0

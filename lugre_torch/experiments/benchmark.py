@@ -70,10 +70,15 @@ class BenchmarkConfig:
     device: str = "cpu"  # torch device of the training step: cpu | cuda
     threads: Optional[int] = None  # torch intra-op threads (torch.set_num_threads); null: torch's default
     seed: int = 0  # model initialization and command sampling
+    recorded: bool = True  # the recorded-data figures (bench_recorded)
+    recorded_samples: int = 100000  # samples of the log of recorded_train_samples_per_s
+    evaluate_samples: int = 5000  # samples of the closed-loop re-run of evaluate_realtime_factor
+    recorded_repeats: int = 3  # timed runs of each recorded-data figure
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
-                         ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1)):
+                         ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1), ("recorded_samples", 8),
+                         ("evaluate_samples", 2), ("recorded_repeats", 1)):
             val = getattr(self, name)
             require(val >= lo, name, f"an integer >= {lo}", val)
         require(self.scan_repeats >= self.step_repeats, "scan_repeats",
@@ -270,6 +275,12 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
     timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
     figures = figures_from(timings, sizes)
+    if cfg.recorded:
+        from .bench_recorded import recorded_figures, recorded_timings
+
+        t_rec, s_rec = recorded_timings(cfg, _timed, _summary)
+        timings, sizes = {**timings, **t_rec}, {**sizes, **s_rec}
+        figures.update(recorded_figures(t_rec, s_rec))
     if hasattr(os, "getloadavg"):
         env["load_average_1m_at_end"] = os.getloadavg()[0]
     issue_sizes = (math.isclose(sizes["simulated_s"], ISSUE_SIZES["command_duration_s"])

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -44,6 +44,13 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         cfg.validate()  # bad config before reading the file
         prep = log_training.prepare(cfg.data, cfg.region.name)
         cfg = log_training.training_config(cfg, prep)
+        plant_choice = None
+        if cfg.model.init == "identified" and cfg.model.identify_plant:  # false: the least-squares J, B as configured
+            flag, plant_choice = log_training.select_plant(cfg, prep)
+            cfg = replace(cfg, model=replace(cfg.model, identify_plant=flag))
+            print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
+                  f"(closed-loop validation cost {plant_choice['validation_cost_reidentified_plant']:.4g} vs "
+                  f"{plant_choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
         info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
                 "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
                                                                                    prep.train_span[1] - 1)]}
@@ -99,7 +106,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "objective": cfg.resolved_objective,
         **({"log": {"path": prep.log.path, "sha256": prep.log.sha256, "J": nominal.J, "B": nominal.B,
                     "offset": prep.reference.offset, "dt": prep.log.dt,
-                    "coulomb_viscous_train": vars(prep.reference),
+                    "coulomb_viscous_train": vars(prep.reference), "plant_selection": plant_choice,
                     "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }

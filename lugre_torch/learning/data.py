@@ -9,7 +9,8 @@ the region's commands are recorded on the simulated plant (``records.record``).
 The learner's velocity (``velocity: zero_phase``, the benchmark's convention): the encoder position
 low-passed by a 4th-order Butterworth filter forward and back (``scipy.signal.filtfilt``, zero phase)
 at ``velocity_cutoff_hz``, then central differences; the acceleration is the central difference of
-that velocity. ``velocity: controller`` uses what the record's controller saw instead.
+that velocity. ``velocity_estimate: controller`` uses what the EMPS controller saw instead (the
+backward difference of the 2-tap average), ``recorded`` the log's own velocity variable (data.velocity).
 
 Split: the last ``heldout_fraction`` of the record is held out (never in a fit); the training span is
 cut into windows of ``segment_s`` (the batch); the last ``validation_fraction`` of the training span's
@@ -79,12 +80,15 @@ class DataConfig:
     disturbance: str = ""  # a known disturbance added to the controller's output ("" none)
     disturbance_scale: float = 1.0  # N per disturbance unit
     controller: RecordController = field(default_factory=RecordController)
-    velocity_estimate: str = "zero_phase"  # zero_phase | controller
+    velocity_estimate: str = "zero_phase"  # zero_phase | controller | recorded (data.velocity)
     velocity_cutoff_hz: float = 100.0  # Butterworth cut-off of the zero-phase estimate
     split: str = "heldout"  # heldout: the last heldout_fraction is held out | all: score the whole file
     heldout_fraction: float = 0.2
     validation_fraction: float = 0.2  # of the training span's windows, for selection rules
     segment_s: float = 1.0  # s per training window
+    # s of record before each window over which the friction model's state runs but no cost is counted
+    # (Records.start): a window that starts mid-motion or at a reversal then has its bristle state
+    warmup_s: float = 0.1
 
     @property
     def is_file(self) -> bool:
@@ -116,8 +120,10 @@ class DataConfig:
         require(self.controller.kind in CONTROLLERS, f"{path}.controller.kind", "one of " + ", ".join(CONTROLLERS),
                 self.controller.kind)
         require(self.controller.saturation > 0, f"{path}.controller.saturation", "> 0", self.controller.saturation)
-        require(self.velocity_estimate in ("zero_phase", "controller"), f"{path}.velocity_estimate",
-                "one of 'zero_phase', 'controller'", self.velocity_estimate)
+        require(self.velocity_estimate in ("zero_phase", "controller", "recorded"), f"{path}.velocity_estimate",
+                "one of 'zero_phase', 'controller', 'recorded'", self.velocity_estimate)
+        require(self.velocity_estimate != "recorded" or bool(self.velocity), f"{path}.velocity",
+                "the name of the velocity variable with velocity_estimate=recorded", self.velocity)
         require(math.isfinite(self.velocity_cutoff_hz) and self.velocity_cutoff_hz > 0, f"{path}.velocity_cutoff_hz",
                 "> 0 Hz", self.velocity_cutoff_hz)
         require(self.split in ("heldout", "all"), f"{path}.split", "one of 'heldout', 'all'", self.split)
@@ -125,6 +131,7 @@ class DataConfig:
         require(0 <= self.validation_fraction < 1, f"{path}.validation_fraction", "in [0, 1)",
                 self.validation_fraction)
         require(math.isfinite(self.segment_s) and self.segment_s > 0, f"{path}.segment_s", "> 0 s", self.segment_s)
+        require(math.isfinite(self.warmup_s) and self.warmup_s >= 0, f"{path}.warmup_s", ">= 0 s", self.warmup_s)
         return self
 
 
@@ -281,8 +288,11 @@ def load_log(cfg: DataConfig) -> Log:
         require(cfg.velocity_cutoff_hz < 0.5 / dt, "data.velocity_cutoff_hz", f"< the Nyquist frequency {0.5 / dt:g} Hz",
                 cfg.velocity_cutoff_hz)
         v, a = zero_phase_velocity(q, dt, cfg.velocity_cutoff_hz)
-    else:
+    elif cfg.velocity_estimate == "controller":
         v = controller_velocity(q, dt)
+        a = np.gradient(v, dt)
+    else:
+        v = signals["velocity"]
         a = np.gradient(v, dt)
     disturbance = signals.get("disturbance", np.zeros(n))
     drive = signals.get("drive")
@@ -358,10 +368,17 @@ class WindowRule:
     after_s: float = 0.4  # s after it
 
 
-def window_starts(log: Log, region: str, lo: int, hi: int, L: int, rule: WindowRule) -> np.ndarray:
-    """First samples of the windows of ``region`` inside [lo, hi): all (contiguous), start or reverse."""
+def window_starts(log: Log, region: str, lo: int, hi: int, L: int, rule: WindowRule, warmup: int = 0) -> np.ndarray:
+    """First samples of the windows of ``region`` inside [lo, hi): all (contiguous), start or reverse.
+
+    Each window's warm-up (``warmup`` samples before it) lies inside [0, hi) too.
+    """
+    lo = max(lo, warmup)
     if region == "all":
-        return np.arange(lo, hi - L + 1, L)
+        starts = np.arange(lo, hi - L + 1, L)
+        require(starts.size > 0, "data.segment_s", f"short enough for one window in the span of {Path(log.path).name}",
+                L * log.dt)
+        return starts
     v = log.v[lo:hi]
     if region == "start":
         events = start_indices(v, log.dt, rule.v_still, rule.still_s)
@@ -385,16 +402,19 @@ def event_times(log: Log, region: str, rule: WindowRule) -> np.ndarray:
 
 
 def to_records(log: Log, starts: np.ndarray, L: int, offset: float, J: float = 0.0, B: float = 0.0,
-               labels: list[str] | None = None) -> Records:
-    """Windows [s, s + L) as Records: u = force - offset (the nominal plant's input), v_meas = the learner's v.
+               warmup: int = 0, labels: list[str] | None = None) -> Records:
+    """Windows [s - warmup, s + L) as Records, the cost from ``warmup`` on (Records.start):
+    u = force - offset (the nominal plant's input), v_meas = the learner's v.
 
-    ``friction`` carries the inverse-model friction u - J a - B v (for plots; 0 where J = B = 0), ``v``
-    the learner's velocity too (a log has no true one).
+    ``friction`` carries the inverse-model friction u - J a - B v (for plots), ``v`` the learner's
+    velocity too (a log has no true one).
     """
-    idx = starts[:, None] + np.arange(L)[None, :]
+    require(bool(np.all(starts >= warmup)), "data.warmup_s", "shorter than the record before the first window",
+            warmup * log.dt)
+    idx = starts[:, None] + np.arange(-warmup, L)[None, :]
     f64 = lambda x: torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float64)  # noqa: E731
     u = log.force[idx] - offset
     inverse = u - J * log.a[idx] - B * log.v[idx]
     labels = labels or [f"t={log.t[s]:.2f}s" for s in starts]
-    return Records(f64(u), f64(log.v[idx]), f64(log.v[idx]), f64(inverse), torch.zeros(len(starts), dtype=torch.long),
-                   labels)
+    return Records(f64(u), f64(log.v[idx]), f64(log.v[idx]), f64(inverse),
+                   torch.full((len(starts),), warmup, dtype=torch.long), labels)

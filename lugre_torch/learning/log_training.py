@@ -66,14 +66,42 @@ def prepare(data: DataConfig, region: str, rule: WindowRule | None = None) -> Lo
     require(kv - k0 >= L and (kv == k1 or k1 - kv >= L), "data.segment_s",
             f"short enough for a window in the training part and in the validation part of {log.path}",
             data.segment_s)
-    starts_t = window_starts(log, region, k0, kv, L, rule)
-    starts_v = window_starts(log, region, kv, k1, L, rule) if kv < k1 else starts_t
-    starts_t, starts_v = np.maximum(starts_t, 2), np.maximum(starts_v, 2)
-    rec = lambda s: to_records(log, s, L, ref.offset, ref.M, ref.Fv)  # noqa: E731
-    return LogTraining(log, ref, err, nominal, rec(starts_t), rec(starts_v), loop_windows(log, starts_t, L),
-                       loop_windows(log, starts_v, L), (k0, k1), kv)
+    W = max(int(round(data.warmup_s / log.dt)), 2)  # >= 2: the controller's two past positions
+    starts_t = window_starts(log, region, k0, kv, L, rule, W)
+    starts_v = window_starts(log, region, kv, k1, L, rule, W) if kv < k1 else starts_t
+    rec = lambda s: to_records(log, s, L, ref.offset, ref.M, ref.Fv, W)  # noqa: E731
+    return LogTraining(log, ref, err, nominal, rec(starts_t), rec(starts_v), loop_windows(log, starts_t, L, data.warmup_s),
+                       loop_windows(log, starts_v, L, data.warmup_s), (k0, k1), kv)
 
 
 def training_config(cfg, prep: LogTraining):
     """cfg (a TrainConfig) with the log's nominal plant and sample time."""
     return replace(cfg, plant=replace(cfg.plant, nominal=prep.nominal, dt=prep.log.dt))
+
+
+def select_plant(cfg, prep: LogTraining) -> tuple[bool, dict]:
+    """The rule that picks the nominal plant's J, B on a log: model.identify_plant true or false.
+
+    Candidates: J, B of the reference least squares (identify_plant false) or re-identified with the
+    LuGre parameters through the open-loop nominal plant (true). Each candidate's identified analytic
+    LuGre is re-run in the record's closed loop over the validation windows (``closed_loop_cost``, a
+    part of the training span, never the held-out span); the lower cost wins. Why: the open-loop
+    cost integrates a force error through 1/(Js+B) for a whole window, and the re-identified J trades
+    against the friction to reduce that drift; the closed loop is where the model will work.
+    """
+    import torch
+
+    from .closed_loop import closed_loop_cost
+    from .fit import build_model, training_plant
+
+    costs = {}
+    for flag in (False, True):
+        c = replace(cfg, model=replace(cfg.model, identify_plant=flag))
+        model, report = build_model(c, prep.train)
+        with torch.no_grad():
+            costs[flag] = float(closed_loop_cost(model, prep.record_plant(training_plant(c, report)),
+                                                 prep.validation_windows))
+    pick = min(costs, key=costs.get)
+    return pick, {"rule": "lower closed-loop validation cost of the identified analytic LuGre",
+                  "validation_cost_least_squares_plant": costs[False],
+                  "validation_cost_reidentified_plant": costs[True], "identify_plant": pick}

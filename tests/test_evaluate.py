@@ -1,0 +1,134 @@
+"""scripts/train.py on a log and scripts/evaluate.py, end to end as a user runs them (subprocesses).
+
+The coulomb_viscous row of evaluation.json is checked against an independent re-computation here:
+numpy least squares on the training span, and the record's controller (the data README's formula)
+around the rigid body in a plain Python loop.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.io import loadmat
+from scipy.signal import butter, filtfilt
+
+ROOT = Path(__file__).resolve().parents[1]
+EMPS = ROOT.parent / "shared" / "data" / "emps" / "DATA_EMPS.mat"
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not EMPS.is_file(), reason="../shared/data/emps/DATA_EMPS.mat is not beside the clone")]
+TINY = ["region.max_epochs=1", "model.hidden=2", "tensorboard=false", "patience=0"]
+METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct", "sim_position_rmse_mm")
+
+
+def run(script: str, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("emps") / "train"
+    proc = run("train.py", "data=emps", "region=all", *TINY, f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_train_on_emps_writes_the_log_metrics(trained):
+    for name in ("checkpoint.pt", "metrics.json", "cost.png", "windows.png", "friction_heldout.png"):
+        assert (trained / name).is_file(), name
+    m = json.loads((trained / "metrics.json").read_text())
+    assert m["data"] == "emps" and m["region"] == "all" and m["epochs"] == 1
+    log = m["log"]
+    assert log["sha256"] == hashlib.sha256(EMPS.read_bytes()).hexdigest()
+    assert log["dt"] == pytest.approx(1e-3, rel=1e-6)
+    assert 85 < log["J"] < 105 and 150 < log["B"] < 250 and -5 < log["offset"] < -1  # near the published M, Fv, offset
+    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    assert ck["data"]["kind"] == "file" and ck["dt"] == pytest.approx(1e-3, rel=1e-6)
+    assert ck["log"]["offset"] == log["offset"]
+
+
+def _reference_rows(split: float = 0.8):
+    """coulomb_viscous on the held-out span, recomputed independently of lugre_torch."""
+    d = loadmat(str(EMPS))
+    q, qg, vir = (d[k].ravel() for k in ("qm", "qg", "vir"))
+    gtau, kp, kv = (float(d[k].item()) for k in ("gtau", "kp", "kv"))
+    dt, n = 1e-3, q.size
+    force = gtau * vir
+    k1 = int(round(n * split))
+    b, a = butter(4, 100.0, fs=1 / dt)
+    qf = filtfilt(b, a, q)
+    v = np.gradient(qf, dt)
+    acc = np.gradient(v, dt)
+    qt = filtfilt(b, a, q[:k1])
+    vt = np.gradient(qt, dt)
+    at = np.gradient(vt, dt)
+    keep = slice(10, k1 - 10, 10)
+    X = np.stack([at, vt, np.sign(vt), np.ones(k1)], 1)[keep]
+    M, Fv, Fc, off = np.linalg.lstsq(X, force[:k1][keep], rcond=None)[0]
+    rel = lambda y_hat, y: 100 * np.linalg.norm(y - y_hat) / np.linalg.norm(y)  # noqa: E731
+    s = slice(k1, n)
+    inv = rel(M * acc[s] + Fv * v[s] + Fc * np.sign(v[s]) + off, force[s])
+    # the record's loop: vir[k] = kv (kp (qg[k] - q[k]) - (q[k] - q[k-2]) / (2 dt)), the rigid body under ZOH
+    e = math.exp(-Fv * dt / M)
+    x = [q[k1 - 2], q[k1 - 1], q[k1]]
+    vel = v[k1]
+    F_sim, v_sim, q_sim = [], [], []
+    for k in range(k1, n):
+        u = gtau * min(10.0, max(-10.0, kv * (kp * (qg[k] - x[-1]) - (x[-1] - x[-3]) / (2 * dt))))
+        F_sim.append(u), v_sim.append(vel), q_sim.append(x[-1])
+        w = (u - off - Fc * np.sign(vel)) / Fv
+        x = [x[-2], x[-1], x[-1] + w * dt + (vel - w) * (1 - e) * M / Fv]
+        vel = e * vel + (1 - e) * w
+    return {"inverse_force_error_pct": inv, "sim_force_error_pct": rel(np.array(F_sim), force[s]),
+            "sim_velocity_error_pct": rel(np.array(v_sim), v[s]),
+            "sim_position_rmse_mm": 1e3 * float(np.sqrt(np.mean((np.array(q_sim) - q[s]) ** 2)))}
+
+
+def test_evaluate_scores_the_held_out_span(trained, tmp_path):
+    out = tmp_path / "eval"
+    proc = run("evaluate.py", f"checkpoint={trained / 'checkpoint.pt'}", "data=emps", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    ev = json.loads((out / "evaluation.json").read_text())
+    assert Path(ev["record"]) == EMPS.resolve()
+    assert ev["sha256"] == hashlib.sha256(EMPS.read_bytes()).hexdigest()
+    t = loadmat(str(EMPS))["t"].ravel()
+    k1 = int(round(t.size * 0.8))
+    assert ev["span_s"] == pytest.approx([k1 * 1e-3, (t.size - 1) * 1e-3], abs=1e-9)  # the last 20 %
+    assert sorted(ev["models"]) == ["coulomb_viscous", "lugre", "mbnn"]
+    for m in ev["models"].values():
+        assert sorted(m) == sorted(METRICS) and all(math.isfinite(x) and x > 0 for x in m.values())
+    expect = _reference_rows()
+    for key in METRICS:
+        assert ev["models"]["coulomb_viscous"][key] == pytest.approx(expect[key], rel=1e-6), key
+    md = (out / "evaluation.md").read_text()
+    assert "| coulomb_viscous |" in md and "| mbnn |" in md
+    for name in ("simulation.png", "friction_map.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_evaluate_bad_input(trained, tmp_path):
+    """A checkpoint of another data kind or region, a bad held-out fraction, a missing file: one line, exit 2."""
+    sim = tmp_path / "sim"
+    proc = run("train.py", "region=start", "region.n_train=1", "region.n_heldout=1", "region.duration=0.2",
+               "region.max_epochs=1", "model.hidden=2", "tensorboard=false", f"hydra.run.dir={sim}")
+    assert proc.returncode == 0, proc.stderr
+    cases = [([f"checkpoint={sim / 'checkpoint.pt'}"], "checkpoint", "data kind 'simulated'"),
+             ([f"checkpoint={trained / 'checkpoint.pt'}", "data.heldout_fraction=0"], "data.heldout_fraction", "(0, 1)"),
+             ([f"checkpoint={trained / 'checkpoint.pt'}", "data.path=/no/such.mat"], "data.path", "no such file"),
+             (["checkpoint=/no/checkpoint.pt"], "checkpoint", "no such file")]
+    for i, (args, field, words) in enumerate(cases):
+        out = tmp_path / f"bad{i}"
+        proc = run("evaluate.py", *args, f"hydra.run.dir={out}")
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {field}"), proc.stderr
+        assert words in err[0] and "Traceback" not in proc.stderr
+        assert not out.exists()

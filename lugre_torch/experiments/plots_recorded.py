@@ -18,7 +18,7 @@ MM = 1e3
 def plot_windows(prep, region: str, path: Path) -> None:
     """The log's learner velocity with the training / validation windows shaded and the held-out span."""
     log = prep.log
-    L = prep.train.u.shape[1]
+    L = prep.train.u.shape[1] - int(prep.train.start[0])  # the cost part of a window (after its warm-up)
     fig, ax = plt.subplots(figsize=(10, 3.5))
     ax.plot(log.t, log.v * MM, "k", lw=0.7, label="velocity (zero-phase estimate)")
     for starts, color, name in ((prep.train_windows.starts, "tab:blue", "training windows"),

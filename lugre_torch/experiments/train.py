@@ -78,6 +78,11 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
             writer().add_figure("heldout/friction", fig, epochs)
         if prep is not None:
             plot_windows(prep, cfg.region.name, out / "windows.png")
+            from ..learning.closed_loop import closed_loop_cost
+
+            with torch.no_grad():  # the common yardstick of both objectives (docs/recorded-data.md)
+                validation_loop_cost = float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal),
+                                                              prep.validation_windows))
     finally:
         if "w" in tb:
             tb["w"].close()
@@ -107,6 +112,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         **({"log": {"path": prep.log.path, "sha256": prep.log.sha256, "J": nominal.J, "B": nominal.B,
                     "offset": prep.reference.offset, "dt": prep.log.dt,
                     "coulomb_viscous_train": vars(prep.reference), "plant_selection": plant_choice,
+                    "validation_closed_loop_cost": validation_loop_cost,
                     "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }

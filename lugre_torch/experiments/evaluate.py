@@ -26,12 +26,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..errors import ConfigError, require
+from ..errors import require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
 from ..learning.closed_loop import loop_windows, mbnn_friction
 from ..learning.data import DataConfig, Log, load_log, split_index
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
-from ..learning.reference import CoulombViscous, identify_coulomb_viscous
+from ..learning.reference import identify_coulomb_viscous
 from ..physics.params import LuGre
 from ..physics.record_loop import RecordPlant, run_record_loop
 

@@ -42,15 +42,21 @@ def plot_windows(prep, region: str, path: Path) -> None:
 
 
 def plot_simulations(t, measured: dict, simulated: dict, path: Path, title: str = "") -> None:
-    """measured: {force, velocity, position}; simulated: {model: {force, velocity, position}}."""
+    """measured: {force, velocity, position}; simulated: {model: {force, velocity, position}}; the last row
+    is each model's force error (simulated - measured), where the models differ visibly."""
     rows = (("force", "force (N)", 1.0), ("velocity", "velocity (mm/s)", MM), ("position", "position (mm)", MM))
-    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for a, (key, label, scale) in zip(ax, rows):
         a.plot(t, measured[key] * scale, "k", lw=1.2, label="measured")
         for name, sim in simulated.items():
             a.plot(t, sim[key] * scale, lw=0.8, label=name)
         a.set_ylabel(label)
         a.grid(alpha=0.3)
+    for name, sim in simulated.items():
+        ax[3].plot(t, sim["force"] - measured["force"], lw=0.7, label=name)
+    ax[3].set_ylabel("force error (N)")
+    ax[3].grid(alpha=0.3)
+    ax[3].legend(fontsize=8, loc="upper right")
     ax[0].legend(fontsize=8, loc="upper right")
     ax[-1].set_xlabel("time (s)")
     fig.suptitle(title)

@@ -18,7 +18,7 @@ import torch
 
 from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop
 from .data import Log
-from .mbnn import LuGreMBNN, previous
+from .mbnn import LuGreMBNN
 from .records import MM2
 
 Tensor = torch.Tensor
@@ -90,4 +90,4 @@ def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> Te
     return 0.5 * MM2 * err.pow(2).mean()
 
 
-__all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost", "previous"]
+__all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost"]

@@ -54,6 +54,12 @@ def test_train_on_emps_writes_the_log_metrics(trained):
     ck = torch.load(trained / "checkpoint.pt", weights_only=False)
     assert ck["data"]["kind"] == "file" and ck["dt"] == pytest.approx(1e-3, rel=1e-6)
     assert ck["log"]["offset"] == log["offset"]
+    # the selection rule: the epoch of the lowest closed-loop validation cost is the result, and the cost the
+    # metrics recompute with the saved weights is that epoch's
+    scores = ck["history"]["select"]
+    assert len(scores) == m["epochs"] + 1
+    assert log["selected_epoch"] == ck["history"]["selected_epoch"] == int(np.argmin(scores))
+    assert log["validation_closed_loop_cost"] == pytest.approx(min(scores), rel=1e-10)
 
 
 def _reference_rows(split: float = 0.8):

@@ -54,7 +54,12 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
                 "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
                                                                                    prep.train_span[1] - 1)]}
-        fit_kwargs = {"records": (prep.train, prep.validation), "checkpoint_extra": info,
+        from ..learning.closed_loop import closed_loop_cost
+
+        def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
+            return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
+
+        fit_kwargs = {"records": (prep.train, prep.validation), "checkpoint_extra": info, "select": select,
                       "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
         print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
               f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
@@ -113,6 +118,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
                     "offset": prep.reference.offset, "dt": prep.log.dt,
                     "coulomb_viscous_train": vars(prep.reference), "plant_selection": plant_choice,
                     "validation_closed_loop_cost": validation_loop_cost,
+                    "selected_epoch": history.get("selected_epoch"),
                     "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }

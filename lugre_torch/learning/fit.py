@@ -170,7 +170,8 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
         records: Optional[tuple[Records, Records]] = None,
         closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
-        checkpoint_extra: Optional[dict] = None) -> FitResult:
+        checkpoint_extra: Optional[dict] = None,
+        select: Optional[Callable[[LuGreMBNN, Stage], float]] = None) -> FitResult:
     """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
@@ -181,6 +182,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     closed_loop: (plant_of, train windows, held-out windows) for objective closed_loop: plant_of(nominal
     Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
     checkpoint_extra: stored in the checkpoint under "log" (a log's offset, file and sha256).
+    select: a validation score (lower is better) of (model, nominal plant), evaluated before the first
+    epoch and after each; the weights of the best epoch are the result and the final checkpoint
+    (``history["selected_epoch"]``, ``history["select"]``).
     """
     cfg.validate()
     device = resolve_device(cfg.device)
@@ -245,7 +249,19 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         with torch.no_grad():
             return float(objective(rec))
 
+    best: dict = {}
+
+    def consider(epoch: int) -> None:
+        if select is None:
+            return
+        with torch.no_grad():
+            score = float(select(model, nominal))
+        history.setdefault("select", []).append(score)
+        if math.isfinite(score) and score < best.get("score", math.inf):
+            best.update(score=score, epoch=epoch, state={k: v.clone() for k, v in model.state_dict().items()})
+
     if epoch0 == 0:
+        consider(0)
         history["initial_cost"] = evaluate(train)
         history["init_report"] = init_report
         save(0)  # a finite checkpoint exists from the start
@@ -281,6 +297,7 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         values = {"cost": e, "heldout_cost": e_ho, "lr": rate, "grad_norm": grad_norm}
         for key, val in values.items():
             history[key].append(val)
+        consider(epoch + 1)
         if on_epoch is not None:
             on_epoch(epoch + 1, values)
         bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
@@ -296,6 +313,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             stop_reason = "plateau"
             break
     bar.close()
+    if "state" in best:  # the selected epoch's weights are the result
+        model.load_state_dict(best["state"])
+        history["selected_epoch"] = best["epoch"]
     if stop_reason != "diverged":  # a diverged run keeps its last finite checkpoint
         save(len(history["cost"]))
     return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold)

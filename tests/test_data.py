@@ -268,12 +268,14 @@ def test_train_on_a_log_bad_input(tmp_path):
         (["data.heldout_fraction=1.5"], "data.heldout_fraction", ("(0, 1)",)),
         (["region=start"], "region.name", ("start from standstill",)),
         (["objective=closed_loop"], "optim", ("adam",)),
+        (["data=simulated"], "region.name", ("recorded log",)),  # region=all needs a log
     ]
     for args, field, words in cases:
         out = tmp_path / f"run_{field}_{len(words)}"
-        if not EMPS.is_file() and not args[0].startswith("data.path"):
+        if not EMPS.is_file() and not args[0].startswith(("data.path", "data=")):
             continue  # the case needs the EMPS record itself
-        proc = run_train("data=emps", "region=all", *args, f"hydra.run.dir={out}")
+        base = ["region=all"] + ([] if args[0].startswith("data=") else ["data=emps"])
+        proc = run_train(*base, *args, f"hydra.run.dir={out}")
         assert_one_line_error(proc, field, out, *words)
 
 

@@ -286,3 +286,21 @@ def test_data_config_rejects_bad_values():
         with pytest.raises(ConfigError, match=rf"^{field}:"):
             emps_config(**kw).validate()
     assert math.isclose(emps_config().heldout_fraction, 0.2)
+
+
+def test_known_disturbance_is_added_to_the_drive_force_and_to_the_rerun(tmp_path):
+    """data.disturbance: the applied force is gain * drive + scale * d, and the re-run adds scale * d to the
+    controller's output (a constant 2-unit disturbance at 5 N per unit moves the simulated force by 10 N at k0)."""
+    from lugre_torch.learning.closed_loop import loop_windows
+
+    path = tmp_path / "log.npz"
+    _synthetic_log(path, n=2000, d=np.full(2000, 2.0))
+    plain = D.load_log(_synthetic_config(path))
+    dist = D.load_log(_synthetic_config(path, disturbance="d", disturbance_scale=5.0))
+    np.testing.assert_allclose(dist.force, plain.force + 10.0, rtol=0, atol=1e-12)
+    plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, plain.dt)
+    fric = lambda v, vp, s: (torch.zeros_like(v), s)  # noqa: E731
+    w0, w1 = (loop_windows(log, np.array([500]), 5, 0.0) for log in (plain, dist))
+    r0 = run_record_loop(plant, w0.reference, w0.q_init, w0.v0, fric, None, w0.disturbance)
+    r1 = run_record_loop(plant, w1.reference, w1.q_init, w1.v0, fric, None, w1.disturbance)
+    assert float(r1.force[0, 0] - r0.force[0, 0]) == pytest.approx(10.0, abs=1e-9)

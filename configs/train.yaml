@@ -1,4 +1,4 @@
-# python scripts/train.py region=start|reverse [model.hidden=20] [optim=adam] [experiment=plain_nets]
+# python scripts/train.py region=start|reverse [data=emps region=all|reverse] [model.hidden=20] [optim=adam] [experiment=plain_nets]
 #                         [resume=true hydra.run.dir=...]
 # The values are the schema's (lugre_torch.learning.fit.TrainConfig, registered by
 # lugre_torch.experiments.store); this file picks the group options and the run directory.
@@ -9,6 +9,7 @@ defaults:
   - controller: paper
   - model: mbnn
   - region: start
+  - data: simulated
   - optim: lm
   - _self_
   - experiment: null

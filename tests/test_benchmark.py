@@ -18,14 +18,16 @@ SCRIPT = ROOT / "scripts" / "benchmark.py"
 EXPORT = shutil.which("cc") is not None and all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime"))
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
         "scan_repeats=3", "step_repeats=2", "export.c_calls=1000", "export.onnx_calls=5", "export.torch_calls=3",
-        f"export.enabled={str(EXPORT).lower()}"]
+        f"export.enabled={str(EXPORT).lower()}", "recorded_samples=64",
+        "evaluate_samples=20", "recorded_repeats=2"]
 HAVE_JOBLIB = importlib.util.find_spec("hydra_plugins.hydra_joblib_launcher") is not None
 # the sweep figure: two tiny one-epoch trainings per launcher (skipped without the sweep extra)
 SWEEP = (["sweep.jobs=2", 'sweep.overrides=["region.n_train=2","region.n_heldout=1","region.duration=0.3",'
           '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB
          else ["sweep.enabled=false"])
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
-           "train_step_speedup_best", "train_samples_per_s")
+           "train_step_speedup_best", "train_samples_per_s", "recorded_train_samples_per_s", "recorded_train_linearity",
+           "evaluate_realtime_factor")
 EXPORT_FIGURES = ("export_c_step_ns_median", "export_c_step_ns_p99", "export_c_step_ns_mean",
                   "export_c_timer_ns_median", "export_onnx_step_us", "torch_step_us")
 
@@ -68,6 +70,12 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
+    assert (s["recorded_samples"], s["recorded_samples_quarter"], s["evaluate_samples"]) == (64, 16, 20)
+    assert len(t["recorded_train_step"]["runs"]) == 2 and len(t["evaluate_rerun"]["runs"]) == 2
+    assert d["recorded_train_samples_per_s"] == pytest.approx(64 / t["recorded_train_step"]["median"], rel=rel)
+    assert d["recorded_train_linearity"] == pytest.approx(
+        (t["recorded_train_step"]["median"] / 64) / (t["recorded_train_step_quarter"]["median"] / 16), rel=rel)
+    assert d["evaluate_realtime_factor"] == pytest.approx(20 * 1e-3 / t["evaluate_rerun"]["median"], rel=rel)
     # targets: the three lower bounds (and the export's three upper bounds), each with a verdict
     speed = {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256", "train_step_speedup"}
     export = {"export_c_step_ns_median", "export_c_step_ns_p99", "export_onnx_step_us"}

@@ -37,7 +37,11 @@ def composed(script: str, overrides: list[str] = ()):
 
 @pytest.mark.parametrize("script", sorted(store.SCHEMAS))
 def test_every_script_config_is_its_schema_defaults(script):
-    assert composed(script) == store.SCHEMAS[script]()
+    cfg, schema = composed(script), store.SCHEMAS[script]()
+    if script == "evaluate":  # its data= is a log's file description (configs/data/emps.yaml), not a default
+        assert cfg.data.name == "emps" and cfg.data.kind == "file"
+        cfg = dataclasses.replace(cfg, data=schema.data)
+    assert cfg == schema
 
 
 @pytest.mark.parametrize("group, option, expected", [

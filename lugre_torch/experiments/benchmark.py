@@ -80,10 +80,15 @@ class BenchmarkConfig:
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
     export: ExportBenchConfig = field(default_factory=ExportBenchConfig)  # the exported C / ONNX step (bench_export)
     sweep: SweepBenchConfig = field(default_factory=SweepBenchConfig)  # sweep_parallel_speedup (bench_sweep)
+    recorded: bool = True  # the recorded-data figures (bench_recorded)
+    recorded_samples: int = 100000  # samples of the log of recorded_train_samples_per_s
+    evaluate_samples: int = 5000  # samples of the closed-loop re-run of evaluate_realtime_factor
+    recorded_repeats: int = 3  # timed runs of each recorded-data figure
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
-                         ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1)):
+                         ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1), ("recorded_samples", 8),
+                         ("evaluate_samples", 2), ("recorded_repeats", 1)):
             val = getattr(self, name)
             require(val >= lo, name, f"an integer >= {lo}", val)
         require(self.scan_repeats >= self.step_repeats, "scan_repeats",
@@ -294,6 +299,12 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
 
         t_ex, s_ex, figures_ex, export_targets = export_timings(cfg.export, cfg.plant, loop, cfg.command, out, cfg.seed)
         timings, sizes, figures = {**timings, **t_ex}, {**sizes, **s_ex}, {**figures, **figures_ex}
+    if cfg.recorded:
+        from .bench_recorded import recorded_figures, recorded_timings
+
+        t_rec, s_rec = recorded_timings(cfg, _timed, _summary)
+        timings, sizes = {**timings, **t_rec}, {**sizes, **s_rec}
+        figures.update(recorded_figures(t_rec, s_rec))
     if hasattr(os, "getloadavg"):
         env["load_average_1m_at_end"] = os.getloadavg()[0]
     issue_sizes = (math.isclose(sizes["simulated_s"], ISSUE_SIZES["command_duration_s"])

@@ -4,14 +4,16 @@ The YAML files in ``configs/`` only choose group options, name variants
 (``configs/experiment/``) and set Hydra's run directories; the values are the
 dataclasses' own defaults, registered here:
 - primary schemas ``<script>_schema`` (TrainConfig, SimulateConfig, CompensateConfig, ReproduceConfig,
-  BenchmarkConfig, ExportConfig, SummarizeConfig), each the first entry of its script's defaults list;
+  BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig), each the first entry of its script's defaults list;
 - groups ``plant`` (table1), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
-  ``region`` (start, reverse), ``optim`` (lm, adam, sgd).
+  ``region`` (start, reverse, all), ``optim`` (lm, adam, sgd), ``data`` (simulated; a log's file
+  config is a YAML file in ``configs/data/``).
 """
 from __future__ import annotations
 
 from hydra.core.config_store import ConfigStore
 
+from ..learning.data import DataConfig
 from ..learning.fit import TrainConfig
 from ..learning.mbnn import MBNNConfig
 from ..learning.optim import OPTIM_DEFAULTS, OptimConfig
@@ -20,6 +22,7 @@ from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
 from .benchmark import BenchmarkConfig
 from .compensate import CompensateConfig
+from .evaluate import EvaluateConfig
 from .export import ExportConfig
 from .reproduce import ReproduceConfig
 from .simulate import SimulateConfig
@@ -27,7 +30,7 @@ from .summarize import SummarizeConfig
 
 SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": CompensateConfig,
            "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,
-           "summarize": SummarizeConfig}
+           "summarize": SummarizeConfig, "evaluate": EvaluateConfig}
 GROUPS = {
     "plant": {"table1": PlantConfig()},
     # ideal: exact position and velocity, for studies that remove the sensor
@@ -35,6 +38,8 @@ GROUPS = {
     "controller": {"paper": Controller()},
     "model": {"mbnn": MBNNConfig()},
     "region": {name: RegionConfig(name=name) for name in REGION_DEFAULTS},
+    # records made by running the region's commands on the simulated plant; logs are YAML files (data/emps.yaml)
+    "data": {"simulated": DataConfig()},
     "optim": {name: OptimConfig(name=name) for name in OPTIM_DEFAULTS},
 }
 

@@ -5,13 +5,14 @@ cost.png, friction_heldout.png and TensorBoard events under tb/ (the scalars
 per epoch, and under tb/hparams the run's hyperparameters with its final
 metrics for TensorBoard's HParams tab: ``tensorboard --logdir SWEEP_DIR``
 compares every job of a sweep).
+On a recorded log (``data`` a file config) also windows.png, the region's windows over the log.
 """
 from __future__ import annotations
 
 import json
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -58,8 +59,36 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         for key, val in values.items():
             writer(epoch).add_scalar(f"train/{key}", val, epoch)
 
+    prep = None
+    fit_kwargs: dict = {}
+    if cfg.data.is_file:
+        from ..learning import log_training
+
+        cfg.validate()  # bad config before reading the file
+        prep = log_training.prepare(cfg.data, cfg.region.name)
+        cfg = log_training.training_config(cfg, prep)
+        plant_choice = None
+        if cfg.model.init == "identified" and cfg.model.identify_plant:  # false: the least-squares J, B as configured
+            flag, plant_choice = log_training.select_plant(cfg, prep)
+            cfg = replace(cfg, model=replace(cfg.model, identify_plant=flag))
+            print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
+                  f"(closed-loop validation cost {plant_choice['validation_cost_reidentified_plant']:.4g} vs "
+                  f"{plant_choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
+        info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
+                "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
+                                                                                   prep.train_span[1] - 1)]}
+        from ..learning.closed_loop import closed_loop_cost
+
+        def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
+            return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
+
+        fit_kwargs = {"records": (prep.train, prep.validation), "checkpoint_extra": info, "select": select,
+                      "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
+        print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
+              f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
+              f"{cfg.resolved_objective}")
     try:
-        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None)
+        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **fit_kwargs)
         if result.stop_reason == "diverged":
             h = result.history
             print(f"error: training diverged at epoch {h['diverged_epoch']}: the cost is {h['diverged_cost']}; the "
@@ -67,6 +96,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
             return 3
         history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
         from .plots import plot_cost, plot_friction_estimate
+        from .plots_recorded import plot_windows
 
         plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'")
         with torch.no_grad():
@@ -78,6 +108,11 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
                 "hparam/cost": history["cost"][-1] if history["cost"] else history.get("initial_cost"),
                 "hparam/heldout_cost": history["heldout_cost"][-1] if history["heldout_cost"] else float("nan"),
                 "hparam/epochs": epochs, "hparam/converged": float(result.converged)}, run_name="hparams")
+        if prep is not None:
+            plot_windows(prep, cfg.region.name, out / "windows.png")
+            with torch.no_grad():  # the common yardstick of both objectives (docs/recorded-data.md)
+                validation_loop_cost = float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal),
+                                                              prep.validation_windows))
     finally:
         if "w" in tb:
             tb["w"].close()
@@ -98,11 +133,19 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "residual": cfg.model.residual,
         "nominal_sensor": cfg.region.nominal_sensor,
         # the cost if the learner knew the simulated plant exactly (objective.floor_cost)
-        "floor_cost": floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),
+        "floor_cost": None if prep else floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),
         "nominal_plant": {"J": nominal.J, "B": nominal.B},  # what the cost ran through (kg, N s/m)
         **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
         "hidden": list(cfg.model.sizes()),
+        "data": cfg.data.name,
+        "objective": cfg.resolved_objective,
+        **({"log": {"path": prep.log.path, "sha256": prep.log.sha256, "J": nominal.J, "B": nominal.B,
+                    "offset": prep.reference.offset, "dt": prep.log.dt,
+                    "coulomb_viscous_train": vars(prep.reference), "plant_selection": plant_choice,
+                    "validation_closed_loop_cost": validation_loop_cost,
+                    "selected_epoch": history.get("selected_epoch"),
+                    "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
     write_text(out / "metrics.json", json.dumps(metrics, indent=2))

@@ -60,10 +60,11 @@ def load_model(path: Path | str, field_name: str = "checkpoint") -> LuGreMBNN:
 
 
 def save_checkpoint(path: Path, model: LuGreMBNN, opt, cfg_dict: dict, cfg, nominal: Stage, epoch: int,
-                    history: dict) -> None:
+                    history: dict, log: dict | None = None) -> None:
     """Write a checkpoint atomically (``files.atomic``): a kill never leaves a half-written one.
 
-    ``cfg`` is the run's TrainConfig, ``nominal`` the nominal plant the cost ran through.
+    ``cfg`` is the run's TrainConfig, ``nominal`` the nominal plant the cost ran through; ``log``
+    what a recorded log's training adds (its force offset, file and sha256), stored under "log".
     """
     with atomic(path) as tmp:
         torch.save({
@@ -72,4 +73,6 @@ def save_checkpoint(path: Path, model: LuGreMBNN, opt, cfg_dict: dict, cfg, nomi
             "config": cfg_dict, "model": asdict(cfg.model), "nominal_friction": asdict(cfg.plant.nominal.friction),
             "dt": cfg.plant.dt, "nominal_sensor": cfg.region.nominal_sensor,
             "nominal_plant": {"J": nominal.J, "B": nominal.B},
+            "data": {"kind": cfg.data.kind, "name": cfg.data.name}, "objective": cfg.resolved_objective,
+            **({"log": log} if log is not None else {}),
         }, tmp)

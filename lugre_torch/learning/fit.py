@@ -27,11 +27,16 @@ from ..physics.loop import Controller, Loop, PlantConfig
 from ..physics.params import Stage
 from ..physics.sensors import Sensors
 from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from .closed_loop import LoopWindows, closed_loop_cost
+from .data import DataConfig
 from .identify import identify_lugre
 from .mbnn import LuGreMBNN, MBNNConfig
 from .objective import cost, residual_jacobian
 from .optim import LevenbergMarquardt, OptimConfig, resolve_device
 from .records import Records, RegionConfig, record
+
+
+OBJECTIVE_FOR_LOGS = "paper"  # objective=default on a recorded log (docs/recorded-data.md: the measurement)
 
 
 @dataclass
@@ -43,6 +48,11 @@ class TrainConfig:
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
     region: RegionConfig = field(default_factory=RegionConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    # paper: the nominal plant driven by the recorded force (Fig. 5, eq 25); closed_loop: a log's windows
+    # re-run through its controller (learning.closed_loop); default: paper on simulated records, the
+    # measured better one (OBJECTIVE_FOR_LOGS) on a log
+    objective: str = "default"
     optim: OptimConfig = field(default_factory=OptimConfig)
     seed: int = 0  # network initialization
     device: str = "cpu"  # cpu | cuda | auto
@@ -55,8 +65,28 @@ class TrainConfig:
     tensorboard: bool = True
     threads: Optional[int] = None  # torch intra-op threads; null: SLURM_CPUS_PER_TASK if set, else torch's default
 
+    @property
+    def resolved_objective(self) -> str:
+        """The objective that runs: ``objective``, or for 'default' the paper's on simulated records and
+        OBJECTIVE_FOR_LOGS on a recorded log."""
+        if self.objective != "default":
+            return self.objective
+        return OBJECTIVE_FOR_LOGS if self.data.is_file else "paper"
+
     def validate(self) -> "TrainConfig":
         self.region.validate()
+        self.data.validate()
+        require(self.objective in ("default", "paper", "closed_loop"), "objective",
+                "one of 'default', 'paper', 'closed_loop'", self.objective)
+        require(self.data.is_file or self.region.name != "all", "region.name",
+                "'start' or 'reverse' with data=simulated ('all' trains on a recorded log's whole span)",
+                self.region.name)
+        require(self.resolved_objective == "paper" or self.data.is_file, "objective",
+                "'paper' or 'default' with data=simulated (closed_loop re-runs a recorded log's controller)",
+                self.objective)
+        require(self.resolved_objective == "paper" or self.optim.name != "lm", "optim",
+                "adam or sgd with objective=closed_loop (Levenberg-Marquardt needs eq 25's residuals)",
+                self.optim.name)
         self.model.validate()
         self.optim.validate()
         resolve_device(self.device)
@@ -192,7 +222,10 @@ class FitResult:
 
 def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] = None,
         on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
-        records: Optional[tuple[Records, Records]] = None) -> FitResult:
+        records: Optional[tuple[Records, Records]] = None,
+        closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
+        checkpoint_extra: Optional[dict] = None,
+        select: Optional[Callable[[LuGreMBNN, Stage], float]] = None) -> FitResult:
     """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
@@ -200,6 +233,12 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}), e.g. to log to
     TensorBoard.
     records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
+    closed_loop: (plant_of, train windows, held-out windows) for objective closed_loop: plant_of(nominal
+    Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
+    checkpoint_extra: stored in the checkpoint under "log" (a log's offset, file and sha256).
+    select: a validation score (lower is better) of (model, nominal plant), evaluated before the first
+    epoch and after each; the weights of the best epoch are the result and the final checkpoint
+    (``history["selected_epoch"]``, ``history["select"]``).
     """
     cfg.validate()
     t0 = time.time()
@@ -253,13 +292,37 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     def save(epoch: int) -> None:
         history["elapsed_s"] = earlier_s + time.time() - t0
         if ck_path is not None:
-            save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history)
+            save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history, checkpoint_extra)
+
+    loop_cost = None
+    if cfg.resolved_objective == "closed_loop":
+        if closed_loop is None:
+            raise ValueError("fit: objective closed_loop needs the log's windows (closed_loop=...)")
+        plant_of, w_train, w_held = closed_loop
+        rplant = plant_of(nominal)
+        w_train, w_held = w_train.to(device), w_held.to(device)
+        loop_cost = lambda rec: closed_loop_cost(model, rplant, w_train if rec is train else w_held)  # noqa: E731
+
+    def objective(rec):
+        return cost(model, nominal, rec, cfg.method) if loop_cost is None else loop_cost(rec)
 
     def evaluate(rec):
         with torch.no_grad():
-            return float(cost(model, nominal, rec, cfg.method))
+            return float(objective(rec))
+
+    best: dict = {}
+
+    def consider(epoch: int) -> None:
+        if select is None:
+            return
+        with torch.no_grad():
+            score = float(select(model, nominal))
+        history.setdefault("select", []).append(score)
+        if math.isfinite(score) and score < best.get("score", math.inf):
+            best.update(score=score, epoch=epoch, state={k: v.clone() for k, v in model.state_dict().items()})
 
     if epoch0 == 0:
+        consider(0)
         history["initial_cost"] = evaluate(train)
         history["init_report"] = init_report
         save(0)  # a finite checkpoint exists from the start
@@ -276,7 +339,7 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             rate = opt.lam
         else:
             opt.zero_grad()
-            loss = cost(model, nominal, train, cfg.method)
+            loss = objective(train)
             loss.backward()
             grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),
                                                              cfg.optim.grad_clip or float("inf")))
@@ -295,6 +358,7 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         values = {"cost": e, "heldout_cost": e_ho, "lr": rate, "grad_norm": grad_norm}
         for key, val in values.items():
             history[key].append(val)
+        consider(epoch + 1)
         if on_epoch is not None:
             on_epoch(epoch + 1, values)
         bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
@@ -310,6 +374,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             stop_reason = "plateau"
             break
     bar.close()
+    if "state" in best:  # the selected epoch's weights are the result
+        model.load_state_dict(best["state"])
+        history["selected_epoch"] = best["epoch"]
     if stop_reason != "diverged":  # a diverged run keeps its last finite checkpoint
         save(len(history["cost"]))
     return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold, earlier_s)

@@ -28,11 +28,15 @@ MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
 # what a region's fields left None default to (RegionConfig.__post_init__)
 REGION_DEFAULTS = {
-    "start": {"duration": 1.0, "amplitude_mm_s": (25.0, 40.0), "rate": (2.0, 9.0), "window": "all", "threshold": 0.01, "nominal_sensor": "none"},
-    "reverse": {"duration": 1.5, "amplitude_mm_s": (30.0, 40.0), "frequency_hz": (0.5, 5.0), "window": "after_measured_peak", "threshold": 0.02,
+    "start": {"duration": 1.0, "amplitude_mm_s": (25.0, 40.0), "rate": (2.0, 9.0), "window": "all",
+              "threshold": 0.01, "nominal_sensor": "none", "max_epochs": 200},
+    "reverse": {"duration": 1.5, "amplitude_mm_s": (30.0, 40.0), "frequency_hz": (0.5, 5.0),
+                "window": "after_measured_peak", "threshold": 0.02,
                 # v_n as the stage's alpha-beta filter sees it: without, the threshold lies below the cost
                 # a learner that knew the plant exactly would score (docs/results.md)
-                "nominal_sensor": "alpha_beta"},
+                "nominal_sensor": "alpha_beta", "max_epochs": 200},
+    # a recorded log's whole training span in data.segment_s windows (the commands' fields are unused)
+    "all": {"duration": 1.0, "window": "all", "threshold": 0.01, "nominal_sensor": "none", "max_epochs": 40},
 }
 
 
@@ -61,7 +65,7 @@ class RegionConfig:
     # velocity peak); "after_measured_peak" (the stage's own first peak, see ``measured_peak``)
     window: Optional[str] = None
     threshold: Optional[float] = None  # (mm/s)^2, stop when E < threshold
-    max_epochs: int = 200
+    max_epochs: Optional[int] = None
     # epochs before the threshold (or the plateau rule) may stop training; 0: stop as soon as
     # E < threshold, the paper's rule
     min_epochs: int = 0
@@ -92,10 +96,12 @@ class RegionConfig:
         require(self.seed >= 0, f"{path}.seed", "an integer >= 0", self.seed)
         require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
         require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)
-        own, other = ("rate", "frequency_hz") if self.name == "start" else ("frequency_hz", "rate")
-        require(getattr(self, other) is None, f"{path}.{other}", f"null for region '{self.name}' (it uses {own})",
-                getattr(self, other))
-        for key in ("amplitude_mm_s", own):
+        # the range the region's commands are drawn from ('all', a log's windows, draws none)
+        own = {"start": "rate", "reverse": "frequency_hz"}.get(self.name)
+        for key in [k for k in ("rate", "frequency_hz") if k != own]:
+            require(getattr(self, key) is None, f"{path}.{key}", f"null for region '{self.name}' (it uses "
+                    f"{own or 'no commands'})", getattr(self, key))
+        for key in ("amplitude_mm_s", own) if own else ():
             value = getattr(self, key)
             require(value is not None and len(value) == 2, f"{path}.{key}", "a range [lo, hi]", value)
             lo, hi = value

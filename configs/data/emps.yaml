@@ -1,0 +1,17 @@
+# The EMPS benchmark's estimation record (Janot, Gautier, Brunot 2019): a real prismatic axis in closed
+# loop (variables and controller: ../shared/data/emps/README.md). A data file config names what differs
+# from the schema's defaults (lugre_torch.learning.data.DataConfig: time 't' in s, SI units, the
+# zero-phase velocity at 100 Hz, the last 20 % held out, 1 s windows); copy it for a log of your own.
+# The path resolves against the project root; override with data.path=...
+kind: file
+name: emps
+path: ../shared/data/emps/DATA_EMPS.mat
+position: qm               # motor encoder, load side, m
+drive: vir                 # controller output, V; the force is drive * drive_gain
+drive_gain: gtau           # N/V, the file's variable (35.15)
+reference: qg              # the position controller's reference, m
+controller:                # vir = kv (kp (qg - qm) - dq), dq the backward difference of the 2-tap average of qm
+  kind: emps_cascade
+  kp: kp                   # 1/s, the file's variable
+  kv: kv                   # V/(m/s), the file's variable
+  saturation: 10.0         # V

@@ -7,7 +7,7 @@ from pathlib import Path
 import hydra
 
 from lugre_torch.experiments.benchmark import BenchmarkConfig, main
-from lugre_torch.experiments.config import check_overrides, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -20,3 +20,4 @@ def app(cfg) -> None:
 if __name__ == "__main__":
     check_overrides(CONFIGS, "benchmark")
     app()
+    exit_if_jobs_failed()

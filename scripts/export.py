@@ -8,7 +8,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.export import ExportConfig, check_run_dir, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -23,3 +23,4 @@ if __name__ == "__main__":
     check_overrides(CONFIGS, "export")
     check_run_dir(sys.argv[1:])
     app()
+    exit_if_jobs_failed()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.reproduce import ReproduceConfig, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -22,3 +22,4 @@ def app(cfg) -> None:
 if __name__ == "__main__":
     check_overrides(CONFIGS, "reproduce")
     app()
+    exit_if_jobs_failed()

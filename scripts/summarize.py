@@ -10,7 +10,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.summarize import SummarizeConfig, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -38,3 +38,4 @@ if __name__ == "__main__":
     sys.argv[1:] = positional_dir(sys.argv[1:])
     check_overrides(CONFIGS, "summarize")
     app()
+    exit_if_jobs_failed()

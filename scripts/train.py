@@ -7,7 +7,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, run_task, to_schema
+from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.train import main
 from lugre_torch.learning.fit import TrainConfig
 
@@ -22,3 +22,4 @@ def app(cfg) -> None:
 if __name__ == "__main__":
     check_overrides(CONFIGS, "train")
     app()
+    exit_if_jobs_failed()

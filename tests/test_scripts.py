@@ -210,6 +210,15 @@ def test_train_sweep(tmp_path):
     metrics = sorted(tmp_path.rglob("metrics.json"))
     assert len(metrics) == 2
     assert sorted(json.loads(p.read_text())["hidden"][0] for p in metrics) == [2, 3]
+    # a job refused for bad input is reported with its overrides; the jobs after it still run; exit 2
+    bad = tmp_path / "bad"
+    proc = run("train.py", "-m", "region=start", "model.hidden=0,3", "region.max_epochs=1", *tiny,
+               f"hydra.sweep.dir={bad}", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert errors[0].startswith("error: job 0 (") and "model.hidden=0" in errors[0] and "model.hidden:" in errors[0]
+    assert errors[-1].startswith("error: sweep: 1 job(s) failed")
+    assert [json.loads(p.read_text())["hidden"][0] for p in bad.rglob("metrics.json")] == [3]
 
 
 @pytest.mark.slow

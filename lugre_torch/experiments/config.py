@@ -49,6 +49,7 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     wrote nothing of its own, and exits non-zero; no traceback.
     """
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
     out = run_dir()
     job = HydraConfig.get().job.name
@@ -58,11 +59,16 @@ def run_task(task: Callable[[Path], int | None]) -> int:
         _refuse_a_finished_run(out)
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        sweep = HydraConfig.get().mode == RunMode.MULTIRUN
+        label = f"job {HydraConfig.get().job.num} ({' '.join(HydraConfig.get().overrides.task)}): " if sweep else ""
+        print(f"error: {label}{exc}", file=sys.stderr)
         sys.stdout.log(f"error: {exc}\n")
         sys.stdout, _ = stdout, sys.stdout.close()
         if not isinstance(exc, _Refused):
             _remove_if_untouched(out)
+        if sweep:  # the other jobs of the sweep still run; the script exits 2 at the end (exit_if_jobs_failed)
+            FAILED_JOBS.append(label)
+            return 2
         sys.exit(2)
     except KeyboardInterrupt:
         hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
@@ -73,6 +79,17 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     if code:
         sys.exit(code)
     return 0
+
+
+FAILED_JOBS: list[str] = []  # the jobs of this process's sweep refused for bad input (basic launcher)
+
+
+def exit_if_jobs_failed() -> None:
+    """After a sweep: one line naming the failed jobs and exit 2 if any job was refused."""
+    if FAILED_JOBS:
+        print(f"error: sweep: {len(FAILED_JOBS)} job(s) failed: " + "; ".join(j.rstrip(': ') for j in FAILED_JOBS),
+              file=sys.stderr)
+        sys.exit(2)
 
 
 class _Tee:
@@ -270,4 +287,5 @@ def _keys(cfg) -> list[str]:
     return out
 
 
-__all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "check_overrides", "ConfigError"]
+__all__ = ["to_schema", "run_task", "run_dir", "check_group_choices", "check_overrides", "exit_if_jobs_failed",
+           "ConfigError"]

@@ -7,6 +7,7 @@ the list complete: a new kernel without a test here fails it.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -307,7 +308,8 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
     a_ref = 0.035 * 2 * math.pi * 2.0 * np.cos(2 * math.pi * 2.0 * t)
     x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
     comps = [Compensator("mbnn_start"), Compensator("mbnn_reverse")]
-    res = run_closed_loop(loop, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
+    # the nets' small random corrections need not make a stable loop: this compares arithmetic, so no divergence stop
+    res = run_closed_loop(dataclasses.replace(loop, divergence_factor=1e300), np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
                                   comps, arr)
     for row, model in enumerate((start, reverse)):
         vm = res.v_meas[row]

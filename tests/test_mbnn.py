@@ -82,7 +82,7 @@ def rec_start(loop) -> R.Records:
 def rec_reverse(loop) -> R.Records:
     """2 reversal sinusoids (4-5 Hz) x 600 samples, window from the first velocity peak."""
     region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
-                            duration=0.3, nominal_sensor="none")
+                            duration=0.3, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     rec = R.record(loop, region)
     # the window starts at the first peak of the command, a quarter period (50-62.5 ms) in
     assert rec.u.shape == (2, 600) and all(100 <= s <= 125 for s in rec.start.tolist())
@@ -93,7 +93,7 @@ def rec_reverse(loop) -> R.Records:
 def rec_sliding(loop) -> R.Records:
     """2 reversal sinusoids (1-1.5 Hz) x 1200 samples: break-away and sliding, window from the first peak."""
     region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
-                            duration=0.6, nominal_sensor="none")
+                            duration=0.6, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     rec = _hand_records(R.record(loop, region))
     assert rec.u.shape == (2, 1200) and float(rec.v_meas.abs().max()) > 0.02  # slides at > 20 mm/s
     return rec
@@ -256,7 +256,7 @@ def test_floor_cost_is_zero_with_an_exact_sensor_and_lower_with_the_sensor_model
     with an exact sensor it is zero to rounding; with the paper's sensor it is the filter's (and the
     encoder's) share, which the alpha-beta sensor model removes most of."""
     region = R.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
-                            window="after_first_peak", nominal_sensor="none")
+                            window="after_first_peak", nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     true = params.drifted_table1()
     exact = replace(loop, sensors=Sensors(estimator="true", quantization=False)).validate()
     assert objective.floor_cost(true, R.record(exact, region), T) < 1e-20

@@ -172,7 +172,13 @@ def test_summarize_bad_input(tmp_path):
 def test_sweep_bad_input(tmp_path, args, field):
     out = tmp_path / "sweep"
     proc = run("train.py", "-m", *args, *TINY_TRAIN, "region.max_epochs=1", f"hydra.sweep.dir={out}", check=False)
-    assert_one_line_error(proc, field)
+    if field == "threads":  # refused by the job itself: its line names the job, then the sweep's summary line
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert lines[0].startswith("error: job 0 (") and ": threads: " in lines[0]
+        assert lines[1].startswith("error: sweep: 1 job(s) failed")
+    else:
+        assert_one_line_error(proc, field)
     assert not list(out.rglob("metrics.json"))
     if field == "hydra/launcher" and HAVE_LAUNCHERS:
         assert "basic, joblib, submitit_local, submitit_slurm" in proc.stderr

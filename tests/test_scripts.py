@@ -155,12 +155,11 @@ def test_train_outputs_determinism_and_resume(tmp_path):
                               "region.nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
     assert (c / "checkpoint.pt").read_bytes() == before
     # any setting that defines the records or the model is refused too, naming the key and both values
-    for changed, key in (("region.n_train=3", "region.n_train"), ("region.seed=1", "region.seed"),
-                         ("plant.true.J=7", "plant.true.J"), ("optim=adam", "optim.name"), ("seed=2", "seed")):
-        proc = run("train.py", "region=start", "region.max_epochs=6", "resume=true", *TINY_TRAIN, changed,
-                   f"hydra.run.dir={c}", check=False)
-        assert_one_line_error(proc, "resume")
-        assert f"resume: {key} is " in proc.stderr, proc.stderr
+    # (the other keys: test_resume_difference_names_the_first_changed_setting)
+    proc = run("train.py", "region=start", "region.max_epochs=6", "resume=true", *TINY_TRAIN, "plant.true.J=7",
+               f"hydra.run.dir={c}", check=False)
+    assert_one_line_error(proc, "resume")
+    assert "resume: plant.true.J is 7.0 here but 5.4237 in the checkpoint's run" in proc.stderr, proc.stderr
     assert (c / "checkpoint.pt").read_bytes() == before
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"
@@ -342,3 +341,27 @@ def test_atomic_writes_leave_the_old_file_or_none(tmp_path):
     assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"]
     write_text(target, "new")
     assert target.read_text() == "new"
+
+
+@pytest.mark.parametrize("changed, key", [
+    ({"region": {"n_train": 3}}, "region.n_train"), ({"region": {"seed": 1}}, "region.seed"),
+    ({"optim": {"name": "adam"}}, "optim.name"), ({"seed": 2}, "seed"), ({"model": {"hidden": 5}}, "model.hidden"),
+    ({"sensors": {"blu": 2e-8}}, "sensors.blu"), ({"data": {"name": "emps"}}, "data.name"),
+    ({"region": {"max_epochs": 9, "threshold": 0.5}}, None), ({"device": "auto", "patience": 3}, None),
+])
+def test_resume_difference_names_the_first_changed_setting(changed, key):
+    """learning.fit.resume_difference: what defines the records and the model, not the stop rules or the device."""
+    import copy
+    from dataclasses import asdict
+
+    from lugre_torch.learning.fit import TrainConfig, resume_difference
+
+    old = asdict(TrainConfig())
+    new = copy.deepcopy(old)
+    for section, value in changed.items():
+        if isinstance(value, dict):
+            new[section].update(value)
+        else:
+            new[section] = value
+    found = resume_difference(json.loads(json.dumps(old)), new)  # a checkpoint's config went through JSON-like types
+    assert (found[0] if found else None) == key

@@ -377,6 +377,8 @@ def test_blending_defaults_are_compensate_s():
 
     from hydra import compose, initialize_config_dir
 
+    from lugre_torch.experiments import store  # noqa: F401 - the schemas and group options in the ConfigStore
+
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         blend = dict(compose(config_name="compensate").blend)
         blend.pop("default")

@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..files import write_text
-from ..errors import ConfigError, require
-from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
+from ..errors import require
 from ..learning.mbnn import pair_arrays
 from ..physics.commands import EVALUATION_COMMANDS, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
@@ -103,22 +102,13 @@ class CompensateConfig:
         return self
 
 
-def load_pair(start_path: str, reverse_path: str, dt: float | None = None):
-    """Both networks from their checkpoints; a ConfigError names the wrong argument.
+def load_pair(start_path: str, reverse_path: str, dt: float):
+    """Both networks from their checkpoints (``networks.load_networks``: region and sample time checked, a
+    ConfigError names the wrong argument)."""
+    from .networks import load_networks
 
-    With ``dt`` (the loop's sample time, s) each network must have been trained at it: the MBNN's
-    coefficient functions are those of the bilinear discretization at its own T (eqs 14-17).
-    """
-    models = []
-    for arg, path, region in (("start_checkpoint", start_path, "start"), ("reverse_checkpoint", reverse_path, "reverse")):
-        ck = load_checkpoint(Path(path), arg)
-        if ck.get("region") != region:
-            raise ConfigError(f"{arg}: {path!r} was trained on region '{ck.get('region')}', expected '{region}'")
-        if dt is not None and ck.get("dt") is not None and abs(ck["dt"] - dt) > 1e-12 * dt:
-            raise ConfigError(f"{arg}: {path!r} was trained at a sample time of {ck['dt']:g} s; the loop runs at "
-                              f"plant.dt = {dt:g} s")
-        models.append(model_from_checkpoint(ck, arg))
-    return models
+    nets = load_networks("time", start_path, reverse_path, dt)
+    return nets[0].model, nets[1].model
 
 
 def compensators(cfg: CompensateConfig, loop: Loop) -> dict[str, Compensator]:

@@ -47,7 +47,7 @@ def load_networks(blend: str, start: str, reverse: str, dt: float) -> dict[int, 
         ck = load_checkpoint(Path(path), field)
         if ck.get("region") != name:
             raise ConfigError(f"{field}: {path!r} was trained on region '{ck.get('region')}', expected '{name}'")
-        if abs(float(ck["dt"]) - dt) > 1e-15 * dt:
+        if ck.get("dt") is not None and abs(float(ck["dt"]) - dt) > 1e-15 * dt:  # a missing dt: model_from_checkpoint
             raise ConfigError(f"{field}: {path!r} was trained at dt = {ck['dt']} s, must equal plant.dt = {dt} s")
         out[slot] = Network(model_from_checkpoint(ck, field), str(Path(path).resolve()), sha256(Path(path)),
                             ck.get("epoch"))

@@ -133,8 +133,8 @@ def open_loop(u, p, dt, substeps, x0, v0, z0, out_x, out_v, out_z, out_f, out_s)
 # The sampled closed loop
 # ----------------------------------------------------------------------------
 # controller vector
-C_KP, C_KI, C_KX, C_FFJ, C_FFB, C_UMAX, C_ALPHA, C_BETA, C_ESTIMATOR, C_BLU = range(10)
-N_CTRL = 10
+C_KP, C_KI, C_KX, C_FFJ, C_FFB, C_UMAX, C_ALPHA, C_BETA, C_ESTIMATOR, C_BLU, C_OFFSET = range(11)
+N_CTRL = 11  # C_OFFSET: the encoder grid's phase (sensors.position_offset)
 # compensator kinds (per batch row)
 COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
 COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
@@ -245,7 +245,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             # sensing
             xm = x + pos_noise[b, k]
             if ctrl[C_BLU] > 0.0:
-                xm = ctrl[C_BLU] * math.floor(xm / ctrl[C_BLU])
+                xm = ctrl[C_BLU] * math.floor((xm + ctrl[C_OFFSET]) / ctrl[C_BLU]) - ctrl[C_OFFSET]
             if ctrl[C_ESTIMATOR] > 0.5:
                 if k == 0:
                     xh, vh = xm, 0.0

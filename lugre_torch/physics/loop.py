@@ -238,6 +238,7 @@ class Loop:
         c[K.C_ALPHA], c[K.C_BETA] = alpha, beta
         c[K.C_ESTIMATOR] = 1.0 if self.sensors.estimator == "alpha_beta" else 0.0
         c[K.C_BLU] = self.sensors.blu if self.sensors.quantization else 0.0
+        c[K.C_OFFSET] = self.sensors.position_offset
         return c
 
 
@@ -309,7 +310,7 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
         s = not latched
         xm = x + pos_noise[k]
         if ctrl[K.C_BLU] > 0.0:
-            xm = ctrl[K.C_BLU] * math.floor(xm / ctrl[K.C_BLU])
+            xm = ctrl[K.C_BLU] * math.floor((xm + ctrl[K.C_OFFSET]) / ctrl[K.C_BLU]) - ctrl[K.C_OFFSET]
         if ctrl[K.C_ESTIMATOR] > 0.5:
             if k == 0:
                 xh, vh = xm, 0.0
@@ -349,6 +350,7 @@ class PlantConfig:
     after a documented drift, ``params.drifted_table1``). ``simulated`` picks
     the set the real plant runs: 'true' or 'nominal'."""
 
+    name: str = "table1"  # the preset this plant came from (plant=table1 | realistic), recorded in results
     nominal: Stage = field(default_factory=Stage)
     true: Stage = field(default_factory=drifted_table1)
     stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)

@@ -21,8 +21,10 @@ Tensor = torch.Tensor
 class Sensors:
     """Encoder and velocity estimation of the stage.
 
-    quantization: encoder counts x_meas = BLU floor(x / BLU); the paper's
-    coarse and fine basic length units are 0.0791 um and 0.020 um.
+    quantization: encoder counts x_meas = BLU floor((x + offset) / BLU) - offset; the paper's
+    coarse and fine basic length units are 0.0791 um and 0.020 um. ``position_offset`` shifts the
+    count grid against the scale (the encoder's phase; 0 to 1 BLU covers every phase) without biasing
+    the reading: it shows which digits of a table a one-count change moves.
     estimator: "alpha_beta" (the paper's) or "true" (the exact velocity, for
     studies that remove the sensor). The alpha-beta gains come from a
     critically damped tracking bandwidth (see ``alpha_beta_gains``).
@@ -33,6 +35,7 @@ class Sensors:
     blu: float = 0.0791e-6  # m
     estimator: str = "alpha_beta"
     filter_bandwidth_hz: float = 500.0
+    position_offset: float = 0.0  # m, the count grid's phase against the scale (see above)
     position_noise_std: float = 0.0  # m, added before quantization
     velocity_noise_std: float = 0.0  # m/s, added to the velocity estimate
     seed: int = 0
@@ -65,9 +68,9 @@ def alpha_beta_pole(bandwidth_hz: float, dt: float) -> float:
     return math.exp(-2.0 * math.pi * bandwidth_hz * dt)
 
 
-def quantize(x: Tensor, blu: float) -> Tensor:
-    """Encoder reading: the count below x, times the basic length unit."""
-    return blu * torch.floor(x / blu)
+def quantize(x: Tensor, blu: float, offset: float = 0.0) -> Tensor:
+    """Encoder reading: the count below x + offset, times the basic length unit, less the offset."""
+    return blu * torch.floor((x + offset) / blu) - offset
 
 
 def alpha_beta_filter(x_meas: Tensor, dt: float, alpha: float, beta: float) -> tuple[Tensor, Tensor]:

@@ -11,6 +11,9 @@ defaults:
   - _self_
 
 hydra:
+  callbacks:
+    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
+      _target_: lugre_torch.experiments.sweep.FailedJobs
   run:
     dir: outputs/benchmark/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

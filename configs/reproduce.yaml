@@ -12,6 +12,9 @@ defaults:
   - experiment: null
 
 hydra:
+  callbacks:
+    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
+      _target_: lugre_torch.experiments.sweep.FailedJobs
   run:
     dir: outputs/reproduce/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

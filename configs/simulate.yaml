@@ -8,6 +8,9 @@ defaults:
   - _self_
 
 hydra:
+  callbacks:
+    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
+      _target_: lugre_torch.experiments.sweep.FailedJobs
   run:
     dir: outputs/simulate/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -165,6 +165,52 @@ def test_summarize_bad_input(tmp_path):
     assert len(lines) == 2 and lines[0].startswith("warning: 0:") and lines[1].startswith("error: dir:")
 
 
+@needs_launchers
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_a_failed_job_is_reported_and_the_others_run(tmp_path, launcher):
+    """Under a launcher that runs each job in another process, a job refused for bad input is named with its
+    overrides and its error after the sweep, the job after it still runs, and the sweep exits 2."""
+    out = tmp_path / "sweep"
+    proc = run("simulate.py", "-m", f"hydra/launcher={launcher}", "plant.true.J=0,6", "command.duration=0.3",
+               f"hydra.sweep.dir={out}", check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert all(ln.startswith("error: ") for ln in lines), proc.stderr  # joblib's workers print on this stderr too
+    assert lines[-1].startswith("error: sweep: 1 job(s) failed: job 0 (plant.true.J=0 command.duration=0.3): "
+                                "plant.true.J: must be > 0"), lines[-1]
+    assert json.loads((out / "0" / "error.json").read_text())["error"].startswith("plant.true.J: must be > 0")
+    assert not (out / "0" / "trajectory.npz").exists()
+    traj = np.load(out / "1" / "trajectory.npz")  # the later job ran, with its own J
+    assert float(traj["J"]) == 6.0 and traj["v"].size > 0 and (out / "1" / "summary.json").is_file()
+    if launcher == "joblib":  # summarize.py names the failed job by its error and summarises nothing else of it
+        summary = run("summarize.py", str(out), f"hydra.run.dir={tmp_path / 'sum'}", check=False).stderr
+        assert "warning: 0: the job failed (plant.true.J: must be > 0" in summary
+
+
+def test_failed_jobs_reads_only_this_sweeps_markers(tmp_path):
+    """A marker older than the sweep (a reused sweep directory) or outside a job directory is not reported."""
+    import os
+    import time
+
+    from lugre_torch.experiments.sweep import FailedJobs, failed_jobs, record_failed_job, sweep_failure_line
+
+    for n in (0, 1, 2):
+        (tmp_path / str(n) / ".hydra").mkdir(parents=True)
+    record_failed_job(tmp_path / "0", 0, ["a=1"], "old: error", 2)
+    os.utime(tmp_path / "0" / "error.json", (time.time() - 3600,) * 2)
+    callback = FailedJobs()
+    callback.on_multirun_start(config=None)
+    record_failed_job(tmp_path / "2", 2, ["a=3", "b=x"], "a: must be > 0 (got 3)", 2)
+    record_failed_job(tmp_path / "1", 1, ["a=2"], "training diverged", 3)
+    (tmp_path / "error.json").write_text((tmp_path / "1" / "error.json").read_text())  # not a job directory
+    jobs = failed_jobs(tmp_path, callback.start)
+    assert [j["job"] for j in jobs] == [1, 2] and [j["code"] for j in jobs] == [3, 2]
+    assert sweep_failure_line(jobs) == ("sweep: 2 job(s) failed: job 1 (a=2): training diverged; "
+                                        "job 2 (a=3 b=x): a: must be > 0 (got 3)")
+
+
 @pytest.mark.parametrize("args, field", [(["hydra/launcher=nope"], "hydra/launcher"),
                                          (["hydra/launcher=joblib", "hydra.launcher.n_jobs=0"], "hydra.launcher.n_jobs"),
                                          (["hydra/launcher=joblib", "hydra.launcher.n_jobs=-1"], "hydra.launcher.n_jobs"),

@@ -47,49 +47,61 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     A ConfigError (bad field), a missing file or a NaN stop prints
     ``error: <message>`` to stderr, removes the run directory if the task
     wrote nothing of its own, and exits non-zero; no traceback.
+
+    In a sweep (``-m``) a failed job does not exit: it prints its line (``error: job N (overrides): ...``),
+    leaves ``error.json`` in its job directory and returns, so the other jobs still run under every
+    launcher; the parent reports the failed jobs and exits non-zero (``exit_if_jobs_failed``).
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
+    from .sweep import clear_failed_job, record_failed_job
+
     out = run_dir()
-    job = HydraConfig.get().job.name
+    hc = HydraConfig.get()
+    job = hc.job.name
+    sweep = hc.mode == RunMode.MULTIRUN
+    overrides = list(hc.overrides.task)
+    label = f"job {hc.job.num} ({' '.join(overrides)}): " if sweep else ""
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
+    clear_failed_job(out)
     stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
         _refuse_a_finished_run(out)
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
-        sweep = HydraConfig.get().mode == RunMode.MULTIRUN
-        label = f"job {HydraConfig.get().job.num} ({' '.join(HydraConfig.get().overrides.task)}): " if sweep else ""
         print(f"error: {label}{exc}", file=sys.stderr)
         sys.stdout.log(f"error: {exc}\n")
         sys.stdout, _ = stdout, sys.stdout.close()
+        if sweep:  # the other jobs still run; the parent exits 2 at the end (exit_if_jobs_failed)
+            record_failed_job(out, hc.job.num, overrides, str(exc), 2)
+            return 2
         if not isinstance(exc, _Refused):
             _remove_if_untouched(out)
-        if sweep:  # the other jobs of the sweep still run; the script exits 2 at the end (exit_if_jobs_failed)
-            FAILED_JOBS.append(label)
-            return 2
         sys.exit(2)
     except KeyboardInterrupt:
         hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
         print(f"interrupted: {hint}", file=sys.stderr)
         sys.stdout, _ = stdout, sys.stdout.close()
         sys.exit(130)
+    last_error = sys.stdout.last_error
     sys.stdout, _ = stdout, sys.stdout.close()
     if code:
+        if sweep:  # e.g. a training that diverged (3): reported with its own error line, the sweep goes on
+            record_failed_job(out, hc.job.num, overrides, last_error or f"exit status {code}", code)
+            return code
         sys.exit(code)
     return 0
 
 
-FAILED_JOBS: list[str] = []  # the jobs of this process's sweep refused for bad input (basic launcher)
-
-
 def exit_if_jobs_failed() -> None:
-    """After a sweep: one line naming the failed jobs and exit 2 if any job was refused."""
+    """After a sweep: one line naming each failed job (its overrides and its error) and exit non-zero
+    (2 for bad input, or the largest exit status of the failed jobs)."""
+    from .sweep import FAILED_JOBS, sweep_failure_line
+
     if FAILED_JOBS:
-        print(f"error: sweep: {len(FAILED_JOBS)} job(s) failed: " + "; ".join(j.rstrip(': ') for j in FAILED_JOBS),
-              file=sys.stderr)
-        sys.exit(2)
+        print(f"error: {sweep_failure_line(FAILED_JOBS)}", file=sys.stderr)
+        sys.exit(max(int(j.get("code", 2)) for j in FAILED_JOBS) or 2)
 
 
 class _Tee:
@@ -97,8 +109,11 @@ class _Tee:
 
     def __init__(self, stream, path: Path):
         self.stream, self.file = stream, open(path, "a", buffering=1)
+        self.last_error = ""  # the last 'error: ...' line the run printed (a sweep job's failure, e.g. exit 3)
 
     def write(self, text: str) -> int:
+        if text.startswith("error: "):
+            self.last_error = text[len("error: "):].splitlines()[0]
         self.stream.write(text)
         self.file.write(text)
         return len(text)
@@ -118,8 +133,12 @@ class _Tee:
 
 
 def _outputs(out: Path) -> list[str]:
-    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log)."""
-    return sorted(p.name for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log") if out.exists() else []
+    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log) and a failed
+    sweep job's error.json."""
+    from .sweep import JOB_ERROR
+
+    return sorted(p.name for p in out.iterdir() if p.name not in (".hydra", JOB_ERROR) and p.suffix != ".log") \
+        if out.exists() else []
 
 
 def _refuse_a_finished_run(out: Path) -> None:

@@ -2,8 +2,9 @@
 
 A job is a directory under DIR holding Hydra's ``.hydra/`` (its ``overrides.yaml`` and ``config.yaml``) and its
 script's outputs: ``metrics.json`` (train.py), ``summary.json`` and ``results.json`` (reproduce.py),
-``results.json`` (compensate.py). A job whose files are missing or unreadable is skipped with one warning line
-on stderr; the rest are summarised. Written into the run directory, after every job was read:
+``results.json`` (compensate.py). A job whose files are missing or unreadable, or a sweep job that failed (its
+``error.json``), is skipped with one warning line on stderr; the rest are summarised. Written into the run
+directory, after every job was read:
 
 - ``sweep.csv``: one row per job: its overrides (seeds as resolved values), its final metrics and, for
   reproduce and compensate jobs, the Table 2-5 cells (``tableN.REGION.INDEX.reduction_pct``: (E1 - E2) / E1 in
@@ -127,6 +128,18 @@ def _job_script(hydra_dir: Path) -> Optional[str]:
         return None
 
 
+def _job_error(job: Path) -> Optional[str]:
+    """The one-line error of a sweep job that failed (its error.json), or None."""
+    from .sweep import JOB_ERROR
+
+    try:
+        return str(json.loads((job / JOB_ERROR).read_text()).get("error", "see its log"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, AttributeError):
+        return "see its log"
+
+
 def collect(root: Path) -> tuple[list[dict[str, Any]], list[str]]:
     """One row per readable job under root (sorted by path, job numbers numerically) and the override keys."""
     from omegaconf import OmegaConf
@@ -141,6 +154,10 @@ def collect(root: Path) -> tuple[list[dict[str, Any]], list[str]]:
         script = _job_script(hydra_dir)
         if script == "summarize":
             continue  # a summary written beside the sweep
+        failed = _job_error(job)
+        if failed is not None:  # a sweep job that stopped (its error.json, sweep.py): its error, not "missing"
+            _warn(name, f"the job failed ({failed})")
+            continue
         if script not in SCRIPTS:
             _warn(name, f"not a {', '.join(SCRIPTS)} job (.hydra/hydra.yaml names {script!r})")
             continue

@@ -6,11 +6,23 @@ Hydra's ConfigStore, not under ``configs/``, so ``check_group_choices`` cannot
 see them; this does, and fails in one line on an unknown name or on
 ``hydra.launcher.n_jobs`` < 1 (joblib's own meaning of -1, "all cores", is its
 default: leave n_jobs unset for one job per core).
+
+Failed jobs, under every launcher: a job refused for bad input (or stopped with a non-zero status) writes
+``error.json`` into its own job directory (``record_failed_job``); after the sweep, the parent process's Hydra
+callback ``FailedJobs`` (``hydra.callbacks.failed_jobs`` in every script's config) reads the markers this
+sweep wrote and ``config.exit_if_jobs_failed`` prints one line naming each failed job and exits non-zero.
+The joblib and submitit launchers run the jobs in other processes, so the parent learns of a failure only
+through the job's directory (Hydra's JobReturn carries no status for a job that returned normally).
 """
 from __future__ import annotations
 
+import json
 import sys
+import time
 from pathlib import Path
+from typing import Any
+
+from hydra.experimental.callback import Callback
 
 LAUNCHER_GROUP = "hydra/launcher"
 EXTRA_HINT = 'joblib and submitit_* need the sweep extra: pip install -e ".[sweep]"'
@@ -61,4 +73,55 @@ def check_launcher(argv: list[str] | None = None, config_dir: Path | None = None
         sys.exit(2)
 
 
-__all__ = ["launcher_choices", "launcher_error", "check_launcher"]
+JOB_ERROR = "error.json"  # a failed job's marker, in its own job directory: {"job", "overrides", "error", "code"}
+FAILED_JOBS: list[dict] = []  # the failed jobs of this process's sweep, filled by FailedJobs.on_multirun_end
+
+
+def record_failed_job(out: Path, job: int, overrides: list[str], error: str, code: int) -> None:
+    """Write ``out/error.json``: the job number, its overrides, its one-line error and exit status."""
+    from ..files import write_text
+
+    write_text(out / JOB_ERROR, json.dumps({"job": job, "overrides": list(overrides), "error": error,
+                                            "code": int(code)}) + "\n")
+
+
+def clear_failed_job(out: Path) -> None:
+    """A job starting again in its directory drops the marker of an earlier failure there."""
+    (out / JOB_ERROR).unlink(missing_ok=True)
+
+
+def failed_jobs(sweep_dir: Path, since: float = 0.0) -> list[dict]:
+    """The markers under ``sweep_dir`` written at or after ``since`` (a sweep into a reused directory does
+    not report an older sweep's failures), in job order."""
+    found = []
+    for marker in Path(sweep_dir).rglob(JOB_ERROR):
+        try:
+            if marker.stat().st_mtime < since or not (marker.parent / ".hydra").is_dir():
+                continue
+            found.append(json.loads(marker.read_text()))
+        except (OSError, ValueError):
+            continue
+    return sorted(found, key=lambda j: j.get("job", 0))
+
+
+class FailedJobs(Callback):
+    """Hydra callback: after a sweep, collect its failed jobs' markers into FAILED_JOBS (the parent process)."""
+
+    def __init__(self) -> None:
+        self.start = time.time()
+
+    def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
+        self.start = time.time() - 2.0  # the file system's time stamps may be coarser than the clock
+
+    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
+        FAILED_JOBS.extend(failed_jobs(Path(str(config.hydra.sweep.dir)), self.start))
+
+
+def sweep_failure_line(jobs: list[dict]) -> str:
+    """``sweep: N job(s) failed: job K (overrides): <error>; ...`` (one line)."""
+    parts = [f"job {j.get('job')} ({' '.join(j.get('overrides', []))}): {j.get('error')}" for j in jobs]
+    return f"sweep: {len(jobs)} job(s) failed: " + "; ".join(parts)
+
+
+__all__ = ["launcher_choices", "launcher_error", "check_launcher", "record_failed_job", "clear_failed_job",
+           "failed_jobs", "FailedJobs", "FAILED_JOBS", "JOB_ERROR", "sweep_failure_line"]

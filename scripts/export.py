@@ -3,13 +3,12 @@
 ``python scripts/export.py start_checkpoint=PATH reverse_checkpoint=PATH [blend=time|state|start|reverse]``
 writes lugre_mbnn.h, lugre_mbnn.c, lugre_mbnn.onnx and export.json into its Hydra run directory.
 """
-import sys
 from pathlib import Path
 
 import hydra
 
 from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
-from lugre_torch.experiments.export import ExportConfig, check_run_dir, main
+from lugre_torch.experiments.export import ExportConfig, main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -21,6 +20,5 @@ def app(cfg) -> None:
 
 if __name__ == "__main__":
     check_overrides(CONFIGS, "export")
-    check_run_dir(sys.argv[1:])
     app()
     exit_if_jobs_failed()

@@ -65,3 +65,20 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and proc.stderr.startswith("error: plant.dt:"), proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("script, args, field", [
+    ("simulate.py", ["hydra.run.dir=/proc/forbidden/run"], "hydra.run.dir"),  # /proc refuses a new directory, root too
+    ("train.py", ["hydra.run.dir={blocker}/run"], "hydra.run.dir"),  # a file where a directory must go
+    ("summarize.py", ["{tmp}", "hydra.run.dir={blocker}"], "hydra.run.dir"),
+    ("train.py", ["-m", "seed=0,1", "hydra.sweep.dir={blocker}/sweep"], "hydra.sweep.dir"),
+])
+def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
+    """Before Hydra makes the run (or sweep) directory: one line naming it, exit 2, nothing written."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    args = [a.format(blocker=blocker, tmp=tmp_path) for a in args]
+    proc = run(script, *args, check=False)
+    assert_one_line_error(proc, field)
+    assert proc.returncode == 2 and "not writable" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"] and blocker.read_text() == "x"

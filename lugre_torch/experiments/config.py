@@ -7,6 +7,7 @@ dotted name in a one-line message (``run_task``).
 from __future__ import annotations
 
 import difflib
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -264,6 +265,7 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
     variants = [base] + [base[:i] + [f"{key}={v}"] + base[i + 1:] for i, key, values in sweeps for v in values]
     with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
         known: list[str] = []
+        _check_output_dir(config_name, base, argv)
         for overrides in variants:
             try:
                 cfg = compose(config_name=config_name, overrides=overrides)
@@ -277,6 +279,67 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
                         known = []
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
+        _check_additions(config_dir, config_name, base, script)
+
+
+def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
+    """``+key=value`` (or ``++``) that adds a key the script does not have: one line, exit 2 (Hydra would add
+    it and the script would ignore it). A group of the script's own defaults list (``+experiment=...``) is fine."""
+    from hydra import compose
+
+    added = [o for o in overrides if o.startswith("+") and "=" in o]
+    if not added:
+        return
+    known = set(_keys(compose(config_name=config_name, overrides=[o for o in overrides if not o.startswith("+")])))
+    defaults = OmegaConf.load(config_dir / f"{config_name}.yaml").get("defaults", [])
+    groups = {str(next(iter(d))) for d in defaults if OmegaConf.is_dict(d)}
+    for o in added:
+        key = o.lstrip("+").split("=", 1)[0]
+        if key not in known and key not in groups:
+            near = difflib.get_close_matches(key, sorted(known), n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            print(f"error: {key}: not a setting of {script}{hint}", file=sys.stderr)
+            sys.exit(2)
+
+
+def _multirun(argv: list[str]) -> bool:
+    return any(a in ("-m", "--multirun") or a.replace(" ", "").lower() == "hydra.mode=multirun" for a in argv)
+
+
+def _check_output_dir(config_name: str, overrides: list[str], argv: list[str]) -> None:
+    """One line and exit 2, before Hydra makes anything, when the run directory (``hydra.sweep.dir`` for a
+    sweep) cannot be made or written: Hydra's own failure there is a traceback."""
+    from hydra import compose
+
+    key = "hydra.sweep.dir" if _multirun(argv) else "hydra.run.dir"
+    given = [a for a in argv if a.startswith(("hydra.run.", "hydra.sweep.", "hydra.job."))]
+    try:  # the directory as Hydra will resolve it (${now:...}, ${region.name}, ...)
+        cfg = compose(config_name=config_name, overrides=overrides + given, return_hydra_config=True)
+        path = Path(str(OmegaConf.select(cfg, key))).absolute()
+    except Exception:  # noqa: BLE001 - a composition error is reported by the checks that follow
+        return
+    why = unwritable(path)
+    if why:
+        print(f"error: {key}: {str(path)!r} is not writable ({why}); pass another {key}", file=sys.stderr)
+        sys.exit(2)
+
+
+def unwritable(path: Path) -> str | None:
+    """Why a directory cannot be made at ``path`` and written into (None if it can): a directory is made and
+    removed again in its nearest existing ancestor, which also catches what ``os.access`` misses (root on a
+    read-only or pseudo file system such as /proc)."""
+    import tempfile
+
+    probe = path
+    try:
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir():
+            return f"{str(probe)!r} is not a directory"
+        os.rmdir(tempfile.mkdtemp(prefix=".write_probe.", dir=probe))
+    except OSError as exc:
+        return f"{str(probe)!r}: {exc.strerror or exc}"
+    return None
 
 
 def _check_booleans(cfg, overrides: list[str]) -> None:

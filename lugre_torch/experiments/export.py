@@ -10,8 +10,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import os
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -42,20 +40,6 @@ class ExportConfig:
         self.blending.validate("blending")
         self.plant.loop(Sensors(), Controller())
         return self
-
-
-def check_run_dir(argv: list[str]) -> None:
-    """One line and exit 2 when ``hydra.run.dir`` cannot be a writable directory (before Hydra makes it)."""
-    for arg in argv:
-        if arg.startswith("hydra.run.dir="):
-            path = Path(arg.split("=", 1)[1]).absolute()
-            probe = path
-            while not probe.exists():
-                probe = probe.parent
-            if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-                print(f"error: hydra.run.dir: {str(path)!r} must be a writable directory ({str(probe)!r} is not "
-                      f"{'a directory' if not probe.is_dir() else 'writable'})", file=sys.stderr)
-                sys.exit(2)
 
 
 def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..files import write_text
 from ..errors import ConfigError, require
-from ..physics.commands import CommandConfig, make_command, time_grid
+from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
 from .bench_export import ExportBenchConfig
@@ -103,7 +103,11 @@ class BenchmarkConfig:
             if not torch.cuda.is_available():
                 raise ConfigError("device: 'cuda' requested but torch.cuda.is_available() is False "
                                   f"(torch {torch.__version__})")
+        require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
         self.command.validate()
+        c = self.command
+        check_sampling(command_frequency_hz(c.name, c.frequency_hz), self.plant.dt,
+                       "command.frequency_hz" if c.name == "sine" else "plant.dt")
         self.plant.check_memory(max(self.batch, 1) * self.command.duration, CLOSED_LOOP_BYTES_PER_SAMPLE,
                                 "command.duration")
         self.export.validate()

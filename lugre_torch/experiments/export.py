@@ -38,6 +38,7 @@ class ExportConfig:
             raise ConfigError("onnx: not installed; the export writes an ONNX graph (pip install -e '.[export]')")
         require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
         self.blending.validate("blending")
+        self.plant.check_memory(0.0, 0.0, "plant.dt")  # plant.dt and plant.max_memory_gb (no signals here)
         self.plant.loop(Sensors(), Controller())
         return self
 

@@ -69,8 +69,8 @@ class ReproduceConfig:
         self.reverse_region.validate("reverse_region")
         self.start_region.check_sensor_model(self.sensors.estimator, "start_region")
         self.reverse_region.check_sensor_model(self.sensors.estimator, "reverse_region")
-        self.train_config(self.start_region).validate()
-        self.train_config(self.reverse_region).validate()
+        self.train_config(self.start_region).validate("start_region")
+        self.train_config(self.reverse_region).validate("reverse_region")
         self.compensate_config("x", "y").validate()
         return self
 

@@ -41,7 +41,7 @@ class SimulateConfig:
             from .networks import require_checkpoints
 
             require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
-            self.blending.validate("blending")
+        self.blending.validate("blending")  # whatever the compensator: a bad value is never silently ignored
         self.loop()
         return self
 

@@ -73,12 +73,13 @@ class TrainConfig:
             return self.objective
         return OBJECTIVE_FOR_LOGS if self.data.is_file else "paper"
 
-    def validate(self) -> "TrainConfig":
-        self.region.validate()
+    def validate(self, region_path: str = "region") -> "TrainConfig":
+        """region_path: the key of ``region`` in the errors (reproduce.py's start_region, reverse_region)."""
+        self.region.validate(region_path)
         self.data.validate()
         require(self.objective in ("default", "paper", "closed_loop"), "objective",
                 "one of 'default', 'paper', 'closed_loop'", self.objective)
-        require(self.data.is_file or self.region.name != "all", "region.name",
+        require(self.data.is_file or self.region.name != "all", f"{region_path}.name",
                 "'start' or 'reverse' with data=simulated ('all' trains on a recorded log's whole span)",
                 self.region.name)
         require(self.resolved_objective == "paper" or self.data.is_file, "objective",
@@ -91,7 +92,7 @@ class TrainConfig:
         self.optim.validate()
         resolve_device(self.device)
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)
-        self.region.check_sensor_model(self.sensors.estimator)
+        self.region.check_sensor_model(self.sensors.estimator, region_path)
         require(self.seed >= 0, "seed", "an integer >= 0", self.seed)
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.threads is None or self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
@@ -99,10 +100,10 @@ class TrainConfig:
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
         r = self.region
         # training holds the records as tensors and the nets' features, activations and gradients: ~1 kB a sample
-        self.plant.check_memory((r.n_train + r.n_heldout) * r.duration, 1024, "region.duration")
+        self.plant.check_memory((r.n_train + r.n_heldout) * r.duration, 1024, f"{region_path}.duration")
         loop = self.plant.loop(self.sensors, self.controller)
         if self.region.name == "reverse":
-            check_sampling(self.region.frequency_hz[1], loop.dt, "region.frequency_hz")
+            check_sampling(self.region.frequency_hz[1], loop.dt, f"{region_path}.frequency_hz")
         return self
 
 

@@ -11,6 +11,8 @@ hydra:
   callbacks:
     failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
       _target_: lugre_torch.experiments.sweep.FailedJobs
+    keep_run_dir:  # a run refused in an existing directory leaves it as it was (experiments/config.py)
+      _target_: lugre_torch.experiments.config.KeepRunDir
   run:
     dir: outputs/export/${now:%Y-%m-%d_%H-%M-%S}
   job:

@@ -2,8 +2,10 @@
 no run directory (the scripts' other behaviour: test_scripts.py)."""
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -20,6 +22,8 @@ from test_scripts import ROOT, assert_one_line_error, run
     ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("plant.dt=0.1 plant.substeps=1", "controller.bandwidth_hz"),
     ("plant.dt=1", "plant.dt"), ("command.name=sine command.frequency_hz=5000", "command.frequency_hz"),
     ("foo=1", "foo: not a setting of simulate.py"), ("model.hidden=3", "model.hidden: not a setting of simulate.py"),
+    ("+foo=1", "foo: not a setting of simulate.py"),  # '+' adds a key Hydra would pass on and the run ignore
+    ("blending.estimate_limit_fs=-1", "blending.estimate_limit_fs"),  # checked whatever the compensator
     ("region=start", "region: not a setting of simulate.py"), ("plant.true.J=abc", "plant.true.J"),
     ("sensors.seed=-1", "sensors.seed"), ("sensors.quantization=-1", "sensors.quantization"), ("plot=2", "plot"),
     # too large to allocate: refused before anything is (a 2.5 s command at 1 ns is 2.5e9 samples, 260 GiB)
@@ -53,6 +57,9 @@ def test_train_bad_input(tmp_path, override, field):
 @pytest.mark.parametrize("override, field", [
     ("start_region.max_epochs=0", "start_region.max_epochs"), ("reverse_region.threshold=-1", "reverse_region.threshold"),
     ("reverse_region.nominal_sensor=alpha_beta sensors=ideal", "reverse_region.nominal_sensor"),
+    # the training's own checks (memory, sampling), under the reproduce key
+    ("start_region.duration=1e6", "start_region.duration"),
+    ("reverse_region.frequency_hz=[1,2000]", "reverse_region.frequency_hz"),
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -69,16 +76,58 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
 
 @pytest.mark.parametrize("script, args, field", [
     ("simulate.py", ["hydra.run.dir=/proc/forbidden/run"], "hydra.run.dir"),  # /proc refuses a new directory, root too
-    ("train.py", ["hydra.run.dir={blocker}/run"], "hydra.run.dir"),  # a file where a directory must go
-    ("summarize.py", ["{tmp}", "hydra.run.dir={blocker}"], "hydra.run.dir"),
-    ("train.py", ["-m", "seed=0,1", "hydra.sweep.dir={blocker}/sweep"], "hydra.sweep.dir"),
-])
+    ("train.py", ["-m", "seed=0,1", "hydra.sweep.dir={blocker}/sweep"], "hydra.sweep.dir"),  # a file in the way
+])  # (export.py's run directory under a file: test_export.py)
 def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
     """Before Hydra makes the run (or sweep) directory: one line naming it, exit 2, nothing written."""
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    args = [a.format(blocker=blocker, tmp=tmp_path) for a in args]
+    args = [a.format(blocker=blocker) for a in args]
     proc = run(script, *args, check=False)
     assert_one_line_error(proc, field)
     assert proc.returncode == 2 and "not writable" in proc.stderr, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"] and blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("script, override, field", [
+    ("benchmark.py", "command.name=sine command.frequency_hz=5000", "command.frequency_hz"),  # not a diverged loop
+    ("benchmark.py", "seed=-1", "seed"),  # before the timings, not after the first of them
+    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt plant.max_memory_gb=-1", "plant.max_memory_gb"),
+])
+def test_other_scripts_bad_input(tmp_path, script, override, field):
+    if script == "export.py" and importlib.util.find_spec("onnx") is None:
+        pytest.skip("the export needs onnx")
+    out = tmp_path / "bad"
+    assert_one_line_error(run(script, *override.split(), f"hydra.run.dir={out}", check=False), field, out)
+
+
+def tree(d: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def fake_finished_run(d: Path) -> None:
+    (d / ".hydra").mkdir(parents=True)
+    for name in ("config.yaml", "hydra.yaml", "overrides.yaml"):
+        (d / ".hydra" / name).write_text(f"# the finished run's {name}\n")
+    (d / "metrics.json").write_text("{}")
+    (d / "train.log").write_text("its log\n")
+
+
+def test_a_finished_run_is_left_as_it_was(tmp_path):
+    """A new run, or a sweep's job, into a directory that holds a finished run: refused before Hydra rewrites
+    the run's .hydra/; a refused run in a directory the user made keeps the directory."""
+    done = tmp_path / "done"
+    fake_finished_run(done)
+    before = tree(done)
+    proc = run("simulate.py", f"hydra.run.dir={done}", check=False)
+    assert_one_line_error(proc, "hydra.run.dir")
+    assert "already holds a run's outputs (metrics.json)" in proc.stderr and tree(done) == before
+    sweep = tmp_path / "sweep"
+    fake_finished_run(sweep / "1")
+    proc = run("simulate.py", "-m", "plant.true.J=5,6", f"hydra.sweep.dir={sweep}", check=False)
+    assert_one_line_error(proc, f"hydra.sweep.dir: '{sweep / '1'}' already holds")
+    assert sorted(p.name for p in sweep.iterdir()) == ["1"] and tree(sweep / "1") == tree(done)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    assert_one_line_error(run("simulate.py", "plant.true.J=0", f"hydra.run.dir={mine}", check=False), "plant.true.J")
+    assert mine.is_dir() and list(mine.iterdir()) == []

@@ -101,17 +101,18 @@ def test_train_outputs_determinism_and_resume(tmp_path):
     assert mc["epochs"] == 4 and mc["wall_time_s"] > first_s  # wall time adds up over resumes
     np.testing.assert_allclose(mc["cost"], m["cost"], rtol=1e-9)
     # a resume that would change the cost (another region.nominal_sensor) is refused, the run left as it was
-    before = (c / "checkpoint.pt").read_bytes()
+    # (every file, Hydra's .hydra/ and train.log included)
+    before = {str(p.relative_to(c)): p.read_bytes() for p in sorted(c.rglob("*")) if p.is_file()}
     assert_one_line_error(run("train.py", "region=start", "region.max_epochs=6", "resume=true",
                               "region.nominal_sensor=alpha_beta", *TINY_TRAIN, f"hydra.run.dir={c}", check=False), "resume")
-    assert (c / "checkpoint.pt").read_bytes() == before
+    assert {str(p.relative_to(c)): p.read_bytes() for p in sorted(c.rglob("*")) if p.is_file()} == before
     # any setting that defines the records or the model is refused too, naming the key and both values
     # (the other keys: test_resume_difference_names_the_first_changed_setting)
     proc = run("train.py", "region=start", "region.max_epochs=6", "resume=true", *TINY_TRAIN, "plant.true.J=7",
                f"hydra.run.dir={c}", check=False)
     assert_one_line_error(proc, "resume")
     assert "resume: plant.true.J is 7.0 here but 5.4237 in the checkpoint's run" in proc.stderr, proc.stderr
-    assert (c / "checkpoint.pt").read_bytes() == before
+    assert {str(p.relative_to(c)): p.read_bytes() for p in sorted(c.rglob("*")) if p.is_file()} == before
     # resume into a run directory without a checkpoint fails in one line
     d = tmp_path / "d"
     assert_one_line_error(run("train.py", "resume=true", *TINY_TRAIN, f"hydra.run.dir={d}", check=False), "resume", d)

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -65,10 +66,17 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     overrides = list(hc.overrides.task)
     label = f"job {hc.job.num} ({' '.join(overrides)}): " if sweep else ""
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
+    try:
+        _refuse_a_finished_run(out)
+    except _Refused as exc:  # before anything is written there (a sweep's job: its line, its marker)
+        print(f"error: {label}{exc}", file=sys.stderr)
+        if sweep:
+            record_failed_job(out, hc.job.num, overrides, str(exc), 2)
+            return 2
+        sys.exit(2)
     clear_failed_job(out)
     stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
-        _refuse_a_finished_run(out)
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
         print(f"error: {label}{exc}", file=sys.stderr)
@@ -77,7 +85,7 @@ def run_task(task: Callable[[Path], int | None]) -> int:
         if sweep:  # the other jobs still run; the parent exits 2 at the end (exit_if_jobs_failed)
             record_failed_job(out, hc.job.num, overrides, str(exc), 2)
             return 2
-        if not isinstance(exc, _Refused):
+        if not _restore(out):  # a directory that was there before (resume=true refused): as it was
             _remove_if_untouched(out)
         sys.exit(2)
     except KeyboardInterrupt:
@@ -142,19 +150,62 @@ def _outputs(out: Path) -> list[str]:
         if out.exists() else []
 
 
-def _refuse_a_finished_run(out: Path) -> None:
+def _refuse_a_finished_run(out: Path, overrides: list[str] | None = None, key: str = "hydra.run.dir") -> None:
     """A new run (not resume=true, not overwrite=true) into a directory that holds a run's outputs is refused:
-    it would overwrite some of them and leave the others beside its own."""
-    from hydra.core.hydra_config import HydraConfig
+    it would overwrite some of them and leave the others beside its own. Checked before Hydra starts
+    (check_overrides: Hydra would rewrite the finished run's .hydra/), and again in the run (run_task)."""
+    if overrides is None:
+        from hydra.core.hydra_config import HydraConfig
 
-    given = {o.split("=", 1)[0].lstrip("+"): o.split("=", 1)[1].lower() for o in HydraConfig.get().overrides.task
-             if "=" in o}
+        overrides = list(HydraConfig.get().overrides.task)
+    given = {o.split("=", 1)[0].lstrip("+"): o.split("=", 1)[1].lower() for o in overrides if "=" in o}
     if given.get("resume") == "true" or given.get("overwrite") == "true":
         return
     found = _outputs(out)
     if found:
-        raise _Refused(f"hydra.run.dir: {str(out)!r} already holds a run's outputs ({', '.join(found[:4])}"
-                       f"{', ...' if len(found) > 4 else ''}); pass another hydra.run.dir, resume=true or overwrite=true")
+        raise _Refused(f"{key}: {str(out)!r} already holds a run's outputs ({', '.join(found[:4])}"
+                       f"{', ...' if len(found) > 4 else ''}); pass another {key}, resume=true or overwrite=true")
+
+
+_BEFORE: dict[str, Any] = {}  # the run directory as it was before Hydra wrote into it (KeepRunDir)
+
+
+class KeepRunDir(Callback):
+    """Hydra callback (``hydra.callbacks.keep_run_dir`` in every script's config): before a single run, note
+    what its directory already holds (Hydra's .hydra/ files, the logs' sizes), so a run refused there (e.g.
+    ``resume=true`` with a changed experiment) leaves it byte for byte as it was (``_restore``); Hydra
+    rewrites .hydra/ before the script can check anything."""
+
+    def on_run_start(self, config: Any, **kwargs: Any) -> None:
+        _BEFORE.clear()
+        out = Path(str(config.hydra.run.dir)).absolute()
+        if not out.is_dir():
+            return
+        sub = out / str(config.hydra.output_subdir or ".hydra")
+        _BEFORE.update(dir=out, sub=sub, sub_existed=sub.is_dir(),
+                       files={p.name: p.read_bytes() for p in sub.iterdir() if p.is_file()} if sub.is_dir() else {},
+                       logs={p.name: p.stat().st_size for p in out.glob("*.log")})
+
+
+def _restore(out: Path) -> bool:
+    """Put back a directory that existed before this run (KeepRunDir) as it was; False if it did not exist."""
+    if _BEFORE.get("dir") != out.absolute():
+        return False
+    sub: Path = _BEFORE["sub"]
+    if sub.is_dir():
+        for p in sub.iterdir():
+            if p.name not in _BEFORE["files"]:
+                p.unlink()
+        for name, data in _BEFORE["files"].items():
+            (sub / name).write_bytes(data)
+        if not _BEFORE["sub_existed"]:
+            shutil.rmtree(sub, ignore_errors=True)
+    for p in out.glob("*.log"):
+        if p.name in _BEFORE["logs"]:
+            os.truncate(p, _BEFORE["logs"][p.name])
+        else:
+            p.unlink()
+    return True
 
 
 class _Refused(ConfigError):
@@ -265,7 +316,6 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
     variants = [base] + [base[:i] + [f"{key}={v}"] + base[i + 1:] for i, key, values in sweeps for v in values]
     with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
         known: list[str] = []
-        _check_output_dir(config_name, base, argv)
         for overrides in variants:
             try:
                 cfg = compose(config_name=config_name, overrides=overrides)
@@ -280,6 +330,10 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
         _check_additions(config_dir, config_name, base, script)
+        jobs = 1
+        for _, _, values in sweeps:
+            jobs *= len(values) + 1
+        _check_output_dir(config_name, base, argv, jobs)
 
 
 def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
@@ -306,9 +360,11 @@ def _multirun(argv: list[str]) -> bool:
     return any(a in ("-m", "--multirun") or a.replace(" ", "").lower() == "hydra.mode=multirun" for a in argv)
 
 
-def _check_output_dir(config_name: str, overrides: list[str], argv: list[str]) -> None:
+def _check_output_dir(config_name: str, overrides: list[str], argv: list[str], jobs: int = 1) -> None:
     """One line and exit 2, before Hydra makes anything, when the run directory (``hydra.sweep.dir`` for a
-    sweep) cannot be made or written: Hydra's own failure there is a traceback."""
+    sweep) cannot be made or written (Hydra's own failure there is a traceback), or when it (a job directory
+    ``<sweep dir>/<n>`` of the ``jobs`` of a sweep) holds a finished run and neither resume=true nor
+    overwrite=true is given (Hydra would rewrite that run's .hydra/ before the run could refuse)."""
     from hydra import compose
 
     key = "hydra.sweep.dir" if _multirun(argv) else "hydra.run.dir"
@@ -322,6 +378,18 @@ def _check_output_dir(config_name: str, overrides: list[str], argv: list[str]) -
     if why:
         print(f"error: {key}: {str(path)!r} is not writable ({why}); pass another {key}", file=sys.stderr)
         sys.exit(2)
+    if key == "hydra.run.dir":
+        dirs = [path]
+    elif OmegaConf.to_container(cfg.hydra.sweep, resolve=False).get("subdir") == "${hydra.job.num}":
+        dirs = [path / str(n) for n in range(jobs)]
+    else:  # another job-directory pattern: run_task refuses each job (after Hydra wrote its .hydra/)
+        dirs = []
+    for d in dirs:
+        try:
+            _refuse_a_finished_run(d, overrides, key)
+        except _Refused as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(2)
 
 
 def unwritable(path: Path) -> str | None:

@@ -21,7 +21,7 @@ from lugre_torch.physics import friction as fr
 from lugre_torch.physics import plant as P
 from lugre_torch.physics import sensors as S
 from lugre_torch.physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
-from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1, realistic
 from lugre_torch.physics.plant import plant_vector
 
 from conftest import residual_model
@@ -46,8 +46,38 @@ def loop(nominal) -> Loop:
     return Loop(plant=drifted_table1(), nominal=nominal).validate()
 
 
-def _vec(p: LuGre, J: float = 5.37, B: float = 111.65) -> np.ndarray:
-    return plant_vector(Stage(J=J, B=B, friction=p), StribeckSwitch())
+def _vec(p: LuGre, J: float = 5.37, B: float = 111.65, effects=None, tolerance: float = 0.0) -> np.ndarray:
+    stage = Stage(J=J, B=B, friction=p) if effects is None else Stage(J=J, B=B, friction=p, effects=effects)
+    return plant_vector(stage, StribeckSwitch(), tolerance)
+
+
+X = RNG.uniform(-0.06, 0.06, V.size)  # m, positions along the guide
+TT = RNG.uniform(0.0, 2.5, V.size)  # s, times within a run
+STAGES = {"table1": drifted_table1(), "realistic": realistic()}
+
+
+@pytest.mark.parametrize("name", STAGES)
+def test_levels_equal_local_friction(name):
+    """(Fs, Fc) at (x, sgn v, t) against plant.local_friction (params.Effects), to 1e-14."""
+    stage = STAGES[name]
+    pv = plant_vector(stage, StribeckSwitch())
+    ref = P.local_friction(stage, torch.tensor(X), torch.tensor(V), torch.tensor(TT))
+    fs_ref = np.broadcast_to(np.asarray(ref.Fs, dtype=float), V.shape)
+    fc_ref = np.broadcast_to(np.asarray(ref.Fc, dtype=float), V.shape)
+    got = np.array([K.levels(pv, v, x, t) for v, x, t in zip(V, X, TT)])
+    np.testing.assert_allclose(got[:, 0], fs_ref, rtol=1e-14)
+    np.testing.assert_allclose(got[:, 1], fc_ref, rtol=1e-14)
+    if name == "realistic":  # the effects act: both directions and positions differ
+        assert got[:, 1].std() > 0.02 * stage.friction.Fc
+
+
+def test_ripple_at_equals_ripple_force():
+    stage = realistic()
+    pv = plant_vector(stage, StribeckSwitch())
+    ref = P.ripple_force(torch.tensor(X), stage.effects).numpy()
+    got = np.array([K.ripple_at(pv, x) for x in X])
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14)
+    assert np.abs(got).max() > 1.0
 
 
 @pytest.mark.parametrize("name", PARAMS)
@@ -65,40 +95,67 @@ def test_friction_at_equals_friction_force(name, stribeck):
     p = PARAMS[name]
     z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0  # up to past the bristles' steady deflection
     ref = fr.friction_force(torch.tensor(V), torch.tensor(z), p, stribeck).numpy()
-    got = np.array([K.friction_at(v, zk, _vec(p), stribeck) for v, zk in zip(V, z)])
+    got = np.array([K.friction_at(v, zk, _vec(p), stribeck, x, t) for v, zk, x, t in zip(V, z, X, TT)])
     # F is a sum of terms of up to sigma1 |v| ~ 1e3 N that cancel: the tolerance is relative to them
     scale = p.sigma0 * np.abs(z) + p.sigma1 * (np.abs(V) + p.sigma0 * np.abs(V * z) / p.Fc) + p.sigma2 * np.abs(V)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14 * scale.max())
 
 
+@pytest.mark.parametrize("name", STAGES)
 @pytest.mark.parametrize("stribeck", (True, False))
-def test_rhs_equals_the_torch_stage_rhs(stribeck):
-    stage = drifted_table1()
+def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
+    stage = STAGES[name]
     p = stage.friction
     z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
     u = RNG.uniform(-40.0, 40.0, V.size)
-    vdot, zdot = (x.numpy() for x in P._rhs(torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck))
+    vdot, zdot, _p = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck,
+                            torch.tensor(TT))
+    vdot, zdot = vdot.numpy(), zdot.numpy()
+    pv = plant_vector(stage, StribeckSwitch())
+    g = fr.stribeck_g(torch.tensor(V), P.local_friction(stage, torch.tensor(X), torch.tensor(V), torch.tensor(TT)),
+                      stribeck).numpy()
     for k in range(V.size):
-        kv, kz, a = K._rhs(V[k], z[k], u[k], _vec(p, stage.J, stage.B), stribeck, 1.0 / stage.J)
+        kv, kz, a = K._rhs(X[k], V[k], z[k], u[k], pv, stribeck, 1.0 / stage.J, TT[k])
         assert kz == pytest.approx(zdot[k], rel=1e-12, abs=1e-12 * (abs(V[k]) + 1e-9))
         assert kv == pytest.approx(vdot[k], rel=1e-10, abs=1e-12 * (abs(u[k]) + p.sigma1 * abs(V[k])) / stage.J)
-        assert a == pytest.approx(p.sigma0 * abs(V[k]) / float(fr.stribeck_g(torch.tensor(V[k]), p, stribeck)),
-                                  rel=1e-14)
+        assert a == pytest.approx(p.sigma0 * abs(V[k]) / g[k], rel=1e-14)
 
 
-@pytest.mark.parametrize("substeps", (1, 20))
-def test_stage_substeps_equals_stage_step(substeps):
-    """One held-force sample of ROS2 from many states: the kernel equals ``plant.stage_step`` to 1e-12."""
-    stage = drifted_table1()
+@pytest.mark.parametrize("name", STAGES)
+def test_ros2_step_equals_plant_ros2_step(name):
+    """One ROS2 step and its error estimate, at two step sizes: the kernel equals ``plant.ros2_step``."""
+    stage = STAGES[name]
+    p = stage.friction
+    n = 80
+    v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
+    u = RNG.uniform(-40.0, 40.0, n)
+    pv = plant_vector(stage, StribeckSwitch())
+    for h in (DT / 20, DT / 3):
+        with torch.no_grad():
+            ref = [r.numpy() for r in P.ros2_step(torch.tensor(X[:n]), torch.tensor(v0), torch.tensor(z0),
+                                                  torch.tensor(u), stage, h, torch.tensor(TT[:n]))]
+        for k in range(n):
+            got = K.ros2_step(X[k], v0[k], z0[k], u[k], pv, True, h, TT[k])
+            scale = (1e-15, 1e-13, 1e-12 * p.Fs / p.sigma0) * 2
+            for i in range(6):
+                assert got[i] == pytest.approx(ref[i][k], rel=0, abs=scale[i])
+
+
+@pytest.mark.parametrize("name, substeps, tolerance", (("table1", 1, 0.0), ("table1", 20, 0.0),
+                                                       ("realistic", 20, 0.0), ("realistic", 20, 1e-6)))
+def test_stage_substeps_equals_stage_step(name, substeps, tolerance):
+    """One held-force sample from many states, fixed or error-controlled: the kernel equals ``plant.stage_step``."""
+    stage = STAGES[name]
     p = stage.friction
     n = 60
     v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
-    x0, u = RNG.uniform(-0.01, 0.01, n), RNG.uniform(-40.0, 40.0, n)
+    x0, u = X[:n], RNG.uniform(-40.0, 40.0, n)
+    pv = plant_vector(stage, StribeckSwitch(), tolerance)
     with torch.no_grad():
         x, v, z = (t.numpy() for t in P.stage_step(torch.tensor(x0), torch.tensor(v0), torch.tensor(z0),
-                                                   torch.tensor(u), stage, DT, substeps))
+                                                   torch.tensor(u), stage, DT, substeps, True, 0.3, tolerance))
     for k in range(n):
-        kx, kv, kz = K.stage_substeps(x0[k], v0[k], z0[k], u[k], _vec(p, stage.J, stage.B), True, DT, substeps)
+        kx, kv, kz = K.stage_substeps(x0[k], v0[k], z0[k], u[k], pv, True, DT, substeps, 0.3)
         assert kx == pytest.approx(x[k], rel=0, abs=1e-15)
         assert kv == pytest.approx(v[k], rel=0, abs=1e-13)
         assert kz == pytest.approx(z[k], rel=0, abs=1e-12 * p.Fs / p.sigma0)
@@ -250,16 +307,18 @@ def test_lead_velocity_equals_mbnn_lead_velocity(lead):
 
 def test_observer_step_equals_the_torch_z_update_and_friction():
     """The LuGre observer's sample: exact z-update with v held (``friction.z_update_exact``), then F."""
-    stage = drifted_table1()
+    stage = realistic()  # the oracle knows the effects: levels at (x, t) and the ripple
     sw = StribeckSwitch(mode="always")
     q = np.zeros(K.N_COMP)
     q[:K.N_PLANT] = plant_vector(stage, sw)
     v, z = V[:120], RNG.uniform(-1.0, 1.0, 120) * stage.friction.Fs / stage.friction.sigma0
+    x, t = torch.tensor(X[:120]), torch.tensor(TT[:120])
     with torch.no_grad():
-        z_ref = fr.z_update_exact(torch.tensor(z), torch.tensor(v), DT, stage.friction, True)
-        f_ref = fr.friction_force(torch.tensor(v), z_ref, stage.friction, True).numpy()
+        local = P.local_friction(stage, x, torch.tensor(v), t)
+        z_ref = fr.z_update_exact(torch.tensor(z), torch.tensor(v), DT, local, True)
+        f_ref = (fr.friction_force(torch.tensor(v), z_ref, local, True) + P.ripple_force(x, stage.effects)).numpy()
     for k in range(v.size):
-        f, zk, latched, still = K.observer_step(q, v[k], z[k], False, 0.0, DT)
+        f, zk, latched, still = K.observer_step(q, v[k], z[k], False, 0.0, DT, X[k], TT[k])
         assert not latched
         assert zk == pytest.approx(float(z_ref[k]), rel=1e-12, abs=1e-14 * stage.friction.Fs / stage.friction.sigma0)
         assert f == pytest.approx(f_ref[k], rel=1e-10, abs=1e-10 * stage.friction.Fs)

@@ -254,7 +254,7 @@ def test_stick_slip_limit_cycle(ref):
     x = v = z = 0.0
     for i in range(len(t)):
         X[i], V[i], Z[i] = x, v, z
-        x, v, z = K.stage_substeps(x, v, z, k_s * (v_d * t[i] - x), pv, True, dt, 20)
+        x, v, z = K.stage_substeps(x, v, z, k_s * (v_d * t[i] - x), pv, True, dt, 20, t[i])
     F, Fr = ref.lugre_force_ref(V, Z, p), ref.lugre_force_ref(vr, zr, p)
 
     def slip_onsets(vel):

@@ -69,9 +69,10 @@ def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
         return Compensator("static", friction=nominal)
     if name == "nominal_observer":
         return Compensator("observer", friction=nominal, switch=plant.stribeck)
-    if name == "oracle":
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck)
+    true = plant.simulated_stage
+    if name == "oracle":  # every effect of the true plant, ripple included, on the measured signals
+        return Compensator("observer", friction=true.friction, effects=true.effects, switch=plant.stribeck)
     if name == "oracle_lead":  # the oracle on the input the MBNN sees by default (model.input_lead)
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck,
+        return Compensator("observer", friction=true.friction, effects=true.effects, switch=plant.stribeck,
                            input_lead=MBNNConfig().input_lead)
     raise ValueError(name)

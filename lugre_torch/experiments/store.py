@@ -5,7 +5,7 @@ The YAML files in ``configs/`` only choose group options, name variants
 dataclasses' own defaults, registered here:
 - primary schemas ``<script>_schema`` (TrainConfig, SimulateConfig, CompensateConfig, ReproduceConfig,
   BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig), each the first entry of its script's defaults list;
-- groups ``plant`` (table1), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
+- groups ``plant`` (table1, realistic), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
   ``region`` (start, reverse, all), ``optim`` (lm, adam, sgd), ``data`` (simulated; a log's file
   config is a YAML file in ``configs/data/``).
 """
@@ -32,7 +32,8 @@ SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": Compe
            "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,
            "summarize": SummarizeConfig, "evaluate": EvaluateConfig}
 GROUPS = {
-    "plant": {"table1": PlantConfig()},
+    # realistic: the true stage with effects the learner's LuGre prior lacks (physics.params.realistic)
+    "plant": {"table1": PlantConfig(), "realistic": PlantConfig.realistic()},
     # ideal: exact position and velocity, for studies that remove the sensor
     "sensors": {"paper": Sensors(), "ideal": Sensors(quantization=False, estimator="true")},
     "controller": {"paper": Controller()},

@@ -18,8 +18,17 @@ import math
 from numba import njit, prange
 
 P_J, P_B, P_FS, P_FC, P_VS, P_S0, P_S1, P_S2, P_DELTA, P_MODE, P_VEXIT, P_VSTILL, P_REARM = range(13)
-N_PLANT = 13
+# params.Effects (all neutral by default: the plant is then plain LuGre, bit for bit) and the
+# integration tolerance (PlantConfig.tolerance; 0: fixed sub-steps)
+P_CVAR, P_CWAVE, P_NEGC, P_NEGS, P_DRIFT, P_PITCH, P_TOL = range(13, 20)
+N_RIPPLE = 4  # harmonics of the force ripple: amplitudes at P_RIPPLE.., phases at P_RIPPLE + N_RIPPLE..
+P_RIPPLE = 20
+N_PLANT = P_RIPPLE + 2 * N_RIPPLE
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
+TWO_PI = 2.0 * math.pi
+# error scales of the adaptive sub-steps (stage_substeps): position, velocity; the bristle's is Fc / sigma0
+ERR_X, ERR_V = 1e-6, 1e-3  # m, m/s
+MAX_HALVINGS = 20  # the smallest sub-step is dt / substeps / 2^20
 
 
 @njit(cache=True, inline="always")
@@ -33,59 +42,121 @@ def g_of_v(v, fs, fc, vs, delta, stribeck):
 
 
 @njit(cache=True, inline="always")
-def friction_at(v, z, p, stribeck):
-    """LuGre friction force F(v, z) in N."""
-    g = g_of_v(v, p[P_FS], p[P_FC], p[P_VS], p[P_DELTA], stribeck)
+def levels(p, v, x, t):
+    """(Fs, Fc) at position x, direction sgn v and time t (params.Effects):
+    both x (1 + cvar sin(2 pi x / wavelength)) (1 + drift t), and x (negative_static, negative_coulomb) for v < 0."""
+    f = 1.0
+    if p[P_CVAR] != 0.0:
+        f *= 1.0 + p[P_CVAR] * math.sin(TWO_PI * x / p[P_CWAVE])
+    if p[P_DRIFT] != 0.0:
+        f *= 1.0 + p[P_DRIFT] * t
+    if v < 0.0:
+        return p[P_FS] * p[P_NEGS] * f, p[P_FC] * p[P_NEGC] * f
+    return p[P_FS] * f, p[P_FC] * f
+
+
+@njit(cache=True, inline="always")
+def ripple_at(p, x):
+    """Force ripple sum_k A_k sin(2 pi k x / pitch + phi_k) in N (params.Effects), acting against u like friction."""
+    r = 0.0
+    for k in range(N_RIPPLE):
+        amp = p[P_RIPPLE + k]
+        if amp != 0.0:
+            r += amp * math.sin(TWO_PI * (k + 1) * x / p[P_PITCH] + p[P_RIPPLE + N_RIPPLE + k])
+    return r
+
+
+@njit(cache=True, inline="always")
+def friction_at(v, z, p, stribeck, x, t):
+    """LuGre friction force F(v, z) in N at position x and time t (the levels of ``levels``)."""
+    fs, fc = levels(p, v, x, t)
+    g = g_of_v(v, fs, fc, p[P_VS], p[P_DELTA], stribeck)
     zdot = v - p[P_S0] * abs(v) / g * z
     return p[P_S0] * z + p[P_S1] * zdot + p[P_S2] * v
 
 
 @njit(cache=True, inline="always")
-def _rhs(v, z, u, p, stribeck, inv_j):
-    """(dv/dt, dz/dt) of eq 1 with LuGre friction, and a = sigma0 |v| / g(v)."""
-    g = g_of_v(v, p[P_FS], p[P_FC], p[P_VS], p[P_DELTA], stribeck)
+def _rhs(x, v, z, u, p, stribeck, inv_j, t):
+    """(dv/dt, dz/dt) of eq 1 with LuGre friction and the ripple, and a = sigma0 |v| / g(v)."""
+    fs, fc = levels(p, v, x, t)
+    g = g_of_v(v, fs, fc, p[P_VS], p[P_DELTA], stribeck)
     a = p[P_S0] * abs(v) / g
     zdot = v - a * z
-    vdot = (u - (p[P_B] + p[P_S2]) * v - p[P_S0] * z - p[P_S1] * zdot) * inv_j
+    vdot = (u - ripple_at(p, x) - (p[P_B] + p[P_S2]) * v - p[P_S0] * z - p[P_S1] * zdot) * inv_j
     return vdot, zdot, a
 
 
 @njit(cache=True, inline="always")
-def stage_substeps(x, v, z, u, p, stribeck, dt, substeps):
-    """Integrate eq 1 with LuGre friction over one sample, force u held.
+def ros2_step(x, v, z, u, p, stribeck, h, t):
+    """One ROS2 step of size h from t; returns (x, v, z) and the local error estimate (ex, ev, ez).
 
-    Each sub-step h is one step of the L-stable, second-order Rosenbrock
-    (W-)method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt(2)) whose matrix
-    W = I - gamma h M uses the Jacobian M of the system with
-    a = sigma0 |v| / g(v) frozen. det(W) J = J(1+gha) + gh(B+sigma1+sigma2)
-    + (gh)^2 (a(B+sigma2) + sigma0) > 0 for every h, so no step size makes
-    the stiff bristles diverge. See plant.stage_step for the torch twin.
+    The L-stable, second-order Rosenbrock W-method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt(2))
+    whose matrix W = I - gamma h M uses the Jacobian M of (x, v, z) with a = sigma0 |v| / g(v)
+    frozen and the ripple's and the levels' x-dependence left out (a W-method stays second order for
+    any W). det(W) J = J(1+gha) + gh(B+sigma1+sigma2) + (gh)^2 (a(B+sigma2) + sigma0) > 0 for every
+    h, so no step size makes the stiff bristles diverge. The error estimate is the difference to the
+    embedded first-order solution y + h k1: h (k1 + k2) / 2. See plant.stage_step for the torch twin.
     """
-    J = p[P_J]
-    inv_j = 1.0 / J
+    inv_j = 1.0 / p[P_J]
     c = p[P_B] + p[P_S1] + p[P_S2]
-    h = dt / substeps
     gh = GAMMA * h
     wvv = 1.0 + gh * c * inv_j
-    for _ in range(substeps):
-        # stage 1 (its a is also W's frozen a)
-        rv, rz, a = _rhs(v, z, u, p, stribeck, inv_j)
-        kz_v = gh * (p[P_S0] - p[P_S1] * a) * inv_j  # -gh * dvdot/dz
-        wzz = 1.0 + gh * a
-        inv_det = 1.0 / (wvv * wzz + gh * kz_v)
-        k1v = (rv * wzz - kz_v * rz) * inv_det
-        k1z = (rz * wvv + gh * rv) * inv_det
-        k1x = v + gh * k1v
-        # stage 2
-        fv, fz, _a = _rhs(v + h * k1v, z + h * k1z, u, p, stribeck, inv_j)
-        rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
-        k2v = (rv * wzz - kz_v * rz) * inv_det
-        k2z = (rz * wvv + gh * rv) * inv_det
-        k2x = rx + gh * k2v
-        x = x + h * (1.5 * k1x + 0.5 * k2x)
-        v = v + h * (1.5 * k1v + 0.5 * k2v)
-        z = z + h * (1.5 * k1z + 0.5 * k2z)
-    return x, v, z
+    # stage 1 (its a is also W's frozen a)
+    rv, rz, a = _rhs(x, v, z, u, p, stribeck, inv_j, t)
+    kz_v = gh * (p[P_S0] - p[P_S1] * a) * inv_j  # -gh * dvdot/dz
+    wzz = 1.0 + gh * a
+    inv_det = 1.0 / (wvv * wzz + gh * kz_v)
+    k1v = (rv * wzz - kz_v * rz) * inv_det
+    k1z = (rz * wvv + gh * rv) * inv_det
+    k1x = v + gh * k1v
+    # stage 2
+    fv, fz, _a = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, p, stribeck, inv_j, t + h)
+    rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
+    k2v = (rv * wzz - kz_v * rz) * inv_det
+    k2z = (rz * wvv + gh * rv) * inv_det
+    k2x = rx + gh * k2v
+    return (x + h * (1.5 * k1x + 0.5 * k2x), v + h * (1.5 * k1v + 0.5 * k2v), z + h * (1.5 * k1z + 0.5 * k2z),
+            0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
+
+
+@njit(cache=True, inline="always")
+def stage_substeps(x, v, z, u, p, stribeck, dt, substeps, t):
+    """Integrate eq 1 over one sample [t, t + dt), force u held, by ROS2 steps (``ros2_step``).
+
+    p[P_TOL] = 0: ``substeps`` equal steps. p[P_TOL] = tol > 0: steps of at most dt / substeps under
+    error control by step doubling: a step h is taken once and as two halves; their difference / 3
+    estimates the halves' local error (ROS2 is second order, so the error is O(h^3)). The halves are
+    accepted when that estimate is within tol x (ERR_X, ERR_V, Fc / sigma0) in every component
+    of (x, v, z); the next step is h min(2, 0.9 err^(-1/3)), a rejected one is retried at
+    h max(0.2, 0.9 err^(-1/3)), and the last step lands on t + dt exactly. So the steps shrink
+    where the stage breaks away and where its velocity crosses zero (the |v| kink), and stay at
+    dt / substeps elsewhere. See plant.stage_step for the torch twin.
+    """
+    hmax = dt / substeps
+    tol = p[P_TOL]
+    if tol <= 0.0:
+        for i in range(substeps):
+            x, v, z, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, hmax, t + i * hmax)
+        return x, v, z
+    sx, sv, sz = 3.0 * ERR_X * tol, 3.0 * ERR_V * tol, 3.0 * tol * p[P_FC] / p[P_S0]
+    hmin = hmax * 0.5 ** MAX_HALVINGS
+    done, h = 0.0, hmax
+    while True:
+        last = done + h >= dt * (1.0 - 1e-12)
+        if last:
+            h = dt - done
+        x1, v1, z1, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, h, t + done)
+        xh, vh, zh, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, 0.5 * h, t + done)
+        xh, vh, zh, _ex, _ev, _ez = ros2_step(xh, vh, zh, u, p, stribeck, 0.5 * h, t + done + 0.5 * h)
+        err = max(abs(xh - x1) / sx, max(abs(vh - v1) / sv, abs(zh - z1) / sz))
+        if err <= 1.0 or h <= hmin:
+            x, v, z = xh, vh, zh
+            if last:
+                return x, v, z
+            done += h
+            h = min(hmax, h * min(2.0, 0.9 * max(err, 1e-12) ** (-1.0 / 3.0)))
+        else:
+            h *= max(0.2, 0.9 * err ** (-1.0 / 3.0))
 
 
 @njit(cache=True, inline="always")
@@ -124,9 +195,9 @@ def open_loop(u, p, dt, substeps, x0, v0, z0, out_x, out_v, out_z, out_f, out_s)
             out_x[b, k] = x
             out_v[b, k] = v
             out_z[b, k] = z
-            out_f[b, k] = friction_at(v, z, p, s)
+            out_f[b, k] = friction_at(v, z, p, s, x, k * dt)
             out_s[b, k] = s
-            x, v, z = stage_substeps(x, v, z, u[b, k], p, s, dt, substeps)
+            x, v, z = stage_substeps(x, v, z, u[b, k], p, s, dt, substeps, k * dt)
 
 
 # ----------------------------------------------------------------------------
@@ -201,18 +272,20 @@ def lead_velocity(v, v_prev, lead):
 
 
 @njit(cache=True, inline="always")
-def observer_step(q, v, z, latched, still, dt):
-    """LuGre model on the measured velocity: exact z-update with v held; returns (F, z, latched, still)."""
+def observer_step(q, v, z, latched, still, dt, x, t):
+    """LuGre model on the measured velocity v and position x at t: exact z-update with v held; returns
+    (F, z, latched, still), F the model's friction plus its ripple (q's Effects: the oracle knows them all)."""
     latched, still = update_switch(v, latched, still, q, dt)
     s = not latched
-    g = g_of_v(v, q[P_FS], q[P_FC], q[P_VS], q[P_DELTA], s)
+    fs, fc = levels(q, v, x, t)
+    g = g_of_v(v, fs, fc, q[P_VS], q[P_DELTA], s)
     a = q[P_S0] * abs(v) / g
     ah = a * dt
     if ah > 1e-8:
         z = z * math.exp(-ah) + v * dt * (-math.expm1(-ah) / ah)
     else:
         z = z + v * dt
-    return friction_at(v, z, q, s), z, latched, still
+    return friction_at(v, z, q, s, x, t) + ripple_at(q, x), z, latched, still
 
 
 @njit(cache=True, parallel=True)
@@ -275,7 +348,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 comp = g_of_v(vm, q[b, P_FS], q[b, P_FC], q[b, P_VS], q[b, P_DELTA], True) * sg + q[b, P_S2] * vm
             elif kind == COMP_OBSERVER:
                 vo = lead_velocity(vm, vprev, q[b, Q_LEAD])
-                comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt)
+                comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt, xm, t)
             elif kind >= COMP_MBNN_START:
                 # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])
@@ -319,7 +392,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 elif u < -umax:
                     u = -umax
             o_x[b, k], o_v[b, k], o_z[b, k] = x, v, z
-            o_f[b, k] = friction_at(v, z, p, s)
+            o_f[b, k] = friction_at(v, z, p, s, x, t)
             o_s[b, k] = s
             o_vm[b, k], o_u[b, k], o_comp[b, k], o_r[b, k] = vm, u, comp, r
-            x, v, z = stage_substeps(x, v, z, u, p, s, dt, substeps)
+            x, v, z = stage_substeps(x, v, z, u, p, s, dt, substeps, t)

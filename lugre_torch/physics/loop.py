@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _kernels as K
 from ..errors import ConfigError, require
-from .params import LuGre, Stage, StribeckSwitch, _finite, drifted_table1
+from .params import Effects, LuGre, Stage, StribeckSwitch, _finite, drifted_table1, realistic
 from .plant import plant_vector
 from .sensors import Sensors, alpha_beta_gains
 
@@ -89,6 +89,7 @@ class Compensator:
 
     kind: str = "none"
     friction: LuGre = field(default_factory=LuGre)
+    effects: Effects = field(default_factory=Effects)  # observer: the model's ripple and level effects (the oracle's)
     switch: StribeckSwitch = field(default_factory=StribeckSwitch)
     t1: float = 0.4
     t2: float = 0.6
@@ -105,7 +106,7 @@ class Compensator:
         require(self.t2 > self.t1, "compensator.t2", f"> t1 = {self.t1}", self.t2)
         require(self.blend_time > 0, "compensator.blend_time", "> 0", self.blend_time)
         q = np.zeros(K.N_COMP)
-        q[: K.N_PLANT] = plant_vector(Stage(friction=self.friction), self.switch)
+        q[: K.N_PLANT] = plant_vector(Stage(friction=self.friction, effects=self.effects), self.switch)
         q[K.Q_T1], q[K.Q_T2] = self.t1, self.t2
         q[K.Q_VEXIT], q[K.Q_VSTILL] = self.exit_velocity, self.standstill_velocity
         q[K.Q_REARM], q[K.Q_BLEND] = self.rearm_time, self.blend_time
@@ -164,6 +165,7 @@ class Loop:
     controller: Controller = field(default_factory=Controller)
     dt: float = 5e-4
     substeps: int = 20
+    tolerance: float = 0.0  # error control of the plant's sub-steps (PlantConfig.tolerance); 0: fixed sub-steps
     # a run stops as diverged once |v| exceeds this many times the command's peak velocity (at least 1 mm/s)
     divergence_factor: float = 100.0
 
@@ -172,6 +174,8 @@ class Loop:
         require(isinstance(self.substeps, int) or (math.isfinite(self.substeps) and int(self.substeps) == self.substeps),
                 "plant.substeps", "an integer >= 1", self.substeps)
         require(self.substeps >= 1, "plant.substeps", "an integer >= 1", self.substeps)
+        require(isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance >= 0,
+                "plant.tolerance", ">= 0 (0: fixed sub-steps)", self.tolerance)
         self.plant.validate("plant.true")
         self.nominal.validate("plant.nominal")
         self.switch.validate("plant.stribeck")
@@ -186,6 +190,10 @@ class Loop:
                 f"on the nominal plant is |z| = {radius:.4g} >= 1; lower controller.bandwidth_hz or "
                 "controller.position_bandwidth_hz, or plant.dt)", self.controller.bandwidth_hz)
         return self
+
+    def plant_vector(self) -> np.ndarray:
+        """The real plant, its switch and the integration tolerance as the kernels' vector."""
+        return plant_vector(self.plant, self.switch, self.tolerance)
 
     def sampled_loop_radius(self) -> float:
         """The largest |pole| of the sampled loop (``sampled_loop_matrix``); < 1 is stable.
@@ -266,7 +274,7 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (nb, n)) if loop.sensors.position_noise_std else np.zeros((nb, n))
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (nb, n)) if loop.sensors.velocity_noise_std else np.zeros((nb, n))
     outs = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)] + [np.empty((nb, n)) for _ in range(4)]
-    K.closed_loop(v_ref, a_ref, x_ref, plant_vector(loop.plant, loop.switch), loop.dt, int(loop.substeps),
+    K.closed_loop(v_ref, a_ref, x_ref, loop.plant_vector(), loop.dt, int(loop.substeps),
                   loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, pos_noise, vel_noise, *outs)
     x, v, z, f, s, vm, u, comp, r = outs
@@ -293,7 +301,7 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
     n = v_ref.shape[-1]
     a_ref = np.broadcast_to(np.asarray(a_ref, dtype=np.float64), (n,))
     x_ref = np.broadcast_to(np.asarray(x_ref, dtype=np.float64), (n,))
-    p, ctrl, dt, substeps = plant_vector(loop.plant, loop.switch), loop.controller_vector(), loop.dt, int(loop.substeps)
+    p, ctrl, dt, substeps = loop.plant_vector(), loop.controller_vector(), loop.dt, int(loop.substeps)
     rng = np.random.default_rng(loop.sensors.seed)  # the draws run_closed_loop makes for one experiment
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (1, n))[0] if loop.sensors.position_noise_std else np.zeros(n)
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (1, n))[0] if loop.sensors.velocity_noise_std else np.zeros(n)
@@ -333,13 +341,16 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
         if umax > 0.0:
             u = min(umax, max(-umax, u))
         out["x"][k], out["v"][k], out["z"][k] = x, v, z
-        out["f"][k] = K.friction_at(v, z, p, s)
+        out["f"][k] = K.friction_at(v, z, p, s, x, t)
         stribeck[k] = s
         out["vm"][k], out["u"][k], out["comp"][k] = vm, u, comp
-        x, v, z = K.stage_substeps(x, v, z, u, p, s, dt, substeps)
+        x, v, z = K.stage_substeps(x, v, z, u, p, s, dt, substeps, t)
     row = lambda a: a[None]  # noqa: E731 - (1, N) as run_closed_loop returns
     return ClosedLoopResult(np.arange(n) * dt, row(v_ref), row(out["x"]), row(out["v"]), row(out["z"]), row(out["f"]),
                             row(stribeck), row(out["vm"]), row(out["u"]), row(out["comp"]), np.full((1, n), np.nan))
+
+
+PLANT_PRESETS = ("table1", "realistic")  # the plant group's options (PlantConfig.name)
 
 
 @dataclass
@@ -356,7 +367,12 @@ class PlantConfig:
     stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
     simulated: str = "true"
     dt: float = 5e-4  # s, the servo sample time T
-    substeps: int = 20  # integration sub-steps of the real plant per sample
+    substeps: int = 20  # integration sub-steps of the real plant per sample (the most, with error control)
+    # error control of the real plant's sub-steps: a sub-step's local error estimate must be within
+    # tolerance x (1 um, 1 mm/s, Fc / sigma0) in (x, v, z), else it is split (_kernels.stage_substeps);
+    # 0: plain equal sub-steps. Why: the figures move with the integration where the stage breaks away
+    # and where the velocity crosses zero (docs/design.md: the convergence measurements)
+    tolerance: float = 1e-6
     divergence_factor: float = 100.0  # a run whose |v| exceeds this x the command's peak stops as diverged
     # GiB a run may allocate for its signals before it starts (null: half of this machine's memory)
     max_memory_gb: Optional[float] = None
@@ -380,11 +396,18 @@ class PlantConfig:
                 self.dt if field == "plant.dt" else None)
 
     def loop(self, sensors: Sensors, controller: Controller) -> Loop:
+        require(self.name in PLANT_PRESETS, "plant.name", f"one of {', '.join(PLANT_PRESETS)}", self.name)
         require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
         real = self.true if self.simulated == "true" else self.nominal
         return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
-                    controller=controller, dt=self.dt, substeps=self.substeps,
+                    controller=controller, dt=self.dt, substeps=self.substeps, tolerance=self.tolerance,
                     divergence_factor=self.divergence_factor).validate()
+
+    @staticmethod
+    def realistic() -> "PlantConfig":
+        """The ``plant=realistic`` preset: the true stage is ``params.realistic`` (effects the learner's LuGre
+        prior lacks); the nominal set, the switch and the integration are table1's."""
+        return PlantConfig(name="realistic", true=realistic())
 
     @property
     def simulated_stage(self) -> Stage:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
+from typing import List
 
 from ..errors import ConfigError, require
 
@@ -51,19 +52,81 @@ class LuGre:
         return self
 
 
+MAX_RIPPLE_HARMONICS = 4  # physics._kernels.N_RIPPLE
+
+
+@dataclass
+class Effects:
+    """What a real linear-motor stage has and the analytic LuGre prior lacks; all neutral by default.
+
+    With the levels L(x, v, t) = (1 + coulomb_variation sin(2 pi x / coulomb_wavelength))
+    (1 + drift_rate t), and for v < 0 the factors negative_coulomb, negative_static:
+        g(v) = Fc_L + (Fs_L - Fc_L) exp(-(|v|/vs)^delta),  Fc_L = Fc L (x negative_coulomb),
+        Fs_L = Fs L (x negative_static),
+        J dv/dt = u - B v - F_LuGre - sum_k A_k sin(2 pi k x / pitch + phi_k).
+    Each is switched off by its neutral value (0 amplitude, variation, drift; factor 1). Typical sizes
+    (docs/design.md): cogging and commutation ripple a few % of an ironcore motor's rated force at
+    the magnet pitch (20-30 mm) and its harmonics; Coulomb friction varying ~10 % along a guide
+    (preload, lubrication, straightness); direction asymmetry of 5-15 %; friction drifting with
+    temperature over minutes (here compressed into a run so that one record sees it).
+    """
+
+    ripple_amplitude: List[float] = field(default_factory=list)  # N, A_k of harmonics k = 1, 2, ..
+    ripple_phase: List[float] = field(default_factory=list)  # rad, phi_k (missing ones are 0)
+    pitch: float = 0.024  # m, the magnet pitch (one electrical period)
+    coulomb_variation: float = 0.0  # relative amplitude of the levels' variation along the guide
+    coulomb_wavelength: float = 0.1  # m
+    negative_coulomb: float = 1.0  # factor on Fc for v < 0
+    negative_static: float = 1.0  # factor on Fs for v < 0
+    drift_rate: float = 0.0  # 1/s, relative change of the levels per second
+
+    def validate(self, path: str = "effects", friction: "LuGre | None" = None) -> "Effects":
+        amps, phases = list(self.ripple_amplitude), list(self.ripple_phase)
+        require(len(amps) <= MAX_RIPPLE_HARMONICS, f"{path}.ripple_amplitude",
+                f"at most {MAX_RIPPLE_HARMONICS} harmonics", amps)
+        require(len(phases) <= len(amps), f"{path}.ripple_phase", f"at most one phase per amplitude ({len(amps)})",
+                phases)
+        for a in amps:
+            require(isinstance(a, (int, float)) and math.isfinite(a) and a >= 0, f"{path}.ripple_amplitude",
+                    "finite numbers >= 0 (N)", amps)
+        for ph in phases:
+            require(isinstance(ph, (int, float)) and math.isfinite(ph), f"{path}.ripple_phase", "finite numbers (rad)",
+                    phases)
+        _finite(path, self)
+        require(self.pitch > 0, f"{path}.pitch", "> 0 (m)", self.pitch)
+        require(0 <= self.coulomb_variation < 1, f"{path}.coulomb_variation", "in [0, 1)", self.coulomb_variation)
+        require(self.coulomb_wavelength > 0, f"{path}.coulomb_wavelength", "> 0 (m)", self.coulomb_wavelength)
+        require(self.negative_coulomb > 0, f"{path}.negative_coulomb", "> 0", self.negative_coulomb)
+        require(self.negative_static > 0, f"{path}.negative_static", "> 0", self.negative_static)
+        require(abs(self.drift_rate) <= 0.1, f"{path}.drift_rate", "in [-0.1, 0.1] 1/s", self.drift_rate)
+        if friction is not None:
+            fs, fc = friction.Fs * self.negative_static, friction.Fc * self.negative_coulomb
+            require(fs >= fc, f"{path}.negative_static",
+                    f">= {fc / friction.Fs:.6g} (the static level {fs:.6g} N for v < 0 must not fall below its "
+                    f"Coulomb level {fc:.6g} N)", self.negative_static)
+        return self
+
+    @property
+    def neutral(self) -> bool:
+        return (not any(self.ripple_amplitude) and self.coulomb_variation == 0 and self.drift_rate == 0
+                and self.negative_coulomb == 1 and self.negative_static == 1)
+
+
 @dataclass
 class Stage:
-    """The linear-motor stage of eq 1: J dv/dt = u - B v - F_LuGre."""
+    """The linear-motor stage of eq 1: J dv/dt = u - B v - F_LuGre (- the ripple of ``effects``)."""
 
     J: float = 5.37  # kg, moving mass
     B: float = 111.65  # kg/s, viscous damping of the plant
     friction: LuGre = field(default_factory=LuGre)
+    effects: Effects = field(default_factory=Effects)
 
     def validate(self, path: str = "stage") -> "Stage":
         _finite(path, self)
         require(self.J > 0, f"{path}.J", "> 0", self.J)
         require(self.B > 0, f"{path}.B", "> 0", self.B)
         self.friction.validate(f"{path}.friction")
+        self.effects.validate(f"{path}.effects", self.friction)
         return self
 
 
@@ -111,6 +174,23 @@ def drifted_table1() -> Stage:
     return Stage(J=5.4237, B=114.9995,
                  friction=LuGre(Fs=27.937, Fc=16.275, vs=0.004008, sigma0=1.566e6, sigma1=1.664e4, sigma2=0.0,
                                 stribeck_exponent=1.0))
+
+
+def realistic() -> Stage:
+    """The ``plant=realistic`` true stage: ``drifted_table1`` plus effects the learner's LuGre prior lacks.
+
+    Stribeck exponent 2 (Canudas de Wit et al. 1995) against the prior's 1; ripple 1.5 N and 0.6 N at
+    the 24 mm magnet pitch and its second harmonic (~2 % and 1 % of a 75 N rated force, the order an
+    ironcore motor's cogging and commutation ripple has); Coulomb and static levels +-8 % along the
+    guide with a 60 mm wavelength; the negative direction 12 % lower in Coulomb and 6 % lower in
+    static friction; the levels falling 2 %/s (a run-long temperature drift, compressed).
+    """
+    stage = drifted_table1()
+    stage.friction.stribeck_exponent = 2.0
+    stage.effects = Effects(ripple_amplitude=[1.5, 0.6], ripple_phase=[0.0, 1.0], pitch=0.024,
+                            coulomb_variation=0.08, coulomb_wavelength=0.06, negative_coulomb=0.88,
+                            negative_static=0.94, drift_rate=-0.02)
+    return stage
 
 
 # the drift of ``drifted_table1`` as factors on Table 1

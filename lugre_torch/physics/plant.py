@@ -1,15 +1,16 @@
 """The stage as the real plant (stiff-stable) and the nominal plant 1/(Js+B).
 
-The real plant is eq 1 with LuGre friction, J dv/dt = u - B v - F(v, z),
-force held over each sample of length dt and integrated with ``substeps``
-linearly implicit sub-steps (see ``stage_step``). The torch functions are
+The real plant is eq 1 with LuGre friction, J dv/dt = u - B v - F(v, z) (plus
+the ripple and level effects of ``params.Effects``), force held over each
+sample of length dt and integrated by linearly implicit ROS2 sub-steps, fixed
+or error-controlled (see ``stage_step``). The torch functions are
 differentiable and batched over leading dimensions; ``simulate_open_loop``
 runs the same arithmetic compiled (``_kernels``) for speed.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -17,68 +18,136 @@ import torch
 from . import _kernels as K
 from ..errors import require
 from .friction import friction_force, stribeck_g
-from .params import Stage, StribeckSwitch
+from .params import MAX_RIPPLE_HARMONICS, Effects, LuGre, Stage, StribeckSwitch
 
 Tensor = torch.Tensor
 
 
-def _rhs(v: Tensor, z: Tensor, u: Tensor, stage: Stage, stribeck):
-    p = stage.friction
+def local_friction(stage: Stage, x, v, t) -> LuGre:
+    """The stage's LuGre parameters at position x, direction sgn v and time t (params.Effects): Fs and Fc
+    become tensors of x's shape (or stay numbers when the effects leave the levels alone)."""
+    e, p = stage.effects, stage.friction
+    if e.coulomb_variation == 0 and e.drift_rate == 0 and e.negative_coulomb == 1 and e.negative_static == 1:
+        return p
+    f = 1.0
+    if e.coulomb_variation != 0:
+        f = f * (1.0 + e.coulomb_variation * torch.sin(K.TWO_PI * x / e.coulomb_wavelength))
+    if e.drift_rate != 0:
+        f = f * (1.0 + e.drift_rate * t)
+    neg = v < 0
+    fs = torch.where(neg, p.Fs * e.negative_static * f, p.Fs * f)
+    fc = torch.where(neg, p.Fc * e.negative_coulomb * f, p.Fc * f)
+    return replace(p, Fs=fs, Fc=fc)
+
+
+def ripple_force(x, effects: Effects):
+    """sum_k A_k sin(2 pi k x / pitch + phi_k) in N (params.Effects) for a tensor or an array x (m)."""
+    sin = torch.sin if isinstance(x, Tensor) else np.sin
+    phases = list(effects.ripple_phase) + [0.0] * (len(effects.ripple_amplitude) - len(effects.ripple_phase))
+    r = 0.0 * x
+    for k, (amp, ph) in enumerate(zip(effects.ripple_amplitude, phases)):
+        if amp != 0:
+            r = r + amp * sin(K.TWO_PI * (k + 1) * x / effects.pitch + ph)
+    return r
+
+
+def _rhs(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, stribeck, t):
+    p = local_friction(stage, x, v, t)
     zdot = v - p.sigma0 * v.abs() / stribeck_g(v, p, stribeck) * z
-    vdot = (u - (stage.B + p.sigma2) * v - p.sigma0 * z - p.sigma1 * zdot) / stage.J
-    return vdot, zdot
+    vdot = (u - ripple_force(x, stage.effects) - (stage.B + p.sigma2) * v - p.sigma0 * z - p.sigma1 * zdot) / stage.J
+    return vdot, zdot, p
+
+
+def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, stribeck: Tensor | bool = True):
+    """One ROS2 step of size h (a number or a tensor of x's shape) from t; returns (x, v, z, ex, ev, ez).
+
+    The L-stable second-order Rosenbrock W-method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt 2) on
+        x' = v,  z' = v - a z,  J v' = u - ripple(x) - (B + sigma2) v - sigma0 z - sigma1 z',
+    whose matrix W = I - gamma h M takes the Jacobian M with a = sigma0 |v| / g(v) frozen (and the
+    x-dependence of the ripple and the levels left out: a W-method is second order for any W).
+    J det W = J(1 + gha) + gh(B + sigma1 + sigma2) + (gh)^2 (a(B + sigma2) + sigma0) > 0 for every
+    h, so the stiff bristles (sigma0 = 2.61e6 N/m, sigma0|v|/g ~ 8000 1/s at 40 mm/s) cannot make it
+    diverge at any step size. (ex, ev, ez) = h (k1 + k2) / 2 is the difference to the embedded
+    first-order solution y + h k1, the local error estimate. ``_kernels.ros2_step`` is its compiled twin.
+    """
+    J, B = stage.J, stage.B
+    gh = K.GAMMA * h
+    rv, rz, p = _rhs(x, v, z, u, stage, stribeck, t)
+    a = p.sigma0 * v.abs() / stribeck_g(v, p, stribeck)
+    c = B + p.sigma1 + p.sigma2
+    kz_v = gh * (p.sigma0 - p.sigma1 * a) / J
+    wvv, wzz = 1.0 + gh * c / J, 1.0 + gh * a
+    det = wvv * wzz + gh * kz_v
+    k1v = (rv * wzz - kz_v * rz) / det
+    k1z = (rz * wvv + gh * rv) / det
+    k1x = v + gh * k1v
+    fv, fz, _p = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, stage, stribeck, t + h)
+    rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
+    k2v = (rv * wzz - kz_v * rz) / det
+    k2z = (rz * wvv + gh * rv) / det
+    k2x = rx + gh * k2v
+    return (x + h * (1.5 * k1x + 0.5 * k2x), v + h * (1.5 * k1v + 0.5 * k2v), z + h * (1.5 * k1z + 0.5 * k2z),
+            0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
 
 
 def stage_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, dt: float, substeps: int,
-               stribeck: Tensor | bool = True):
-    """One sample of the real plant with force u held over dt; returns (x, v, z).
+               stribeck: Tensor | bool = True, t: float = 0.0, tolerance: float = 0.0):
+    """One sample [t, t + dt) of the real plant with force u held; returns (x, v, z).
 
-    Each sub-step h = dt/substeps is one step of the L-stable second-order
-    Rosenbrock W-method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt 2) on
-        z' = v - a(v) z,   J v' = u - (B + sigma2) v - sigma0 z - sigma1 z',
-    whose matrix W = I - gamma h M takes the Jacobian M with
-    a = sigma0 |v| / g(v) frozen. J det W = J(1 + gha) + gh(B + sigma1 + sigma2)
-    + (gh)^2 (a(B + sigma2) + sigma0) > 0 for every h, so the stiff bristles
-    (sigma0 = 2.61e6 N/m, sigma0|v|/g ~ 8000 1/s at 40 mm/s) cannot make it
-    diverge at any step size. ``_kernels.stage_substeps`` is its compiled twin.
+    tolerance 0: ``substeps`` equal ROS2 steps (``ros2_step``). tolerance > 0: steps of at most
+    dt / substeps under error control, each element of the batch with its own step size, by the rule
+    of ``_kernels.stage_substeps`` (its compiled twin, which documents it).
     """
+    hmax = dt / substeps
+    if tolerance <= 0:
+        for i in range(substeps):
+            x, v, z, *_ = ros2_step(x, v, z, u, stage, hmax, t + i * hmax, stribeck)
+        return x, v, z
     p = stage.friction
-    J, c = stage.J, stage.B + p.sigma1 + p.sigma2
-    h = dt / substeps
-    gh = K.GAMMA * h
-    for _ in range(substeps):
-        a = p.sigma0 * v.abs() / stribeck_g(v, p, stribeck)
-        kz_v = gh * (p.sigma0 - p.sigma1 * a) / J
-        wvv, wzz = 1.0 + gh * c / J, 1.0 + gh * a
-        det = wvv * wzz + gh * kz_v
-        rv, rz = _rhs(v, z, u, stage, stribeck)
-        k1v = (rv * wzz - kz_v * rz) / det
-        k1z = (rz * wvv + gh * rv) / det
-        k1x = v + gh * k1v
-        fv, fz = _rhs(v + h * k1v, z + h * k1z, u, stage, stribeck)
-        rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
-        k2v = (rv * wzz - kz_v * rz) / det
-        k2z = (rz * wvv + gh * rv) / det
-        k2x = rx + gh * k2v
-        x = x + h * (1.5 * k1x + 0.5 * k2x)
-        v = v + h * (1.5 * k1v + 0.5 * k2v)
-        z = z + h * (1.5 * k1z + 0.5 * k2z)
+    sx, sv, sz = 3.0 * K.ERR_X * tolerance, 3.0 * K.ERR_V * tolerance, 3.0 * tolerance * p.Fc / p.sigma0
+    hmin = hmax * 0.5 ** K.MAX_HALVINGS
+    done = torch.zeros_like(x)
+    h = torch.full_like(x, hmax)
+    active = torch.ones_like(x, dtype=torch.bool)
+    while bool(active.any()):
+        last = done + h >= dt * (1.0 - 1e-12)
+        h = torch.where(last, dt - done, h)
+        x1, v1, z1, *_ = ros2_step(x, v, z, u, stage, h, t + done, stribeck)
+        xh, vh, zh, *_ = ros2_step(x, v, z, u, stage, 0.5 * h, t + done, stribeck)
+        xh, vh, zh, *_ = ros2_step(xh, vh, zh, u, stage, 0.5 * h, t + done + 0.5 * h, stribeck)
+        err = torch.maximum((xh - x1).abs() / sx, torch.maximum((vh - v1).abs() / sv, (zh - z1).abs() / sz))
+        ok = active & ((err <= 1.0) | (h <= hmin))
+        x, v, z = torch.where(ok, xh, x), torch.where(ok, vh, v), torch.where(ok, zh, z)
+        grow = h * torch.clamp(0.9 * torch.clamp(err, min=1e-12) ** (-1.0 / 3.0), max=2.0)
+        shrink = h * torch.clamp(0.9 * torch.clamp(err, min=1e-300) ** (-1.0 / 3.0), min=0.2)
+        done = torch.where(ok, done + h, done)
+        active = active & ~(ok & last)
+        h = torch.where(ok, torch.clamp(grow, max=hmax), torch.where(active, shrink, h))
     return x, v, z
 
 
-def stage_rhs(v: float, z: float, u: float, stage: Stage, stribeck: bool = True):
-    """Continuous dynamics (dx/dt, dv/dt, dz/dt) of eq 1, for reference solvers."""
-    p = stage.friction
-    g = p.Fc + ((p.Fs - p.Fc) * math.exp(-((abs(v) / p.vs) ** p.stribeck_exponent)) if stribeck else 0.0)
+def stage_rhs(v: float, z: float, u: float, stage: Stage, stribeck: bool = True, x: float = 0.0, t: float = 0.0):
+    """Continuous dynamics (dx/dt, dv/dt, dz/dt) of eq 1 with the stage's effects, for reference solvers."""
+    p, e = stage.friction, stage.effects
+    lev = (1.0 + e.coulomb_variation * math.sin(K.TWO_PI * x / e.coulomb_wavelength)) * (1.0 + e.drift_rate * t)
+    fs, fc = (p.Fs * e.negative_static, p.Fc * e.negative_coulomb) if v < 0 else (p.Fs, p.Fc)
+    fs, fc = fs * lev, fc * lev
+    g = fc + ((fs - fc) * math.exp(-((abs(v) / p.vs) ** p.stribeck_exponent)) if stribeck else 0.0)
     zdot = v - p.sigma0 * abs(v) / g * z
     F = p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * v
-    return v, (u - stage.B * v - F) / stage.J, zdot
+    return v, (u - float(ripple_force(np.float64(x), e)) - stage.B * v - F) / stage.J, zdot
 
 
-def plant_vector(stage: Stage, switch: StribeckSwitch) -> np.ndarray:
-    """Pack a plant into the kernels' parameter vector (see ``_kernels``)."""
-    f = stage.friction
+def plant_vector(stage: Stage, switch: StribeckSwitch, tolerance: float = 0.0) -> np.ndarray:
+    """Pack a plant (its effects too) and the integration tolerance into the kernels' parameter vector."""
+    f, e = stage.friction, stage.effects
+    assert K.N_RIPPLE == MAX_RIPPLE_HARMONICS
     vec = np.zeros(K.N_PLANT)
+    vec[K.P_CVAR], vec[K.P_CWAVE], vec[K.P_DRIFT] = e.coulomb_variation, e.coulomb_wavelength, e.drift_rate
+    vec[K.P_NEGC], vec[K.P_NEGS], vec[K.P_PITCH] = e.negative_coulomb, e.negative_static, e.pitch
+    vec[K.P_RIPPLE:K.P_RIPPLE + len(e.ripple_amplitude)] = e.ripple_amplitude
+    vec[K.P_RIPPLE + K.N_RIPPLE:K.P_RIPPLE + K.N_RIPPLE + len(e.ripple_phase)] = e.ripple_phase
+    vec[K.P_TOL] = tolerance
     vec[K.P_J], vec[K.P_B] = stage.J, stage.B
     vec[K.P_FS], vec[K.P_FC], vec[K.P_VS] = f.Fs, f.Fc, f.vs
     vec[K.P_S0], vec[K.P_S1], vec[K.P_S2], vec[K.P_DELTA] = f.sigma0, f.sigma1, f.sigma2, f.stribeck_exponent
@@ -101,7 +170,7 @@ class OpenLoopResult:
 
 
 def simulate_open_loop(u, stage: Stage, switch: StribeckSwitch | None = None, dt: float = 5e-4,
-                       substeps: int = 20, x0=0.0, v0=0.0, z0=0.0) -> OpenLoopResult:
+                       substeps: int = 20, x0=0.0, v0=0.0, z0=0.0, tolerance: float = 0.0) -> OpenLoopResult:
     """Drive the real plant with force sequences u (batch, N) or (N,), held per sample."""
     require(math.isfinite(dt) and dt > 0, "dt", "> 0 and finite", dt)
     require(isinstance(substeps, (int, float, np.integer, np.floating)) and math.isfinite(substeps)
@@ -112,12 +181,13 @@ def simulate_open_loop(u, stage: Stage, switch: StribeckSwitch | None = None, dt
     switch = switch or StribeckSwitch(mode="always")
     out = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)]
     init = [np.broadcast_to(np.asarray(s, dtype=np.float64), (nb,)).copy() for s in (x0, v0, z0)]
-    K.open_loop(u, plant_vector(stage, switch), dt, int(substeps), *init, *out)
+    require(math.isfinite(tolerance) and tolerance >= 0, "tolerance", ">= 0", tolerance)
+    K.open_loop(u, plant_vector(stage, switch, tolerance), dt, int(substeps), *init, *out)
     return OpenLoopResult(*out)
 
 
 def simulate_open_loop_torch(u: Tensor, stage: Stage, dt: float = 5e-4, substeps: int = 20,
-                             stribeck: bool = True):
+                             stribeck: bool = True, tolerance: float = 0.0):
     """Differentiable reference of the open-loop plant (no switch), a Python loop over samples.
 
     Returns (x, v, z, friction) of shape u.shape at the sample instants.
@@ -127,8 +197,8 @@ def simulate_open_loop_torch(u: Tensor, stage: Stage, dt: float = 5e-4, substeps
     xs, vs, zs, fs = [], [], [], []
     for k in range(u.shape[-1]):
         xs.append(x), vs.append(v), zs.append(z)
-        fs.append(friction_force(v, z, stage.friction, stribeck))
-        x, v, z = stage_step(x, v, z, u[..., k], stage, dt, substeps, stribeck)
+        fs.append(friction_force(v, z, local_friction(stage, x, v, k * dt), stribeck))
+        x, v, z = stage_step(x, v, z, u[..., k], stage, dt, substeps, stribeck, k * dt, tolerance)
     return tuple(torch.stack(s, dim=-1) for s in (xs, vs, zs, fs))
 
 

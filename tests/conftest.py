@@ -78,12 +78,47 @@ def radau_held_force(stage: Stage, u: np.ndarray, dt: float, atol) -> np.ndarray
     return out
 
 
+def effects_ode(stage: Stage, u: float, stribeck: bool, t0: float):
+    """(t, [x, v, z]) -> d/dt of eq 1 + LuGre with every effect of ``stage.effects`` (params.Effects),
+    written out from its docstring: levels (1 + cvar sin(2 pi x / wavelength)) (1 + drift t), the negative
+    direction's factors, the ripple sum_k A_k sin(2 pi k x / pitch + phi_k); t is t0 + the solver's time."""
+    p, e, J, B = stage.friction, stage.effects, stage.J, stage.B
+
+    def rhs(t, y):
+        x, v, z = y
+        lev = (1 + e.coulomb_variation * math.sin(2 * math.pi * x / e.coulomb_wavelength)) * (1 + e.drift_rate * (t0 + t))
+        fc = p.Fc * lev * (e.negative_coulomb if v < 0 else 1.0)
+        fs = p.Fs * lev * (e.negative_static if v < 0 else 1.0)
+        g = fc + ((fs - fc) * math.exp(-((abs(v) / p.vs) ** p.stribeck_exponent)) if stribeck else 0.0)
+        zdot = v - p.sigma0 * abs(v) * z / g
+        F = p.sigma0 * z + p.sigma1 * zdot + p.sigma2 * v
+        rip = sum(a * math.sin(2 * math.pi * (k + 1) * x / e.pitch + ph)
+                  for k, (a, ph) in enumerate(zip(e.ripple_amplitude, e.ripple_phase)))
+        return [v, (u - rip - B * v - F) / J, zdot]
+
+    return rhs
+
+
+def radau_effects(stage: Stage, u, stribeck, dt: float) -> np.ndarray:
+    """``radau_held_force`` for ``effects_ode``: states [x, v, z] at t_k under u[k] and the Stribeck flag
+    stribeck[k] held on [t_k, t_{k+1}) (a Radau solve per sample, rtol 1e-10)."""
+    out = np.zeros((len(u), 3))
+    y = np.zeros(3)
+    for k in range(len(u) - 1):
+        sol = solve_ivp(effects_ode(stage, float(u[k]), bool(stribeck[k]), k * dt), (0.0, dt), y,
+                        atol=[1e-13, 1e-12, 1e-15], **RADAU)
+        assert sol.success, sol.message
+        y = sol.y[:, -1]
+        out[k + 1] = y
+    return out
+
+
 @pytest.fixture
 def ref():
     """The reference helpers of this module, for the test files."""
     return SimpleNamespace(CDW=CDW, CDW_B=CDW_B, RADAU=RADAU, cdw_lugre=cdw_lugre, cdw_stage=cdw_stage,
                            g_ref=g_ref, lugre_force_ref=lugre_force_ref, stage_ode=stage_ode,
-                           radau_held_force=radau_held_force)
+                           radau_held_force=radau_held_force, radau_effects=radau_effects)
 
 
 def residual_model(cfg, nominal: Stage, prior: LuGre, stribeck: bool, seed: int, size: float = 0.02, T: float = 5e-4):

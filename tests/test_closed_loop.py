@@ -484,3 +484,42 @@ def test_a_diverging_closed_loop_stops_with_one_line():
     with pytest.raises(ConfigError, match=r"^closed_loop: diverged at t = [0-9.e-]+ s"):
         run_closed_loop(loop, cmd.v, cmd.a, cmd.x)
     run_closed_loop(Loop(plant=Stage(), nominal=Stage()).validate(), cmd.v, cmd.a, cmd.x)  # the paper's loop does not
+
+
+@pytest.mark.parametrize("plant_name", ("table1", "realistic"))
+def test_compensated_figures_are_converged_in_the_plant_integration(plant_name):
+    """Issue 13 item 0: with the default error control (plant.tolerance 1e-6, at most 20 sub-steps), the
+    Table 2-3 figures (its start and first reversal: the command's first 1.4 s) of the uncompensated loop
+    and of the oracle change by < 1 % (measured: < 0.1 %) against a run refined x16 (320 equal sub-steps,
+    no error control) and against the default with the tolerance / 10; 20 equal sub-steps without error control are ~2 % off (the reversals), so the
+    comparison can fail. The encoder is off here: with it, a sub-nanometre change of x can flip a count
+    and move a figure by a few % (the phase-shift spread that reproduce.py reports beside each table).
+    """
+    from lugre_torch.experiments.baselines import baseline_compensator
+    from lugre_torch.experiments.compensate import _default_cases
+    from lugre_torch.physics.loop import PlantConfig
+
+    plant = PlantConfig() if plant_name == "table1" else PlantConfig.realistic()
+    sensors = S.Sensors(quantization=False)
+    case = _default_cases()["table2_3"]
+    case.regions.pop("reversal_2")
+    t = C.time_grid(1.4, plant.dt)
+    cmd = C.make_command(case.command, t)
+    comps = [baseline_compensator(name, plant) for name in ("none", "oracle")]
+
+    def figures(**change):
+        import dataclasses
+
+        loop = dataclasses.replace(plant, **change).loop(sensors, Controller())
+        res = run_closed_loop(loop, np.stack([cmd.v] * 2), np.stack([cmd.a] * 2), np.stack([cmd.x] * 2), comps)
+        out = []
+        for t0, t1 in case.regions.values():
+            w = (res.t >= t0) & (res.t < t1)
+            e = res.v_ref[:, w] - res.v[:, w]
+            out += [np.abs(e).max(axis=1), np.sqrt((e ** 2).mean(axis=1))]
+        return np.concatenate(out)
+
+    default = figures()
+    for refined in (figures(substeps=320, tolerance=0.0), figures(tolerance=1e-7)):
+        assert np.abs(default / refined - 1).max() < 0.01, np.abs(default / refined - 1).max()
+    assert np.abs(figures(tolerance=0.0) / figures(substeps=320, tolerance=0.0) - 1).max() > 0.005

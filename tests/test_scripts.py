@@ -68,12 +68,37 @@ def test_simulate_writes_and_replays(tmp_path):
     stage = Stage(J=float(d["J"]), B=float(d["B"]), friction=LuGre(
         Fs=float(d["Fs"]), Fc=float(d["Fc"]), vs=float(d["vs"]), sigma0=float(d["sigma0"]),
         sigma1=float(d["sigma1"]), sigma2=float(d["sigma2"]), stribeck_exponent=float(d["stribeck_exponent"])))
-    rep = simulate_open_loop(d["u"], stage, StribeckSwitch(), float(d["dt"]), int(d["substeps"]))
+    rep = simulate_open_loop(d["u"], stage, StribeckSwitch(), float(d["dt"]), int(d["substeps"]),
+                             tolerance=float(d["tolerance"]))
     np.testing.assert_allclose(rep.v[0], d["v"], atol=1e-12)
     np.testing.assert_array_equal(rep.stribeck[0], d["stribeck"])
     # the default 'true' plant is the drifted one, and the summary says so
     summary = json.loads((out / "summary.json").read_text())
     assert summary["plant_simulated"] == "true" and float(d["Fc"]) != 13.02
+
+
+@pytest.mark.slow
+def test_simulate_realistic_replays_under_radau(tmp_path, ref):
+    """plant=realistic: trajectory.npz records the ripple, and an independent Radau solve of the stage with
+    every effect written out (conftest.effects_ode), fed the recorded force and Stribeck flags sample by
+    sample, stays within 0.1 % of the peak velocity (issue 13). The run: 40 sin(pi t) mm/s for 1.2 s, a
+    start and a reversal, so the ripple, the asymmetry and the position-dependent levels all act."""
+    out = tmp_path / "sim"
+    run("simulate.py", "plant=realistic", "command.duration=1.2", "plot=false", f"hydra.run.dir={out}")
+    d = np.load(out / "trajectory.npz")
+    assert json.loads((out / "summary.json").read_text())["plant"] == "realistic"
+    from lugre_torch.physics.params import realistic
+
+    stage = realistic()
+    np.testing.assert_allclose(d["ripple_amplitude"], stage.effects.ripple_amplitude)
+    amps, phases = stage.effects.ripple_amplitude, stage.effects.ripple_phase
+    rip = sum(a * np.sin(2 * np.pi * (k + 1) * d["x"] / stage.effects.pitch + ph)
+              for k, (a, ph) in enumerate(zip(amps, phases)))
+    np.testing.assert_allclose(d["ripple"], rip, atol=1e-12)
+    assert np.abs(d["ripple"]).max() > 0.5 * sum(amps)  # the stage travelled over more than a pitch
+    radau = ref.radau_effects(stage, d["u"], d["stribeck"], float(d["dt"]))
+    err = np.abs(radau[:, 1] - d["v"]).max()
+    assert err < 1e-3 * np.abs(d["v"]).max(), err
 
 
 @pytest.mark.slow

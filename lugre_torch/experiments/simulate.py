@@ -11,6 +11,7 @@ from ..files import atomic, write_text
 from ..errors import require
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
+from ..physics.plant import ripple_force
 from ..physics.sensors import Sensors
 from .baselines import SIMPLE_COMPENSATORS, BlendParams, baseline_compensator, mbnn_compensator
 
@@ -50,14 +51,22 @@ class SimulateConfig:
 
 
 def save_trajectory(path: Path, res: ClosedLoopResult, loop: Loop, row: int = 0) -> None:
-    """trajectory.npz: signals of one experiment and the simulated plant's scalars, SI units (written atomically)."""
-    p = loop.plant.friction
+    """trajectory.npz: signals of one experiment and the simulated plant's scalars, SI units (written atomically).
+
+    ``friction`` is the LuGre force at the levels of the sample's (x, v, t), ``ripple`` the force ripple at x
+    (both act against u); the effects' parameters are stored under their ``params.Effects`` names."""
+    p, e = loop.plant.friction, loop.plant.effects
     with atomic(path) as tmp, open(tmp, "wb") as handle:
         np.savez(
             handle, t=res.t, v_ref=res.v_ref[row], v=res.v[row], v_meas=res.v_meas[row], x=res.x[row], u=res.u[row],
-            friction=res.friction[row], z=res.z[row], stribeck=res.stribeck[row], compensation=res.compensation[row],
+            friction=res.friction[row], ripple=ripple_force(res.x[row], e), z=res.z[row], stribeck=res.stribeck[row],
+            compensation=res.compensation[row],
             dt=loop.dt, J=loop.plant.J, B=loop.plant.B, Fs=p.Fs, Fc=p.Fc, vs=p.vs, sigma0=p.sigma0, sigma1=p.sigma1,
-            sigma2=p.sigma2, stribeck_exponent=p.stribeck_exponent, substeps=loop.substeps,
+            sigma2=p.sigma2, stribeck_exponent=p.stribeck_exponent, substeps=loop.substeps, tolerance=loop.tolerance,
+            ripple_amplitude=np.asarray(e.ripple_amplitude, dtype=float),
+            ripple_phase=np.asarray(e.ripple_phase, dtype=float), pitch=e.pitch,
+            coulomb_variation=e.coulomb_variation, coulomb_wavelength=e.coulomb_wavelength,
+            negative_coulomb=e.negative_coulomb, negative_static=e.negative_static, drift_rate=e.drift_rate,
         )
 
 
@@ -79,7 +88,7 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
     res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [comp], arrays)
     e = (res.v_ref[0] - res.v[0]) * 1e3
     summary = {
-        "command": cmd.label, "compensator": label, "plant_simulated": cfg.plant.simulated,
+        "command": cmd.label, "compensator": label, "plant": cfg.plant.name, "plant_simulated": cfg.plant.simulated,
         "emax_mm_s": float(np.abs(e).max()), "erms_mm_s": float(np.sqrt(np.mean(e ** 2))),
     }
     save_trajectory(out / "trajectory.npz", res, loop)

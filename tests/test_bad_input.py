@@ -65,3 +65,16 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and proc.stderr.startswith("error: plant.dt:"), proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("override, field", [
+    ("plant.true.effects.ripple_amplitude=[-1.0]", "plant.true.effects.ripple_amplitude"),
+    ("plant=realistic plant.true.effects.ripple_amplitude=[nan,0.5]", "plant.true.effects.ripple_amplitude"),
+    ("plant=realistic plant.true.effects.pitch=0", "plant.true.effects.pitch"),
+    # the negative direction's static level 0.5 x 27.9 N below its Coulomb level 0.88 x 16.3 N
+    ("plant=realistic plant.true.effects.negative_static=0.5", "plant.true.effects.negative_static"),
+    ("plant.tolerance=-1", "plant.tolerance"),
+])
+def test_realistic_plant_bad_input(tmp_path, override, field):
+    out = tmp_path / "bad"
+    assert_one_line_error(run("simulate.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)

@@ -488,7 +488,7 @@ def test_a_diverging_closed_loop_stops_with_one_line():
 
 @pytest.mark.parametrize("plant_name", ("table1", "realistic"))
 def test_compensated_figures_are_converged_in_the_plant_integration(plant_name):
-    """Issue 13 item 0: with the default error control (plant.tolerance 1e-6, at most 20 sub-steps), the
+    """Issue 13 item 0: with the default error control (plant.tolerance 1e-5, at most 10 sub-steps), the
     Table 2-3 figures (its start and first reversal: the command's first 1.4 s) of the uncompensated loop
     and of the oracle change by < 1 % (measured: < 0.1 %) against a run refined x16 (320 equal sub-steps,
     no error control) and against the default with the tolerance / 10; 20 equal sub-steps without error control are ~2 % off (the reversals), so the
@@ -520,6 +520,6 @@ def test_compensated_figures_are_converged_in_the_plant_integration(plant_name):
         return np.concatenate(out)
 
     default = figures()
-    for refined in (figures(substeps=320, tolerance=0.0), figures(tolerance=1e-7)):
+    for refined in (figures(substeps=320, tolerance=0.0), figures(tolerance=1e-6)):
         assert np.abs(default / refined - 1).max() < 0.01, np.abs(default / refined - 1).max()
     assert np.abs(figures(tolerance=0.0) / figures(substeps=320, tolerance=0.0) - 1).max() > 0.005

@@ -27,7 +27,9 @@ N_PLANT = P_RIPPLE + 2 * N_RIPPLE
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
 TWO_PI = 2.0 * math.pi
 # error scales of the adaptive sub-steps (stage_substeps): position, velocity; the bristle's is Fc / sigma0
-ERR_X, ERR_V = 1e-6, 1e-3  # m, m/s
+# x's is the tightest: near a velocity zero crossing the stage creeps ~1 count per sample, and an error
+# in x moves the instant a count flips by error / v (docs/design.md, the convergence measurements)
+ERR_X, ERR_V = 1e-8, 1e-3  # m, m/s
 MAX_HALVINGS = 20  # the smallest sub-step is dt / substeps / 2^20
 
 

@@ -367,12 +367,12 @@ class PlantConfig:
     stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
     simulated: str = "true"
     dt: float = 5e-4  # s, the servo sample time T
-    substeps: int = 20  # integration sub-steps of the real plant per sample (the most, with error control)
+    substeps: int = 10  # integration sub-steps of the real plant per sample (the most, with error control)
     # error control of the real plant's sub-steps: a sub-step's local error estimate must be within
-    # tolerance x (1 um, 1 mm/s, Fc / sigma0) in (x, v, z), else it is split (_kernels.stage_substeps);
+    # tolerance x (10 nm, 1 mm/s, Fc / sigma0) in (x, v, z), else it is split (_kernels.stage_substeps);
     # 0: plain equal sub-steps. Why: the figures move with the integration where the stage breaks away
     # and where the velocity crosses zero (docs/design.md: the convergence measurements)
-    tolerance: float = 1e-6
+    tolerance: float = 1e-5
     divergence_factor: float = 100.0  # a run whose |v| exceeds this x the command's peak stops as diverged
     # GiB a run may allocate for its signals before it starts (null: half of this machine's memory)
     max_memory_gb: Optional[float] = None

@@ -7,6 +7,7 @@ dotted name in a one-line message (``run_task``).
 from __future__ import annotations
 
 import difflib
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -47,49 +48,61 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     A ConfigError (bad field), a missing file or a NaN stop prints
     ``error: <message>`` to stderr, removes the run directory if the task
     wrote nothing of its own, and exits non-zero; no traceback.
+
+    In a sweep (``-m``) a failed job does not exit: it prints its line (``error: job N (overrides): ...``),
+    leaves ``error.json`` in its job directory and returns, so the other jobs still run under every
+    launcher; the parent reports the failed jobs and exits non-zero (``exit_if_jobs_failed``).
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
+    from .sweep import clear_failed_job, record_failed_job
+
     out = run_dir()
-    job = HydraConfig.get().job.name
+    hc = HydraConfig.get()
+    job = hc.job.name
+    sweep = hc.mode == RunMode.MULTIRUN
+    overrides = list(hc.overrides.task)
+    label = f"job {hc.job.num} ({' '.join(overrides)}): " if sweep else ""
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
+    clear_failed_job(out)
     stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
         _refuse_a_finished_run(out)
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
-        sweep = HydraConfig.get().mode == RunMode.MULTIRUN
-        label = f"job {HydraConfig.get().job.num} ({' '.join(HydraConfig.get().overrides.task)}): " if sweep else ""
         print(f"error: {label}{exc}", file=sys.stderr)
         sys.stdout.log(f"error: {exc}\n")
         sys.stdout, _ = stdout, sys.stdout.close()
+        if sweep:  # the other jobs still run; the parent exits 2 at the end (exit_if_jobs_failed)
+            record_failed_job(out, hc.job.num, overrides, str(exc), 2)
+            return 2
         if not isinstance(exc, _Refused):
             _remove_if_untouched(out)
-        if sweep:  # the other jobs of the sweep still run; the script exits 2 at the end (exit_if_jobs_failed)
-            FAILED_JOBS.append(label)
-            return 2
         sys.exit(2)
     except KeyboardInterrupt:
         hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
         print(f"interrupted: {hint}", file=sys.stderr)
         sys.stdout, _ = stdout, sys.stdout.close()
         sys.exit(130)
+    last_error = sys.stdout.last_error
     sys.stdout, _ = stdout, sys.stdout.close()
     if code:
+        if sweep:  # e.g. a training that diverged (3): reported with its own error line, the sweep goes on
+            record_failed_job(out, hc.job.num, overrides, last_error or f"exit status {code}", code)
+            return code
         sys.exit(code)
     return 0
 
 
-FAILED_JOBS: list[str] = []  # the jobs of this process's sweep refused for bad input (basic launcher)
-
-
 def exit_if_jobs_failed() -> None:
-    """After a sweep: one line naming the failed jobs and exit 2 if any job was refused."""
+    """After a sweep: one line naming each failed job (its overrides and its error) and exit non-zero
+    (2 for bad input, or the largest exit status of the failed jobs)."""
+    from .sweep import FAILED_JOBS, sweep_failure_line
+
     if FAILED_JOBS:
-        print(f"error: sweep: {len(FAILED_JOBS)} job(s) failed: " + "; ".join(j.rstrip(': ') for j in FAILED_JOBS),
-              file=sys.stderr)
-        sys.exit(2)
+        print(f"error: {sweep_failure_line(FAILED_JOBS)}", file=sys.stderr)
+        sys.exit(max(int(j.get("code", 2)) for j in FAILED_JOBS) or 2)
 
 
 class _Tee:
@@ -97,8 +110,11 @@ class _Tee:
 
     def __init__(self, stream, path: Path):
         self.stream, self.file = stream, open(path, "a", buffering=1)
+        self.last_error = ""  # the last 'error: ...' line the run printed (a sweep job's failure, e.g. exit 3)
 
     def write(self, text: str) -> int:
+        if text.startswith("error: "):
+            self.last_error = text[len("error: "):].splitlines()[0]
         self.stream.write(text)
         self.file.write(text)
         return len(text)
@@ -118,8 +134,12 @@ class _Tee:
 
 
 def _outputs(out: Path) -> list[str]:
-    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log)."""
-    return sorted(p.name for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log") if out.exists() else []
+    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log) and a failed
+    sweep job's error.json."""
+    from .sweep import JOB_ERROR
+
+    return sorted(p.name for p in out.iterdir() if p.name not in (".hydra", JOB_ERROR) and p.suffix != ".log") \
+        if out.exists() else []
 
 
 def _refuse_a_finished_run(out: Path) -> None:
@@ -245,6 +265,7 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
     variants = [base] + [base[:i] + [f"{key}={v}"] + base[i + 1:] for i, key, values in sweeps for v in values]
     with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
         known: list[str] = []
+        _check_output_dir(config_name, base, argv)
         for overrides in variants:
             try:
                 cfg = compose(config_name=config_name, overrides=overrides)
@@ -258,6 +279,67 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
                         known = []
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
+        _check_additions(config_dir, config_name, base, script)
+
+
+def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
+    """``+key=value`` (or ``++``) that adds a key the script does not have: one line, exit 2 (Hydra would add
+    it and the script would ignore it). A group of the script's own defaults list (``+experiment=...``) is fine."""
+    from hydra import compose
+
+    added = [o for o in overrides if o.startswith("+") and "=" in o]
+    if not added:
+        return
+    known = set(_keys(compose(config_name=config_name, overrides=[o for o in overrides if not o.startswith("+")])))
+    defaults = OmegaConf.load(config_dir / f"{config_name}.yaml").get("defaults", [])
+    groups = {str(next(iter(d))) for d in defaults if OmegaConf.is_dict(d)}
+    for o in added:
+        key = o.lstrip("+").split("=", 1)[0]
+        if key not in known and key not in groups:
+            near = difflib.get_close_matches(key, sorted(known), n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            print(f"error: {key}: not a setting of {script}{hint}", file=sys.stderr)
+            sys.exit(2)
+
+
+def _multirun(argv: list[str]) -> bool:
+    return any(a in ("-m", "--multirun") or a.replace(" ", "").lower() == "hydra.mode=multirun" for a in argv)
+
+
+def _check_output_dir(config_name: str, overrides: list[str], argv: list[str]) -> None:
+    """One line and exit 2, before Hydra makes anything, when the run directory (``hydra.sweep.dir`` for a
+    sweep) cannot be made or written: Hydra's own failure there is a traceback."""
+    from hydra import compose
+
+    key = "hydra.sweep.dir" if _multirun(argv) else "hydra.run.dir"
+    given = [a for a in argv if a.startswith(("hydra.run.", "hydra.sweep.", "hydra.job."))]
+    try:  # the directory as Hydra will resolve it (${now:...}, ${region.name}, ...)
+        cfg = compose(config_name=config_name, overrides=overrides + given, return_hydra_config=True)
+        path = Path(str(OmegaConf.select(cfg, key))).absolute()
+    except Exception:  # noqa: BLE001 - a composition error is reported by the checks that follow
+        return
+    why = unwritable(path)
+    if why:
+        print(f"error: {key}: {str(path)!r} is not writable ({why}); pass another {key}", file=sys.stderr)
+        sys.exit(2)
+
+
+def unwritable(path: Path) -> str | None:
+    """Why a directory cannot be made at ``path`` and written into (None if it can): a directory is made and
+    removed again in its nearest existing ancestor, which also catches what ``os.access`` misses (root on a
+    read-only or pseudo file system such as /proc)."""
+    import tempfile
+
+    probe = path
+    try:
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir():
+            return f"{str(probe)!r} is not a directory"
+        os.rmdir(tempfile.mkdtemp(prefix=".write_probe.", dir=probe))
+    except OSError as exc:
+        return f"{str(probe)!r}: {exc.strerror or exc}"
+    return None
 
 
 def _check_booleans(cfg, overrides: list[str]) -> None:

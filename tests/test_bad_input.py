@@ -74,6 +74,19 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("override, field", [
+    ("plant.true.effects.ripple_amplitude=[-1.0]", "plant.true.effects.ripple_amplitude"),
+    ("plant=realistic plant.true.effects.ripple_amplitude=[nan,0.5]", "plant.true.effects.ripple_amplitude"),
+    ("plant=realistic plant.true.effects.pitch=0", "plant.true.effects.pitch"),
+    # the negative direction's static level 0.5 x 27.9 N below its Coulomb level 0.88 x 16.3 N
+    ("plant=realistic plant.true.effects.negative_static=0.5", "plant.true.effects.negative_static"),
+    ("plant.tolerance=-1", "plant.tolerance"),
+])
+def test_realistic_plant_bad_input(tmp_path, override, field):
+    out = tmp_path / "bad"
+    assert_one_line_error(run("simulate.py", *override.split(), f"hydra.run.dir={out}", check=False), field, out)
+
+
 @pytest.mark.parametrize("script, args, field", [
     ("simulate.py", ["hydra.run.dir=/proc/forbidden/run"], "hydra.run.dir"),  # /proc refuses a new directory, root too
     ("train.py", ["-m", "seed=0,1", "hydra.sweep.dir={blocker}/sweep"], "hydra.sweep.dir"),  # a file in the way

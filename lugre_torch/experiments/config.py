@@ -73,6 +73,7 @@ def run_task(task: Callable[[Path], int | None]) -> int:
         if sweep:
             record_failed_job(out, hc.job.num, overrides, str(exc), 2)
             return 2
+        _restore(out)  # Hydra's .hydra/ of the finished run, as it was (check_overrides refuses most of these first)
         sys.exit(2)
     clear_failed_job(out)
     stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed

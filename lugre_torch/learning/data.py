@@ -404,7 +404,8 @@ def event_times(log: Log, region: str, rule: WindowRule) -> np.ndarray:
 def to_records(log: Log, starts: np.ndarray, L: int, offset: float, J: float = 0.0, B: float = 0.0,
                warmup: int = 0, labels: list[str] | None = None) -> Records:
     """Windows [s - warmup, s + L) as Records, the cost from ``warmup`` on (Records.start):
-    u = force - offset (the nominal plant's input), v_meas = the learner's v.
+    u = force - offset (the nominal plant's input), v_meas = the learner's v, x_meas = the encoder
+    position q (EMPS: qm; integrated from the velocity for a log without a position).
 
     ``friction`` carries the inverse-model friction u - J a - B v (for plots), ``v`` the learner's
     velocity too (a log has no true one).
@@ -417,4 +418,4 @@ def to_records(log: Log, starts: np.ndarray, L: int, offset: float, J: float = 0
     inverse = u - J * log.a[idx] - B * log.v[idx]
     labels = labels or [f"t={log.t[s]:.2f}s" for s in starts]
     return Records(f64(u), f64(log.v[idx]), f64(log.v[idx]), f64(inverse),
-                   torch.full((len(starts),), warmup, dtype=torch.long), labels)
+                   torch.full((len(starts),), warmup, dtype=torch.long), labels, x_meas=f64(log.q[idx]))

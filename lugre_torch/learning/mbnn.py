@@ -13,17 +13,28 @@ analytic function for fixed LuGre parameters (the prior, a buffer).
 The input is the measured velocity (m/s). Each net has fixed input and
 output scales (buffers) so its weights are O(1) although phi ~ 1e8 N/m and
 theta ~ 1e-4 s.
+
+Beyond the paper's inputs (``model.inputs``, default none): features of the
+nets' input velocity v_k and the measured (encoder) position x_k, in this order,
+    direction  tanh(v_k / v_eps)                                  (1 feature)
+    ripple     sin(2 pi j x_k / pitch), cos(2 pi j x_k / pitch)   (2 per harmonic j = 1..harmonics)
+    position   x_k / x_scale                                      (1 feature)
+enter each coefficient net as extra hidden-layer columns (started at zero) and an
+additive net a_nn(f) (``AdditiveNet``, its output started at zero):
+    T_f(k) = phi_nn z(k) + sigma1 v_k + a_nn(f_k).
+A force ripple sum_j A_j sin(2 pi j x / pitch + phi_j) is no bristle effect: it
+is a_nn's linear part exactly (see ``AdditiveNet``).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..errors import require
+from ..errors import ConfigError, require
 from ..physics import _kernels
 from ..physics.friction import bilinear_coefficients
 from ..physics.params import LuGre
@@ -50,6 +61,35 @@ def scaled_tanh(x: Tensor, c: float) -> Tensor:
     return torch.tanh(c * x) * (1.0 / c)
 
 
+INPUTS = ("direction", "ripple", "position")  # model.inputs, in the order their features are stacked
+
+
+def input_features(cfg: "MBNNConfig", v: Tensor, x: Tensor | None) -> Tensor | None:
+    """The extra inputs' features f (..., n) of ``cfg.inputs`` at each sample, dimensionless; None for [].
+
+    v: the nets' input velocity (m/s); x: the measured (encoder) position (m), needed by 'ripple' and
+    'position'. Stacked in the order of ``INPUTS`` whatever the order of cfg.inputs:
+      direction: tanh(v / v_eps), a smooth sign of v (sign itself has no gradient and jumps on the
+                 encoder's quantization noise at rest; |v| >> v_eps gives +-1);
+      ripple:    sin(w_j x), cos(w_j x), w_j = 2 pi j / pitch, j = 1 .. harmonics;
+      position:  x / x_scale.
+    """
+    if not cfg.inputs:
+        return None
+    cols = []
+    if "direction" in cfg.inputs:
+        cols.append(torch.tanh(v / cfg.v_eps))
+    if cfg.needs_position:
+        require(x is not None, "x_meas", f"given (model.inputs = {list(cfg.inputs)} need the measured position)")
+    if "ripple" in cfg.inputs:
+        for j in range(1, cfg.harmonics + 1):
+            w = 2.0 * math.pi * j / cfg.pitch
+            cols += [torch.sin(w * x), torch.cos(w * x)]
+    if "position" in cfg.inputs:
+        cols.append(x / cfg.x_scale)
+    return torch.stack(cols, dim=-1)
+
+
 class CoefficientNet(nn.Module):
     """y = out_scale * (sum_j LW_j S(sum_i IW_ij x_i + bi_j) + bo), eqs 18-20, x = u / in_scale.
 
@@ -57,40 +97,83 @@ class CoefficientNet(nn.Module):
     functions (eqs 14, 16, 17) depend on |v|, whose kink at v = 0 (where
     every reversal happens) a tanh net of v alone only smooths over; the
     extra input makes the fit about 10x more accurate at the same size.
+
+    With ``extra`` > 0 the hidden layer also reads the extra inputs' features f (``input_features``,
+    dimensionless, not scaled): sum_i IW_ij x_i + sum_l FW_lj f_l + bi_j, FW (``extra_weight``) started
+    at zero, so the net starts as the function of the velocity alone.
     """
 
     def __init__(self, inputs: int, hidden: int, c: float, in_scale: float, out_scale: float,
-                 abs_input: bool = False):
+                 abs_input: bool = False, extra: int = 0):
         super().__init__()
-        self.c, self.abs_input = c, abs_input
+        self.c, self.abs_input, self.extra = c, abs_input, extra
         self.hidden_layer = nn.Linear(inputs * (2 if abs_input else 1), hidden)
         self.output_layer = nn.Linear(hidden, 1)
         self.register_buffer("in_scale", torch.tensor(float(in_scale), dtype=torch.float64))
         self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
+        if extra:  # zeros, no draw from the generator: the velocity columns are the default net's
+            self.extra_weight = nn.Parameter(torch.zeros(hidden, extra))
 
     # samples from which the features-first layout (and LuGreMBNN._stacked_maps) pays (measured)
     FEATURES_FIRST_MIN = 4096
 
-    def forward(self, u: Tensor) -> Tensor:
+    def forward(self, u: Tensor, f: Tensor | None = None) -> Tensor:
         """u: (..., inputs) -> (...): hidden_layer, the activation and output_layer on the last axis.
 
-        On long records the same maps are computed features-first ((features, samples) matrices):
+        f: (..., extra) the extra inputs' features (None: zeros, the velocity-only net). On long records the same maps are computed features-first ((features, samples) matrices):
         the backward's reductions then run over contiguous memory, ~1.4x faster for 64 000 samples
         (measured); a few samples (the closed loop's and the reference loop's steps) keep the
         plain layout, which has fewer ops.
         """
         x = u / self.in_scale
         hid, out = self.hidden_layer, self.output_layer
+        extra = f is not None and self.extra > 0
         if x.numel() < self.FEATURES_FIRST_MIN * x.shape[-1]:
             if self.abs_input:
                 x = torch.cat([x, x.abs()], dim=-1)
-            return self.out_scale * out(scaled_tanh(hid(x), self.c)).squeeze(-1)
+            pre = hid(x)
+            if extra:
+                pre = pre + nn.functional.linear(f, self.extra_weight)
+            return self.out_scale * out(scaled_tanh(pre, self.c)).squeeze(-1)
         lead = x.shape[:-1]
         x = x.reshape(-1, x.shape[-1]).T
         if self.abs_input:
             x = torch.cat([x, x.abs()], dim=0)
-        h = scaled_tanh(torch.addmm(hid.bias.unsqueeze(1), hid.weight, x), self.c)
+        pre = torch.addmm(hid.bias.unsqueeze(1), hid.weight, x)
+        if extra:
+            pre = torch.addmm(pre, self.extra_weight, f.reshape(-1, f.shape[-1]).T)
+        h = scaled_tanh(pre, self.c)
         return self.out_scale * torch.addmm(out.bias.unsqueeze(1), out.weight, h).reshape(lead)
+
+
+class AdditiveNet(nn.Module):
+    """a_nn(f) = out_scale (sum_j LW_j S(sum_l IW_lj f_l + bi_j) + bo + sum_l L_l f_l), N; S = tanh(c s)/c.
+
+    The additive force of the extra inputs (``model.inputs``): T_f = phi z + sigma1 v + a_nn(f). f are
+    the features of ``input_features`` (dimensionless, O(1)); out_scale is the nominal Coulomb level
+    Fc (N), so the weights are O(1). The linear path L f is there because a force ripple
+    sum_j A_j sin(2 pi j x / pitch + phi_j) = sum_j (A_j cos phi_j) sin(w_j x) + (A_j sin phi_j) cos(w_j x)
+    is linear in the ripple features: represented exactly, found by one Gauss-Newton step; the
+    hidden layer carries products such as a position-dependent Coulomb level times the direction.
+    The output layer and L start at zero (a_nn = 0: training starts from the prior); the hidden
+    layer is drawn as nn.Linear draws it, after the coefficient nets (their draws are the default's).
+    """
+
+    def __init__(self, extra: int, hidden: int, c: float, out_scale: float):
+        super().__init__()
+        self.c = c
+        self.hidden_layer = nn.Linear(extra, hidden)
+        self.output_layer = nn.Linear(hidden, 1)
+        self.linear = nn.Linear(extra, 1, bias=False)
+        with torch.no_grad():
+            for p in (self.output_layer.weight, self.output_layer.bias, self.linear.weight):
+                p.zero_()
+        self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
+
+    def forward(self, f: Tensor) -> Tensor:
+        """f: (..., extra) -> (...) N."""
+        y = self.output_layer(scaled_tanh(self.hidden_layer(f), self.c)) + self.linear(f)
+        return self.out_scale * y.squeeze(-1)
 
 
 @dataclass
@@ -100,6 +183,7 @@ class NetInputs:
 
     v: Tensor  # the nets' input velocity (..., N)
     v_prev: Tensor  # its previous sample
+    extra: Tensor | None  # (..., N, n) the extra inputs' features (input_features), None without model.inputs
     features: Tensor | None  # (features, samples) for the stacked map of long records (_stacked_maps), else None
     prior: tuple[Tensor, Tensor, Tensor] | None  # the prior's (theta, varphi, phi) (residual MBNN), else None
 
@@ -133,6 +217,26 @@ class MBNNConfig:
     # with init 'identified': the nominal plant 1/(Js+B) the cost runs through gets J and B
     # re-identified on the training records too (learning.identify.identify_lugre); false: the plant config's
     identify_plant: bool = True
+    # beyond the paper's inputs (input_features): any of 'direction', 'ripple', 'position'; []: the
+    # velocity alone, the paper's architecture exactly. Each enters every coefficient net as extra
+    # hidden-layer columns and the additive net a_nn of T_f = phi z + sigma1 v + a_nn (AdditiveNet)
+    inputs: list[str] = field(default_factory=list)
+    v_eps: float = 1e-3  # m/s, 'direction' = tanh(v / v_eps)
+    pitch: float = 0.024  # m, the period of the 'ripple' features (the realistic plant's magnet pitch)
+    harmonics: int = 2  # 'ripple': sin and cos of 2 pi j x / pitch for j = 1 .. harmonics
+    x_scale: float = 0.05  # m, 'position' = x / x_scale
+    hidden_additive: int | None = None  # neurons of a_nn (null: hidden)
+
+    @property
+    def needs_position(self) -> bool:
+        """Whether the features need the measured position x (records.x_meas, the loop's encoder reading)."""
+        return "ripple" in self.inputs or "position" in self.inputs
+
+    @property
+    def n_extra(self) -> int:
+        """How many features ``input_features`` gives."""
+        return (("direction" in self.inputs) + 2 * self.harmonics * ("ripple" in self.inputs)
+                + ("position" in self.inputs))
 
     def sizes(self) -> tuple[int, int, int]:
         pick = lambda h: self.hidden if h is None else h  # noqa: E731 - an override of 0 is an error, not "none"
@@ -149,6 +253,22 @@ class MBNNConfig:
             require(math.isfinite(val) and val > 0, f"{path}.{name}", "> 0", val)
         require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, f"{path}.input_lead",
                 "in [0, 4] samples", self.input_lead)
+        if isinstance(self.inputs, str):  # a lone name, not a list
+            raise ConfigError(f"{path}.inputs: must be a list of names (got {self.inputs!r}; write [{self.inputs}])")
+        for name in self.inputs:
+            if name not in INPUTS:
+                raise ConfigError(f"{path}.inputs: unknown input {name!r} (allowed: {', '.join(INPUTS)})")
+        for name in set(self.inputs):
+            require(list(self.inputs).count(name) == 1, f"{path}.inputs", f"names given once ({name!r} repeats)",
+                    list(self.inputs))
+        require(math.isfinite(self.v_eps) and self.v_eps > 0, f"{path}.v_eps", "> 0 m/s", self.v_eps)
+        require(math.isfinite(self.pitch) and self.pitch > 0, f"{path}.pitch", "> 0 m", self.pitch)
+        require(float(self.harmonics).is_integer() and self.harmonics >= 1, f"{path}.harmonics",
+                "an integer >= 1", self.harmonics)
+        require(math.isfinite(self.x_scale) and self.x_scale > 0, f"{path}.x_scale", "> 0 m", self.x_scale)
+        if self.hidden_additive is not None:
+            require(int(self.hidden_additive) == self.hidden_additive and self.hidden_additive >= 1,
+                    f"{path}.hidden_additive", "an integer >= 1", self.hidden_additive)
         require(self.init in ("identified", "analytic", "random"), f"{path}.init",
                 "one of 'identified', 'analytic', 'random'", self.init)
         require(not (self.residual and self.init == "random"), f"{path}.residual",
@@ -167,10 +287,10 @@ class LuGreMBNN(nn.Module):
         n, m, r = cfg.sizes()
         v = torch.linspace(-cfg.v_max, cfg.v_max, 401, dtype=torch.float64)
         theta, _, phi = bilinear_coefficients(v, v, T, nominal, stribeck)
-        ab = cfg.abs_input
-        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab)
-        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab)
-        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab)
+        ab, ne = cfg.abs_input, cfg.n_extra
+        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab, ne)
+        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab, ne)
+        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab, ne)
         # sigma_f of eq 24 = nominal sigma1 * sigma1_gain; a dimensionless parameter keeps
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
@@ -184,6 +304,8 @@ class LuGreMBNN(nn.Module):
             self.sigma1_gain = nn.Parameter(gain)
         else:
             self.register_buffer("sigma1_gain", gain)
+        # the additive force of the extra inputs (model.inputs), none without them
+        self.a_nn = AdditiveNet(ne, cfg.hidden_additive or cfg.hidden, cfg.c, float(nominal.Fc)) if ne else None
         self.double()
 
     @property
@@ -191,27 +313,32 @@ class LuGreMBNN(nn.Module):
         return self.sigma1_nominal * self.sigma1_gain
 
     # -- coefficient functions -------------------------------------------------------------------
-    def _coefficients(self, v: Tensor, v_prev: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """(theta, varphi, phi) at every sample, eqs 18-20 (plus the prior's, if residual), shapes of v."""
-        return self._coefficients_of(self._prepare(v, v_prev))
+    def _coefficients(self, v: Tensor, v_prev: Tensor, extra: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """(theta, varphi, phi) at every sample, eqs 18-20 (plus the prior's, if residual), shapes of v.
 
-    def _prepare(self, v: Tensor, v_prev: Tensor) -> "NetInputs":
-        """What the coefficients need of (v, v_prev) that the weights do not change (see NetInputs)."""
+        extra: the extra inputs' features at the samples of v (``input_features``), None without model.inputs."""
+        return self._coefficients_of(self._prepare(v, v_prev, extra))
+
+    def _prepare(self, v: Tensor, v_prev: Tensor, extra: Tensor | None = None) -> "NetInputs":
+        """What the coefficients need of (v, v_prev) and the extra features that the weights do not change."""
         features = None
         if v.numel() >= CoefficientNet.FEATURES_FIRST_MIN:
-            cols = [v, v_prev] + ([v.abs(), v_prev.abs()] if self.cfg.abs_input else []) + [torch.ones_like(v)]
+            cols = [v, v_prev] + ([v.abs(), v_prev.abs()] if self.cfg.abs_input else [])
+            if extra is not None:
+                cols += list(extra.unbind(-1))
+            cols.append(torch.ones_like(v))
             features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
         prior = None
         if self.cfg.residual:
             prior = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
-        return NetInputs(v, v_prev, features, prior)
+        return NetInputs(v, v_prev, extra, features, prior)
 
     def _coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
         """``_coefficients`` from prepared inputs: the three nets one by one, or as one stacked map on long ones."""
-        v, v_prev = inp.v, inp.v_prev
+        v, v_prev, f = inp.v, inp.v_prev, inp.extra
         if inp.features is None:
-            coefs = (self.theta_nn(v.unsqueeze(-1)), self.varphi_nn(torch.stack([v, v_prev], dim=-1)),
-                     self.phi_nn(v.unsqueeze(-1)))
+            coefs = (self.theta_nn(v.unsqueeze(-1), f), self.varphi_nn(torch.stack([v, v_prev], dim=-1), f),
+                     self.phi_nn(v.unsqueeze(-1), f))
         else:
             W1, w2, b2 = self._stacked_maps()
             h = torch.tanh_(W1.flatten(0, 1) @ inp.features).view(3, W1.shape[1], -1)  # in place: one 15 MB pass fewer
@@ -222,7 +349,7 @@ class LuGreMBNN(nn.Module):
         return coefs
 
     def _stacked_maps(self) -> tuple[Tensor, Tensor, Tensor]:
-        """The three nets as one map of the features [v, v_prev(, |v|, |v_prev|), 1]: (W1, w2, b2).
+        """The three nets as one map of the features [v, v_prev(, |v|, |v_prev|)(, f), 1]: (W1, w2, b2).
 
         out = bmm(w2, tanh(W1 x)) + b2 gives the rows (theta, varphi, phi). W1 (3, H, features)
         holds each net's hidden layer, its bias in the column of the constant feature and zero where
@@ -230,18 +357,21 @@ class LuGreMBNN(nn.Module):
         (a smaller net's extra rows are zero: tanh(0) w2 = 0). The input and output scales and eq 41's
         c are folded in (tanh(c s)/c). Why: one matmul, one tanh and one batched matmul (and as many in
         the backward) instead of three of each, and no bias broadcast: ~1.3x faster on 16 x 4000
-        samples (measured); built from the parameters each call, so autograd reaches them.
+        samples (measured); built from the parameters each call, so autograd reaches them. The extra
+        inputs' features f (model.inputs) follow the velocities, unscaled.
         """
-        features = (4 if self.cfg.abs_input else 2) + 1
+        nv, ne = (4 if self.cfg.abs_input else 2), self.cfg.n_extra
+        features = nv + ne + 1
         nets = self._nets()
         H = max(net.hidden_layer.out_features for net in nets)
         W1, w2, b2 = [], [], []
         for net in nets:
-            cols = self._columns(net) + (features - 1,)
+            cols = self._columns(net) + tuple(range(nv, nv + ne)) + (features - 1,)
             select = torch.zeros(len(cols), features, dtype=net.in_scale.dtype, device=net.in_scale.device)
             select[range(len(cols)), cols] = 1.0
             hid = net.hidden_layer
-            W = torch.cat([hid.weight / net.in_scale, hid.bias.unsqueeze(1)], dim=1)
+            W = torch.cat([hid.weight / net.in_scale] + ([net.extra_weight] if ne else []) + [hid.bias.unsqueeze(1)],
+                          dim=1)
             pad = H - hid.out_features
             W1.append(nn.functional.pad(net.c * W @ select, (0, 0, 0, pad)))
             w2.append(nn.functional.pad((net.out_scale / net.c) * net.output_layer.weight, (0, pad)))
@@ -283,33 +413,46 @@ class LuGreMBNN(nn.Module):
             for net in (self.theta_nn, self.varphi_nn, self.phi_nn):
                 net.output_layer.weight.zero_()
                 net.output_layer.bias.zero_()
+            if self.a_nn is not None:  # no additive force either: the model is the prior
+                for p in (self.a_nn.output_layer.weight, self.a_nn.output_layer.bias, self.a_nn.linear.weight):
+                    p.zero_()
             self.sigma1_gain.fill_(friction.sigma1 / float(self.sigma1_nominal))
 
-    def forward(self, v_meas: Tensor, z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
+    def forward(self, v_meas: Tensor, z0: Tensor | float = 0.0, method: str = "scan",
+                x_meas: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Friction T_f (N) and bristle state z (m) over a measured velocity record (..., N) in m/s.
 
-        The nets see v = v_meas + input_lead (v_meas - v_meas_prev), with v(-1) = v(0). method 'scan'
-        (the fast path) and 'loop' compute every network output for all samples at once and evaluate
-        the z recurrence (eq 15) as a parallel scan or a sequential loop; 'step' is the plain
-        reference, ``step`` called once per sample. The record-constant inputs (the features of a
-        long record, the residual's analytic prior) are kept for the last record seen (the same
-        tensor, unmodified) and recomputed when the prior, the input lead or the record changes.
+        The nets see v = v_meas + input_lead (v_meas - v_meas_prev), with v(-1) = v(0). x_meas: the
+        measured position (..., N) in m, which model.inputs 'ripple' and 'position' need (as measured,
+        not advanced). method 'scan' (the fast path) and 'loop' compute every network output for all
+        samples at once and evaluate the z recurrence (eq 15) as a parallel scan or a sequential loop;
+        'step' is the plain reference, ``step`` called once per sample. The record-constant inputs
+        (the features of a long record, the residual's analytic prior) are kept for the last record
+        seen (the same tensors, unmodified) and recomputed when the prior, the input lead or the
+        record changes.
         """
         require(method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", method)
         if method == "step":
-            return self._forward_steps(v_meas, z0)
-        return self._friction_of(self._inputs(v_meas), z0, method)
+            return self._forward_steps(v_meas, z0, x_meas)
+        return self._friction_of(self._inputs(v_meas, x_meas), z0, method)
 
-    def step(self, v: Tensor, v_prev: Tensor, z_prev: Tensor) -> tuple[Tensor, Tensor]:
+    def step(self, v: Tensor, v_prev: Tensor, z_prev: Tensor, x: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """One sample for a loop: (T_f(k), z(k)) from the nets' inputs v_k, v_{k-1} (m/s) and z(k-1) (m).
 
         v is the input velocity: v_meas(k) + input_lead (v_meas(k) - v_meas(k-1)), v_meas itself
         when model.input_lead = 0 (``lead_velocity``). z(k) = varphi z(k-1) + theta (v_k + v_{k-1})
-        (eq 15), T_f(k) = phi z(k) + sigma1 v_k (eqs 13, 24).
+        (eq 15), T_f(k) = phi z(k) + sigma1 v_k (eqs 13, 24) [+ a_nn(f_k) with model.inputs, f_k the
+        features of v_k and the measured position x (m) at sample k].
         """
-        theta, varphi, phi = self._coefficients(v, v_prev)
+        f = self.extra_features(v, x)
+        theta, varphi, phi = self._coefficients(v, v_prev, f)
         z = varphi * z_prev + theta * (v + v_prev)
-        return phi * z + self.sigma1 * v, z
+        out = phi * z + self.sigma1 * v
+        return (out if f is None else out + self.a_nn(f)), z
+
+    def extra_features(self, v: Tensor, x: Tensor | None) -> Tensor | None:
+        """``input_features`` of this model's config: (..., n) of the nets' input velocity v and position x."""
+        return input_features(self.cfg, v, x)
 
     # -- internals: the nets' inputs, and the record-constant part kept between calls ----------------
     def _input_velocity(self, v_meas: Tensor) -> Tensor:
@@ -320,38 +463,44 @@ class LuGreMBNN(nn.Module):
         """What the record-constant inputs depend on besides the record (no device sync: the prior's
         storage and version stand for its values)."""
         return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
-                CoefficientNet.FEATURES_FIRST_MIN, self.prior.data_ptr(), self.prior._version)
+                CoefficientNet.FEATURES_FIRST_MIN, self.prior.data_ptr(), self.prior._version,
+                tuple(self.cfg.inputs), self.cfg.v_eps, self.cfg.pitch, self.cfg.harmonics, self.cfg.x_scale)
 
-    def _inputs(self, v_meas: Tensor) -> "NetInputs":
+    def _inputs(self, v_meas: Tensor, x_meas: Tensor | None = None) -> "NetInputs":
         """The prepared inputs of a measured record, reused while the record and ``_input_key`` are unchanged.
 
         Why: training evaluates the nets on the same records every epoch, and the features and the
-        prior are ~2-8 ms of a ~20 ms step. A record that requires grad is never kept.
+        prior are ~2-8 ms of a ~20 ms step. A record that requires grad is never kept. The position
+        counts only where model.inputs use it.
         """
-        key = (v_meas.data_ptr(), tuple(v_meas.shape), v_meas._version, self._input_key())
+        x_meas = x_meas if self.cfg.needs_position else None
+        x_key = None if x_meas is None else (x_meas.data_ptr(), tuple(x_meas.shape), x_meas._version)
+        key = (v_meas.data_ptr(), tuple(v_meas.shape), v_meas._version, x_key, self._input_key())
         kept = getattr(self, "_kept_inputs", None)
-        if kept is not None and kept[0] is v_meas and kept[1] == key:
-            return kept[2]
+        if kept is not None and kept[0] is v_meas and kept[1] is x_meas and kept[2] == key:
+            return kept[3]
         v = self._input_velocity(v_meas)
-        inp = self._prepare(v, previous(v))
-        if not v_meas.requires_grad:
-            self._kept_inputs = (v_meas, key, inp)
+        inp = self._prepare(v, previous(v), self.extra_features(v, x_meas))
+        if not v_meas.requires_grad and not (x_meas is not None and x_meas.requires_grad):
+            self._kept_inputs = (v_meas, x_meas, key, inp)
         return inp
 
     def _friction_of(self, inp: "NetInputs", z0: Tensor | float = 0.0, method: str = "scan") -> tuple[Tensor, Tensor]:
         """``forward`` from prepared inputs."""
         theta, varphi, phi = self._coefficients_of(inp)
         z = linear_recurrence(varphi, theta * (inp.v + inp.v_prev), z0, method)
-        return phi * z + self.sigma1 * inp.v, z
+        out = phi * z + self.sigma1 * inp.v
+        return (out if inp.extra is None else out + self.a_nn(inp.extra)), z
 
-    def _forward_steps(self, v_meas: Tensor, z0: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
+    def _forward_steps(self, v_meas: Tensor, z0: Tensor | float = 0.0,
+                       x_meas: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """The reference: ``step`` called once per sample (networks evaluated per step)."""
         v = self._input_velocity(v_meas)
         z = torch.as_tensor(z0, dtype=v.dtype).expand(v.shape[:-1])
         v_prev = v[..., 0]
         fs, zs = [], []
         for k in range(v.shape[-1]):
-            f, z = self.step(v[..., k], v_prev, z)
+            f, z = self.step(v[..., k], v_prev, z, None if x_meas is None else x_meas[..., k])
             v_prev = v[..., k]
             fs.append(f), zs.append(z)
         return torch.stack(fs, -1), torch.stack(zs, -1)
@@ -408,7 +557,8 @@ class LuGreMBNN(nn.Module):
         40 mm/s, so 0.3 % fit errors of the separate nets become ~8 N of
         friction error. The teacher is the analytic bilinear model (eqs 13-17)
         with the nominal parameters on sinusoidal velocity records within
-        v_max; Levenberg-Marquardt on the friction residual (N).
+        v_max; Levenberg-Marquardt on the friction residual (N). With model.inputs the extra inputs'
+        weights stay as they are (zero before training: the teacher has no position or ripple).
         """
         T, vmax = self.T, self.cfg.v_max
         t = torch.arange(0, 0.5, T, dtype=torch.float64)
@@ -429,7 +579,7 @@ class LuGreMBNN(nn.Module):
         before = rms()
         opt = LevenbergMarquardt(self.parameters())
         for _ in range(iters):
-            opt.step(lambda: coefficient_jacobian(self, v, residuals), lambda: rms() ** 2)
+            opt.step(lambda: coefficient_jacobian(self, v, residuals, velocity_only=True), lambda: rms() ** 2)
         return {"friction_rms_N_before_joint": before, "friction_rms_N": rms()}
 
     def reset_random(self, seed: int) -> None:
@@ -437,43 +587,84 @@ class LuGreMBNN(nn.Module):
         for net in (self.theta_nn, self.varphi_nn, self.phi_nn):
             net.hidden_layer.reset_parameters()
             net.output_layer.reset_parameters()
+        if self.a_nn is not None:  # its output stays as it is (zero from the start: no additive force)
+            self.a_nn.hidden_layer.reset_parameters()
 
     # -- export for the compiled closed loop ---------------------------------------------------
-    def export(self, hidden_max: int | None = None) -> dict[str, np.ndarray]:
-        """Weights as the kernel's arrays for one model (see physics.loop.MBNNArrays)."""
+    def export(self, hidden_max: int | None = None, extra_max: int | None = None,
+               additive_max: int | None = None) -> dict[str, np.ndarray]:
+        """Weights as the kernel's arrays for one model (see physics.loop.MBNNArrays).
+
+        hidden_max, extra_max, additive_max: pad the nets' hidden rows, the extra feature columns and
+        a_nn's hidden rows to these sizes with zeros (``pair_arrays`` stacks two models so); a model
+        without model.inputs exports zero extra columns and a zero a_nn (its ``extra`` spec counts 0
+        features, and the kernel runs the velocity-only step).
+        """
         nets = self._nets()
         H = hidden_max or max(n.hidden_layer.out_features for n in nets)
-        # W1 columns: v, v_prev, |v|, |v_prev| (zero where a net does not take that input)
-        W1, b1, w2 = np.zeros((3, H, 4)), np.zeros((3, H)), np.zeros((3, H))
+        ne = self.cfg.n_extra
+        E = max(extra_max or 0, ne)
+        # W1 columns: v, v_prev, |v|, |v_prev| (zero where a net does not take that input), then the extra features
+        W1, b1, w2 = np.zeros((3, H, 4 + E)), np.zeros((3, H)), np.zeros((3, H))
         b2, scale, c = np.zeros(3), np.zeros((3, 2)), np.zeros(3)
+        f64 = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
         for i, net in enumerate(nets):
             h = net.hidden_layer.out_features
-            W1[i][:h, list(self._columns(net))] = net.hidden_layer.weight.detach().cpu().double().numpy()
-            b1[i, :h] = net.hidden_layer.bias.detach().cpu().double().numpy()
-            w2[i, :h] = net.output_layer.weight.detach().cpu().double().numpy()[0]
+            W1[i][:h, list(self._columns(net))] = f64(net.hidden_layer.weight)
+            if ne:
+                W1[i][:h, 4:4 + ne] = f64(net.extra_weight)
+            b1[i, :h] = f64(net.hidden_layer.bias)
+            w2[i, :h] = f64(net.output_layer.weight)[0]
             b2[i] = float(net.output_layer.bias.detach())
             scale[i] = float(net.in_scale), float(net.out_scale)
             c[i] = net.c
+        Ha = max(additive_max or 1, self.a_nn.hidden_layer.out_features if ne else 1)
+        aW1, ab1, aw2, alin, ab2, ascale = np.zeros((Ha, E)), np.zeros(Ha), np.zeros(Ha), np.zeros(E), 0.0, np.ones(2)
+        if ne:
+            a = self.a_nn
+            h = a.hidden_layer.out_features
+            aW1[:h, :ne], ab1[:h], aw2[:h] = f64(a.hidden_layer.weight), f64(a.hidden_layer.bias), f64(a.output_layer.weight)[0]
+            alin[:ne], ab2, ascale = f64(a.linear.weight)[0], float(a.output_layer.bias.detach()), np.array([float(a.out_scale), a.c])
         return dict(W1=W1, b1=b1, w2=w2, b2=b2, scale=scale, c=c, sigma1=float(self.sigma1.detach()),
-                    prior=self.prior.detach().cpu().numpy().copy(), lead=float(self.cfg.input_lead))
+                    prior=self.prior.detach().cpu().numpy().copy(), lead=float(self.cfg.input_lead),
+                    extra=self.extra_spec(), aW1=aW1, ab1=ab1, aw2=aw2, ab2=ab2, alin=alin, ascale=ascale)
+
+    def extra_spec(self) -> np.ndarray:
+        """model.inputs as the kernel's spec vector (``_kernels.X_*``): which features, and their constants."""
+        K, cfg = _kernels, self.cfg
+        spec = np.zeros(K.N_EXTRA)
+        spec[K.X_COUNT] = cfg.n_extra
+        spec[K.X_DIRECTION] = float("direction" in cfg.inputs)
+        spec[K.X_RIPPLE] = float("ripple" in cfg.inputs)
+        spec[K.X_POSITION] = float("position" in cfg.inputs)
+        spec[K.X_VEPS], spec[K.X_HARMONICS], spec[K.X_PITCH], spec[K.X_XSCALE] = cfg.v_eps, cfg.harmonics, cfg.pitch, cfg.x_scale
+        return spec
 
 
 def pair_arrays(start: LuGreMBNN, reverse: LuGreMBNN):
-    """Stack a motion-start and a reversal network into the kernel's MBNNArrays."""
+    """Stack a motion-start and a reversal network into the kernel's MBNNArrays (zero-padded to common sizes)."""
     from ..physics.loop import MBNNArrays
 
-    H = max(max(n.hidden_layer.out_features for n in (m.theta_nn, m.varphi_nn, m.phi_nn)) for m in (start, reverse))
-    s, r = start.export(H), reverse.export(H)
+    models = (start, reverse)
+    H = max(max(n.hidden_layer.out_features for n in m._nets()) for m in models)
+    E = max(m.cfg.n_extra for m in models)
+    Ha = max(m.a_nn.hidden_layer.out_features if m.a_nn is not None else 1 for m in models)
+    s, r = (m.export(H, E, Ha) for m in models)
     return MBNNArrays(**{k: np.stack([np.asarray(s[k]), np.asarray(r[k])]) for k in s})
 
 
 # ----------------------------------------------------------------------------
 # Jacobians by forward-mode autograd (for Levenberg-Marquardt, learning.optim)
 # ----------------------------------------------------------------------------
-def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
-    """(r, J) of ``residuals(theta, varphi, phi, sigma1)`` w.r.t. model.parameters(), by autograd.
+def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | None = None,
+                         velocity_only: bool = False):
+    """(r, J) of ``residuals(theta, varphi, phi, sigma1[, additive=a])`` w.r.t. model.parameters(), by autograd.
 
-    v is the nets' input record (the measured one advanced by model.input_lead).
+    v is the nets' input record (the measured one advanced by model.input_lead); x the measured
+    position (model.inputs 'ripple', 'position'). With model.inputs, ``residuals`` also takes the
+    additive force a_nn(f) (N, shape of v) as the keyword ``additive``. ``velocity_only``: the model as
+    if it had no extra inputs (their weights get zero Jacobian columns; ``refine_friction``, whose
+    teacher has no position).
 
     The nets are pointwise in time, so their per-sample Jacobians
     (torch.func.jacfwd over the small MLPs) are cheap; one forward-mode
@@ -484,12 +675,19 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
     from torch.func import functional_call, jacfwd, jvp
 
     v_prev = previous(v)
-    inputs = {"theta_nn": v.unsqueeze(-1), "varphi_nn": torch.stack([v, v_prev], -1), "phi_nn": v.unsqueeze(-1)}
+    f = None if velocity_only else model.extra_features(v, x)
+    extra = () if f is None else (f,)
+    inputs = {"theta_nn": (v.unsqueeze(-1),) + extra, "varphi_nn": (torch.stack([v, v_prev], -1),) + extra,
+              "phi_nn": (v.unsqueeze(-1),) + extra}
+    if f is not None:
+        inputs["a_nn"] = (f,)
     P = sum(p.numel() for p in model.parameters())
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}
     d_sigma1 = torch.zeros(P, *([1] * v.ndim), dtype=v.dtype, device=v.device)
     with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
-        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev)))
+        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev, f)))
+        if f is not None:
+            outputs["a_nn"] = model.a_nn(f)
     offset = 0
     for name, p in model.named_parameters():
         k = p.numel()
@@ -499,17 +697,24 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals):
             local = name[len(net_name) + 1:]
             params = {n_: q.detach() for n_, q in net.named_parameters()}
 
-            def f(w, net=net, local=local, params=params, x=inputs[net_name]):
-                return functional_call(net, {**params, local: w}, (x,))
+            def fn(w, net=net, local=local, params=params, args=inputs[net_name]):
+                return functional_call(net, {**params, local: w}, args)
 
-            jac = jacfwd(f)(p.detach())  # (*v.shape, *p.shape)
+            jac = jacfwd(fn)(p.detach())  # (*v.shape, *p.shape)
             tangents[net_name][offset:offset + k] = jac.reshape(v.shape + (k,)).movedim(-1, 0)
         elif name == "sigma1_gain":
             d_sigma1[offset] = model.sigma1_nominal
         offset += k
     sigma1 = model.sigma1.detach().reshape([1] * (v.ndim + 1))
-    primals = tuple(x.unsqueeze(0).expand(P, *x.shape).contiguous()
-                    for x in (outputs["theta_nn"], outputs["varphi_nn"], outputs["phi_nn"]))
+    expand = lambda x_: x_.unsqueeze(0).expand(P, *x_.shape).contiguous()  # noqa: E731
+    primals = tuple(expand(outputs[n]) for n in ("theta_nn", "varphi_nn", "phi_nn"))
     primals = primals + (sigma1.expand_as(d_sigma1).contiguous(),)
-    r, jt = jvp(residuals, primals, (tangents["theta_nn"], tangents["varphi_nn"], tangents["phi_nn"], d_sigma1))
+    dirs = (tangents["theta_nn"], tangents["varphi_nn"], tangents["phi_nn"], d_sigma1)
+    if f is None:
+        r, jt = jvp(residuals, primals, dirs)
+    else:
+        def with_additive(th, vp, ph, s1, add):
+            return residuals(th, vp, ph, s1, additive=add)
+
+        r, jt = jvp(with_additive, primals + (expand(outputs["a_nn"]),), dirs + (tangents["a_nn"],))
     return r[0], jt.T

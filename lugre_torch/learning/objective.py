@@ -55,7 +55,7 @@ def nominal_response(model: LuGreMBNN, nominal: Stage, rec: Records, method: str
     plain reference: ``LuGreMBNN.step`` called sample by sample, sequential
     nominal plant).
     """
-    friction, _ = model(rec.v_meas, method=method)
+    friction, _ = model(rec.v_meas, method=method, x_meas=rec.x_meas)
     plant = NominalPlant(nominal.J, nominal.B, model.T)
     v_n = _nominal_velocity(rec.u - friction, rec, plant, "loop" if method == "step" else method)
     return v_n, friction
@@ -93,18 +93,22 @@ def floor_cost(true: Stage, rec: Records, T: float) -> float:
 # Jacobian of the residuals by forward-mode autograd (for Levenberg-Marquardt)
 # ----------------------------------------------------------------------------
 def _coefficient_residuals(nominal: Stage, rec: Records, T: float, input_lead: float = 0.0):
-    """residuals(theta, varphi, phi, sigma1[, nominal_plant]): (v_n - v_meas) in mm/s over the window,
-    from coefficient sequences (any leading dims broadcast) at the nets' input (v_meas advanced by
-    ``input_lead`` samples), through ``nominal``'s plant unless another is given. Shared by the nets'
-    Jacobian and ``identify_lugre``."""
+    """residuals(theta, varphi, phi, sigma1[, nominal_plant][, additive=a]): (v_n - v_meas) in mm/s over
+    the window, from coefficient sequences (any leading dims broadcast) at the nets' input (v_meas
+    advanced by ``input_lead`` samples), through ``nominal``'s plant unless another is given; ``additive``
+    the extra inputs' additive force a_nn (N, model.inputs), T_f = phi z + sigma1 v + a. Shared by the
+    nets' Jacobian and ``identify_lugre``."""
     plant = NominalPlant(nominal.J, nominal.B, T)
     v = lead_velocity(rec.v_meas, input_lead)
     v_prev = previous(v)
     window = torch.arange(v.shape[-1], device=v.device).unsqueeze(0) >= rec.start.unsqueeze(1)
 
-    def residuals(theta, varphi, phi, sigma1, nominal_plant: NominalPlant | None = None):
+    def residuals(theta, varphi, phi, sigma1, nominal_plant: NominalPlant | None = None, additive=None):
         z = linear_recurrence(varphi, theta * (v + v_prev), 0.0, "scan")
-        v_n = _nominal_velocity(rec.u - (phi * z + sigma1 * v), rec, nominal_plant or plant)
+        friction = phi * z + sigma1 * v
+        if additive is not None:
+            friction = friction + additive
+        v_n = _nominal_velocity(rec.u - friction, rec, nominal_plant or plant)
         return ((v_n - rec.v_meas) * 1e3)[..., window]
 
     return residuals
@@ -118,4 +122,4 @@ def residual_jacobian(model: LuGreMBNN, nominal: Stage, rec: Records):
     nominal plant by one forward-mode jvp carrying all P directions at once.
     """
     return coefficient_jacobian(model, model._input_velocity(rec.v_meas),
-                                _coefficient_residuals(nominal, rec, model.T, model.cfg.input_lead))
+                                _coefficient_residuals(nominal, rec, model.T, model.cfg.input_lead), rec.x_meas)

@@ -3,9 +3,9 @@
 ``RegionConfig`` (Hydra group ``region``) draws the commands: the motion-start
 family of eq 42, v = a (1 - exp(-m t)), or reversal sinusoids v = A sin(2 pi f t).
 ``record`` runs them in the closed loop without compensation and returns
-``Records``: the applied force u and the measured velocity v_meas (what the
-learner sees), the true velocity and friction (for plots), and the index
-where each record's cost window starts.
+``Records``: the applied force u, the measured velocity v_meas and the measured
+position x_meas (what the learner sees), the true velocity and friction (for
+plots), and the index where each record's cost window starts.
 """
 from __future__ import annotations
 
@@ -141,9 +141,15 @@ class Records:
     # the learner's model of how v_meas was estimated (region.nominal_sensor): the alpha-beta
     # filter's pole, so that v_n is compared as that filter would see it; None: v_n itself (eq 25)
     sensor_pole: float | None = None
+    # the measured position, m: the encoder reading as the closed loop measured it (quantized, with its
+    # noise; ClosedLoopResult.x_meas), or a log's encoder position. What model.inputs 'ripple' and
+    # 'position' see, in training and in the compiled loop alike. None: not recorded (velocity-only models)
+    x_meas: torch.Tensor | None = None
+
     def to(self, device) -> "Records":
         return replace(self, u=self.u.to(device), v_meas=self.v_meas.to(device), v=self.v.to(device),
-                       friction=self.friction.to(device), start=self.start.to(device))
+                       friction=self.friction.to(device), start=self.start.to(device),
+                       x_meas=None if self.x_meas is None else self.x_meas.to(device))
 
 
 def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
@@ -197,4 +203,4 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
         region.check_sensor_model(loop.sensors.estimator)
         pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
     return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
-                   torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole)
+                   torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole, f64(res.x_meas))

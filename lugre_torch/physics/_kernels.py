@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 P_J, P_B, P_FS, P_FC, P_VS, P_S0, P_S1, P_S2, P_DELTA, P_MODE, P_VEXIT, P_VSTILL, P_REARM = range(13)
@@ -194,6 +195,83 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
     return phi * z + sigma1 * v, z
 
 
+# the extra inputs of an MBNN (model.inputs, learning.mbnn.input_features), one model's spec vector:
+# X_COUNT features in all; flags for direction, ripple, position; their constants (m/s, -, m, m)
+X_COUNT, X_DIRECTION, X_RIPPLE, X_POSITION, X_VEPS, X_HARMONICS, X_PITCH, X_XSCALE = range(8)
+N_EXTRA = 8
+
+
+@njit(cache=True, inline="always")
+def mbnn_features(spec, v, x, out):
+    """The extra inputs' features of v (m/s, the nets' input) and x (m, the encoder position) into out.
+
+    In order, each if its flag is set: tanh(v / v_eps); sin(w_j x), cos(w_j x) with w_j = 2 pi j / pitch
+    for j = 1 .. harmonics; x / x_scale (learning.mbnn.input_features). out's entries past X_COUNT are zeroed.
+    """
+    i = 0
+    if spec[X_DIRECTION] > 0.5:
+        out[i] = math.tanh(v / spec[X_VEPS])
+        i += 1
+    if spec[X_RIPPLE] > 0.5:
+        for j in range(1, int(spec[X_HARMONICS]) + 1):
+            w = 2.0 * math.pi * j / spec[X_PITCH]
+            out[i] = math.sin(w * x)
+            out[i + 1] = math.cos(w * x)
+            i += 2
+    if spec[X_POSITION] > 0.5:
+        out[i] = x / spec[X_XSCALE]
+        i += 1
+    for l in range(i, out.shape[0]):
+        out[l] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _mlp_features(W1, b1, w2, b2, scale, c, net, u0, u1, f):
+    """``_mlp`` whose hidden layer also reads the extra features f (W1 columns 4, 5, ...; unscaled)."""
+    s = 0.0
+    i0 = u0 / scale[net, 0]
+    i1 = u1 / scale[net, 0]
+    for j in range(W1.shape[1]):
+        pre = (W1[net, j, 0] * i0 + W1[net, j, 1] * i1 + W1[net, j, 2] * abs(i0) + W1[net, j, 3] * abs(i1)
+               + b1[net, j])
+        for l in range(f.shape[0]):
+            pre += W1[net, j, 4 + l] * f[l]
+        s += w2[net, j] * math.tanh(c[net] * pre) / c[net]
+    return scale[net, 1] * (s + b2[net])
+
+
+@njit(cache=True, inline="always")
+def additive_force(aW1, ab1, aw2, ab2, alin, ascale, f):
+    """a_nn(f) = out_scale (sum_j w2_j tanh(c pre_j)/c + b2 + lin . f), pre_j = W1_j . f + b1_j, N (mbnn.AdditiveNet);
+    ascale = (out_scale, c)."""
+    c = ascale[1]
+    s = ab2
+    for l in range(f.shape[0]):
+        s += alin[l] * f[l]
+    for j in range(aW1.shape[0]):
+        pre = ab1[j]
+        for l in range(f.shape[0]):
+            pre += aW1[j, l] * f[l]
+        s += aw2[j] * math.tanh(c * pre) / c
+    return ascale[0] * s
+
+
+@njit(cache=True, inline="always")
+def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin, ascale, f, v, v_prev, z_prev):
+    """``mbnn_step`` with the extra inputs' features f (``mbnn_features`` of v_k and x_k) in every net and
+    the additive force: T_f = phi z(k) + sigma1 v_k + a_nn(f) (learning.mbnn.LuGreMBNN.step)."""
+    theta = _mlp_features(W1, b1, w2, b2, scale, c, 0, v, 0.0, f)
+    varphi = _mlp_features(W1, b1, w2, b2, scale, c, 1, v, v_prev, f)
+    phi = _mlp_features(W1, b1, w2, b2, scale, c, 2, v, 0.0, f)
+    if prior[R_ON] > 0.5:
+        a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
+        theta += a_theta
+        varphi += a_varphi
+        phi += a_phi
+    z = varphi * z_prev + theta * (v + v_prev)
+    return phi * z + sigma1 * v + additive_force(aW1, ab1, aw2, ab2, alin, ascale, f), z
+
+
 @njit(cache=True, inline="always")
 def lead_velocity(v, v_prev, lead):
     """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of learning.mbnn.lead_velocity."""
@@ -217,7 +295,8 @@ def observer_step(q, v, z, latched, still, dt):
 
 @njit(cache=True, parallel=True)
 def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
-                lead, pos_noise, vel_noise, o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r):
+                lead, extra, aW1, ab1, aw2, ab2, alin, ascale, pos_noise, vel_noise,
+                o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r, o_xm):
     """The 2 kHz loop of Fig. 6 for a batch of experiments (rows).
 
     At each t_k: encoder (quantization, noise) -> alpha-beta filter -> v_meas;
@@ -225,7 +304,9 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
     row's friction compensator -> u (saturated), held over [t_k, t_k + dt)
     while the real plant is integrated. MBNN weights W1..prior have a leading
     axis of 2 models (0 motion start, 1 velocity reversal); each model's nets see
-    v_meas advanced by its lead (samples): v + lead (v - v_prev).
+    v_meas advanced by its lead (samples): v + lead (v - v_prev). A model with extra inputs
+    (extra[m, X_COUNT] > 0, model.inputs) also sees their features of that velocity and of the
+    encoder reading xm (quantized, noisy: what o_xm records), and adds its a_nn (aW1 .. ascale).
     """
     nb, n = v_ref.shape
     umax = ctrl[C_UMAX]
@@ -238,6 +319,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
         zo, olatch, ostill = 0.0, False, 0.0  # observer state
         zn0, zn1, vprev, vprev2 = 0.0, 0.0, 0.0, 0.0  # MBNN states (start, reverse nets), v_meas(k-1), (k-2)
         blend_on, blend_t0, bstill = False, 0.0, 0.0  # state-scheduled blend
+        fx0, fx1 = np.zeros(W1.shape[3] - 4), np.zeros(W1.shape[3] - 4)  # the MBNNs' extra features (model.inputs)
         for k in range(n):
             t = k * dt
             latched, still = update_switch(v, latched, still, p, dt)
@@ -280,8 +362,18 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
                 # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])
                 vi1, vp1 = lead_velocity(vm, vprev, lead[1]), lead_velocity(vprev, vprev2, lead[1])
-                f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)
-                f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vi1, vp1, zn1)
+                if extra[0, X_COUNT] > 0.5:  # the extra inputs' features of v_i(k) and the encoder reading xm
+                    mbnn_features(extra[0], vi0, xm, fx0)
+                    f0, zn0 = mbnn_step_features(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], aW1[0],
+                                                 ab1[0], aw2[0], ab2[0], alin[0], ascale[0], fx0, vi0, vp0, zn0)
+                else:
+                    f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)
+                if extra[1, X_COUNT] > 0.5:
+                    mbnn_features(extra[1], vi1, xm, fx1)
+                    f1, zn1 = mbnn_step_features(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], aW1[1],
+                                                 ab1[1], aw2[1], ab2[1], alin[1], ascale[1], fx1, vi1, vp1, zn1)
+                else:
+                    f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vi1, vp1, zn1)
                 # a network outside its training range can make its z recurrence diverge; keep the
                 # unused one from poisoning the blend (0 * inf = nan) and restart a non-finite state
                 if not math.isfinite(zn0) or not math.isfinite(f0):
@@ -322,4 +414,5 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             o_f[b, k] = friction_at(v, z, p, s)
             o_s[b, k] = s
             o_vm[b, k], o_u[b, k], o_comp[b, k], o_r[b, k] = vm, u, comp, r
+            o_xm[b, k] = xm
             x, v, z = stage_substeps(x, v, z, u, p, s, dt, substeps)

@@ -58,8 +58,8 @@ class Controller:
         return kp, ki
 
 
-# float64 arrays per sample and experiment of run_closed_loop: the command (3), the noise (2), the outputs (9)
-CLOSED_LOOP_BYTES_PER_SAMPLE = 14 * 8
+# float64 arrays per sample and experiment of run_closed_loop: the command (3), the noise (2), the outputs (10)
+CLOSED_LOOP_BYTES_PER_SAMPLE = 15 * 8
 
 COMPENSATOR_KINDS = {
     "none": K.COMP_NONE,
@@ -118,9 +118,15 @@ class Compensator:
 
 @dataclass
 class MBNNArrays:
-    """Two LuGre MBNNs (0: motion start, 1: reversal) as the kernel's arrays, see ``learning.mbnn.LuGreMBNN.export``."""
+    """Two LuGre MBNNs (0: motion start, 1: reversal) as the kernel's arrays, see ``learning.mbnn.LuGreMBNN.export``.
 
-    W1: np.ndarray  # (2, 3, H, 4): inputs v, v_prev, |v|, |v_prev|
+    E extra feature columns (model.inputs; 0 for velocity-only models) follow the 4 velocity columns
+    of W1; ``extra`` says which features each model computes (``_kernels.X_*``), the a* arrays hold
+    its additive net a_nn (zeros for a model without extra inputs). Left out, they are those of two
+    velocity-only models.
+    """
+
+    W1: np.ndarray  # (2, 3, H, 4 + E): inputs v, v_prev, |v|, |v_prev|, then the E extra features
     b1: np.ndarray  # (2, 3, H)
     w2: np.ndarray  # (2, 3, H)
     b2: np.ndarray  # (2, 3)
@@ -129,6 +135,21 @@ class MBNNArrays:
     sigma1: np.ndarray  # (2,)
     prior: np.ndarray  # (2, N_PRIOR): the analytic LuGre a residual MBNN corrects (_kernels.R_*)
     lead: np.ndarray  # (2,): samples the nets' input velocity is advanced by (model.input_lead)
+    extra: Optional[np.ndarray] = None  # (2, N_EXTRA): the extra inputs' spec (_kernels.X_*); X_COUNT 0: none
+    aW1: Optional[np.ndarray] = None  # (2, Ha, E): a_nn's hidden layer
+    ab1: Optional[np.ndarray] = None  # (2, Ha)
+    aw2: Optional[np.ndarray] = None  # (2, Ha)
+    ab2: Optional[np.ndarray] = None  # (2,)
+    alin: Optional[np.ndarray] = None  # (2, E): a_nn's linear path
+    ascale: Optional[np.ndarray] = None  # (2, 2): a_nn's output scale (N) and activation constant
+
+    def __post_init__(self) -> None:
+        E = self.W1.shape[-1] - 4
+        defaults = {"extra": np.zeros((2, K.N_EXTRA)), "aW1": np.zeros((2, 1, E)), "ab1": np.zeros((2, 1)),
+                    "aw2": np.zeros((2, 1)), "ab2": np.zeros(2), "alin": np.zeros((2, E)), "ascale": np.ones((2, 2))}
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                setattr(self, name, value)
 
     @staticmethod
     def empty() -> "MBNNArrays":
@@ -151,6 +172,9 @@ class ClosedLoopResult:
     u: np.ndarray
     compensation: np.ndarray
     blend: np.ndarray
+    # the encoder reading x_meas = BLU floor((x + noise + offset) / BLU) - offset the controller and the
+    # MBNN's position inputs (model.inputs) saw, m; the training records' x_meas (learning.records)
+    x_meas: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -265,11 +289,12 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     rng = np.random.default_rng(loop.sensors.seed)
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (nb, n)) if loop.sensors.position_noise_std else np.zeros((nb, n))
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (nb, n)) if loop.sensors.velocity_noise_std else np.zeros((nb, n))
-    outs = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)] + [np.empty((nb, n)) for _ in range(4)]
+    outs = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)] + [np.empty((nb, n)) for _ in range(5)]
     K.closed_loop(v_ref, a_ref, x_ref, plant_vector(loop.plant, loop.switch), loop.dt, int(loop.substeps),
                   loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
-                  mbnn.sigma1, mbnn.prior, mbnn.lead, pos_noise, vel_noise, *outs)
-    x, v, z, f, s, vm, u, comp, r = outs
+                  mbnn.sigma1, mbnn.prior, mbnn.lead, mbnn.extra, mbnn.aW1, mbnn.ab1, mbnn.aw2, mbnn.ab2, mbnn.alin,
+                  mbnn.ascale, pos_noise, vel_noise, *outs)
+    x, v, z, f, s, vm, u, comp, r, xm = outs
     bound = loop.divergence_factor * max(float(np.abs(v_ref).max()), 1e-3)
     beyond = ~(np.abs(v) <= bound)  # NaN counts as beyond
     if beyond.any():
@@ -278,14 +303,15 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
         raise ConfigError(f"closed_loop: diverged at t = {k * loop.dt:.6g} s (|v| = {abs(v[row, k]):.3g} m/s exceeds "
                           f"plant.divergence_factor = {loop.divergence_factor:g} x the command's peak velocity); "
                           "check controller.*, plant.dt and the compensator")
-    return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r)
-def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
-                             compensate: Callable[[float, float], float]) -> ClosedLoopResult:
+    return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r, xm)
+def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callable[..., float],
+                             with_position: bool = False) -> ClosedLoopResult:
     """``run_closed_loop`` for one experiment with a compensator outside the kernel, sample by sample.
 
     ``compensate(v_meas, t)`` returns the friction compensation (N) for the sample at t (s) with
     measured velocity v_meas (m/s), called once per sample in order (a compiled C step through
-    ctypes, an ONNX session). The loop is ``_kernels.closed_loop``'s statement for statement, the
+    ctypes, an ONNX session); with ``with_position``, ``compensate(v_meas, t, x_meas)`` also gets the
+    encoder reading x_meas (m) of that sample (an MBNN with position inputs, model.inputs). The loop is ``_kernels.closed_loop``'s statement for statement, the
     plant and switch being the kernel's own compiled functions; a Python loop (~20 us a sample):
     for checking a deployed compensator in the loop, not for speed.
     """
@@ -297,7 +323,7 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
     rng = np.random.default_rng(loop.sensors.seed)  # the draws run_closed_loop makes for one experiment
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (1, n))[0] if loop.sensors.position_noise_std else np.zeros(n)
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (1, n))[0] if loop.sensors.velocity_noise_std else np.zeros(n)
-    out = {k: np.empty(n) for k in ("x", "v", "z", "f", "vm", "u", "comp")}
+    out = {k: np.empty(n) for k in ("x", "v", "z", "f", "vm", "u", "comp", "xm")}
     stribeck = np.empty(n, dtype=np.bool_)
     x = v = z = 0.0
     latched, still = False, 0.0
@@ -328,18 +354,19 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref,
         integ += ctrl[K.C_KI] * dt * e
         u_fb = ctrl[K.C_KP] * e + integ
         u_ff = ctrl[K.C_FFJ] * a_ref[k] + ctrl[K.C_FFB] * v_ref[k]
-        comp = float(compensate(vm, t))
+        comp = float(compensate(vm, t, xm) if with_position else compensate(vm, t))
         u = u_fb + u_ff + comp
         if umax > 0.0:
             u = min(umax, max(-umax, u))
         out["x"][k], out["v"][k], out["z"][k] = x, v, z
         out["f"][k] = K.friction_at(v, z, p, s)
         stribeck[k] = s
-        out["vm"][k], out["u"][k], out["comp"][k] = vm, u, comp
+        out["vm"][k], out["u"][k], out["comp"][k], out["xm"][k] = vm, u, comp, xm
         x, v, z = K.stage_substeps(x, v, z, u, p, s, dt, substeps)
     row = lambda a: a[None]  # noqa: E731 - (1, N) as run_closed_loop returns
     return ClosedLoopResult(np.arange(n) * dt, row(v_ref), row(out["x"]), row(out["v"]), row(out["z"]), row(out["f"]),
-                            row(stribeck), row(out["vm"]), row(out["u"]), row(out["comp"]), np.full((1, n), np.nan))
+                            row(stribeck), row(out["vm"]), row(out["u"]), row(out["comp"]), np.full((1, n), np.nan),
+                            row(out["xm"]))
 
 
 @dataclass

@@ -44,6 +44,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region=reverse region.frequency_hz=[1,2000]", "region.frequency_hz"), ("region=reverse region.rate=[1,2]", "region.rate"),
     ("optim=adam optim.lm_lambda=1", "optim.lm_lambda"), ("tensorboard=2", "tensorboard"),
     ("region.duration=1e6", "region.duration"), ("plant.dt=1e-9", "plant.dt"),
+    ("model.inputs=[direction,foo]", "model.inputs: unknown input 'foo' (allowed: direction, ripple, position)"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"

@@ -201,7 +201,10 @@ def test_simulated_log_round_trip_recovers_the_plant(tmp_path):
     log = D.load_log(cfg)
     assert log.dt == pytest.approx(5e-4)
     L = D.window_length(log, cfg, log.n)
-    rec = D.to_records(log, D.window_starts(log, "all", 0, log.n, L, D.WindowRule()), L, offset=0.0)
+    starts = D.window_starts(log, "all", 0, log.n, L, D.WindowRule())
+    rec = D.to_records(log, starts, L, offset=0.0)
+    # the records carry the log's position (model.inputs 'ripple', 'position'): the file's x over each window
+    np.testing.assert_array_equal(rec.x_meas.numpy(), np.load(out / "trajectory.npz")["x"][starts[:, None] + np.arange(L)])
     found, report = identify_lugre(Stage(), rec, log.dt, False, identify_plant=True, iters=30)
     assert found.J == pytest.approx(true.J, rel=0.01)
     assert found.B == pytest.approx(true.B, rel=0.01)

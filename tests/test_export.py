@@ -23,7 +23,7 @@ import torch
 
 from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
 from lugre_torch.learning.checkpoint import load_model, save_checkpoint
-from lugre_torch.learning.export import BLENDS, StepSpec, c_header, c_source, onnx_model
+from lugre_torch.learning.export import BLENDS, StepSpec, c_header, c_source, onnx_model, single_arrays
 from lugre_torch.learning.fit import TrainConfig
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from lugre_torch.learning.records import RegionConfig
@@ -60,6 +60,11 @@ def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
             w = layer.output_layer.weight
             w.copy_(1e-3 * torch.randn(w.shape, generator=g, dtype=w.dtype))  # 1e-2 makes varphi > 1: z diverges
             layer.output_layer.bias.fill_(1e-4)
+            if layer.extra:  # model.inputs: their hidden-layer columns
+                layer.extra_weight.copy_(0.3 * torch.randn(layer.extra_weight.shape, generator=g, dtype=w.dtype))
+        if net.a_nn is not None:  # and a ~1 N additive force
+            for p in (net.a_nn.linear.weight, net.a_nn.output_layer.weight):
+                p.copy_(0.05 * torch.randn(p.shape, generator=g, dtype=p.dtype))
     path.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(path, net, torch.optim.SGD(net.parameters(), lr=0.1), {}, cfg, cfg.plant.nominal, 1, {})
     return path
@@ -136,9 +141,10 @@ def torch_force(blend, torch_friction, recorded, spec: StepSpec) -> np.ndarray:
 
 
 class CStep:
-    """The generated C, compiled as a shared library, stepped through ctypes."""
+    """The generated C, compiled as a shared library, stepped through ctypes (with ``position``: the step
+    of networks with position inputs, lugre_mbnn_step(s, v_meas, x_meas, t))."""
 
-    def __init__(self, header: str, source: str, where: Path):
+    def __init__(self, header: str, source: str, where: Path, position: bool = False):
         where.mkdir(parents=True, exist_ok=True)
         (where / "lugre_mbnn.h").write_text(header)
         (where / "lugre_mbnn.c").write_text(source)
@@ -147,30 +153,36 @@ class CStep:
                         "-o", str(lib), str(where / "lugre_mbnn.c"), "-lm"], check=True, capture_output=True)
         self.lib = ctypes.CDLL(str(lib))
         self.lib.lugre_mbnn_step.restype = ctypes.c_double
-        self.lib.lugre_mbnn_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+        self.lib.lugre_mbnn_step.argtypes = [ctypes.c_void_p] + [ctypes.c_double] * (3 if position else 2)
         self.state = ctypes.create_string_buffer(512)  # larger than any lugre_mbnn_state
         self.lib.lugre_mbnn_init(self.state)
+        self.position = position
 
     def reset(self):
         self.lib.lugre_mbnn_reset(self.state)
 
-    def __call__(self, v_meas: float, t: float) -> float:
+    def __call__(self, v_meas: float, t: float, x_meas: float | None = None) -> float:
+        if self.position:
+            return self.lib.lugre_mbnn_step(self.state, v_meas, x_meas, t)
         return self.lib.lugre_mbnn_step(self.state, v_meas, t)
 
-    def run(self, vm, t) -> np.ndarray:
+    def run(self, vm, t, xm=None) -> np.ndarray:
         self.reset()
-        return np.array([self(float(v), float(tk)) for v, tk in zip(vm, t)])
+        xm = np.zeros(len(vm)) if xm is None else xm
+        return np.array([self(float(v), float(tk), float(x)) for v, tk, x in zip(vm, t, xm)])
 
 
-def onnx_run(model_bytes: bytes, blend: str, vm, t) -> np.ndarray:
+def onnx_run(model_bytes: bytes, blend: str, vm, t, xm=None) -> np.ndarray:
     so = ort.SessionOptions()
     so.intra_op_num_threads = so.inter_op_num_threads = 1
     sess = ort.InferenceSession(model_bytes, so, providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
     M = len(BLENDS[blend][1])
     v_prev, z, bs, out = np.array([vm[0], vm[0]]), np.zeros(M), np.zeros(3), []
-    for v, tk in zip(vm, t):
+    for k, (v, tk) in enumerate(zip(vm, t)):
         feeds = {"v_meas": np.array([v]), "t": np.array([tk]), "v_prev": v_prev, "z": z}
+        if xm is not None:
+            feeds["x_meas"] = np.array([xm[k]])
         if blend == "state":
             feeds["blend_state"] = bs
         o = dict(zip(names, sess.run(None, feeds)))
@@ -248,6 +260,58 @@ def test_blends_see_their_own_parameters(models, recorded, torch_friction):
     ref = torch_force("state", torch_friction, recorded, spec)
     assert rel_err(f, ref) < 1e-9
     assert rel_err(f, torch_force("state", torch_friction, recorded, spec_for(models, "state"))) > 1e-3
+
+
+@pytest.fixture(scope="module")
+def extra_checkpoints(tmp_path_factory):
+    """Networks with extra inputs (model.inputs): the start one reads the ripple (3 harmonics) and the
+    position, the reversal one the direction only (other feature counts: zero-padded columns)."""
+    base = tmp_path_factory.mktemp("ck_extra")
+    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 3, inputs=["ripple", "position"], harmonics=3),
+            make_checkpoint(base / "reverse" / "checkpoint.pt", "reverse", 4, hidden_varphi=6, input_lead=0.25,
+                            inputs=["direction"], hidden_additive=5))
+
+
+@needs_onnx
+@needs_cc
+@pytest.mark.parametrize("blend", ("time", "reverse"))
+def test_c_and_onnx_steps_with_extra_inputs_equal_the_compiled_loop(tmp_path, extra_checkpoints, blend):
+    """With model.inputs the C step takes x_meas (when a network reads the position: blend time) or not
+    (the direction-only reversal network alone): it equals the compiled loop's compensator (1e-14), closes the
+    same loop through run_closed_loop_external, and the ONNX graph and the torch step agree (1e-9)."""
+    models = tuple(load_model(p) for p in extra_checkpoints)
+    spec = StepSpec(single_arrays(models[1].export(), 1) if blend == "reverse" else pair_arrays(*models), blend,
+                    mbnn_compensator(BLENDS[blend][0], BlendParams(), PLANT), PLANT.dt)
+    assert spec.needs_position == (blend == "time")
+    t = time_grid(1.0, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
+    vm, xm, comp = res.v_meas[0], res.x_meas[0], res.compensation[0]
+    assert np.ptp(xm) > 0.02  # m: the stroke spans most of a 24 mm pitch
+    header, source = c_header(spec), c_source(spec)
+    assert ("double x_meas" in header) == spec.needs_position
+    step = CStep(header, source, tmp_path, position=spec.needs_position)
+    f = step.run(vm, res.t, xm)
+    assert rel_err(f, comp) < 1e-14, rel_err(f, comp)
+    # torch: each network on the recorded v_meas and x_meas (the scan; = its one-sample step, test_mbnn), blended
+    with torch.no_grad():
+        fr = [m(torch.tensor(vm), x_meas=torch.tensor(xm))[0].numpy() for m in models]
+    r = blend_reference(blend, vm, res.t, spec.compensator, spec.dt)
+    lim = spec.compensator.estimate_limit
+    ref = (1 - r) * fr[0] + r * fr[1]
+    ref = np.clip(ref, -lim, lim) if lim > 0 else ref
+    assert rel_err(comp, ref) < 1e-9, rel_err(comp, ref)
+    with torch.no_grad():  # the extra inputs act: without them the estimate differs
+        plain = models[1](torch.tensor(vm), x_meas=torch.tensor(xm))[0].numpy()
+        models[1].a_nn.linear.weight.zero_()
+        assert np.abs(models[1](torch.tensor(vm), x_meas=torch.tensor(xm))[0].numpy() - plain).max() > 0.05
+    step.reset()
+    ext = run_closed_loop_external(loop(), cmd.v, cmd.a, cmd.x, step if spec.needs_position else
+                                   (lambda v, tk: step(v, tk)), with_position=spec.needs_position)
+    np.testing.assert_array_equal(ext.x_meas, res.x_meas)
+    assert rel_err(ext.v[0], res.v[0]) < 1e-12 and rel_err(ext.compensation[0], comp) < 1e-12
+    o = onnx_run(onnx_model(spec).SerializeToString(), blend, vm, res.t, xm if spec.needs_position else None)
+    assert rel_err(o, comp) < 1e-9, rel_err(o, comp)
 
 
 def test_the_external_loop_is_the_compiled_loop():

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, lead_velocity, pair_arrays, previous
+from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, input_features, lead_velocity, pair_arrays, previous
 from lugre_torch.physics import _kernels as K
 from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
@@ -27,6 +27,7 @@ from lugre_torch.physics.plant import plant_vector
 from conftest import residual_model
 
 F64 = torch.float64
+replace_cfg = dataclasses.replace
 T = 5e-4  # s, the 2 kHz sample time
 DT = T
 PARAMS = {"table1": LuGre(), "cdw_delta2": LuGre(Fs=1.5, Fc=1.0, vs=1e-3, sigma0=1e5, sigma1=math.sqrt(1e5),
@@ -239,6 +240,105 @@ def test_mbnn_step_equals_model_step(nominal):
     assert abs(f0 - f1) > 1e-3 * max(abs(f0), abs(f1))
 
 
+# the extra inputs (model.inputs): every feature, ripple of three harmonics, other constants than the defaults
+EXTRA = MBNNConfig(inputs=["position", "direction", "ripple"], harmonics=3, pitch=0.02, x_scale=0.04, v_eps=2e-3)
+X = RNG.uniform(-0.06, 0.06, V.size)  # m, positions over several pitches
+
+
+def _with_extra(model: LuGreMBNN, seed: int, size: float = 0.3) -> LuGreMBNN:
+    """Random extra-input columns and a random a_nn (linear path and output), as a trained model has them."""
+    g = torch.Generator().manual_seed(seed)
+    rand = lambda t: t.copy_(size * torch.randn(t.shape, generator=g, dtype=F64))  # noqa: E731
+    with torch.no_grad():
+        for net in model._nets():
+            rand(net.extra_weight)
+        for p in (model.a_nn.output_layer.weight, model.a_nn.output_layer.bias, model.a_nn.linear.weight):
+            rand(p)
+    return model
+
+
+@pytest.mark.parametrize("inputs", (["direction"], ["ripple"], ["position", "ripple"], None), ids=str)
+def test_mbnn_features_equal_input_features(inputs):
+    """The kernel's features of (v, x) equal ``mbnn.input_features``; entries past the model's count are zeroed."""
+    cfg = EXTRA if inputs is None else MBNNConfig(inputs=inputs)
+    model = LuGreMBNN(cfg, LuGre(), T, True)
+    spec = model.extra_spec()
+    ref = input_features(cfg, torch.tensor(V), torch.tensor(X)).numpy()
+    assert ref.shape == (V.size, cfg.n_extra) == (V.size, int(spec[K.X_COUNT]))
+    out = np.full(cfg.n_extra + 2, np.nan)
+    for k in range(V.size):
+        K.mbnn_features(spec, V[k], X[k], out)
+        np.testing.assert_allclose(out[:cfg.n_extra], ref[k], rtol=0, atol=1e-15)
+        assert not out[cfg.n_extra:].any()
+    if "direction" in cfg.inputs:  # tanh(v / v_eps): +-1 well away from rest
+        col = ref[:, 0]
+        assert np.all(np.abs(col[np.abs(V) > 10 * cfg.v_eps]) > 1 - 1e-8)
+
+
+def test_mlp_features_equal_coefficient_net_with_extra_inputs():
+    """A net that reads the extra features (W1 columns 4, ...) equals CoefficientNet.forward(u, f)."""
+    model = _with_extra(LuGreMBNN(replace_cfg(EXTRA, hidden=6, hidden_varphi=4, c=1.3, residual=False), LuGre(), T,
+                                  True), seed=5)
+    model.reset_random(5)
+    arr = pair_arrays(model, model)
+    n = 80
+    v, v_prev = V[:n], V[:n] + RNG.uniform(-2e-3, 2e-3, n)
+    f = input_features(model.cfg, torch.tensor(v), torch.tensor(X[:n]))
+    with torch.no_grad():
+        refs = (model.theta_nn(torch.tensor(v).unsqueeze(-1), f),
+                model.varphi_nn(torch.stack([torch.tensor(v), torch.tensor(v_prev)], -1), f),
+                model.phi_nn(torch.tensor(v).unsqueeze(-1), f))
+        without = model.phi_nn(torch.tensor(v).unsqueeze(-1))
+    assert float((refs[2] - without).abs().max()) > 1e-2 * float(without.abs().max())  # the features act
+    fn = f.numpy()
+    for net, ref in enumerate(refs):
+        got = np.array([K._mlp_features(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0], net, a,
+                                        b if net == 1 else 0.0, fk) for a, b, fk in zip(v, v_prev, fn)])
+        np.testing.assert_allclose(got, ref.numpy(), rtol=1e-12, atol=1e-12 * float(ref.abs().max()))
+
+
+def test_additive_force_equals_additive_net():
+    """a_nn in the kernel (hidden layer, output, linear path, out_scale, c) equals AdditiveNet.forward."""
+    model = _with_extra(LuGreMBNN(replace_cfg(EXTRA, hidden_additive=7, c=0.6), LuGre(), T, True), seed=6)
+    arr = pair_arrays(model, model)
+    f = input_features(model.cfg, torch.tensor(V), torch.tensor(X))
+    with torch.no_grad():
+        ref = model.a_nn(f).numpy()
+    assert np.abs(ref).max() > 1.0  # N
+    got = np.array([K.additive_force(arr.aW1[0], arr.ab1[0], arr.aw2[0], arr.ab2[0], arr.alin[0], arr.ascale[0], fk)
+                    for fk in f.numpy()])
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_mbnn_step_features_equal_model_step_with_position(nominal):
+    """The kernel's MBNN step with extra inputs equals LuGreMBNN.step(v, v_prev, z, x) (to 1e-12); paired
+    with a velocity-only model (zero-padded W1 columns), that one's slot still equals its own step."""
+    start = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
+    plain = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
+    arr = pair_arrays(start, plain)
+    assert arr.W1.shape[-1] == 4 + EXTRA.n_extra and arr.extra[1, K.X_COUNT] == 0
+    rng = np.random.default_rng(1)
+    f = np.zeros(EXTRA.n_extra)
+    for _ in range(25):
+        v, x = float(rng.uniform(-0.06, 0.06)), float(rng.uniform(-0.1, 0.1))
+        v_prev, z_prev = v + float(rng.uniform(-2e-3, 2e-3)), float(rng.uniform(-6e-6, 6e-6))
+        tv = lambda a: torch.tensor(a, dtype=F64)  # noqa: E731
+        K.mbnn_features(arr.extra[0], v, x, f)
+        f_k, z_k = K.mbnn_step_features(arr.W1[0], arr.b1[0], arr.w2[0], arr.b2[0], arr.scale[0], arr.c[0],
+                                        arr.sigma1[0], arr.prior[0], arr.aW1[0], arr.ab1[0], arr.aw2[0], arr.ab2[0],
+                                        arr.alin[0], arr.ascale[0], f, v, v_prev, z_prev)
+        p_k, q_k = K.mbnn_step(arr.W1[1], arr.b1[1], arr.w2[1], arr.b2[1], arr.scale[1], arr.c[1], arr.sigma1[1],
+                               arr.prior[1], v, v_prev, z_prev)
+        with torch.no_grad():
+            f_t, z_t = start.step(tv(v), tv(v_prev), tv(z_prev), tv(x))
+            f_0, _ = start.step(tv(v), tv(v_prev), tv(z_prev), tv(x + start.cfg.pitch / 4))
+            p_t, q_t = plain.step(tv(v), tv(v_prev), tv(z_prev))
+        assert f_k == pytest.approx(float(f_t), rel=1e-12, abs=1e-12)
+        assert z_k == pytest.approx(float(z_t), rel=1e-12, abs=1e-12 * (abs(z_prev) + T / 2 * abs(v + v_prev)))
+        assert p_k == pytest.approx(float(p_t), rel=1e-12) and q_k == pytest.approx(float(q_t), rel=1e-12, abs=1e-20)
+        assert abs(float(f_0 - f_t)) > 1e-3  # N: the position moves the estimate
+
+
 @pytest.mark.parametrize("lead", (0.0, 0.5, 2.0))
 def test_lead_velocity_equals_mbnn_lead_velocity(lead):
     v = torch.tensor(V)
@@ -265,8 +365,9 @@ def test_observer_step_equals_the_torch_z_update_and_friction():
         assert f == pytest.approx(f_ref[k], rel=1e-10, abs=1e-10 * stage.friction.Fs)
 
 
-@pytest.mark.parametrize("lead", (0.0, 1.5))
-def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
+@pytest.mark.parametrize("lead, inputs", ((0.0, None), (1.5, None), (0.5, (["ripple", "position"], ["direction"]))),
+                         ids=("lead0", "lead1.5", "extra_inputs"))
+def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nominal):
     """The compiled loop against its torch twins, on the two things it computes beyond the plant:
 
     - sensing: its v_meas is ``alpha_beta_filter(quantize(x))`` of its own recorded x (BLU 0.0791 um),
@@ -274,7 +375,10 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
       noise, v_meas = v + N(0, sigma^2) (sample std within 5 %: 2000 samples, ~3 standard errors);
     - compensation: the MBNN estimate at each sample equals the torch model run afterwards on the v_meas
       it recorded, both models with model.input_lead = ``lead``, which the torch side applies as
-      v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here (the kernel's own past samples checked).
+      v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here (the kernel's own past samples checked);
+      with extra inputs (``inputs``: the start and the reversal model's model.inputs, of different feature
+      counts) the torch model also gets the x_meas the loop recorded, which is the quantized encoder
+      reading of its own x.
     """
     DT = T
 
@@ -286,6 +390,7 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
     xq = S.quantize(torch.tensor(res.x[0]), table1.sensors.blu)
     _, vh = S.alpha_beta_filter(xq, DT, alpha, beta)
     np.testing.assert_allclose(res.v_meas[0], vh.numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(res.x_meas[0], xq.numpy())  # the encoder reading the loop recorded
     # quantization really acts: the measured velocity is not the true one
     assert np.abs(res.v_meas[0] - res.v[0]).max() > 1e-5
 
@@ -297,10 +402,13 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
     assert abs(d.mean()) < 4 * sigma / math.sqrt(len(d))
     assert d.std() == pytest.approx(sigma, rel=0.05)
 
-    start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead), nominal,
+    extra = inputs or ([], [])
+    start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead, inputs=extra[0], harmonics=3), nominal,
                             drifted_table1().friction, True, seed=2)
-    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead), nominal,
+    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead, inputs=extra[1]), nominal,
                               drifted_table1().friction, False, seed=3)
+    if inputs:
+        start, reverse = _with_extra(start, 4, 0.05), _with_extra(reverse, 5, 0.05)
     arr = pair_arrays(start, reverse)
     assert arr.lead.tolist() == [lead, lead]
     t = np.arange(1200) * T
@@ -312,12 +420,16 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, loop, nominal):
     res = run_closed_loop(dataclasses.replace(loop, divergence_factor=1e300), np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
                                   comps, arr)
     for row, model in enumerate((start, reverse)):
-        vm = res.v_meas[row]
+        vm, xm = res.v_meas[row], torch.from_numpy(res.x_meas[row])
         assert np.abs(vm).max() > 0.02
         v_in = vm + lead * (vm - np.concatenate([vm[:1], vm[:-1]]))
         with torch.no_grad():
-            f, _ = model._friction_of(model._prepare(torch.from_numpy(v_in), previous(torch.from_numpy(v_in))))
-            f_lead, _ = model(torch.from_numpy(vm))  # forward applies the same lead itself
+            vt = torch.from_numpy(v_in)
+            f, _ = model._friction_of(model._prepare(vt, previous(vt), model.extra_features(vt, xm)))
+            f_lead, _ = model(torch.from_numpy(vm), x_meas=xm)  # forward applies the same lead itself
+            if inputs:  # the extra inputs change the estimate (by more than rounding)
+                plain, _ = model._friction_of(model._prepare(vt, previous(vt), torch.zeros(len(vm), model.cfg.n_extra, dtype=F64)))
+                assert np.abs(plain.numpy() - f.numpy()).max() > 1e-2 * np.abs(f.numpy()).max()
         np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
         np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
     if lead:  # the lead changes the estimate (by more than rounding)

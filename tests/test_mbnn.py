@@ -30,6 +30,7 @@ from torch.func import functional_call
 
 from lugre_torch.learning import identify, objective
 from lugre_torch.learning import records as R
+from lugre_torch.learning.fit import TrainConfig, fit
 from lugre_torch.physics import _kernels, friction, params, plant
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
@@ -982,3 +983,239 @@ def test_after_measured_peak_starts_where_the_stage_peaks(loop):
     acc = np.diff(v) / T
     assert abs(acc[k - 1: k + 1]).min() < 0.05 * np.abs(acc[k_cmd - 20: k]).max()
     assert rec.v_meas[0, k] == rec.v_meas[0, k_cmd: k_cmd + 2 * k_cmd].max()
+    # the records carry the encoder reading the loop measured: on the count grid, and the true motion within
+    # a few counts (against the trapezoid of the sampled true velocity, whose own error at the break-away
+    # is ~2 counts, 1.7e-7 m measured) over a stroke of ~1 mm
+    x = rec.x_meas[0].numpy()
+    blu = Sensors().blu
+    assert np.abs(x / blu - np.round(x / blu)).max() < 1e-6
+    xv = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * T)])
+    assert np.abs(x - xv).max() < 5e-7 and np.abs(x).max() > 5e-4
+
+
+# ----------------------------------------------------------------------------------------------------
+# j. beyond the paper's inputs (model.inputs)
+# ----------------------------------------------------------------------------------------------------
+PITCH = 0.024  # m, the default model.pitch (the realistic plant's magnet pitch)
+RIPPLE = ((1.0, 0.3), (0.4, -1.1))  # (A_j N, phase_j rad) of sum_j A_j sin(2 pi j x / pitch + phase_j)
+
+
+def ripple_force(x: np.ndarray) -> np.ndarray:
+    return sum(a * np.sin(2 * math.pi * (j + 1) * x / PITCH + ph) for j, (a, ph) in enumerate(RIPPLE))
+
+
+def lugre_plus_ripple_records(specs, nominal: params.Stage, n: int = 1500) -> tuple[R.Records, np.ndarray]:
+    """Records whose friction is the nominal (Table 1) bilinear LuGre plus the ripple, and the friction (N).
+
+    Each spec (a m/s, m 1/s, x0 m) is a motion start v = a (1 - e^{-m t}) (eq 42) from x0, x its trapezoid
+    integral; the friction F = phi z + sigma1 v (eqs 13-17 written out here, ``analytic_coefficients``)
+    + ripple_force(x); u makes the nominal plant 1/(Js+B) (exact ZOH) follow v exactly under u - F, so a
+    model whose T_f is F has zero cost (eq 25).
+    """
+    t = np.arange(n) * T
+    a = math.exp(-nominal.B * T / nominal.J)
+    b = (1.0 - a) / nominal.B
+    out = {"u": [], "v": [], "x": [], "f": []}
+    for amp, rate, x0 in specs:
+        v = amp * (1.0 - np.exp(-rate * t))
+        x = x0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * T)])
+        v_prev = np.concatenate([v[:1], v[:-1]])
+        theta, varphi, phi = analytic_coefficients(v, v_prev, nominal.friction, True)
+        z, f = 0.0, np.zeros(n)
+        for k in range(n):
+            z = varphi[k] * z + theta[k] * (v[k] + v_prev[k])
+            f[k] = phi[k] * z + nominal.friction.sigma1 * v[k]
+        f += ripple_force(x)
+        out["u"].append(np.append((v[1:] - a * v[:-1]) / b + f[:-1], f[-1]))
+        out["v"].append(v), out["x"].append(x), out["f"].append(f)
+    f64 = lambda key: torch.tensor(np.array(out[key]))  # noqa: E731
+    rec = R.Records(f64("u"), f64("v"), f64("v"), f64("f"), torch.zeros(len(specs), dtype=torch.long),
+                    x_meas=f64("x"))
+    return rec, np.array(out["f"])
+
+
+def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(nominal):
+    """A known LuGre friction plus a known ripple sum_j A_j sin(2 pi j x / pitch + phase_j) (1.0 and 0.4 N):
+    ``fit`` (init analytic: the prior is the true LuGre, input lead 0: the nets see v itself) with
+    model.inputs=[ripple] recovers it, the velocity-only model does not.
+
+    Tolerance: the truth is exactly representable (a_nn's linear path spans the two harmonics' sin and
+    cos, the prior is the true LuGre), so the floor is zero and only the optimizer's convergence is left:
+    8 LM epochs take the train cost from 17 to ~5e-6 (mm/s)^2 and leave a_nn within 0.003 N of the
+    closed form over the records' span (measured); 2 % of the ripple's amplitude (0.028 N) leaves a 10x
+    margin. The held-out records (other speeds and directions over the same span) are within 2 % RMS of
+    the friction (measured 0.2 %). The velocity-only model's error stays near the ripple (measured
+    133 % of its RMS): more than 70 %.
+    """
+    train, _ = lugre_plus_ripple_records([(0.04, 8.0, -0.03), (-0.04, 5.0, 0.03), (0.03, 3.0, -0.015),
+                                          (-0.035, 6.0, 0.015)], nominal)
+    held, f_held = lugre_plus_ripple_records([(-0.037, 7.0, 0.025), (0.033, 4.0, -0.025)], nominal)
+    ripple_rms = float(np.sqrt(np.mean(ripple_force(held.x_meas.numpy()) ** 2)))
+    errors = {}
+    for inputs in (["ripple"], []):
+        cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=inputs, init="analytic", input_lead=0.0),
+                          region=R.RegionConfig(name="start", max_epochs=8, threshold=1e-12), patience=0)
+        result = fit(cfg, records=(train, held), progress=False)
+        model = result.model
+        with torch.no_grad():
+            f, _ = model(held.v_meas, x_meas=held.x_meas)
+        errors[tuple(inputs)] = float(np.sqrt(np.mean((f.numpy() - f_held) ** 2)))
+        if inputs:
+            assert result.history["cost"][-1] < 1e-5 * result.history["initial_cost"]
+            xs = torch.linspace(-0.03, 0.03, 241, dtype=F64)  # the training span, 2.5 pitches
+            with torch.no_grad():
+                a = model.a_nn(model.extra_features(torch.full_like(xs, 0.03), xs)).numpy()
+            amplitude = sum(a_ for a_, _ in RIPPLE)
+            assert np.abs(a - ripple_force(xs.numpy())).max() < 0.02 * amplitude
+    assert errors[("ripple",)] < 0.02 * ripple_rms, errors
+    assert errors[()] > 0.7 * ripple_rms, errors
+
+
+def _with_extra_weights(model: LuGreMBNN, seed: int, size: float = 0.05) -> LuGreMBNN:
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in [net.extra_weight for net in model._nets()] + [model.a_nn.linear.weight,
+                                                                model.a_nn.output_layer.weight]:
+            p.copy_(size * torch.randn(p.shape, generator=g, dtype=F64))
+    return model
+
+
+def test_extra_inputs_fast_path_step_layout_and_jacobian_agree(nominal, rec_sliding, monkeypatch):
+    """With every extra input (x_meas the integral of the record's velocity) on a residual MBNN: forward
+    'scan' = 'loop' = 'step' (LuGreMBNN.step per sample); the features-first layout (long records) changes
+    no number; the LM residuals give the cost, J^T r / M its autograd gradient, and J's columns of the new
+    parameters (extra columns, a_nn) equal central differences of the residuals (v_n - v_meas, from
+    nominal_response)."""
+    cfg = MBNNConfig(inputs=["direction", "ripple", "position"], hidden=4, harmonics=1)
+    model = _with_extra_weights(_residual_model(cfg, nominal, params.drifted_table1().friction, False, seed=4), seed=3)
+    n = 500  # samples 0.1-0.25 s of the break-away into sliding, the window from sample 100
+    rec = _hand_records(rec_sliding, n=n, start=[100, 100])
+    x = torch.cumsum(rec.v_meas, -1) * T + torch.tensor([[0.004], [-0.01]], dtype=F64)
+    rec = replace(rec, x_meas=x)
+    with torch.no_grad():
+        f_scan, z_scan = model(rec.v_meas, x_meas=x)
+        for f, z in (model(rec.v_meas, x_meas=x, method="loop"), model(rec.v_meas, x_meas=x, method="step")):
+            assert float((f - f_scan).abs().max()) <= 1e-11 * float(f_scan.abs().max())
+            assert float((z - z_scan).abs().max()) <= 1e-11 * float(z_scan.abs().max())
+        f_moved, _ = model(rec.v_meas, x_meas=x + PITCH / 3)
+    assert float((f_moved - f_scan).abs().max()) > 1e-2  # N: the position enters
+
+    def run(threshold):
+        monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
+        cost = objective.cost(model, nominal, rec)
+        r, J = objective.residual_jacobian(model, nominal, rec)
+        return cost, r, J
+
+    cost_ff, r_ff, J_ff = run(0)
+    cost, r, J = run(10 ** 9)
+    assert float(cost_ff) == pytest.approx(float(cost), rel=1e-12)
+    for a, b in ((r_ff, r), (J_ff, J)):
+        assert float((a - b).abs().max()) <= 1e-11 * float(b.abs().max())
+    M = int(sum(n - s for s in rec.start.tolist()))
+    assert float(0.5 * (r ** 2).mean()) == pytest.approx(float(cost), rel=1e-12)
+    g = _flat_grad(model, cost)
+    assert float((J.T @ r / M - g).abs().max() / g.abs().max()) <= 1e-9
+    window = torch.arange(n).unsqueeze(0) >= rec.start.unsqueeze(1)
+
+    def residuals():
+        with torch.no_grad():
+            return ((objective.nominal_response(model, nominal, rec)[0] - rec.v_meas) * 1e3)[window]
+
+    names = [name for name, _ in model.named_parameters()]
+    params_list = list(model.parameters())
+    for i, (name, p) in enumerate(zip(names, params_list)):
+        if "extra_weight" not in name and not name.startswith("a_nn."):
+            continue
+        col0 = sum(q.numel() for q in params_list[:i])
+        k = int(p.detach().abs().reshape(-1).argmax())
+        h = 1e-6 * max(1.0, float(p.detach().reshape(-1)[k].abs()))
+        rs = []
+        for sign in (1.0, -1.0):
+            with torch.no_grad():
+                p.view(-1)[k] += sign * h
+            rs.append(residuals())
+            with torch.no_grad():
+                p.view(-1)[k] -= sign * h
+        col = J[:, col0 + k]
+        assert float(col.abs().max()) > 0, name
+        assert float((col - (rs[0] - rs[1]) / (2 * h)).abs().max() / col.abs().max()) <= 1e-5, name
+
+
+def test_extra_inputs_start_from_the_prior_and_without_them_the_model_is_unchanged(nominal, rec_sliding):
+    """use_prior with extra inputs: the model's friction is the velocity-only residual model's exactly (the
+    extra columns and a_nn start at zero, the velocity columns are the same draws); model.inputs=[] has no
+    extra parameter at all."""
+    rec = _hand_records(rec_sliding, n=400)
+    x = torch.cumsum(rec.v_meas, -1) * T
+    prior = params.drifted_table1().friction
+    out = []
+    for inputs in ([], ["direction", "ripple", "position"]):
+        torch.manual_seed(11)
+        model = LuGreMBNN(MBNNConfig(inputs=inputs), nominal.friction, T, True)
+        model.use_prior(prior)
+        with torch.no_grad():
+            out.append((model(rec.v_meas, x_meas=x)[0], model))
+    (f0, m0), (f1, m1) = out
+    assert torch.equal(f0, f1)
+    assert all(torch.equal(p0, dict(m1.named_parameters())[n]) for n, p0 in m0.named_parameters())
+    assert not any("extra" in n or n.startswith("a_nn") for n, _ in m0.named_parameters())
+    with pytest.raises(ConfigError, match=r"^x_meas: must be given"):
+        m1(rec.v_meas)  # ripple and position need the measured position
+
+
+def test_checkpoint_keeps_the_inputs_and_one_without_them_loads_as_velocity_only(tmp_path, nominal):
+    """save_checkpoint / load_model: model.inputs (and its constants) and the extra weights come back; a
+    checkpoint whose model config has no 'inputs' (written before them) is a velocity-only model."""
+    from dataclasses import asdict
+
+    from lugre_torch.learning.checkpoint import load_model, model_from_checkpoint, save_checkpoint
+
+    cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=["ripple", "direction"], harmonics=3, pitch=0.03),
+                      region=R.RegionConfig(name="reverse"))
+    model = _with_extra_weights(LuGreMBNN(cfg.model, nominal.friction, T, False), seed=2)
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, model, torch.optim.SGD(model.parameters(), lr=0.1), {}, cfg, nominal, 1, {})
+    back = load_model(path)
+    assert back.cfg.inputs == ["ripple", "direction"] and back.cfg.harmonics == 3 and back.cfg.pitch == 0.03
+    v = 0.03 * torch.sin(torch.linspace(0, 6, 300, dtype=F64))
+    x = torch.cumsum(v, 0) * T
+    with torch.no_grad():
+        assert torch.equal(back(v, x_meas=x)[0], model(v, x_meas=x)[0])
+    plain = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
+    old = {k: val for k, val in asdict(plain.cfg).items()
+           if k not in ("inputs", "v_eps", "pitch", "harmonics", "x_scale", "hidden_additive")}
+    ck = {"model": old, "nominal_friction": asdict(nominal.friction), "dt": T, "region": "reverse",
+          "state_dict": plain.state_dict()}
+    loaded = model_from_checkpoint(ck)
+    assert loaded.cfg.inputs == [] and loaded.a_nn is None
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(inputs=["foo"]), "model.inputs: unknown input 'foo' (allowed: direction, ripple, position)"),
+    (dict(inputs=["ripple", "ripple"]), "model.inputs: must be names given once"),
+    (dict(inputs=["ripple"], pitch=0.0), "model.pitch: must be > 0 m"),
+    (dict(pitch=float("inf")), "model.pitch: must be > 0 m"),
+    (dict(harmonics=0), "model.harmonics: must be an integer >= 1"),
+    (dict(harmonics=1.5), "model.harmonics: must be an integer >= 1"),
+    (dict(x_scale=-0.05), "model.x_scale: must be > 0 m"),
+    (dict(v_eps=0.0), "model.v_eps: must be > 0 m/s"),
+    (dict(hidden_additive=0), "model.hidden_additive: must be an integer >= 1"),
+])
+def test_mbnn_config_rejects_bad_inputs(kwargs, message):
+    with pytest.raises(ConfigError) as info:
+        MBNNConfig(**kwargs).validate()
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_position_inputs_refuse_the_closed_loop_objective():
+    """objective=closed_loop re-runs a log's loop (physics.record_loop), which hands the model no position."""
+    from lugre_torch.learning.data import DataConfig
+    from lugre_torch.learning.optim import OptimConfig
+
+    log = DataConfig(kind="file", name="log", path="log.mat", position="q", force="f")
+    cfg = TrainConfig(model=MBNNConfig(inputs=["ripple"]), data=log, region=R.RegionConfig(name="all"),
+                      objective="closed_loop", optim=OptimConfig(name="adam"))
+    with pytest.raises(ConfigError, match=r"^model[.]inputs: must be without 'ripple' and 'position' with objective"):
+        cfg.validate()
+    cfg.model = MBNNConfig(inputs=["direction"])  # the velocity's direction is there
+    cfg.validate()

@@ -76,7 +76,12 @@ def _load(cfg: EvaluateConfig) -> tuple[dict, LuGreMBNN]:
             f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", cfg.checkpoint)
     require(ck["region"] == "all", "checkpoint", f"a region=all checkpoint (this one: region {ck['region']!r})",
             cfg.checkpoint)
-    return ck, model_from_checkpoint(ck, "checkpoint")
+    model = model_from_checkpoint(ck, "checkpoint")
+    # the simulation re-runs the record's loop (physics.record_loop), which gives the model no position
+    require(not model.cfg.needs_position, "checkpoint", "a model without the position inputs 'ripple' and "
+            f"'position' (this one: model.inputs = {list(model.cfg.inputs)}; evaluate.py re-runs the velocity only)",
+            cfg.checkpoint)
+    return ck, model
 
 
 def prior_model(ck: dict) -> LuGreMBNN:

@@ -16,7 +16,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..learning.export import BLENDS, ONNX_IR_VERSION, ONNX_OPSET, SLOT_NAMES, StepSpec, c_header, c_source, onnx_model
+from ..learning.export import (BLENDS, ONNX_IR_VERSION, ONNX_OPSET, SLOT_NAMES, StepSpec, _step_signature, c_header,
+                               c_source, onnx_model)
 from ..physics import _kernels as K
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
@@ -82,6 +83,7 @@ def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:
             "input_lead_samples": float(spec.arrays.lead[s]), "residual": bool(spec.arrays.prior[s, K.R_ON] > 0.5),
             "stribeck_prior": bool(spec.arrays.prior[s, K.R_STRIBECK] > 0.5), "sigma1_N_s_per_m": float(spec.arrays.sigma1[s]),
             "abs_input": bool(n.model.cfg.abs_input), "activation_c": [float(x) for x in spec.arrays.c[s]],
+            "inputs": list(n.model.cfg.inputs),
         } for s, n in networks.items()},
         "blend_parameters": {"t1_s": q[K.Q_T1], "t2_s": q[K.Q_T2], "exit_velocity_m_s": q[K.Q_VEXIT],
                              "standstill_velocity_m_s": q[K.Q_VSTILL], "rearm_time_s": q[K.Q_REARM],
@@ -90,13 +92,14 @@ def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:
         "c": {"files": ["lugre_mbnn.h", "lugre_mbnn.c"], "standard": "C99, <math.h> only",
               "state": "lugre_mbnn_state", "functions": ["void lugre_mbnn_init(lugre_mbnn_state *s)",
                                                           "void lugre_mbnn_reset(lugre_mbnn_state *s)",
-                                                          "double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double t)"]},
+                                                          _step_signature(spec)]},
         "onnx": {"file": "lugre_mbnn.onnx", "opset": ONNX_OPSET, "ir_version": ONNX_IR_VERSION, "dtype": "float64",
-                 "inputs": {"v_meas": [1], "t": [1], "v_prev": [2], "z": [M],
+                 "inputs": {"v_meas": [1], **({"x_meas": [1]} if spec.needs_position else {}), "t": [1], "v_prev": [2],
+                            "z": [M],
                             **({"blend_state": [3]} if cfg.blend == "state" else {})},
                  "outputs": {"force": [1], "v_prev_next": [2], "z_next": [M],
                              **({"blend_state_next": [3]} if cfg.blend == "state" else {}), "blend_weight": [1]}},
-        "units": "SI: v_meas m/s, t s, force N, z m",
+        "units": "SI: v_meas m/s, " + ("x_meas m, " if spec.needs_position else "") + "t s, force N, z m",
         "sha256": {name: hashlib.sha256(data).hexdigest() for name, data in files.items()},
     }
     files["export.json"] = (json.dumps(info, indent=2) + "\n").encode()

@@ -13,6 +13,11 @@ compensator kinds mbnn_start, mbnn_reverse, mbnn_time and mbnn_state:
     F(k) = (1 - r) T_f,start + r T_f,reverse                     eqs 39-40 (time) or the state blend
     F(k) clipped to +-estimate_limit (when > 0)
 
+A network with extra inputs (model.inputs) also computes their features f(k) of v_i(k) and the encoder
+reading x_meas(k) (``mbnn.input_features``), which every net's hidden layer reads beside the velocities,
+and adds its additive net: T_f(k) = phi z(k) + sigma1 v_i(k) + a_nn(f(k)). With 'ripple' or 'position'
+the C step and the ONNX graph take x_meas (m) as an input; without extra inputs both are as before.
+
 SI units: v in m/s, t in s, forces in N. The C file has no dependency beyond <math.h>, no
 allocation and no mutable globals: all state is in ``lugre_mbnn_state``, owned by the caller.
 """
@@ -50,7 +55,8 @@ class StepSpec:
             raise ConfigError(f"blend: must be one of {', '.join(BLENDS)} (got {self.blend!r})")
         if self.compensator.kind != BLENDS[self.blend][0]:
             raise ConfigError(f"blend: compensator kind {self.compensator.kind!r} is not {BLENDS[self.blend][0]!r}")
-        for name in ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "lead"):
+        for name in ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "lead", "extra", "aW1", "ab1", "aw2",
+                     "ab2", "alin", "ascale"):
             if not np.isfinite(getattr(self.arrays, name)[list(self.slots)]).all():
                 raise ConfigError(f"{SLOT_NAMES[self.slots[0]]}_checkpoint: non-finite network weights ({name})")
 
@@ -62,6 +68,22 @@ class StepSpec:
     def q(self) -> np.ndarray:
         return self.compensator.row()
 
+    @property
+    def n_extra(self) -> int:
+        """The extra feature columns of W1 (model.inputs; 0: velocity-only networks)."""
+        return self.arrays.W1.shape[-1] - 4
+
+    def extra_count(self, slot: int) -> int:
+        """How many extra features the network in ``slot`` computes (0: none, the velocity-only step)."""
+        return int(self.arrays.extra[slot, K.X_COUNT])
+
+    @property
+    def needs_position(self) -> bool:
+        """Whether a network reads the encoder position (model.inputs 'ripple' or 'position'): the step
+        then takes x_meas (m) too."""
+        e = self.arrays.extra
+        return any(e[s, K.X_COUNT] > 0.5 and (e[s, K.X_RIPPLE] > 0.5 or e[s, K.X_POSITION] > 0.5) for s in self.slots)
+
     def hidden(self, slot: int) -> list[int]:
         """Rows computed per net: trailing rows whose output weight is zero add exactly 0 and are left out."""
         w2 = self.arrays.w2[slot]
@@ -70,9 +92,12 @@ class StepSpec:
 
 def single_arrays(export: dict, slot: int) -> MBNNArrays:
     """One network's ``LuGreMBNN.export()`` in its kernel slot, zeros in the other (which then yields T_f = 0)."""
-    H = export["W1"].shape[1]
-    empty = MBNNArrays(np.zeros((2, 3, H, 4)), np.zeros((2, 3, H)), np.zeros((2, 3, H)), np.zeros((2, 3)),
-                       np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2))
+    H, C = export["W1"].shape[1:]
+    Ha, E = export["aW1"].shape
+    empty = MBNNArrays(np.zeros((2, 3, H, C)), np.zeros((2, 3, H)), np.zeros((2, 3, H)), np.zeros((2, 3)),
+                       np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2),
+                       np.zeros((2, K.N_EXTRA)), np.zeros((2, Ha, E)), np.zeros((2, Ha)), np.zeros((2, Ha)),
+                       np.zeros(2), np.zeros((2, E)), np.ones((2, 2)))
     for key, value in export.items():
         getattr(empty, key)[slot] = value
     return empty
@@ -120,6 +145,33 @@ def _blend_lines(spec: StepSpec) -> list[str]:
     return [f"  blend: {spec.blend}: the {spec.blend} network alone (r = {0 if spec.blend == 'start' else 1})"]
 
 
+def _feature_terms(spec: StepSpec, slot: int) -> list[str]:
+    """The extra features of one network, in order (learning.mbnn.input_features), as formulas."""
+    e = spec.arrays.extra[slot]
+    terms = []
+    if e[K.X_DIRECTION] > 0.5:
+        terms.append(f"tanh(v_i(k) / {_lit(e[K.X_VEPS])})")
+    if e[K.X_RIPPLE] > 0.5:
+        for j in range(1, int(e[K.X_HARMONICS]) + 1):
+            terms += [f"sin(2 pi {j} x_meas / {_lit(e[K.X_PITCH])})", f"cos(2 pi {j} x_meas / {_lit(e[K.X_PITCH])})"]
+    if e[K.X_POSITION] > 0.5:
+        terms.append(f"x_meas / {_lit(e[K.X_XSCALE])}")
+    return terms
+
+
+def _extra_lines(spec: StepSpec) -> list[str]:
+    if not spec.n_extra:
+        return []
+    lines = ["Extra inputs (model.inputs), x_meas(k) the encoder position (m):",
+             "  features f(k): " + "; ".join(f"{SLOT_NAMES[s]} [{', '.join(_feature_terms(spec, s)) or 'none'}]"
+                                            for s in spec.slots),
+             "  every net also reads them: pre_j += FW_j . f(k) (W1 columns 4, 5, ...)",
+             "  a_nn(f) = a_scale (sum_j aw2_j tanh(a_c (aW1_j . f + ab1_j)) / a_c + ab2 + alin . f)",
+             "  T_f(k) = phi z(k) + sigma_f v_i(k) + a_nn(f(k))                                 N",
+             "  (a network without extra inputs: none of this)"]
+    return lines
+
+
 def _comment(spec: StepSpec, title: str) -> str:
     q, nets = spec.q, spec.slots
     body = [
@@ -143,6 +195,7 @@ def _comment(spec: StepSpec, title: str) -> str:
         "  z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))                              eq 15, m",
         "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
         "  a non-finite z(k) or T_f(k) restarts that network: z = 0, T_f = 0",
+        *_extra_lines(spec),
         "The force: F = (1 - r) T_f,start + r T_f,reverse",
         *_blend_lines(spec),
     ]
@@ -154,6 +207,19 @@ def _comment(spec: StepSpec, title: str) -> str:
                     f"residual {'yes' if spec.arrays.prior[slot, K.R_ON] > 0.5 else 'no'}")
     body += ["", "Checkpoints:", *_provenance_lines(spec)]
     return "/*\n" + "\n".join((" * " + line).rstrip() for line in body) + "\n */\n"
+
+
+def _step_signature(spec: StepSpec) -> str:
+    """The C step's signature: with position inputs it also takes the encoder reading x_meas (m)."""
+    x = " double x_meas," if spec.needs_position else ""
+    return f"double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas,{x} double t)"
+
+
+def _step_doc(spec: StepSpec) -> str:
+    if spec.needs_position:
+        return ("/* The compensation force (N) for the sample at time t (s) whose measured velocity is v_meas (m/s)\n"
+                "   and encoder position x_meas (m, the networks' position inputs). */")
+    return "/* The compensation force (N) for the sample at time t (s) whose measured velocity is v_meas (m/s). */"
 
 
 def c_header(spec: StepSpec) -> str:
@@ -183,19 +249,61 @@ typedef struct {{
 void lugre_mbnn_init(lugre_mbnn_state *s);
 /* Start over at rest: bristle states 0, no velocity history, blend at the start network. */
 void lugre_mbnn_reset(lugre_mbnn_state *s);
-/* The compensation force (N) for the sample at time t (s) whose measured velocity is v_meas (m/s). */
-double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double t);
+{_step_doc(spec)}
+{_step_signature(spec)};
 
 #endif /* LUGRE_MBNN_H */
 """)
 
 
+def _extra_arrays(spec: StepSpec, slot: int) -> str:
+    """A network's additive net a_nn (model.inputs) and the function of its features; '' without extra columns."""
+    E = spec.n_extra
+    if not E:
+        return ""
+    a, P, name = spec.arrays, SLOT_NAMES[slot].upper(), SLOT_NAMES[slot]
+    Ha = a.aW1.shape[1]
+    e = a.extra[slot]
+    lines, i = [], 0
+    if e[K.X_COUNT] > 0.5:
+        if e[K.X_DIRECTION] > 0.5:
+            lines.append(f"    f[{i}] = tanh(v / {_lit(e[K.X_VEPS])});")
+            i += 1
+        if e[K.X_RIPPLE] > 0.5:
+            for j in range(1, int(e[K.X_HARMONICS]) + 1):  # w = 2 pi j / pitch, in the kernel's order of operations
+                lines.append(f"    w = 2.0 * {_lit(math.pi)} * {j} / {_lit(e[K.X_PITCH])};")
+                lines += [f"    f[{i}] = sin(w * x);", f"    f[{i + 1}] = cos(w * x);"]
+                i += 2
+        if e[K.X_POSITION] > 0.5:
+            lines.append(f"    f[{i}] = x / {_lit(e[K.X_XSCALE])};")
+            i += 1
+    lines += [f"    f[{k}] = 0.0;" for k in range(i, E)]
+    return f"""static const double {P}_AW1[{Ha}][{E}] = {_array(a.aW1[slot])};  /* a_nn: hidden layer */
+static const double {P}_AB1[{Ha}] = {_array(a.ab1[slot])};
+static const double {P}_AW2[{Ha}] = {_array(a.aw2[slot])};
+static const double {P}_AB2 = {_lit(a.ab2[slot])};
+static const double {P}_ALIN[{E}] = {_array(a.alin[slot])};  /* a_nn: linear path */
+static const double {P}_ASCALE[2] = {_array(a.ascale[slot])};  /* a_nn: output scale (N), activation constant */
+static const int {P}_EXTRA = {E if e[K.X_COUNT] > 0.5 else 0};  /* extra features the nets read (0: none) */
+
+/* the {name} network's extra features of v = v_i(k) (m/s) and x = x_meas(k) (m) */
+static void lm_{name}_features(double v, double x, double *f)
+{{
+    double w = 0.0;
+    (void)v;
+    (void)x;
+    (void)w;
+{chr(10).join(lines)}
+}}
+"""
+
+
 def _model_arrays(spec: StepSpec, slot: int) -> str:
     a, P = spec.arrays, SLOT_NAMES[slot].upper()
-    H = a.W1.shape[2]
+    H, NC = a.W1.shape[2], a.W1.shape[3]
     hidden = spec.hidden(slot)
     return f"""/* {SLOT_NAMES[slot]} network */
-static const double {P}_W1[3][{H}][4] = {_array(a.W1[slot])};
+static const double {P}_W1[3][{H}][{NC}] = {_array(a.W1[slot])};
 static const double {P}_B1[3][{H}] = {_array(a.b1[slot])};
 static const double {P}_W2[3][{H}] = {_array(a.w2[slot])};
 static const double {P}_B2[3] = {_array(a.b2[slot])};
@@ -205,7 +313,7 @@ static const double {P}_PRIOR[{K.N_PRIOR}] = {_array(a.prior[slot])};
 static const int {P}_HIDDEN[3] = {{{hidden[0]}, {hidden[1]}, {hidden[2]}}};
 static const double {P}_SIGMA1 = {_lit(a.sigma1[slot])};  /* N s/m, sigma_f of eq 24 */
 static const double {P}_LEAD = {_lit(a.lead[slot])};  /* samples the nets' input velocity is advanced by */
-"""
+{_extra_arrays(spec, slot)}"""
 
 
 def _blend_code(spec: StepSpec) -> str:
@@ -237,24 +345,77 @@ def _blend_code(spec: StepSpec) -> str:
 
 
 def c_source(spec: StepSpec) -> str:
-    """lugre_mbnn.c: the weights as static const arrays and the step, line for line the kernel's."""
+    """lugre_mbnn.c: the weights as static const arrays and the step, line for line the kernel's.
+
+    With extra inputs (spec.n_extra > 0 feature columns) the nets, lm_mbnn and the step take the features
+    too (``_kernels.mbnn_step_features``); without, the text is the velocity-only step's."""
     q = spec.q
     R = {name: getattr(K, name) for name in ("R_FS", "R_FC", "R_VS", "R_S0", "R_S1", "R_DELTA", "R_STRIBECK",
                                               "R_ON", "R_T")}
-    H = spec.arrays.W1.shape[2]
+    H, E = spec.arrays.W1.shape[2], spec.n_extra
+    NC = 4 + E
     models = "".join(_model_arrays(spec, slot) for slot in spec.slots)
-    calls = "".join(
-        f"    vi = v_meas + {P}_LEAD * (v_meas - s->v_prev);\n"
-        f"    vp = s->v_prev + {P}_LEAD * (s->v_prev - s->v_prev2);\n"
-        f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
-        f"                  vi, vp, &s->z[{i}]);\n"
-        for i, P in enumerate(SLOT_NAMES[slot].upper() for slot in spec.slots))
+    x_arg = "x_meas" if spec.needs_position else "0.0"
+
+    def call(i: int, slot: int) -> str:
+        P = SLOT_NAMES[slot].upper()
+        lines = (f"    vi = v_meas + {P}_LEAD * (v_meas - s->v_prev);\n"
+                 f"    vp = s->v_prev + {P}_LEAD * (s->v_prev - s->v_prev2);\n")
+        if not E:
+            return lines + (f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
+                            f"                  vi, vp, &s->z[{i}]);\n")
+        feats = f"    lm_{SLOT_NAMES[slot]}_features(vi, {x_arg}, feat);\n" if spec.extra_count(slot) else ""
+        return lines + feats + (
+            f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
+            f"                  vi, vp, &s->z[{i}], feat, {P}_EXTRA, {P}_AW1, {P}_AB1, {P}_AW2, {P}_AB2, {P}_ALIN,\n"
+            f"                  {P}_ASCALE, (int)(sizeof {P}_AB1 / sizeof {P}_AB1[0]));\n")
+
+    calls = "".join(call(i, slot) for i, slot in enumerate(spec.slots))
     clip = ""
     if q[K.Q_CLIP] > 0:
         lim = _lit(q[K.Q_CLIP])
         clip = f"    force = LM_MIN({lim}, LM_MAX(-{lim}, force));  /* a larger estimate is a diverged network */\n"
     reset_extra = "    s->blend_on = 0;\n    s->blend_t0 = 0.0;\n    s->blend_still = 0.0;\n" if spec.blend == "state" else ""
     enum = ", ".join(f"{k} = {v}" for k, v in R.items())
+    if E:
+        net_doc = ("/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41; W1 rows: (v, v_prev, |v|, "
+                   "|v_prev|,\n   then the nf extra features of feat) */")
+        net_sig = (f"static double lm_net(const double W1[][{NC}], const double *b1, const double *w2, double b2, "
+                   "const double *scale,\n                     double c, int hidden, double u0, double u1, "
+                   "const double *feat, int nf)")
+        net_vars, net_loop = "    int j, l;\n", "        for (l = 0; l < nf; ++l) pre += W1[j][4 + l] * feat[l];\n"
+        additive = f"""
+/* the additive net of the extra inputs: a_scale (sum_j aw2_j tanh(c pre_j) / c + ab2 + alin . feat),
+   pre_j = aW1_j . feat + ab1_j, N; c = ascale[1] */
+static double lm_additive(const double aW1[][{E}], const double *ab1, const double *aw2, double ab2, const double *alin,
+                          const double *ascale, int ha, const double *feat, int nf)
+{{
+    double s = ab2, pre, c = ascale[1];
+    int j, l;
+    for (l = 0; l < nf; ++l) s += alin[l] * feat[l];
+    for (j = 0; j < ha; ++j) {{
+        pre = ab1[j];
+        for (l = 0; l < nf; ++l) pre += aW1[j][l] * feat[l];
+        s += aw2[j] * tanh(c * pre) / c;
+    }}
+    return ascale[0] * s;
+}}
+"""
+        mbnn_sig_extra = (f",\n                      const double *feat, int nf, const double aW1[][{E}], const double *ab1, "
+                          "const double *aw2, double ab2,\n                      const double *alin, const double *ascale, int ha")
+        net_args = ", feat, nf"
+        add_line = "    if (nf > 0) f += lm_additive(aW1, ab1, aw2, ab2, alin, ascale, ha, feat, nf);\n"
+        mbnn_doc = ("/* eqs 13-24 for one network (nets 0 theta, 1 varphi, 2 phi): updates *z from z(k-1) to z(k) and\n"
+                    "   returns T_f(k) in N, + a_nn(feat) with nf > 0 extra features; restarts a non-finite network */")
+        step_vars = f"    double f[LUGRE_MBNN_NETWORKS], vi, vp, r, force, feat[{E}];\n"
+    else:
+        net_doc = "/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41; W1 rows: (v, v_prev, |v|, |v_prev|) */"
+        net_sig = ("static double lm_net(const double W1[][4], const double *b1, const double *w2, double b2, "
+                   "const double *scale,\n                     double c, int hidden, double u0, double u1)")
+        net_vars, net_loop, additive, mbnn_sig_extra, net_args, add_line = "    int j;\n", "", "", "", "", ""
+        mbnn_doc = ("/* eqs 13-24 for one network (nets 0 theta, 1 varphi, 2 phi): updates *z from z(k-1) to z(k) and\n"
+                    "   returns T_f(k) in N; restarts a non-finite network */")
+        step_vars = "    double f[LUGRE_MBNN_NETWORKS], vi, vp, r, force;\n"
     return (_comment(spec, "lugre_mbnn.c - LuGre MBNN friction compensator, one sample per call (C99).") + f"""
 #include <math.h>
 
@@ -278,28 +439,25 @@ static double lm_g(const double *pr, double v)
     return pr[R_FC] + (pr[R_FS] - pr[R_FC]) * exp(-p);
 }}
 
-/* one coefficient net, eqs 18-20 with the activation tanh(c x)/c of eq 41; W1 rows: (v, v_prev, |v|, |v_prev|) */
-static double lm_net(const double W1[][4], const double *b1, const double *w2, double b2, const double *scale,
-                     double c, int hidden, double u0, double u1)
+{net_doc}
+{net_sig}
 {{
     double s = 0.0, i0 = u0 / scale[0], i1 = u1 / scale[0], pre;
-    int j;
-    for (j = 0; j < hidden; ++j) {{
+{net_vars}    for (j = 0; j < hidden; ++j) {{
         pre = W1[j][0] * i0 + W1[j][1] * i1 + W1[j][2] * fabs(i0) + W1[j][3] * fabs(i1) + b1[j];
-        s += w2[j] * tanh(c * pre) / c;
+{net_loop}        s += w2[j] * tanh(c * pre) / c;
     }}
     return scale[1] * (s + b2);
 }}
-
-/* eqs 13-24 for one network (nets 0 theta, 1 varphi, 2 phi): updates *z from z(k-1) to z(k) and
-   returns T_f(k) in N; restarts a non-finite network */
-static double lm_mbnn(const double W1[3][{H}][4], const double b1[3][{H}], const double w2[3][{H}], const double *b2,
+{additive}
+{mbnn_doc}
+static double lm_mbnn(const double W1[3][{H}][{NC}], const double b1[3][{H}], const double w2[3][{H}], const double *b2,
                       const double scale[3][2], const double *c, const int *hidden, const double *pr, double sigma1,
-                      double v, double v_prev, double *z)
+                      double v, double v_prev, double *z{mbnn_sig_extra})
 {{
-    double theta = lm_net(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], hidden[0], v, 0.0);
-    double varphi = lm_net(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], hidden[1], v, v_prev);
-    double phi = lm_net(W1[2], b1[2], w2[2], b2[2], scale[2], c[2], hidden[2], v, 0.0);
+    double theta = lm_net(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], hidden[0], v, 0.0{net_args});
+    double varphi = lm_net(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], hidden[1], v, v_prev{net_args});
+    double phi = lm_net(W1[2], b1[2], w2[2], b2[2], scale[2], c[2], hidden[2], v, 0.0{net_args});
     double zn, f;
     if (pr[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14 */
         double g_k = lm_g(pr, v), g_p = lm_g(pr, v_prev), half_t = 0.5 * pr[R_T];
@@ -310,7 +468,7 @@ static double lm_mbnn(const double W1[3][{H}][4], const double b1[3][{H}], const
     }}
     zn = varphi * *z + theta * (v + v_prev);
     f = phi * zn + sigma1 * v;
-    if (!isfinite(zn) || !isfinite(f)) {{
+{add_line}    if (!isfinite(zn) || !isfinite(f)) {{
         zn = 0.0;
         f = 0.0;
     }}
@@ -332,10 +490,9 @@ void lugre_mbnn_init(lugre_mbnn_state *s)
     lugre_mbnn_reset(s);
 }}
 
-double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double t)
+{_step_signature(spec)}
 {{
-    double f[LUGRE_MBNN_NETWORKS], vi, vp, r, force;
-    if (!s->started) {{
+{step_vars}    if (!s->started) {{
         s->v_prev = v_meas;
         s->v_prev2 = v_meas;
         s->started = 1;
@@ -356,6 +513,33 @@ Inputs: v_meas [1] (m/s), t [1] (s), v_prev [2] = (v_meas(k-1), v_meas(k-2)) (m/
 z(k-1) of the exported networks, m){state}.
 Outputs: force [1] (N), v_prev_next [2], z_next [M]{state_out}, blend_weight [1] (r).
 At the first sample pass v_prev = (v_meas, v_meas), z = 0{state_init}; then feed the *_next outputs back."""
+
+
+ONNX_POSITION_DOC = """
+The networks' extra inputs (model.inputs) read the encoder position: input x_meas [1] (m) of the same sample."""
+
+
+def _onnx_features(spec: StepSpec, op, const, iconst, VT: str) -> str:
+    """(M, E): each exported network's extra features (learning.mbnn.input_features) of its v_i(k) and x_meas,
+    zero-padded to E columns; a row of zeros for a network without extra inputs."""
+    E, rows = spec.n_extra, []
+    x = op("Reshape", "x_meas", iconst("shape_11", [1, 1])) if spec.needs_position else None
+    for m, slot in enumerate(spec.slots):
+        e, cols = spec.arrays.extra[slot], []
+        if e[K.X_COUNT] > 0.5:
+            if e[K.X_DIRECTION] > 0.5:
+                v = op("Slice", VT, iconst(f"start_{m}", [m, 0]), iconst(f"end_{m}", [m + 1, 1]))  # (1, 1): v_i(k)
+                cols.append(op("Tanh", op("Div", v, const(f"v_eps_{m}", [[e[K.X_VEPS]]]))))
+            if e[K.X_RIPPLE] > 0.5:
+                for j in range(1, int(e[K.X_HARMONICS]) + 1):
+                    wx = op("Mul", x, const(f"w_{m}_{j}", [[2.0 * math.pi * j / e[K.X_PITCH]]]))
+                    cols += [op("Sin", wx), op("Cos", wx)]
+            if e[K.X_POSITION] > 0.5:
+                cols.append(op("Div", x, const(f"x_scale_{m}", [[e[K.X_XSCALE]]])))
+        if len(cols) < E:
+            cols.append(const(f"extra_pad_{m}", np.zeros((1, E - len(cols)))))
+        rows.append(op("Concat", *cols, axis=1) if len(cols) > 1 else cols[0])
+    return op("Concat", *rows, axis=0) if len(rows) > 1 else rows[0]
 
 
 def onnx_model(spec: StepSpec):
@@ -384,7 +568,8 @@ def onnx_model(spec: StepSpec):
         nodes.append(helper.make_node(kind, list(inputs), [out], **attrs))
         return out
 
-    W1, b1, w2 = a.W1[slots], a.b1[slots], a.w2[slots]  # (M, 3, H, 4), (M, 3, H), (M, 3, H)
+    E = spec.n_extra
+    W1, b1, w2 = a.W1[slots][..., :4], a.b1[slots], a.w2[slots]  # (M, 3, H, 4), (M, 3, H), (M, 3, H)
     c = a.c[slots]
     prior = a.prior[slots]
     on = prior[:, K.R_ON] > 0.5
@@ -407,6 +592,10 @@ def onnx_model(spec: StepSpec):
     feats = op("Reshape", op("Concat", VT, absVT, axis=1), iconst("shape_features", [M, 1, 1, 4]))
     W1f = np.swapaxes(W1 * (c[:, :, None, None] / a.scale[slots][:, :, 0][:, :, None, None]), -1, -2)
     pre = op("Add", op("MatMul", feats, const("W1", W1f)), const("b1", (c[:, :, None] * b1)[:, :, None, :]))
+    if E:  # the extra inputs' features F (M, E) of each network, read by every net (W1 columns 4, ...), unscaled
+        F = _onnx_features(spec, op, const, iconst, VT)
+        W1x = np.swapaxes(a.W1[slots][..., 4:] * c[:, :, None, None], -1, -2)  # (M, 3, E, H)
+        pre = op("Add", pre, op("MatMul", op("Reshape", F, iconst("shape_extra4", [M, 1, 1, E])), const("W1_extra", W1x)))
     s = op("MatMul", op("Tanh", pre), const("w2", (w2 / c[:, :, None])[:, :, :, None]))  # (M, 3, 1, 1)
     net = op("Mul", op("Add", op("Reshape", s, iconst("shape_m3", [M, 3])), const("b2", a.b2[slots])),
              const("out_scale", a.scale[slots][:, :, 1]))  # (M, 3): theta, varphi, phi of the nets
@@ -433,6 +622,14 @@ def onnx_model(spec: StepSpec):
     theta, varphi, phi = split(op("Add", net, analytic), 3)  # (M, 1) each
     zn = op("Add", op("Mul", varphi, op("Unsqueeze", "z", iconst("axes1", [1]))), op("Mul", theta, op("Add", vi, vp)))
     f = op("Add", op("Mul", phi, zn), op("Mul", const("sigma1", col(a.sigma1[slots])), vi))
+    if E:  # + a_nn(F): a_scale (aw2 . tanh(a_c (aW1 F + ab1)) / a_c + ab2 + alin . F), zero for a network without
+        sc = a.ascale[slots]  # (M, 2): output scale, activation constant
+        F3 = op("Reshape", F, iconst("shape_extra3", [M, 1, E]))
+        hid = op("Tanh", op("Add", op("MatMul", F3, const("a_W1", np.swapaxes(a.aW1[slots], -1, -2) * sc[:, 1, None, None])),
+                            const("a_b1", (a.ab1[slots] * sc[:, 1, None])[:, None, :])))
+        add = op("Add", op("Add", op("MatMul", hid, const("a_w2", (a.aw2[slots] / sc[:, 1, None])[:, :, None])),
+                           const("a_b2", a.ab2[slots][:, None, None])), op("MatMul", F3, const("a_lin", a.alin[slots][:, :, None])))
+        f = op("Add", f, op("Reshape", op("Mul", const("a_scale", sc[:, 0, None, None]), add), iconst("shape_m1", [M, 1])))
     # zn 0 + f 0 is 0 when both are finite and NaN otherwise (x 0 never overflows)
     bad = op("IsNaN", op("Add", op("Mul", zn, zero), op("Mul", f, zero)))
     shape_m = iconst("shape_m", [M])
@@ -476,11 +673,13 @@ def onnx_model(spec: StepSpec):
     state = ", blend_state [3] = (on, t_on, standstill time)" if spec.blend == "state" else ""
     graph = helper.make_graph(
         nodes, "lugre_mbnn_step",
-        [vals("v_meas", 1), vals("t", 1), vals("v_prev", 2), vals("z", M), *extra_in],
+        [vals("v_meas", 1), *([vals("x_meas", 1)] if spec.needs_position else []), vals("t", 1), vals("v_prev", 2),
+         vals("z", M), *extra_in],
         [vals("force", 1), vals("v_prev_next", 2), vals("z_next", M), *extra_out, vals("blend_weight", 1)],
         inits,
         doc_string=ONNX_DOC.format(state=state, state_out=", blend_state_next [3]" if state else "",
-                                   state_init=", blend_state = 0" if state else ""))
+                                   state_init=", blend_state = 0" if state else "")
+        + (ONNX_POSITION_DOC if spec.needs_position else ""))
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", ONNX_OPSET)],
                               producer_name="lugre_torch", ir_version=ONNX_IR_VERSION)
     for key, value in (("blend", spec.blend), ("dt_s", repr(spec.dt)), *(

@@ -299,7 +299,6 @@ def test_mbnn_step_equals_model_step(nominal):
 
 # the extra inputs (model.inputs): every feature, ripple of three harmonics, other constants than the defaults
 EXTRA = MBNNConfig(inputs=["position", "direction", "ripple"], harmonics=3, pitch=0.02, x_scale=0.04, v_eps=2e-3)
-X = RNG.uniform(-0.06, 0.06, V.size)  # m, positions over several pitches
 
 
 def _with_extra(model: LuGreMBNN, seed: int, size: float = 0.3) -> LuGreMBNN:
@@ -339,7 +338,7 @@ def test_mlp_features_equal_coefficient_net_with_extra_inputs():
     model.reset_random(5)
     arr = pair_arrays(model, model)
     n = 80
-    v, v_prev = V[:n], V[:n] + RNG.uniform(-2e-3, 2e-3, n)
+    v, v_prev = V[:n], V[:n] + np.random.default_rng(14).uniform(-2e-3, 2e-3, n)
     f = input_features(model.cfg, torch.tensor(v), torch.tensor(X[:n]))
     with torch.no_grad():
         refs = (model.theta_nn(torch.tensor(v).unsqueeze(-1), f),

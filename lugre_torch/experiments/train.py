@@ -131,6 +131,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
         "residual": cfg.model.residual,
+        "inputs": list(cfg.model.inputs),  # model.inputs beyond the velocity ([]: the paper's)
         "nominal_sensor": cfg.region.nominal_sensor,
         # the cost if the learner knew the simulated plant exactly (objective.floor_cost)
         "floor_cost": None if prep else floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),

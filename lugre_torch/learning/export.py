@@ -362,8 +362,8 @@ def c_source(spec: StepSpec) -> str:
         lines = (f"    vi = v_meas + {P}_LEAD * (v_meas - s->v_prev);\n"
                  f"    vp = s->v_prev + {P}_LEAD * (s->v_prev - s->v_prev2);\n")
         if not E:
-            return lines + (f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
-                            f"                  vi, vp, &s->z[{i}]);\n")
+            return lines + (f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, "
+                            f"{P}_PRIOR, {P}_SIGMA1,\n                  vi, vp, &s->z[{i}]);\n")
         feats = f"    lm_{SLOT_NAMES[slot]}_features(vi, {x_arg}, feat);\n" if spec.extra_count(slot) else ""
         return lines + feats + (
             f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
@@ -625,10 +625,11 @@ def onnx_model(spec: StepSpec):
     if E:  # + a_nn(F): a_scale (aw2 . tanh(a_c (aW1 F + ab1)) / a_c + ab2 + alin . F), zero for a network without
         sc = a.ascale[slots]  # (M, 2): output scale, activation constant
         F3 = op("Reshape", F, iconst("shape_extra3", [M, 1, E]))
-        hid = op("Tanh", op("Add", op("MatMul", F3, const("a_W1", np.swapaxes(a.aW1[slots], -1, -2) * sc[:, 1, None, None])),
-                            const("a_b1", (a.ab1[slots] * sc[:, 1, None])[:, None, :])))
-        add = op("Add", op("Add", op("MatMul", hid, const("a_w2", (a.aw2[slots] / sc[:, 1, None])[:, :, None])),
-                           const("a_b2", a.ab2[slots][:, None, None])), op("MatMul", F3, const("a_lin", a.alin[slots][:, :, None])))
+        aW1 = const("a_W1", np.swapaxes(a.aW1[slots], -1, -2) * sc[:, 1, None, None])  # (M, E, Ha), c folded in
+        hid = op("Tanh", op("Add", op("MatMul", F3, aW1), const("a_b1", (a.ab1[slots] * sc[:, 1, None])[:, None, :])))
+        s_hid = op("MatMul", hid, const("a_w2", (a.aw2[slots] / sc[:, 1, None])[:, :, None]))  # (M, 1, 1)
+        lin = op("MatMul", F3, const("a_lin", a.alin[slots][:, :, None]))
+        add = op("Add", op("Add", s_hid, const("a_b2", a.ab2[slots][:, None, None])), lin)
         f = op("Add", f, op("Reshape", op("Mul", const("a_scale", sc[:, 0, None, None]), add), iconst("shape_m1", [M, 1])))
     # zn 0 + f 0 is 0 when both are finite and NaN otherwise (x 0 never overflows)
     bad = op("IsNaN", op("Add", op("Mul", zn, zero), op("Mul", f, zero)))

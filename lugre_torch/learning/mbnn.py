@@ -120,7 +120,8 @@ class CoefficientNet(nn.Module):
     def forward(self, u: Tensor, f: Tensor | None = None) -> Tensor:
         """u: (..., inputs) -> (...): hidden_layer, the activation and output_layer on the last axis.
 
-        f: (..., extra) the extra inputs' features (None: zeros, the velocity-only net). On long records the same maps are computed features-first ((features, samples) matrices):
+        f: (..., extra) the extra inputs' features (None: zeros, the velocity-only net). On long
+        records the same maps are computed features-first ((features, samples) matrices):
         the backward's reductions then run over contiguous memory, ~1.4x faster for 64 000 samples
         (measured); a few samples (the closed loop's and the reference loop's steps) keep the
         plain layout, which has fewer ops.
@@ -623,8 +624,9 @@ class LuGreMBNN(nn.Module):
         if ne:
             a = self.a_nn
             h = a.hidden_layer.out_features
-            aW1[:h, :ne], ab1[:h], aw2[:h] = f64(a.hidden_layer.weight), f64(a.hidden_layer.bias), f64(a.output_layer.weight)[0]
-            alin[:ne], ab2, ascale = f64(a.linear.weight)[0], float(a.output_layer.bias.detach()), np.array([float(a.out_scale), a.c])
+            aW1[:h, :ne], ab1[:h] = f64(a.hidden_layer.weight), f64(a.hidden_layer.bias)
+            aw2[:h], alin[:ne] = f64(a.output_layer.weight)[0], f64(a.linear.weight)[0]
+            ab2, ascale = float(a.output_layer.bias.detach()), np.array([float(a.out_scale), a.c])
         return dict(W1=W1, b1=b1, w2=w2, b2=b2, scale=scale, c=c, sigma1=float(self.sigma1.detach()),
                     prior=self.prior.detach().cpu().numpy().copy(), lead=float(self.cfg.input_lead),
                     extra=self.extra_spec(), aW1=aW1, ab1=ab1, aw2=aw2, ab2=ab2, alin=alin, ascale=ascale)
@@ -637,7 +639,8 @@ class LuGreMBNN(nn.Module):
         spec[K.X_DIRECTION] = float("direction" in cfg.inputs)
         spec[K.X_RIPPLE] = float("ripple" in cfg.inputs)
         spec[K.X_POSITION] = float("position" in cfg.inputs)
-        spec[K.X_VEPS], spec[K.X_HARMONICS], spec[K.X_PITCH], spec[K.X_XSCALE] = cfg.v_eps, cfg.harmonics, cfg.pitch, cfg.x_scale
+        spec[K.X_VEPS], spec[K.X_HARMONICS] = cfg.v_eps, cfg.harmonics
+        spec[K.X_PITCH], spec[K.X_XSCALE] = cfg.pitch, cfg.x_scale
         return spec
 
 

@@ -297,7 +297,8 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     rng = np.random.default_rng(loop.sensors.seed)
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (nb, n)) if loop.sensors.position_noise_std else np.zeros((nb, n))
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (nb, n)) if loop.sensors.velocity_noise_std else np.zeros((nb, n))
-    outs = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)] + [np.empty((nb, n)) for _ in range(5)]
+    outs = ([np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)]
+            + [np.empty((nb, n)) for _ in range(5)])
     K.closed_loop(v_ref, a_ref, x_ref, loop.plant_vector(), loop.dt, int(loop.substeps),
                   loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, mbnn.extra, mbnn.aW1, mbnn.ab1, mbnn.aw2, mbnn.ab2, mbnn.alin,
@@ -319,9 +320,10 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
     ``compensate(v_meas, t)`` returns the friction compensation (N) for the sample at t (s) with
     measured velocity v_meas (m/s), called once per sample in order (a compiled C step through
     ctypes, an ONNX session); with ``with_position``, ``compensate(v_meas, t, x_meas)`` also gets the
-    encoder reading x_meas (m) of that sample (an MBNN with position inputs, model.inputs). The loop is ``_kernels.closed_loop``'s statement for statement, the
-    plant and switch being the kernel's own compiled functions; a Python loop (~20 us a sample):
-    for checking a deployed compensator in the loop, not for speed.
+    encoder reading x_meas (m) of that sample (an MBNN with position inputs, model.inputs). The loop is
+    ``_kernels.closed_loop``'s statement for statement, the plant and switch being the kernel's own
+    compiled functions; a Python loop (~20 us a sample): for checking a deployed compensator in the
+    loop, not for speed.
     """
     v_ref = np.asarray(v_ref, dtype=np.float64)
     n = v_ref.shape[-1]

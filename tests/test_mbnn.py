@@ -882,7 +882,7 @@ def test_joint_refinement_matches_analytic_friction(stribeck, fitted, nominal):
     p = nominal.friction
     separate, _ = fitted[stribeck]
     joint = copy.deepcopy(separate)
-    report = joint.refine_friction(p, iters=30)
+    report = joint.refine_friction(p, iters=15)  # half of fit_analytic's 30: the test's time (~6 s a case)
     t = np.arange(1600) * T
     v = torch.from_numpy(np.stack([0.035 * np.sin(2 * np.pi * 1.5 * t), 0.008 * np.sin(2 * np.pi * 3.0 * t)]))
     z = torch.zeros(2, dtype=torch.float64)
@@ -897,8 +897,9 @@ def test_joint_refinement_matches_analytic_friction(stribeck, fitted, nominal):
         err_joint = float((joint(v)[0] - ref).pow(2).mean().sqrt())
     assert report["friction_rms_N"] < report["friction_rms_N_before_joint"]
     assert err_joint < err_sep, (err_joint, err_sep)
-    # N; measured 0.31 without and 0.45 with Stribeck, against 0.43 and 4.5 N from the separate fits
-    # (with the |v| input; nets of v alone: ~8 N, the sigma1 cancellation)
+    # N; measured (15 iterations) 0.37 without and 0.68 with Stribeck, against 0.46 and 4.4 N from the
+    # separate fits; 30 iterations: 0.37 and 0.58 (with the |v| input; nets of v alone: ~8 N, the sigma1
+    # cancellation)
     assert err_joint < 1.0, err_joint
 
 

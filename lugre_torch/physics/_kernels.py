@@ -272,7 +272,7 @@ X_COUNT, X_DIRECTION, X_RIPPLE, X_POSITION, X_VEPS, X_HARMONICS, X_PITCH, X_XSCA
 N_EXTRA = 8
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # not inlined: the closed loop's body stays the velocity-only one's (its speed)
 def mbnn_features(spec, v, x, out):
     """The extra inputs' features of v (m/s, the nets' input) and x (m, the encoder position) into out.
 
@@ -327,7 +327,7 @@ def additive_force(aW1, ab1, aw2, ab2, alin, ascale, f):
     return ascale[0] * s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # not inlined, as mbnn_features
 def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin, ascale, f, v, v_prev, z_prev):
     """``mbnn_step`` with the extra inputs' features f (``mbnn_features`` of v_k and x_k) in every net and
     the additive force: T_f = phi z(k) + sigma1 v_k + a_nn(f) (learning.mbnn.LuGreMBNN.step)."""

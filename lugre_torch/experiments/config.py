@@ -7,11 +7,13 @@ dotted name in a one-line message (``run_task``).
 from __future__ import annotations
 
 import difflib
+import os
 import shutil
 import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -47,49 +49,68 @@ def run_task(task: Callable[[Path], int | None]) -> int:
     A ConfigError (bad field), a missing file or a NaN stop prints
     ``error: <message>`` to stderr, removes the run directory if the task
     wrote nothing of its own, and exits non-zero; no traceback.
+
+    In a sweep (``-m``) a failed job does not exit: it prints its line (``error: job N (overrides): ...``),
+    leaves ``error.json`` in its job directory and returns, so the other jobs still run under every
+    launcher; the parent reports the failed jobs and exits non-zero (``exit_if_jobs_failed``).
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
+    from .sweep import clear_failed_job, record_failed_job
+
     out = run_dir()
-    job = HydraConfig.get().job.name
+    hc = HydraConfig.get()
+    job = hc.job.name
+    sweep = hc.mode == RunMode.MULTIRUN
+    overrides = list(hc.overrides.task)
+    label = f"job {hc.job.num} ({' '.join(overrides)}): " if sweep else ""
     keep_freed_memory()  # torch's large tensors reuse freed memory instead of page-faulting (memory.py)
-    stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
     try:
         _refuse_a_finished_run(out)
+    except _Refused as exc:  # before anything is written there (a sweep's job: its line, its marker)
+        print(f"error: {label}{exc}", file=sys.stderr)
+        if sweep:
+            record_failed_job(out, hc.job.num, overrides, str(exc), 2)
+            return 2
+        sys.exit(2)
+    clear_failed_job(out)
+    stdout, sys.stdout = sys.stdout, _Tee(sys.stdout, out / f"{job}.log")  # <script>.log: what the run printed
+    try:
         code = task(out)
     except (ConfigError, FileNotFoundError) as exc:
-        sweep = HydraConfig.get().mode == RunMode.MULTIRUN
-        label = f"job {HydraConfig.get().job.num} ({' '.join(HydraConfig.get().overrides.task)}): " if sweep else ""
         print(f"error: {label}{exc}", file=sys.stderr)
         sys.stdout.log(f"error: {exc}\n")
         sys.stdout, _ = stdout, sys.stdout.close()
-        if not isinstance(exc, _Refused):
-            _remove_if_untouched(out)
-        if sweep:  # the other jobs of the sweep still run; the script exits 2 at the end (exit_if_jobs_failed)
-            FAILED_JOBS.append(label)
+        if sweep:  # the other jobs still run; the parent exits 2 at the end (exit_if_jobs_failed)
+            record_failed_job(out, hc.job.num, overrides, str(exc), 2)
             return 2
+        if not _restore(out):  # a directory that was there before (resume=true refused): as it was
+            _remove_if_untouched(out)
         sys.exit(2)
     except KeyboardInterrupt:
         hint = "the last checkpoint is kept; rerun with resume=true" if job == "train" else "nothing more is written"
         print(f"interrupted: {hint}", file=sys.stderr)
         sys.stdout, _ = stdout, sys.stdout.close()
         sys.exit(130)
+    last_error = sys.stdout.last_error
     sys.stdout, _ = stdout, sys.stdout.close()
     if code:
+        if sweep:  # e.g. a training that diverged (3): reported with its own error line, the sweep goes on
+            record_failed_job(out, hc.job.num, overrides, last_error or f"exit status {code}", code)
+            return code
         sys.exit(code)
     return 0
 
 
-FAILED_JOBS: list[str] = []  # the jobs of this process's sweep refused for bad input (basic launcher)
-
-
 def exit_if_jobs_failed() -> None:
-    """After a sweep: one line naming the failed jobs and exit 2 if any job was refused."""
+    """After a sweep: one line naming each failed job (its overrides and its error) and exit non-zero
+    (2 for bad input, or the largest exit status of the failed jobs)."""
+    from .sweep import FAILED_JOBS, sweep_failure_line
+
     if FAILED_JOBS:
-        print(f"error: sweep: {len(FAILED_JOBS)} job(s) failed: " + "; ".join(j.rstrip(': ') for j in FAILED_JOBS),
-              file=sys.stderr)
-        sys.exit(2)
+        print(f"error: {sweep_failure_line(FAILED_JOBS)}", file=sys.stderr)
+        sys.exit(max(int(j.get("code", 2)) for j in FAILED_JOBS) or 2)
 
 
 class _Tee:
@@ -97,8 +118,11 @@ class _Tee:
 
     def __init__(self, stream, path: Path):
         self.stream, self.file = stream, open(path, "a", buffering=1)
+        self.last_error = ""  # the last 'error: ...' line the run printed (a sweep job's failure, e.g. exit 3)
 
     def write(self, text: str) -> int:
+        if text.startswith("error: "):
+            self.last_error = text[len("error: "):].splitlines()[0]
         self.stream.write(text)
         self.file.write(text)
         return len(text)
@@ -118,23 +142,70 @@ class _Tee:
 
 
 def _outputs(out: Path) -> list[str]:
-    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log)."""
-    return sorted(p.name for p in out.iterdir() if p.name != ".hydra" and p.suffix != ".log") if out.exists() else []
+    """The files of a run in ``out``: everything but Hydra's bookkeeping (.hydra/, <script>.log) and a failed
+    sweep job's error.json."""
+    from .sweep import JOB_ERROR
+
+    return sorted(p.name for p in out.iterdir() if p.name not in (".hydra", JOB_ERROR) and p.suffix != ".log") \
+        if out.exists() else []
 
 
-def _refuse_a_finished_run(out: Path) -> None:
+def _refuse_a_finished_run(out: Path, overrides: list[str] | None = None, key: str = "hydra.run.dir") -> None:
     """A new run (not resume=true, not overwrite=true) into a directory that holds a run's outputs is refused:
-    it would overwrite some of them and leave the others beside its own."""
-    from hydra.core.hydra_config import HydraConfig
+    it would overwrite some of them and leave the others beside its own. Checked before Hydra starts
+    (check_overrides: Hydra would rewrite the finished run's .hydra/), and again in the run (run_task)."""
+    if overrides is None:
+        from hydra.core.hydra_config import HydraConfig
 
-    given = {o.split("=", 1)[0].lstrip("+"): o.split("=", 1)[1].lower() for o in HydraConfig.get().overrides.task
-             if "=" in o}
+        overrides = list(HydraConfig.get().overrides.task)
+    given = {o.split("=", 1)[0].lstrip("+"): o.split("=", 1)[1].lower() for o in overrides if "=" in o}
     if given.get("resume") == "true" or given.get("overwrite") == "true":
         return
     found = _outputs(out)
     if found:
-        raise _Refused(f"hydra.run.dir: {str(out)!r} already holds a run's outputs ({', '.join(found[:4])}"
-                       f"{', ...' if len(found) > 4 else ''}); pass another hydra.run.dir, resume=true or overwrite=true")
+        raise _Refused(f"{key}: {str(out)!r} already holds a run's outputs ({', '.join(found[:4])}"
+                       f"{', ...' if len(found) > 4 else ''}); pass another {key}, resume=true or overwrite=true")
+
+
+_BEFORE: dict[str, Any] = {}  # the run directory as it was before Hydra wrote into it (KeepRunDir)
+
+
+class KeepRunDir(Callback):
+    """Hydra callback (``hydra.callbacks.keep_run_dir`` in every script's config): before a single run, note
+    what its directory already holds (Hydra's .hydra/ files, the logs' sizes), so a run refused there (e.g.
+    ``resume=true`` with a changed experiment) leaves it byte for byte as it was (``_restore``); Hydra
+    rewrites .hydra/ before the script can check anything."""
+
+    def on_run_start(self, config: Any, **kwargs: Any) -> None:
+        _BEFORE.clear()
+        out = Path(str(config.hydra.run.dir)).absolute()
+        if not out.is_dir():
+            return
+        sub = out / str(config.hydra.output_subdir or ".hydra")
+        _BEFORE.update(dir=out, sub=sub, sub_existed=sub.is_dir(),
+                       files={p.name: p.read_bytes() for p in sub.iterdir() if p.is_file()} if sub.is_dir() else {},
+                       logs={p.name: p.stat().st_size for p in out.glob("*.log")})
+
+
+def _restore(out: Path) -> bool:
+    """Put back a directory that existed before this run (KeepRunDir) as it was; False if it did not exist."""
+    if _BEFORE.get("dir") != out.absolute():
+        return False
+    sub: Path = _BEFORE["sub"]
+    if sub.is_dir():
+        for p in sub.iterdir():
+            if p.name not in _BEFORE["files"]:
+                p.unlink()
+        for name, data in _BEFORE["files"].items():
+            (sub / name).write_bytes(data)
+        if not _BEFORE["sub_existed"]:
+            shutil.rmtree(sub, ignore_errors=True)
+    for p in out.glob("*.log"):
+        if p.name in _BEFORE["logs"]:
+            os.truncate(p, _BEFORE["logs"][p.name])
+        else:
+            p.unlink()
+    return True
 
 
 class _Refused(ConfigError):
@@ -258,6 +329,85 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
                         known = []
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
+        _check_additions(config_dir, config_name, base, script)
+        jobs = 1
+        for _, _, values in sweeps:
+            jobs *= len(values) + 1
+        _check_output_dir(config_name, base, argv, jobs)
+
+
+def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
+    """``+key=value`` (or ``++``) that adds a key the script does not have: one line, exit 2 (Hydra would add
+    it and the script would ignore it). A group of the script's own defaults list (``+experiment=...``) is fine."""
+    from hydra import compose
+
+    added = [o for o in overrides if o.startswith("+") and "=" in o]
+    if not added:
+        return
+    known = set(_keys(compose(config_name=config_name, overrides=[o for o in overrides if not o.startswith("+")])))
+    defaults = OmegaConf.load(config_dir / f"{config_name}.yaml").get("defaults", [])
+    groups = {str(next(iter(d))) for d in defaults if OmegaConf.is_dict(d)}
+    for o in added:
+        key = o.lstrip("+").split("=", 1)[0]
+        if key not in known and key not in groups:
+            near = difflib.get_close_matches(key, sorted(known), n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            print(f"error: {key}: not a setting of {script}{hint}", file=sys.stderr)
+            sys.exit(2)
+
+
+def _multirun(argv: list[str]) -> bool:
+    return any(a in ("-m", "--multirun") or a.replace(" ", "").lower() == "hydra.mode=multirun" for a in argv)
+
+
+def _check_output_dir(config_name: str, overrides: list[str], argv: list[str], jobs: int = 1) -> None:
+    """One line and exit 2, before Hydra makes anything, when the run directory (``hydra.sweep.dir`` for a
+    sweep) cannot be made or written (Hydra's own failure there is a traceback), or when it (a job directory
+    ``<sweep dir>/<n>`` of the ``jobs`` of a sweep) holds a finished run and neither resume=true nor
+    overwrite=true is given (Hydra would rewrite that run's .hydra/ before the run could refuse)."""
+    from hydra import compose
+
+    key = "hydra.sweep.dir" if _multirun(argv) else "hydra.run.dir"
+    given = [a for a in argv if a.startswith(("hydra.run.", "hydra.sweep.", "hydra.job."))]
+    try:  # the directory as Hydra will resolve it (${now:...}, ${region.name}, ...)
+        cfg = compose(config_name=config_name, overrides=overrides + given, return_hydra_config=True)
+        path = Path(str(OmegaConf.select(cfg, key))).absolute()
+    except Exception:  # noqa: BLE001 - a composition error is reported by the checks that follow
+        return
+    why = unwritable(path)
+    if why:
+        print(f"error: {key}: {str(path)!r} is not writable ({why}); pass another {key}", file=sys.stderr)
+        sys.exit(2)
+    if key == "hydra.run.dir":
+        dirs = [path]
+    elif OmegaConf.to_container(cfg.hydra.sweep, resolve=False).get("subdir") == "${hydra.job.num}":
+        dirs = [path / str(n) for n in range(jobs)]
+    else:  # another job-directory pattern: run_task refuses each job (after Hydra wrote its .hydra/)
+        dirs = []
+    for d in dirs:
+        try:
+            _refuse_a_finished_run(d, overrides, key)
+        except _Refused as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(2)
+
+
+def unwritable(path: Path) -> str | None:
+    """Why a directory cannot be made at ``path`` and written into (None if it can): a directory is made and
+    removed again in its nearest existing ancestor, which also catches what ``os.access`` misses (root on a
+    read-only or pseudo file system such as /proc)."""
+    import tempfile
+
+    probe = path
+    try:
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir():
+            return f"{str(probe)!r} is not a directory"
+        os.rmdir(tempfile.mkdtemp(prefix=".write_probe.", dir=probe))
+    except OSError as exc:
+        return f"{str(probe)!r}: {exc.strerror or exc}"
+    return None
 
 
 def _check_booleans(cfg, overrides: list[str]) -> None:

@@ -307,7 +307,8 @@ def _with_extra(model: LuGreMBNN, seed: int, size: float = 0.3) -> LuGreMBNN:
     rand = lambda t: t.copy_(size * torch.randn(t.shape, generator=g, dtype=F64))  # noqa: E731
     with torch.no_grad():
         for net in model._nets():
-            rand(net.extra_weight)
+            if net.extra:
+                rand(net.extra_weight)
         for p in (model.a_nn.output_layer.weight, model.a_nn.output_layer.bias, model.a_nn.linear.weight):
             rand(p)
     return model
@@ -435,8 +436,8 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
       it recorded, both models with model.input_lead = ``lead``, which the torch side applies as
       v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here (the kernel's own past samples checked);
       with extra inputs (``inputs``: the start and the reversal model's model.inputs, of different feature
-      counts) the torch model also gets the x_meas the loop recorded, which is the quantized encoder
-      reading of its own x.
+      counts; the reversal model's in a_nn alone, model.inputs_in_nets=false) the torch model also gets
+      the x_meas the loop recorded, which is the quantized encoder reading of its own x.
     """
     DT = T
 
@@ -463,8 +464,8 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
     extra = inputs or ([], [])
     start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead, inputs=extra[0], harmonics=3), nominal,
                             drifted_table1().friction, True, seed=2)
-    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead, inputs=extra[1]), nominal,
-                              drifted_table1().friction, False, seed=3)
+    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead, inputs=extra[1], inputs_in_nets=False),
+                              nominal, drifted_table1().friction, False, seed=3)  # its nets without the features
     if inputs:
         start, reverse = _with_extra(start, 4, 0.05), _with_extra(reverse, 5, 0.05)
     arr = pair_arrays(start, reverse)

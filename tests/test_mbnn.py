@@ -1075,8 +1075,8 @@ def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(no
 def _with_extra_weights(model: LuGreMBNN, seed: int, size: float = 0.05) -> LuGreMBNN:
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
-        for p in [net.extra_weight for net in model._nets()] + [model.a_nn.linear.weight,
-                                                                model.a_nn.output_layer.weight]:
+        for p in [net.extra_weight for net in model._nets() if net.extra] + [model.a_nn.linear.weight,
+                                                                              model.a_nn.output_layer.weight]:
             p.copy_(size * torch.randn(p.shape, generator=g, dtype=F64))
     return model
 
@@ -1220,3 +1220,23 @@ def test_position_inputs_refuse_the_closed_loop_objective():
         cfg.validate()
     cfg.model = MBNNConfig(inputs=["direction"])  # the velocity's direction is there
     cfg.validate()
+
+
+def test_inputs_in_a_nn_alone_add_its_force_to_the_velocity_only_model(nominal, rec_sliding, monkeypatch):
+    """model.inputs_in_nets=false: the nets have no extra columns, so T_f is the velocity-only model's (same
+    weights) plus a_nn(f) exactly, in both layouts (the features-first one of long records too)."""
+    rec = _hand_records(rec_sliding, n=400)
+    x = torch.cumsum(rec.v_meas, -1) * T
+    cfg = MBNNConfig(inputs=["direction", "ripple"], inputs_in_nets=False, hidden=4)
+    model = _with_extra_weights(_residual_model(cfg, nominal, params.drifted_table1().friction, False, seed=6), seed=7)
+    plain = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("a_nn.")})
+    assert not any(net.extra for net in model._nets()) and model.a_nn is not None
+    with torch.no_grad():
+        v_in = model._input_velocity(rec.v_meas)
+        ref = plain(rec.v_meas)[0] + model.a_nn(model.extra_features(v_in, x))
+        for threshold in (10 ** 9, 0):
+            monkeypatch.setattr(CoefficientNet, "FEATURES_FIRST_MIN", threshold)
+            f, _ = model(rec.v_meas, x_meas=x)
+            assert float((f - ref).abs().max()) <= 1e-12 * float(ref.abs().max())
+    assert float(model.a_nn(model.extra_features(v_in, x)).abs().max()) > 0.1  # N: a real additive force

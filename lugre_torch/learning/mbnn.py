@@ -19,8 +19,9 @@ nets' input velocity v_k and the measured (encoder) position x_k, in this order,
     direction  tanh(v_k / v_eps)                                  (1 feature)
     ripple     sin(2 pi j x_k / pitch), cos(2 pi j x_k / pitch)   (2 per harmonic j = 1..harmonics)
     position   x_k / x_scale                                      (1 feature)
-enter each coefficient net as extra hidden-layer columns (started at zero) and an
-additive net a_nn(f) (``AdditiveNet``, its output started at zero):
+enter each coefficient net as extra hidden-layer columns (started at zero; not with
+``model.inputs_in_nets=false``) and an additive net a_nn(f) (``AdditiveNet``, its
+output started at zero):
     T_f(k) = phi_nn z(k) + sigma1 v_k + a_nn(f_k).
 A force ripple sum_j A_j sin(2 pi j x / pitch + phi_j) is no bristle effect: it
 is a_nn's linear part exactly (see ``AdditiveNet``).
@@ -227,11 +228,19 @@ class MBNNConfig:
     harmonics: int = 2  # 'ripple': sin and cos of 2 pi j x / pitch for j = 1 .. harmonics
     x_scale: float = 0.05  # m, 'position' = x / x_scale
     hidden_additive: int | None = None  # neurons of a_nn (null: hidden)
+    # the coefficient nets read the extra features too (their hidden layers' extra columns); false: a_nn
+    # alone carries them (fewer weights: 3 x hidden per feature less), the nets stay the velocity-only ones
+    inputs_in_nets: bool = True
 
     @property
     def needs_position(self) -> bool:
         """Whether the features need the measured position x (records.x_meas, the loop's encoder reading)."""
         return "ripple" in self.inputs or "position" in self.inputs
+
+    @property
+    def n_net_extra(self) -> int:
+        """How many extra feature columns each coefficient net's hidden layer reads (0 unless inputs_in_nets)."""
+        return self.n_extra if self.inputs_in_nets else 0
 
     @property
     def n_extra(self) -> int:
@@ -288,10 +297,10 @@ class LuGreMBNN(nn.Module):
         n, m, r = cfg.sizes()
         v = torch.linspace(-cfg.v_max, cfg.v_max, 401, dtype=torch.float64)
         theta, _, phi = bilinear_coefficients(v, v, T, nominal, stribeck)
-        ab, ne = cfg.abs_input, cfg.n_extra
-        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab, ne)
-        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab, ne)
-        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab, ne)
+        ab, ne, nn_e = cfg.abs_input, cfg.n_extra, cfg.n_net_extra
+        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab, nn_e)
+        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab, nn_e)
+        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab, nn_e)
         # sigma_f of eq 24 = nominal sigma1 * sigma1_gain; a dimensionless parameter keeps
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
@@ -325,7 +334,7 @@ class LuGreMBNN(nn.Module):
         features = None
         if v.numel() >= CoefficientNet.FEATURES_FIRST_MIN:
             cols = [v, v_prev] + ([v.abs(), v_prev.abs()] if self.cfg.abs_input else [])
-            if extra is not None:
+            if extra is not None and self.cfg.n_net_extra:
                 cols += list(extra.unbind(-1))
             cols.append(torch.ones_like(v))
             features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
@@ -361,7 +370,7 @@ class LuGreMBNN(nn.Module):
         samples (measured); built from the parameters each call, so autograd reaches them. The extra
         inputs' features f (model.inputs) follow the velocities, unscaled.
         """
-        nv, ne = (4 if self.cfg.abs_input else 2), self.cfg.n_extra
+        nv, ne = (4 if self.cfg.abs_input else 2), self.cfg.n_net_extra
         features = nv + ne + 1
         nets = self._nets()
         H = max(net.hidden_layer.out_features for net in nets)
@@ -465,7 +474,8 @@ class LuGreMBNN(nn.Module):
         storage and version stand for its values)."""
         return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
                 CoefficientNet.FEATURES_FIRST_MIN, self.prior.data_ptr(), self.prior._version,
-                tuple(self.cfg.inputs), self.cfg.v_eps, self.cfg.pitch, self.cfg.harmonics, self.cfg.x_scale)
+                tuple(self.cfg.inputs), self.cfg.v_eps, self.cfg.pitch, self.cfg.harmonics, self.cfg.x_scale,
+                self.cfg.inputs_in_nets)
 
     def _inputs(self, v_meas: Tensor, x_meas: Tensor | None = None) -> "NetInputs":
         """The prepared inputs of a measured record, reused while the record and ``_input_key`` are unchanged.
@@ -612,7 +622,7 @@ class LuGreMBNN(nn.Module):
         for i, net in enumerate(nets):
             h = net.hidden_layer.out_features
             W1[i][:h, list(self._columns(net))] = f64(net.hidden_layer.weight)
-            if ne:
+            if net.extra:
                 W1[i][:h, 4:4 + ne] = f64(net.extra_weight)
             b1[i, :h] = f64(net.hidden_layer.bias)
             w2[i, :h] = f64(net.output_layer.weight)[0]

@@ -298,7 +298,9 @@ def test_mbnn_step_equals_model_step(nominal):
 
 
 # the extra inputs (model.inputs): every feature, ripple of three harmonics, other constants than the defaults
-EXTRA = MBNNConfig(inputs=["position", "direction", "ripple"], harmonics=3, pitch=0.02, x_scale=0.04, v_eps=2e-3)
+# the nets read two of them (model.net_inputs; feature columns 0 and 7), a_nn all
+EXTRA = MBNNConfig(inputs=["position", "direction", "ripple"], harmonics=3, pitch=0.02, x_scale=0.04, v_eps=2e-3,
+                   net_inputs=["position", "direction"])
 
 
 def _with_extra(model: LuGreMBNN, seed: int, size: float = 0.3) -> LuGreMBNN:
@@ -436,7 +438,7 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
       it recorded, both models with model.input_lead = ``lead``, which the torch side applies as
       v_meas(k) + lead (v_meas(k) - v_meas(k-1)) written out here (the kernel's own past samples checked);
       with extra inputs (``inputs``: the start and the reversal model's model.inputs, of different feature
-      counts; the reversal model's in a_nn alone, model.inputs_in_nets=false) the torch model also gets
+      counts; the reversal model's in a_nn alone, model.net_inputs=[]) the torch model also gets
       the x_meas the loop recorded, which is the quantized encoder reading of its own x.
     """
     DT = T
@@ -462,9 +464,9 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
     assert d.std() == pytest.approx(sigma, rel=0.05)
 
     extra = inputs or ([], [])
-    start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead, inputs=extra[0], harmonics=3), nominal,
-                            drifted_table1().friction, True, seed=2)
-    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead, inputs=extra[1], inputs_in_nets=False),
+    start = residual_model(MBNNConfig(hidden=5, residual=True, input_lead=lead, inputs=extra[0], harmonics=3,
+                                      net_inputs=["ripple", "position"]), nominal, drifted_table1().friction, True, seed=2)
+    reverse = residual_model(MBNNConfig(hidden=6, residual=True, input_lead=lead, inputs=extra[1], net_inputs=[]),
                               nominal, drifted_table1().friction, False, seed=3)  # its nets without the features
     if inputs:
         start, reverse = _with_extra(start, 4, 0.05), _with_extra(reverse, 5, 0.05)
@@ -488,7 +490,7 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
             f_lead, _ = model(torch.from_numpy(vm), x_meas=xm)  # forward applies the same lead itself
             if inputs:  # the extra inputs change the estimate (by more than rounding)
                 plain, _ = model._friction_of(model._prepare(vt, previous(vt), torch.zeros(len(vm), model.cfg.n_extra, dtype=F64)))
-                assert np.abs(plain.numpy() - f.numpy()).max() > 1e-2 * np.abs(f.numpy()).max()
+                assert np.abs(plain.numpy() - f.numpy()).max() > 0.1  # N
         np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
         np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
     if lead:  # the lead changes the estimate (by more than rounding)

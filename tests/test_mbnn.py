@@ -1042,11 +1042,11 @@ def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(no
 
     Tolerance: the truth is exactly representable (a_nn's linear path spans the two harmonics' sin and
     cos, the prior is the true LuGre), so the floor is zero and only the optimizer's convergence is left:
-    8 LM epochs take the train cost from 17 to ~5e-6 (mm/s)^2 and leave a_nn within 0.003 N of the
-    closed form over the records' span (measured); 2 % of the ripple's amplitude (0.028 N) leaves a 10x
-    margin. The held-out records (other speeds and directions over the same span) are within 2 % RMS of
-    the friction (measured 0.2 %). The velocity-only model's error stays near the ripple (measured
-    133 % of its RMS): more than 70 %.
+    8 LM epochs take the train cost from 17 to ~2e-7 (mm/s)^2 and leave a_nn within 0.4 mN of the closed
+    form over the records' span and the held-out friction within 0.1 mN RMS (measured); the bounds, 0.5 %
+    of the ripple's amplitude (7 mN) and of its RMS (3.7 mN), leave a margin of >20x for other machines'
+    rounding and LM's path. The velocity-only model's error stays near the ripple (measured 133 % of its
+    RMS): more than 70 %.
     """
     train, _ = lugre_plus_ripple_records([(0.04, 8.0, -0.03), (-0.04, 5.0, 0.03), (0.03, 3.0, -0.015),
                                           (-0.035, 6.0, 0.015)], nominal)
@@ -1062,13 +1062,13 @@ def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(no
             f, _ = model(held.v_meas, x_meas=held.x_meas)
         errors[tuple(inputs)] = float(np.sqrt(np.mean((f.numpy() - f_held) ** 2)))
         if inputs:
-            assert result.history["cost"][-1] < 1e-5 * result.history["initial_cost"]
+            assert result.history["cost"][-1] < 1e-6 * result.history["initial_cost"]
             xs = torch.linspace(-0.03, 0.03, 241, dtype=F64)  # the training span, 2.5 pitches
             with torch.no_grad():
                 a = model.a_nn(model.extra_features(torch.full_like(xs, 0.03), xs)).numpy()
             amplitude = sum(a_ for a_, _ in RIPPLE)
-            assert np.abs(a - ripple_force(xs.numpy())).max() < 0.02 * amplitude
-    assert errors[("ripple",)] < 0.02 * ripple_rms, errors
+            assert np.abs(a - ripple_force(xs.numpy())).max() < 0.005 * amplitude
+    assert errors[("ripple",)] < 0.005 * ripple_rms, errors
     assert errors[()] > 0.7 * ripple_rms, errors
 
 
@@ -1087,7 +1087,8 @@ def test_extra_inputs_fast_path_step_layout_and_jacobian_agree(nominal, rec_slid
     no number; the LM residuals give the cost, J^T r / M its autograd gradient, and J's columns of the new
     parameters (extra columns, a_nn) equal central differences of the residuals (v_n - v_meas, from
     nominal_response)."""
-    cfg = MBNNConfig(inputs=["direction", "ripple", "position"], hidden=4, harmonics=1)
+    cfg = MBNNConfig(inputs=["direction", "ripple", "position"], hidden=4, harmonics=1,
+                     net_inputs=["direction", "ripple", "position"])
     model = _with_extra_weights(_residual_model(cfg, nominal, params.drifted_table1().friction, False, seed=4), seed=3)
     n = 500  # samples 0.1-0.25 s of the break-away into sliding, the window from sample 100
     rec = _hand_records(rec_sliding, n=n, start=[100, 100])
@@ -1152,7 +1153,7 @@ def test_extra_inputs_start_from_the_prior_and_without_them_the_model_is_unchang
     out = []
     for inputs in ([], ["direction", "ripple", "position"]):
         torch.manual_seed(11)
-        model = LuGreMBNN(MBNNConfig(inputs=inputs), nominal.friction, T, True)
+        model = LuGreMBNN(MBNNConfig(inputs=inputs, net_inputs=inputs), nominal.friction, T, True)
         model.use_prior(prior)
         with torch.no_grad():
             out.append((model(rec.v_meas, x_meas=x)[0], model))
@@ -1171,20 +1172,22 @@ def test_checkpoint_keeps_the_inputs_and_one_without_them_loads_as_velocity_only
 
     from lugre_torch.learning.checkpoint import load_model, model_from_checkpoint, save_checkpoint
 
-    cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=["ripple", "direction"], harmonics=3, pitch=0.03),
+    cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=["ripple", "direction"], harmonics=3, pitch=0.03,
+                                       net_inputs=["ripple"]),
                       region=R.RegionConfig(name="reverse"))
     model = _with_extra_weights(LuGreMBNN(cfg.model, nominal.friction, T, False), seed=2)
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, model, torch.optim.SGD(model.parameters(), lr=0.1), {}, cfg, nominal, 1, {})
     back = load_model(path)
     assert back.cfg.inputs == ["ripple", "direction"] and back.cfg.harmonics == 3 and back.cfg.pitch == 0.03
+    assert back.cfg.net_inputs == ["ripple"] and back.theta_nn.extra_index == [1, 2, 3, 4, 5, 6]  # after direction
     v = 0.03 * torch.sin(torch.linspace(0, 6, 300, dtype=F64))
     x = torch.cumsum(v, 0) * T
     with torch.no_grad():
         assert torch.equal(back(v, x_meas=x)[0], model(v, x_meas=x)[0])
     plain = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
     old = {k: val for k, val in asdict(plain.cfg).items()
-           if k not in ("inputs", "v_eps", "pitch", "harmonics", "x_scale", "hidden_additive")}
+           if k not in ("inputs", "v_eps", "pitch", "harmonics", "x_scale", "hidden_additive", "net_inputs")}
     ck = {"model": old, "nominal_friction": asdict(nominal.friction), "dt": T, "region": "reverse",
           "state_dict": plain.state_dict()}
     loaded = model_from_checkpoint(ck)
@@ -1201,6 +1204,8 @@ def test_checkpoint_keeps_the_inputs_and_one_without_them_loads_as_velocity_only
     (dict(x_scale=-0.05), "model.x_scale: must be > 0 m"),
     (dict(v_eps=0.0), "model.v_eps: must be > 0 m/s"),
     (dict(hidden_additive=0), "model.hidden_additive: must be an integer >= 1"),
+    (dict(net_inputs=["bar"]), "model.net_inputs: unknown input 'bar' (allowed: direction, ripple, position)"),
+    (dict(inputs="ripple"), "model.inputs: must be a list of names"),
 ])
 def test_mbnn_config_rejects_bad_inputs(kwargs, message):
     with pytest.raises(ConfigError) as info:
@@ -1223,11 +1228,11 @@ def test_position_inputs_refuse_the_closed_loop_objective():
 
 
 def test_inputs_in_a_nn_alone_add_its_force_to_the_velocity_only_model(nominal, rec_sliding, monkeypatch):
-    """model.inputs_in_nets=false: the nets have no extra columns, so T_f is the velocity-only model's (same
+    """model.net_inputs=[]: the nets have no extra columns, so T_f is the velocity-only model's (same
     weights) plus a_nn(f) exactly, in both layouts (the features-first one of long records too)."""
     rec = _hand_records(rec_sliding, n=400)
     x = torch.cumsum(rec.v_meas, -1) * T
-    cfg = MBNNConfig(inputs=["direction", "ripple"], inputs_in_nets=False, hidden=4)
+    cfg = MBNNConfig(inputs=["direction", "ripple"], net_inputs=[], hidden=4)
     model = _with_extra_weights(_residual_model(cfg, nominal, params.drifted_table1().friction, False, seed=6), seed=7)
     plain = LuGreMBNN(MBNNConfig(hidden=4), nominal.friction, T, False)
     plain.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("a_nn.")})

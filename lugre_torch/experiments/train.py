@@ -132,6 +132,7 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
         "init": cfg.model.init,
         "residual": cfg.model.residual,
         "inputs": list(cfg.model.inputs),  # model.inputs beyond the velocity ([]: the paper's)
+        "net_inputs": [n for n in cfg.model.net_inputs if n in cfg.model.inputs],  # those the coefficient nets read
         "nominal_sensor": cfg.region.nominal_sensor,
         # the cost if the learner knew the simulated plant exactly (objective.floor_cost)
         "floor_cost": None if prep else floor_cost(cfg.plant.simulated_stage, result.train.to("cpu"), cfg.plant.dt),

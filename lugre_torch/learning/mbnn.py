@@ -19,9 +19,9 @@ nets' input velocity v_k and the measured (encoder) position x_k, in this order,
     direction  tanh(v_k / v_eps)                                  (1 feature)
     ripple     sin(2 pi j x_k / pitch), cos(2 pi j x_k / pitch)   (2 per harmonic j = 1..harmonics)
     position   x_k / x_scale                                      (1 feature)
-enter each coefficient net as extra hidden-layer columns (started at zero; not with
-``model.inputs_in_nets=false``) and an additive net a_nn(f) (``AdditiveNet``, its
-output started at zero):
+enter an additive net a_nn(f) (``AdditiveNet``, its output started at zero) and, for
+those also in ``model.net_inputs`` (default: direction), each coefficient net as extra
+hidden-layer columns (started at zero):
     T_f(k) = phi_nn z(k) + sigma1 v_k + a_nn(f_k).
 A force ripple sum_j A_j sin(2 pi j x / pitch + phi_j) is no bristle effect: it
 is a_nn's linear part exactly (see ``AdditiveNet``).
@@ -99,21 +99,24 @@ class CoefficientNet(nn.Module):
     every reversal happens) a tanh net of v alone only smooths over; the
     extra input makes the fit about 10x more accurate at the same size.
 
-    With ``extra`` > 0 the hidden layer also reads the extra inputs' features f (``input_features``,
-    dimensionless, not scaled): sum_i IW_ij x_i + sum_l FW_lj f_l + bi_j, FW (``extra_weight``) started
-    at zero, so the net starts as the function of the velocity alone.
+    With ``extra`` (the indices of the features it reads, model.net_inputs) the hidden layer also reads
+    those of the extra inputs' features f (``input_features``, dimensionless, not scaled):
+    sum_i IW_ij x_i + sum_l FW_lj f_l + bi_j, FW (``extra_weight``) started at zero, so the net starts as
+    the function of the velocity alone.
     """
 
     def __init__(self, inputs: int, hidden: int, c: float, in_scale: float, out_scale: float,
-                 abs_input: bool = False, extra: int = 0):
+                 abs_input: bool = False, extra: list[int] | tuple[int, ...] = ()):
         super().__init__()
-        self.c, self.abs_input, self.extra = c, abs_input, extra
+        self.c, self.abs_input = c, abs_input
+        self.extra_index = list(extra)
+        self.extra = len(self.extra_index)
         self.hidden_layer = nn.Linear(inputs * (2 if abs_input else 1), hidden)
         self.output_layer = nn.Linear(hidden, 1)
         self.register_buffer("in_scale", torch.tensor(float(in_scale), dtype=torch.float64))
         self.register_buffer("out_scale", torch.tensor(float(out_scale), dtype=torch.float64))
-        if extra:  # zeros, no draw from the generator: the velocity columns are the default net's
-            self.extra_weight = nn.Parameter(torch.zeros(hidden, extra))
+        if self.extra:  # zeros, no draw from the generator: the velocity columns are the default net's
+            self.extra_weight = nn.Parameter(torch.zeros(hidden, self.extra))
 
     # samples from which the features-first layout (and LuGreMBNN._stacked_maps) pays (measured)
     FEATURES_FIRST_MIN = 4096
@@ -121,7 +124,8 @@ class CoefficientNet(nn.Module):
     def forward(self, u: Tensor, f: Tensor | None = None) -> Tensor:
         """u: (..., inputs) -> (...): hidden_layer, the activation and output_layer on the last axis.
 
-        f: (..., extra) the extra inputs' features (None: zeros, the velocity-only net). On long
+        f: (..., n) all the extra inputs' features (None: zeros, the velocity-only net); the net reads
+        its ``extra_index`` columns. On long
         records the same maps are computed features-first ((features, samples) matrices):
         the backward's reductions then run over contiguous memory, ~1.4x faster for 64 000 samples
         (measured); a few samples (the closed loop's and the reference loop's steps) keep the
@@ -130,6 +134,8 @@ class CoefficientNet(nn.Module):
         x = u / self.in_scale
         hid, out = self.hidden_layer, self.output_layer
         extra = f is not None and self.extra > 0
+        if extra and self.extra_index != list(range(f.shape[-1])):
+            f = f[..., self.extra_index]
         if x.numel() < self.FEATURES_FIRST_MIN * x.shape[-1]:
             if self.abs_input:
                 x = torch.cat([x, x.abs()], dim=-1)
@@ -228,9 +234,11 @@ class MBNNConfig:
     harmonics: int = 2  # 'ripple': sin and cos of 2 pi j x / pitch for j = 1 .. harmonics
     x_scale: float = 0.05  # m, 'position' = x / x_scale
     hidden_additive: int | None = None  # neurons of a_nn (null: hidden)
-    # the coefficient nets read the extra features too (their hidden layers' extra columns); false: a_nn
-    # alone carries them (fewer weights: 3 x hidden per feature less), the nets stay the velocity-only ones
-    inputs_in_nets: bool = True
+    # which of model.inputs the coefficient nets read too (extra hidden-layer columns); the others enter
+    # a_nn alone. Default direction: friction levels that differ with the direction are a bristle-model
+    # effect; a ripple is an additive force, and fed to the nets too it overfits the reversal records
+    # (held-out cost 4x higher, measured: docs/design.md)
+    net_inputs: list[str] = field(default_factory=lambda: ["direction"])
 
     @property
     def needs_position(self) -> bool:
@@ -238,9 +246,22 @@ class MBNNConfig:
         return "ripple" in self.inputs or "position" in self.inputs
 
     @property
+    def net_features(self) -> list[int]:
+        """The indices (into ``input_features``' columns) of the features the coefficient nets read: those of
+        the inputs in both model.inputs and model.net_inputs."""
+        out, i = [], 0
+        for name in INPUTS:
+            if name in self.inputs:
+                n = 2 * self.harmonics if name == "ripple" else 1
+                if name in self.net_inputs:
+                    out += range(i, i + n)
+                i += n
+        return out
+
+    @property
     def n_net_extra(self) -> int:
-        """How many extra feature columns each coefficient net's hidden layer reads (0 unless inputs_in_nets)."""
-        return self.n_extra if self.inputs_in_nets else 0
+        """How many extra feature columns each coefficient net's hidden layer reads."""
+        return len(self.net_features)
 
     @property
     def n_extra(self) -> int:
@@ -263,14 +284,19 @@ class MBNNConfig:
             require(math.isfinite(val) and val > 0, f"{path}.{name}", "> 0", val)
         require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, f"{path}.input_lead",
                 "in [0, 4] samples", self.input_lead)
-        if isinstance(self.inputs, str):  # a lone name, not a list
-            raise ConfigError(f"{path}.inputs: must be a list of names (got {self.inputs!r}; write [{self.inputs}])")
+        for key in ("inputs", "net_inputs"):
+            if isinstance(getattr(self, key), str):  # a lone name, not a list
+                raise ConfigError(f"{path}.{key}: must be a list of names (got {getattr(self, key)!r}; "
+                                  f"write [{getattr(self, key)}])")
         for name in self.inputs:
             if name not in INPUTS:
                 raise ConfigError(f"{path}.inputs: unknown input {name!r} (allowed: {', '.join(INPUTS)})")
         for name in set(self.inputs):
             require(list(self.inputs).count(name) == 1, f"{path}.inputs", f"names given once ({name!r} repeats)",
                     list(self.inputs))
+        for name in self.net_inputs:
+            if name not in INPUTS:
+                raise ConfigError(f"{path}.net_inputs: unknown input {name!r} (allowed: {', '.join(INPUTS)})")
         require(math.isfinite(self.v_eps) and self.v_eps > 0, f"{path}.v_eps", "> 0 m/s", self.v_eps)
         require(math.isfinite(self.pitch) and self.pitch > 0, f"{path}.pitch", "> 0 m", self.pitch)
         require(float(self.harmonics).is_integer() and self.harmonics >= 1, f"{path}.harmonics",
@@ -297,10 +323,10 @@ class LuGreMBNN(nn.Module):
         n, m, r = cfg.sizes()
         v = torch.linspace(-cfg.v_max, cfg.v_max, 401, dtype=torch.float64)
         theta, _, phi = bilinear_coefficients(v, v, T, nominal, stribeck)
-        ab, ne, nn_e = cfg.abs_input, cfg.n_extra, cfg.n_net_extra
-        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab, nn_e)
-        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab, nn_e)
-        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab, nn_e)
+        ab, ne, sel = cfg.abs_input, cfg.n_extra, cfg.net_features
+        self.theta_nn = CoefficientNet(1, n, cfg.c, cfg.v_scale, float(theta.abs().max()), ab, sel)
+        self.varphi_nn = CoefficientNet(2, m, cfg.c, cfg.v_scale, 1.0, ab, sel)
+        self.phi_nn = CoefficientNet(1, r, cfg.c, cfg.v_scale, float(phi.abs().max()), ab, sel)
         # sigma_f of eq 24 = nominal sigma1 * sigma1_gain; a dimensionless parameter keeps
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
@@ -334,8 +360,8 @@ class LuGreMBNN(nn.Module):
         features = None
         if v.numel() >= CoefficientNet.FEATURES_FIRST_MIN:
             cols = [v, v_prev] + ([v.abs(), v_prev.abs()] if self.cfg.abs_input else [])
-            if extra is not None and self.cfg.n_net_extra:
-                cols += list(extra.unbind(-1))
+            if extra is not None and self.cfg.n_net_extra:  # the features the nets read
+                cols += [extra[..., i] for i in self.cfg.net_features]
             cols.append(torch.ones_like(v))
             features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
         prior = None
@@ -475,7 +501,7 @@ class LuGreMBNN(nn.Module):
         return (self.cfg.input_lead, self.cfg.abs_input, self.cfg.residual, self.stribeck, self.T,
                 CoefficientNet.FEATURES_FIRST_MIN, self.prior.data_ptr(), self.prior._version,
                 tuple(self.cfg.inputs), self.cfg.v_eps, self.cfg.pitch, self.cfg.harmonics, self.cfg.x_scale,
-                self.cfg.inputs_in_nets)
+                tuple(self.cfg.net_inputs))
 
     def _inputs(self, v_meas: Tensor, x_meas: Tensor | None = None) -> "NetInputs":
         """The prepared inputs of a measured record, reused while the record and ``_input_key`` are unchanged.
@@ -622,8 +648,8 @@ class LuGreMBNN(nn.Module):
         for i, net in enumerate(nets):
             h = net.hidden_layer.out_features
             W1[i][:h, list(self._columns(net))] = f64(net.hidden_layer.weight)
-            if net.extra:
-                W1[i][:h, 4:4 + ne] = f64(net.extra_weight)
+            if net.extra:  # the columns of the features it reads
+                W1[i][:h, [4 + j for j in net.extra_index]] = f64(net.extra_weight)
             b1[i, :h] = f64(net.hidden_layer.bias)
             w2[i, :h] = f64(net.output_layer.weight)[0]
             b2[i] = float(net.output_layer.bias.detach())

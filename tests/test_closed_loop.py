@@ -424,6 +424,33 @@ def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
     np.testing.assert_allclose(res.compensation[0], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
+def test_true_friction_feeds_the_plants_own_friction_forward():
+    """compensator 'true_friction': its force at each sample is the true plant's LuGre friction at the stage's
+    true (v, z) of that instant, written out here from eqs 2-4 and 6 (Stribeck where the switch left it on), and
+    it leaves the motion start's velocity error far below the oracle's (the oracle estimates the bristles from the
+    measured velocity; the stage's residual error with 'true_friction' is the friction's change within a held
+    sample)."""
+    from lugre_torch.physics.params import StribeckSwitch, drifted_table1
+
+    true = drifted_table1()
+    loop = Loop(plant=true, nominal=Stage(), switch=StribeckSwitch()).validate()
+    t = C.time_grid(0.5, loop.dt)
+    cmd = C.make_command("sin_pi", t)  # Table 2's motion start
+    comps = [Compensator("none"), Compensator("observer", friction=true.friction, switch=StribeckSwitch()),
+             Compensator("true_friction")]
+    res = run_closed_loop(loop, *(np.repeat(a[None], 3, 0) for a in (cmd.v, cmd.a, cmd.x)), comps)
+    p, v, z, s = true.friction, res.v[2], res.z[2], res.stribeck[2]
+    g = np.where(s, p.Fc + (p.Fs - p.Fc) * np.exp(-((np.abs(v) / p.vs) ** p.stribeck_exponent)), p.Fc)
+    ref = p.sigma0 * z + p.sigma1 * (v - p.sigma0 * np.abs(v) * z / g) + p.sigma2 * v
+    assert np.abs(ref).max() > 20.0 and (~s).any() and s.any()  # breaks away past Fc, the switch acts
+    np.testing.assert_allclose(res.compensation[2], ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    np.testing.assert_array_equal(res.compensation[2], res.friction[2])
+    err = np.abs(cmd.v - res.v) * 1e3  # mm/s
+    assert err[0].max() > 10.0  # the uncompensated stage sticks
+    assert err[2].max() < 0.6 * err[1].max()  # Emax: 0.75 against the oracle's 1.52 mm/s
+    assert np.sqrt((err[2] ** 2).mean()) < 0.5 * np.sqrt((err[1] ** 2).mean())  # Erms: 0.17 against 0.43
+
+
 def test_compensator_rejects_a_bad_input_lead():
     with pytest.raises(ConfigError, match=r"^compensator[.]input_lead: must be in \[0, 4\]"):
         Compensator("observer", input_lead=-1.0).row()

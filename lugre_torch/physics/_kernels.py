@@ -138,6 +138,7 @@ N_CTRL = 11  # C_OFFSET: the encoder grid's phase (sensors.position_offset)
 # compensator kinds (per batch row)
 COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
 COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
+COMP_TRUE = 8  # the true plant's own friction at its true state (true_disturbance), fed forward: not realizable
 # compensator row: a plant vector (friction model of static/observer kinds), then the blend
 # Q_LEAD: samples an observer's input velocity is advanced by, v + lead (v - v_prev)
 Q_T1, Q_T2, Q_VEXIT, Q_VSTILL, Q_REARM, Q_BLEND, Q_CLIP, Q_LEAD = range(N_PLANT, N_PLANT + 8)
@@ -215,6 +216,14 @@ def observer_step(q, v, z, latched, still, dt):
     return friction_at(v, z, q, s), z, latched, still
 
 
+@njit(cache=True, inline="always")
+def true_disturbance(x, v, z, t, p, stribeck):
+    """The force (N) the true plant's friction exerts at its true state (x, v, z) at time t: what the
+    compensator 'true_friction' feeds forward (not realizable on hardware; the limit of what a friction
+    compensator can reach in this loop). Today the LuGre friction alone (x and t are unused)."""
+    return friction_at(v, z, p, stribeck)
+
+
 @njit(cache=True, parallel=True)
 def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
                 lead, pos_noise, vel_noise, o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r):
@@ -276,6 +285,8 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             elif kind == COMP_OBSERVER:
                 vo = lead_velocity(vm, vprev, q[b, Q_LEAD])
                 comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt)
+            elif kind == COMP_TRUE:  # before the MBNN kinds' branch (kind >= COMP_MBNN_START)
+                comp = true_disturbance(x, v, z, t, p, s)
             elif kind >= COMP_MBNN_START:
                 # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])

@@ -70,7 +70,9 @@ COMPENSATOR_KINDS = {
     "mbnn_reverse": K.COMP_MBNN_REVERSE,
     "mbnn_time": K.COMP_MBNN_TIME,
     "mbnn_state": K.COMP_MBNN_STATE,
+    "true_friction": K.COMP_TRUE,  # the true plant's friction at its true state, fed forward (not realizable)
 }
+MBNN_KIND_CODES = (K.COMP_MBNN_START, K.COMP_MBNN_REVERSE, K.COMP_MBNN_TIME, K.COMP_MBNN_STATE)
 
 
 @dataclass
@@ -84,7 +86,8 @@ class Compensator:
     with t1, t2; mbnn_state: the blend ramps from the start to the reversal
     network over blend_time once |v_meas| exceeds exit_velocity, and back
     to the start network after standing still (|v_meas| < standstill_velocity
-    for rearm_time).
+    for rearm_time); true_friction: the true plant's own friction at its true
+    state at t_k (``_kernels.true_disturbance``), not realizable on hardware.
     """
 
     kind: str = "none"
@@ -260,7 +263,7 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     kinds = np.array([COMPENSATOR_KINDS.get(c.kind, -1) for c in compensators], dtype=np.int64)
     q = np.stack([c.row() for c in compensators])
     mbnn = mbnn or MBNNArrays.empty()
-    if (kinds >= K.COMP_MBNN_START).any() and not mbnn.sigma1.any() and not mbnn.w2.any():
+    if np.isin(kinds, MBNN_KIND_CODES).any() and not mbnn.sigma1.any() and not mbnn.w2.any():
         raise ConfigError("compensator.kind: an mbnn compensator needs trained networks (mbnn arrays are empty)")
     rng = np.random.default_rng(loop.sensors.seed)
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (nb, n)) if loop.sensors.position_noise_std else np.zeros((nb, n))

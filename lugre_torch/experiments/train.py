@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 
 from ..files import write_text
 from ..learning.checkpoint import CHECKPOINT
-from ..learning.fit import TrainConfig, fit
+from ..learning.fit import FitResult, TrainConfig, fit
 from ..learning.objective import floor_cost, nominal_response
 
 
@@ -40,6 +40,12 @@ def hparams(cfg: TrainConfig) -> dict:
 
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     """Train, then write metrics.json and the figures; 3 if the cost became non-finite."""
+    return run(cfg, out, raw_cfg)[0]
+
+
+def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "FitResult | None"]:
+    """``main``, returning (exit code, the FitResult or None); ``fit_extra`` goes to ``fit`` (records, snapshot,
+    initial: what reproduce.py's selection and rounds pass)."""
     t_start = time.time()
     slurm = os.environ.get("SLURM_CPUS_PER_TASK", "")
     threads = cfg.threads or (int(slurm) if slurm.isdigit() else 0)  # null in a SLURM job: its cpus_per_task
@@ -88,12 +94,12 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
               f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
               f"{cfg.resolved_objective}")
     try:
-        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **fit_kwargs)
+        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **{**fit_kwargs, **fit_extra})
         if result.stop_reason == "diverged":
             h = result.history
             print(f"error: training diverged at epoch {h['diverged_epoch']}: the cost is {h['diverged_cost']}; the "
                   f"last finite checkpoint (epoch {result.epochs}) is kept in {out / CHECKPOINT}", flush=True)
-            return 3
+            return 3, None
         history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
         from .plots import plot_cost, plot_friction_estimate
         from .plots_recorded import plot_windows
@@ -151,4 +157,4 @@ def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     write_text(out / "metrics.json", json.dumps(metrics, indent=2))
     print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, held-out {metrics['heldout_cost']:.4g}, "
           f"{epochs} epochs, converged={result.converged} ({result.stop_reason}), {metrics['wall_time_s']:.0f} s -> {out}")
-    return 0
+    return 0, result

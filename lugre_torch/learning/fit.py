@@ -225,7 +225,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         records: Optional[tuple[Records, Records]] = None,
         closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
         checkpoint_extra: Optional[dict] = None,
-        select: Optional[Callable[[LuGreMBNN, Stage], float]] = None) -> FitResult:
+        select: Optional[Callable[[LuGreMBNN, Stage], float]] = None,
+        snapshot: Optional[Callable[[int, LuGreMBNN], None]] = None,
+        initial: Optional["FitResult"] = None) -> FitResult:
     """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
@@ -239,6 +241,10 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     select: a validation score (lower is better) of (model, nominal plant), evaluated before the first
     epoch and after each; the weights of the best epoch are the result and the final checkpoint
     (``history["selected_epoch"]``, ``history["select"]``).
+    snapshot: called with (epoch, model) after the init (epoch 0) and after each epoch, before any selection
+    (the callee copies what it keeps, e.g. the weights at chosen epochs).
+    initial: start from this result's trained model (weights and prior) and nominal plant (its init report)
+    instead of ``build_model``'s init, e.g. to retrain on new records.
     """
     cfg.validate()
     t0 = time.time()
@@ -270,6 +276,10 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     if ck is not None:  # the weights come from the checkpoint: skip the (slower) initial fit
         model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
         init_report = ck["history"].get("init_report", {})
+    elif initial is not None:  # a trained model goes on learning (new records): its weights, its nominal plant
+        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+        model.load_state_dict(initial.model.state_dict())
+        init_report = initial.init_report
     else:
         model, init_report = build_model(cfg, train)
         if init_report:
@@ -313,6 +323,8 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     best: dict = {}
 
     def consider(epoch: int) -> None:
+        if snapshot is not None:
+            snapshot(epoch, model)
         if select is None:
             return
         with torch.no_grad():

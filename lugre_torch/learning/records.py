@@ -18,7 +18,7 @@ import torch
 
 from ..errors import require
 from ..physics.commands import motion_start, sine, time_grid
-from ..physics.loop import Loop, run_closed_loop
+from ..physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
 from ..physics.sensors import alpha_beta_pole
 
 
@@ -180,15 +180,18 @@ def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> in
     return command_peak + int(np.argmax(v_meas[command_peak:max(end, command_peak + 1)]))
 
 
-def record(loop: Loop, region: RegionConfig, heldout: bool = False) -> Records:
-    """Run the region's commands on the real plant (closed loop, no compensation).
+def record(loop: Loop, region: RegionConfig, heldout: bool = False, compensator: Optional[Compensator] = None,
+           mbnn: Optional[MBNNArrays] = None) -> Records:
+    """Run the region's commands on the real plant (closed loop, without compensation by default).
 
     With region.nominal_sensor 'alpha_beta' the records carry the loop's alpha-beta filter pole.
+    compensator (and mbnn, the networks an MBNN compensator runs): the compensator in the loop while the
+    commands are recorded (records of a compensated stage); u is then the whole force the stage was given.
     """
     n = region.n_heldout if heldout else region.n_train
     cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
     res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
-                          np.stack([c.x for c in cmds]))
+                          np.stack([c.x for c in cmds]), None if compensator is None else [compensator] * n, mbnn)
     if region.window == "after_measured_peak":  # the command's quarter period is its first peak
         starts = [measured_peak(res.v_meas[b], k, 2 * k) for b, k in enumerate(starts)]
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731

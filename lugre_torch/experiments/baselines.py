@@ -3,19 +3,30 @@
 'none', 'coulomb' and 'static' use the nominal (Table 1) friction;
 'nominal_observer' is the LuGre observer with it; 'oracle' is the LuGre
 observer with the simulated plant's own friction (not realizable: it knows
-the plant), 'oracle_lead' the same on v_meas advanced as the MBNN's input is.
+the plant), 'oracle_lead' the same on v_meas advanced as the MBNN's input is;
+'true_friction' feeds the true plant's own friction at its true state at each
+sample instant forward (not realizable either: the limit of a friction
+compensator that knows the friction at the sample instants and holds it over
+the sample). 'identified_lugre' (``identified_arrays``) is the MBNN's prior
+alone: the identified analytic LuGre in the MBNN's discretization, on the
+MBNN's input.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
+import numpy as np
+
 from ..errors import require
-from ..learning.mbnn import MBNNConfig
-from ..physics.loop import Compensator, PlantConfig
+from ..learning.mbnn import LuGreMBNN, MBNNConfig
+from ..physics import _kernels as K
+from ..physics.loop import Compensator, MBNNArrays, PlantConfig
+from ..physics.params import LuGre
 
 
-SIMPLE_COMPENSATORS = ("none", "coulomb", "static", "nominal_observer", "oracle", "oracle_lead")
+SIMPLE_COMPENSATORS = ("none", "coulomb", "static", "nominal_observer", "oracle", "oracle_lead", "true_friction")
 
 
 @dataclass
@@ -57,9 +68,10 @@ def mbnn_compensator(kind: str, blend: BlendParams, plant: PlantConfig) -> Compe
                        estimate_limit=blend.estimate_limit_fs * plant.nominal.friction.Fs)
 
 
-def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
+def baseline_compensator(name: str, plant: PlantConfig, input_lead: Optional[float] = None) -> Compensator:
     """The model-based baselines; 'oracle' is the LuGre observer with the simulated plant's true friction,
-    'oracle_lead' the same on v_meas advanced as the MBNN's input is (model.input_lead)."""
+    'oracle_lead' the same on v_meas advanced as the MBNN's input is (``input_lead``, default model.input_lead's
+    default), 'true_friction' the true plant's friction at its true state fed forward."""
     nominal = plant.nominal.friction
     if name == "none":
         return Compensator("none")
@@ -73,5 +85,35 @@ def baseline_compensator(name: str, plant: PlantConfig) -> Compensator:
         return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck)
     if name == "oracle_lead":  # the oracle on the input the MBNN sees by default (model.input_lead)
         return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck,
-                           input_lead=MBNNConfig().input_lead)
+                           input_lead=MBNNConfig().input_lead if input_lead is None else input_lead)
+    if name == "true_friction":
+        return Compensator("true_friction")
     raise ValueError(name)
+
+
+def identified_prior(model: LuGreMBNN, init_report: Optional[dict], nominal: LuGre) -> Optional[np.ndarray]:
+    """The identified analytic LuGre of a trained MBNN as the kernel's prior vector (``_kernels.R_*``).
+
+    A residual MBNN carries it (its ``prior`` buffer: the parameters ``identify_lugre`` found); a plain one has
+    it only in its training's init report (``identified``: the re-identified parameters, the others
+    ``nominal``'s). None when neither holds it (init 'analytic' or 'random' of a plain MBNN).
+    """
+    if model.cfg.residual:
+        return model.prior.detach().cpu().numpy().copy()
+    found = (init_report or {}).get("identified")
+    if not found:
+        return None
+    p = dataclasses.replace(nominal, **{k: float(v) for k, v in found.items()})
+    prior = np.zeros(K.N_PRIOR)
+    prior[[K.R_FS, K.R_FC, K.R_VS, K.R_S0, K.R_S1, K.R_DELTA]] = p.Fs, p.Fc, p.vs, p.sigma0, p.sigma1, p.stribeck_exponent
+    prior[K.R_STRIBECK], prior[K.R_ON], prior[K.R_T] = float(model.stribeck), 1.0, model.T
+    return prior
+
+
+def identified_arrays(arrays: MBNNArrays, priors: tuple[np.ndarray, np.ndarray]) -> MBNNArrays:
+    """'identified_lugre': the networks of ``arrays`` with their nets' contribution removed (output layers zero),
+    the prior ``priors`` (start, reversal) in their place and sigma_f its sigma1: the analytic bilinear LuGre of eqs
+    13-17 for the identified parameters, stepped as the MBNN is (same input lead, same blend)."""
+    prior = np.stack([np.asarray(p, dtype=np.float64) for p in priors])
+    return dataclasses.replace(arrays, w2=np.zeros_like(arrays.w2), b2=np.zeros_like(arrays.b2), prior=prior,
+                               sigma1=prior[:, K.R_S1].copy())

@@ -3,40 +3,102 @@
 Both trained networks run step by step on the measured velocity inside the
 2 kHz loop (the compiled kernel); their estimates are blended by time
 (eqs 39-40) or by the motion's state, and added to the control force. Every
-compensator of a case runs on the same loop, in one batch.
+compensator of a case runs on the same loop, in one batch per set of
+networks (the MBNN, its identified analytic prior alone, an optional
+variant). Beside each table: how much each figure moves when the encoder's
+count grid is shifted by a fraction of one count (``phase``).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
 from ..files import write_text
 from ..errors import require
-from ..learning.mbnn import pair_arrays
-from ..physics.commands import EVALUATION_COMMANDS, check_sampling, command_frequency_hz, make_command, time_grid
-from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Compensator, Controller, Loop, MBNNArrays, PlantConfig, run_closed_loop
+from ..learning.mbnn import LuGreMBNN, pair_arrays
+from ..physics.commands import (EVALUATION_COMMANDS, Command, check_sampling, command_frequency_hz, make_command,
+                                time_grid)
+from ..physics.loop import (CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Compensator, Controller, Loop, MBNNArrays,
+                            PlantConfig, run_closed_loop)
 from ..physics.metrics import indices
 from ..physics.sensors import Sensors
-from .baselines import SIMPLE_COMPENSATORS, BlendConfig, baseline_compensator, mbnn_compensator
+from .baselines import (SIMPLE_COMPENSATORS, BlendConfig, baseline_compensator, identified_arrays, identified_prior,
+                        mbnn_compensator)
 
 BASELINES = SIMPLE_COMPENSATORS  # the model-based baselines (baselines.baseline_compensator)
 MBNN_KINDS = ("mbnn_start", "mbnn_reverse", "mbnn_time", "mbnn_state")
+CASE_COMMANDS = (*EVALUATION_COMMANDS, "sine", "start")  # what a case's command (and each added term) may be
+
+
+@dataclass
+class CommandTerm:
+    """A command added to a case's own (a mixed profile): 'sine' (A sin(2 pi f (t - t0))) or 'start' (eq 42)."""
+
+    command: str = "sine"
+    amplitude_mm_s: Optional[float] = None  # mm/s (make_command's default 40)
+    frequency_hz: Optional[float] = None  # 'sine' (default 1 Hz)
+    rate: Optional[float] = None  # 1/s, 'start' (default 4)
+    start_time: float = 0.0  # s
 
 
 @dataclass
 class CaseConfig:
-    """One evaluation command and its region windows [t0, t1) in seconds."""
+    """One evaluation command and its region windows [t0, t1) in seconds.
+
+    ``command``: an evaluation sinusoid by name (Tables 2-5), or 'sine' / 'start' with ``amplitude_mm_s``,
+    ``frequency_hz`` / ``rate``; delayed by ``start_time``. ``plus``: further commands added to it (a mixed
+    profile, e.g. a motion start to a cruise velocity with a sinusoid on top that reverses it).
+    """
 
     command: str = "sin_pi"
     duration: float = 2.5
     start_time: float = 0.0
     regions: dict[str, list[float]] = field(default_factory=dict)
+    amplitude_mm_s: Optional[float] = None
+    frequency_hz: Optional[float] = None
+    rate: Optional[float] = None
+    plus: list[CommandTerm] = field(default_factory=list)
+
+    def validate(self, path: str, dt: float) -> "CaseConfig":
+        require(math.isfinite(self.duration) and 0 < self.duration < 1e4, f"{path}.duration", "in (0, 1e4) s",
+                self.duration)
+        terms = [(path, self)] + [(f"{path}.plus.{i}", term) for i, term in enumerate(self.plus)]
+        for where, term in terms:
+            require(term.command in CASE_COMMANDS, f"{where}.command", f"one of {', '.join(CASE_COMMANDS)}",
+                    term.command)
+            require(math.isfinite(term.start_time) and 0 <= term.start_time < self.duration, f"{where}.start_time",
+                    f"in [0, duration = {self.duration})", term.start_time)
+            for key in ("amplitude_mm_s", "frequency_hz", "rate"):
+                value = getattr(term, key)
+                if value is not None:
+                    require(math.isfinite(value) and 0 < value < 1e6, f"{where}.{key}", "> 0 and finite", value)
+            if term.command == "sine":
+                check_sampling(command_frequency_hz("sine", term.frequency_hz), dt, f"{where}.frequency_hz")
+            else:
+                check_sampling(command_frequency_hz(term.command), dt, "plant.dt")
+        for region, win in self.regions.items():
+            require(len(win) == 2 and 0 <= win[0] < win[1] <= self.duration, f"{path}.regions.{region}",
+                    f"[t0, t1] with 0 <= t0 < t1 <= duration = {self.duration}", list(win))
+        return self
+
+    def make(self, dt: float) -> Command:
+        """The case's command on its time grid: its own plus every added term (v, a and x add)."""
+        t = time_grid(self.duration, dt)
+        parts = [make_command(term.command, t, amplitude_mm_s=term.amplitude_mm_s, rate=term.rate,
+                              frequency_hz=term.frequency_hz, start_time=term.start_time)
+                 for term in [self, *self.plus]]
+        if len(parts) == 1:
+            return parts[0]
+        return Command(t, sum(p.v for p in parts), sum(p.a for p in parts), sum(p.x for p in parts),
+                       " + ".join(p.label + (f" from {term.start_time:g} s" if term.start_time else "")
+                                  for p, term in zip(parts, [self, *self.plus])))
 
 
 def _default_cases() -> dict[str, CaseConfig]:
@@ -71,6 +133,24 @@ class RobustnessConfig:
 
 
 @dataclass
+class PhaseConfig:
+    """Encoder phase sensitivity: the cases re-run with the count grid shifted by these fractions of one count
+    (``sensors.position_offset`` = fraction x sensors.blu); per figure, the largest relative change against the
+    unshifted run."""
+
+    enabled: bool = True
+    offsets_blu: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
+    compensators: list[str] = field(default_factory=list)  # the compensators re-run; empty: every one
+
+    def validate(self, path: str = "phase") -> "PhaseConfig":
+        for i, f in enumerate(self.offsets_blu):
+            require(math.isfinite(f) and 0 < f < 1, f"{path}.offsets_blu.{i}", "in (0, 1) (a fraction of one count)", f)
+        require(not self.enabled or len(self.offsets_blu) >= 1, f"{path}.offsets_blu", "at least one offset, or "
+                "phase.enabled=false", list(self.offsets_blu))
+        return self
+
+
+@dataclass
 class CompensateConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
     sensors: Sensors = field(default_factory=Sensors)
@@ -80,26 +160,32 @@ class CompensateConfig:
     blend: BlendConfig = field(default_factory=BlendConfig)
     cases: dict[str, CaseConfig] = field(default_factory=_default_cases)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
+    phase: PhaseConfig = field(default_factory=PhaseConfig)
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
-    def validate(self) -> "CompensateConfig":
-        require(bool(self.start_checkpoint), "start_checkpoint", "a path to a region=start checkpoint.pt")
-        require(bool(self.reverse_checkpoint), "reverse_checkpoint", "a path to a region=reverse checkpoint.pt")
+    def validate(self, checkpoints: bool = True) -> "CompensateConfig":
+        if checkpoints:
+            require(bool(self.start_checkpoint), "start_checkpoint", "a path to a region=start checkpoint.pt")
+            require(bool(self.reverse_checkpoint), "reverse_checkpoint", "a path to a region=reverse checkpoint.pt")
         self.blend.validate()
         self.robustness.validate()
-        for name, case in self.cases.items():
-            require(case.command in EVALUATION_COMMANDS, f"cases.{name}.command",
-                    f"one of {', '.join(EVALUATION_COMMANDS)}", case.command)
-            check_sampling(command_frequency_hz(case.command), self.plant.dt, "plant.dt")
-            for region, win in case.regions.items():
-                require(len(win) == 2 and 0 <= win[0] < win[1] <= case.duration, f"cases.{name}.regions.{region}",
-                        f"[t0, t1] with 0 <= t0 < t1 <= duration = {case.duration}", list(win))
-        rows = len(BASELINES) + len(MBNN_KINDS)
-        seconds = sum(case.duration for case in self.cases.values()) * rows
-        self.plant.check_memory(seconds, CLOSED_LOOP_BYTES_PER_SAMPLE, "cases")
+        self.phase.validate()
+        known = set(BASELINES) | set(MBNN_KINDS) | {"mbnn", "identified_lugre", "mbnn_inputs"}
+        for i, name in enumerate(self.phase.compensators):
+            require(name in known, f"phase.compensators.{i}", f"one of {', '.join(sorted(known))}", name)
+        check_cases(self.cases, self.plant, "cases")
         self.plant.loop(self.sensors, self.controller)
         return self
+
+
+def check_cases(cases: dict[str, CaseConfig], plant: PlantConfig, path: str, rows: int | None = None) -> None:
+    """Every case valid (``CaseConfig.validate``) and their closed-loop signals within the memory budget."""
+    for name, case in cases.items():
+        case.validate(f"{path}.{name}", plant.dt)
+    rows = rows or len(BASELINES) + len(MBNN_KINDS) + 3
+    seconds = sum(case.duration for case in cases.values()) * rows
+    plant.check_memory(seconds, CLOSED_LOOP_BYTES_PER_SAMPLE, path)
 
 
 def load_pair(start_path: str, reverse_path: str, dt: float):
@@ -111,61 +197,176 @@ def load_pair(start_path: str, reverse_path: str, dt: float):
     return nets[0].model, nets[1].model
 
 
-def compensators(cfg: CompensateConfig, loop: Loop) -> dict[str, Compensator]:
-    """Every compensator of the comparison, by the name used in results.json."""
-    out = {name: baseline_compensator(name, cfg.plant) for name in BASELINES}
+@dataclass
+class Networks:
+    """The trained networks a comparison runs: the MBNN pair (motion start, reversal), the identified analytic LuGre
+    of each (the kernel's prior vector, ``baselines.identified_prior``; None: no 'identified_lugre' column), and an
+    optional variant pair ('mbnn_inputs': the MBNN with model.inputs)."""
+
+    start: LuGreMBNN
+    reverse: LuGreMBNN
+    priors: Optional[tuple[np.ndarray, np.ndarray]] = None
+    inputs: Optional[tuple[LuGreMBNN, LuGreMBNN]] = None
+
+    @property
+    def lead(self) -> float:
+        """The input lead (samples) of the MBNN's nets: the one the 'oracle_lead' observer is given."""
+        return float(self.start.cfg.input_lead)
+
+
+def networks_from_checkpoints(start_path: str, reverse_path: str, plant: PlantConfig) -> Networks:
+    """``Networks`` of two checkpoints, with the identified analytic LuGre each holds (prior or init report)."""
+    from ..learning.checkpoint import load_checkpoint
+
+    start, reverse = load_pair(start_path, reverse_path, plant.dt)
+    priors = [identified_prior(m, load_checkpoint(Path(p)).get("history", {}).get("init_report"),
+                               plant.nominal.friction) for m, p in ((start, start_path), (reverse, reverse_path))]
+    return Networks(start, reverse, tuple(priors) if all(p is not None for p in priors) else None)
+
+
+# a compensator of the comparison: its kernel compensator and the networks it runs on (None: none)
+Entry = tuple[Compensator, Optional[MBNNArrays]]
+
+
+def lineup(cfg_blend: BlendConfig, plant: PlantConfig, nets: Networks) -> dict[str, Entry]:
+    """Every compensator of the comparison, by the name used in results.json, with the networks it runs on."""
+    arrays = pair_arrays(nets.start, nets.reverse)
+    out: dict[str, Entry] = {name: (baseline_compensator(name, plant, input_lead=nets.lead), None)
+                             for name in BASELINES}
     for kind in MBNN_KINDS:
-        out[kind] = mbnn_compensator(kind, cfg.blend, cfg.plant)
-    out["mbnn"] = out["mbnn_time" if cfg.blend.default == "time" else "mbnn_state"]
+        out[kind] = (mbnn_compensator(kind, cfg_blend, plant), arrays)
+    default = "mbnn_time" if cfg_blend.default == "time" else "mbnn_state"
+    out["mbnn"] = out[default]
+    if nets.priors is not None:
+        out["identified_lugre"] = (out[default][0], identified_arrays(arrays, nets.priors))
+    if nets.inputs is not None:
+        out["mbnn_inputs"] = (out[default][0], pair_arrays(*nets.inputs))
     return out
 
 
-def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Compensator], arrays: MBNNArrays):
-    t = time_grid(case.duration, loop.dt)
-    cmd = make_command(case.command, t, start_time=case.start_time)
+def _stack(results: list[ClosedLoopResult], order: list[tuple[int, int]]) -> ClosedLoopResult:
+    """One result of the rows ``order`` ((group, row in it), in output order) of several runs on one time grid."""
+    fields = [f.name for f in dataclasses.fields(ClosedLoopResult) if f.name != "t"]
+    return ClosedLoopResult(results[0].t, **{k: np.stack([getattr(results[g], k)[r] for g, r in order])
+                                             for k in fields})
+
+
+def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Entry]):
+    """Run every compensator of ``comps`` on the case's command: one batch per set of networks, the compensators
+    without networks in the first set's batch (so that a batch's sensor-noise draws, row by row, stay those of a
+    single batch of every compensator when there is one set)."""
+    cmd = case.make(loop.dt)
     names = list(comps)
-    n = len(names)
-    res = run_closed_loop(loop, np.repeat(cmd.v[None], n, 0), np.repeat(cmd.a[None], n, 0),
-                          np.repeat(cmd.x[None], n, 0), [comps[k] for k in names], arrays)
+    first = next((entry[1] for entry in comps.values() if entry[1] is not None), None)
+    groups: dict[int, list[str]] = {}
+    arrays_of: dict[int, Optional[MBNNArrays]] = {}
+    for name in names:
+        arrays = comps[name][1] if comps[name][1] is not None else first
+        groups.setdefault(id(arrays), []).append(name)
+        arrays_of[id(arrays)] = arrays
+    results, where = [], {}
+    for g, (key, members) in enumerate(groups.items()):
+        n = len(members)
+        results.append(run_closed_loop(loop, np.repeat(cmd.v[None], n, 0), np.repeat(cmd.a[None], n, 0),
+                                       np.repeat(cmd.x[None], n, 0), [comps[k][0] for k in members], arrays_of[key]))
+        where.update({name: (g, i) for i, name in enumerate(members)})
+    res = results[0] if len(results) == 1 else _stack(results, [where[name] for name in names])
     return cmd, names, res
 
 
-def case_table(case: CaseConfig, cmd, names, res) -> dict[str, Any]:
+def case_table(case: CaseConfig, cmd, names, res, plant: str = "") -> dict[str, Any]:
     regions = {}
     for region, win in case.regions.items():
         regions[region] = {name: indices(res.t, res.v_ref[i], res.v[i], win) for i, name in enumerate(names)}
-    return {"command": cmd.label, "regions": regions}
+    return {"command": cmd.label, "plant": plant, "regions": regions}
 
 
-def main(cfg: CompensateConfig, out: Path) -> dict:
-    start_model, reverse_model = load_pair(cfg.start_checkpoint, cfg.reverse_checkpoint, cfg.plant.dt)
-    arrays = pair_arrays(start_model, reverse_model)
-    loop = cfg.plant.loop(cfg.sensors, cfg.controller)
-    comps = compensators(cfg, loop)
-    results: dict[str, Any] = {"units": "emax, erms: mm/s (eqs 43-44 on the velocity tracking error)",
-                               "plant_simulated": cfg.plant.simulated, "cases": {}, "windows_s": {}}
-    runs = {}
-    for name, case in cfg.cases.items():
-        cmd, names, res = run_case(loop, case, comps, arrays)
-        results["cases"][name] = case_table(case, cmd, names, res)
-        results["windows_s"][name] = {k: list(v) for k, v in case.regions.items()}
+def run_cases(loop: Loop, cases: dict[str, CaseConfig], comps: dict[str, Entry], plant: str = ""):
+    """Every case: (results["cases"] entries, the runs for the figures)."""
+    tables, runs = {}, {}
+    for name, case in cases.items():
+        cmd, names, res = run_case(loop, case, comps)
+        tables[name] = case_table(case, cmd, names, res, plant)
         runs[name] = (cmd, names, res)
+    return tables, runs
+
+
+def evaluate(cfg: CompensateConfig, nets: Networks, progress: bool = True) -> tuple[dict, dict]:
+    """The comparison on ``cfg.cases`` (Tables 2-5 by default): (results as results.json holds them, runs)."""
+    say = print if progress else (lambda *a, **k: None)
+    loop = cfg.plant.loop(cfg.sensors, cfg.controller)
+    comps = lineup(cfg.blend, cfg.plant, nets)
+    results: dict[str, Any] = {"units": "emax, erms: mm/s (eqs 43-44 on the velocity tracking error)",
+                               "plant": cfg.plant.name, "plant_simulated": cfg.plant.simulated,
+                               "compensators": list(comps), "cases": {}, "windows_s": {}}
+    t0 = time.time()
+    results["cases"], runs = run_cases(loop, cfg.cases, comps, cfg.plant.name)
+    results["windows_s"] = {name: {k: list(v) for k, v in case.regions.items()} for name, case in cfg.cases.items()}
+    say(f"compensation: {len(cfg.cases)} cases x {len(comps)} compensators in {time.time() - t0:.1f} s")
+    if cfg.phase.enabled:
+        t0 = time.time()
+        results["phase_sensitivity"] = phase_sensitivity(cfg, loop, comps, results["cases"])
+        say(f"encoder phase sensitivity: {len(cfg.phase.offsets_blu)} offsets in "
+            f"{results['phase_sensitivity']['wall_time_s']:.1f} s")
     if cfg.robustness.enabled and "table2_3" in cfg.cases:
-        results["robustness"] = robustness(cfg, loop, comps, arrays)
-    write_text(out / "results.json", json.dumps(results, indent=2))
+        results["robustness"] = robustness(cfg, loop, comps)
+    return results, runs
+
+
+def write_outputs(cfg: CompensateConfig, out: Path, results: dict, runs: dict, progress: bool = True) -> str:
+    """results.json, results.md and (cfg.plots) fig11-14.png; returns the Markdown."""
     from .report import results_markdown
 
+    write_text(out / "results.json", json.dumps(results, indent=2))
     md = results_markdown(results)
     write_text(out / "results.md", md)
     if cfg.plots:
         from .plots import compensation_figures
 
         compensation_figures(runs, cfg.cases, out)
-    print(md)
+    if progress:
+        print(md)
+    return md
+
+
+def main(cfg: CompensateConfig, out: Path) -> dict:
+    nets = networks_from_checkpoints(cfg.start_checkpoint, cfg.reverse_checkpoint, cfg.plant)
+    results, runs = evaluate(cfg, nets)
+    write_outputs(cfg, out, results, runs)
     return results
 
 
-def robustness(cfg: CompensateConfig, loop: Loop, comps, arrays) -> dict[str, Any]:
+def phase_sensitivity(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry], base: dict) -> dict[str, Any]:
+    """The cases re-run with the encoder's count grid shifted by ``phase.offsets_blu`` x one count.
+
+    Per case, region, compensator and index: the largest |E(offset) - E(0)| / E(0) over the offsets (a fraction;
+    results.md shows %), and per compensator and index the largest over the cases' regions.
+    """
+    t0 = time.time()
+    pc = cfg.phase
+    names = [k for k in comps if not pc.compensators or k in pc.compensators]
+    sub = {k: comps[k] for k in names}
+    change: dict[str, Any] = {}
+    for f in pc.offsets_blu:
+        shifted = dataclasses.replace(loop, sensors=dataclasses.replace(loop.sensors,
+                                                                        position_offset=f * loop.sensors.blu))
+        tables, _ = run_cases(shifted, cfg.cases, sub)
+        for case, data in tables.items():
+            for region, comp in data["regions"].items():
+                for name, val in comp.items():
+                    ref = base[case]["regions"][region][name]
+                    cell = change.setdefault(case, {}).setdefault(region, {}).setdefault(name, {"emax": 0.0, "erms": 0.0})
+                    for k in ("emax", "erms"):
+                        rel = abs(val[k] - ref[k]) / ref[k] if ref[k] > 0 else 0.0
+                        cell[k] = max(cell[k], rel)
+    worst = {name: {k: max(change[c][r][name][k] for c in change for r in change[c]) for k in ("emax", "erms")}
+             for name in names}
+    return {"units": "relative change (fraction) of each figure, the largest over the offsets",
+            "offsets_blu": list(pc.offsets_blu), "blu_m": loop.sensors.blu, "compensators": names, "cases": change,
+            "max": worst, "wall_time_s": time.time() - t0}
+
+
+def robustness(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry]) -> dict[str, Any]:
     """The Table 2-3 case under perturbations of the loop (not of the trained networks)."""
     rc, base = cfg.robustness, cfg.cases["table2_3"]
     keep = ["none", "oracle", "mbnn_time", "mbnn_state"]
@@ -179,12 +380,15 @@ def robustness(cfg: CompensateConfig, loop: Loop, comps, arrays) -> dict[str, An
                                 position_noise_std=rc.position_noise_std)
     variants["noise"] = (dataclasses.replace(loop, sensors=noisy).validate(), base)
     late_regions = {k: [w[0] + rc.late_start_time, w[1] + rc.late_start_time] for k, w in base.regions.items()}
-    late = CaseConfig(base.command, base.duration + rc.late_start_time, rc.late_start_time, late_regions)
+    late = dataclasses.replace(base, duration=base.duration + rc.late_start_time,
+                               start_time=base.start_time + rc.late_start_time, regions=late_regions,
+                               plus=[dataclasses.replace(t, start_time=t.start_time + rc.late_start_time)
+                                     for t in base.plus])
     variants["late_start"] = (loop, late)
     out = {}
     for label, (lp, case) in variants.items():
-        cmd, names, res = run_case(lp, case, sub, arrays)
-        out[label] = case_table(case, cmd, names, res)
+        cmd, names, res = run_case(lp, case, sub)
+        out[label] = case_table(case, cmd, names, res, cfg.plant.name)
     out["description"] = {
         "nominal_JB_plus": f"the loop's nominal J and B (controller design, feedforward) +{rc.mass_damping_error:.0%}",
         "nominal_JB_minus": f"the loop's nominal J and B -{rc.mass_damping_error:.0%}",

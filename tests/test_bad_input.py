@@ -53,6 +53,7 @@ def test_train_bad_input(tmp_path, override, field):
 @pytest.mark.parametrize("override, field", [
     ("start_region.max_epochs=0", "start_region.max_epochs"), ("reverse_region.threshold=-1", "reverse_region.threshold"),
     ("reverse_region.nominal_sensor=alpha_beta sensors=ideal", "reverse_region.nominal_sensor"),
+    ("training.rounds=-1", "training.rounds: must be >= 0"),  # the selection's other fields: test_selection.py
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"

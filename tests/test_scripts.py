@@ -252,10 +252,50 @@ def test_reproduce_tiny(tmp_path):
     tiny = [a.replace("region.", "start_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a.replace("region.", "reverse_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a for a in TINY_TRAIN if not a.startswith("region.")] + ["reverse_region.frequency_hz=[3,5]"]
-    run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, f"hydra.run.dir={out}")
+    # one lead (no screening), one encoder phase, a round on compensated records (the new ones alone)
+    run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
+        "selection.offsets_blu=[0]", "phase.offsets_blu=[0.5]", "training.rounds=1", "training.round_data=new",
+        "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
-                 "train_reverse/metrics.json"):
+                 "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json"):
         assert (out / name).exists(), name
+    res = json.loads((out / "results.json").read_text())
+    sel = res["selection"]
+    # each choice is the candidate with the lowest validation score among those scored
+    rounds = sel["scores"]["rounds"]
+    assert sel["chosen"]["rounds"] == min(rounds, key=lambda r: r["score"])["round"] and len(rounds) == 2
+    if sel["chosen"]["rounds"] == 0:
+        epochs, blend = min(sel["scores"]["epochs"], key=lambda r: r["score"]), min(sel["scores"]["blend"],
+                                                                                    key=lambda r: r["score"])
+        assert (sel["chosen"]["start_epochs"], sel["chosen"]["reverse_epochs"]) == (epochs["start_epochs"],
+                                                                                    epochs["reverse_epochs"])
+        assert (sel["chosen"]["blend_t1"], sel["chosen"]["blend_t2"]) == (blend["blend_t1"], blend["blend_t2"])
+    from lugre_torch.experiments.selection import SelectionConfig
+
+    assert set(res["validation"]["cases"]) == set(SelectionConfig().cases)
+    assert not set(res["validation"]["cases"]) & set(res["cases"])  # the validation set is not the test
+    for case in res["cases"].values():
+        assert case["plant"] == "table1"
+        for comp in case["regions"].values():
+            assert {"identified_lugre", "true_friction", "mbnn"} <= set(comp) and "mbnn_inputs" not in comp
+    assert res["phase_sensitivity"]["offsets_blu"] == [0.5]
+    md = (out / "results.md").read_text()
+    assert "Settings chosen on the validation set" in md and "Validation set" in md and "encoder phase" in md
+    # Tables 2-5 come from the chosen networks and blend only: recomputed here from selected_*.pt
+    from dataclasses import replace
+
+    from lugre_torch.experiments.baselines import BlendConfig
+    from lugre_torch.experiments.compensate import CompensateConfig, evaluate, networks_from_checkpoints
+    from lugre_torch.physics.loop import PlantConfig
+
+    ch = sel["chosen"]
+    blend = replace(BlendConfig(), default=ch["blend_default"], t1=ch["blend_t1"], t2=ch["blend_t2"])
+    nets = networks_from_checkpoints(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), PlantConfig())
+    again, _ = evaluate(CompensateConfig(blend=blend, robustness=replace(CompensateConfig().robustness, enabled=False),
+                                         phase=replace(CompensateConfig().phase, enabled=False)), nets, progress=False)
+    assert again["cases"] == res["cases"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["training"]["start"]["epochs"] == ch["start_epochs"] and summary["selection"]["chosen"] == ch
 
 
 @pytest.mark.slow

@@ -86,7 +86,7 @@ def _zoom(ax, t, res, rows, labels, window, styles):
     m = (t >= window[0]) & (t < window[1])
     ax.plot(t[m], res.v_ref[rows[0]][m] * MM, "k:", label="command")
     for r, lab, st in zip(rows, labels, styles):
-        ax.plot(t[m], res.v[r][m] * MM, st, label=lab)
+        ax.plot(t[m], res.v[r][m] * MM, ls=st, label=lab)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("velocity (mm/s)")
     ax.grid(alpha=0.3)
@@ -94,7 +94,12 @@ def _zoom(ax, t, res, rows, labels, window, styles):
 
 def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
     """fig11.png (40 sin(pi t): all and zooms), fig12.png (estimated vs true friction), fig13.png, fig14.png."""
-    show = [("none", "without compensation", "--"), ("mbnn", "MBNN", "-"), ("oracle", "oracle", "-.")]
+    show = [("none", "without compensation", "--"), ("mbnn", "MBNN", "-"), ("oracle", "oracle", "-."),
+            ("identified_lugre", "identified LuGre (the MBNN's prior)", ":"),
+            ("true_friction", "true friction fed forward", (0, (1, 3)))]
+    if runs:
+        present = set(next(iter(runs.values()))[1])
+        show = [s for s in show if s[0] in present]
     if "table2_3" in runs:
         cmd, names, res = runs["table2_3"]
         rows = [names.index(k) for k, _, _ in show]

@@ -163,9 +163,11 @@ def validation_markdown(results: dict) -> list[str]:
         return []
     lines = ["## Validation set (the commands the settings were chosen on; not Tables 2-5)", "",
              f"Score of each compensator ({val['score_rule']}; lower is better, 'none' = 1):", "",
-             "| compensator | validation score |", "|---|---|"]
+             "| compensator | validation score | at each encoder phase " + str(val.get("offsets_blu", "")) + " |",
+             "|---|---|---|"]
     for name, score in val["scores"].items():
-        lines.append(f"| {name} | {score:.4f} |")
+        phases = ", ".join(f"{x:.4f}" for x in val.get("scores_by_phase", {}).get(name, []))
+        lines.append(f"| {name} | {score:.4f} | {phases} |")
     lines.append("")
     lines += ["| case | command | regions (s) |", "|---|---|---|"]
     for case, data in val["cases"].items():

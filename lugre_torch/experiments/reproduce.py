@@ -1,30 +1,50 @@
 """``scripts/reproduce.py``: the whole paper in one command.
 
-Trains the motion-start and the reversal network (train_start/, train_reverse/),
-runs the compensation comparison on them (results.json, results.md,
-fig11-14.png in the run directory) and writes summary.json.
+Records each region's training commands, trains the motion-start and the
+reversal network, chooses the settings on the closed-loop validation set
+(``selection``: the input lead, both networks' epochs, the time blend, the
+rounds of learning from compensated records; Tables 2-5 are never looked at),
+then runs the compensation comparison (Tables 2-5) with the chosen settings
+only: results.json, results.md, fig11-14.png, summary.json, the chosen
+networks as selected_start.pt / selected_reverse.pt, and the training runs
+(train_start/, train_reverse/; lead_<L>/train_*/ when several leads are
+candidates; round_<r>/train_*/ for rounds).
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Optional
 
+import torch
+
+from ..errors import ConfigError, require
 from ..files import write_text
-from ..errors import require
-from ..learning.fit import TrainConfig
-from ..learning.mbnn import MBNNConfig
+from ..learning.checkpoint import save_checkpoint
+from ..learning.fit import FitResult, TrainConfig
+from ..learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from ..learning.optim import OptimConfig
-from ..learning.records import RegionConfig
+from ..learning.records import Records, RegionConfig, record
 from ..physics.loop import Controller, PlantConfig
 from ..physics.metrics import reduction
 from ..physics.sensors import Sensors
-from .compensate import BlendConfig, CaseConfig, CompensateConfig, RobustnessConfig, _default_cases
-from .compensate import main as compensate
-from .train import main as train
+from .baselines import BlendConfig, identified_prior, mbnn_compensator
+from .compensate import (CaseConfig, CompensateConfig, Networks, PhaseConfig, RobustnessConfig, _default_cases,
+                         evaluate, lineup, write_outputs)
+from .selection import RoundsConfig, SelectionConfig, Validator, best, rule_text
+from .train import run as train_run
+
+REGIONS = ("start", "reverse")
+# the settings chosen by hand (looking at Tables 2-5) before the validation set existed
+HAND_PICKED = {"input_lead": 0.5, "start_epochs": "30 (min_epochs, at most 60)",
+               "reverse_epochs": "until the threshold (16), at most 60", "blend_default": "time", "blend_t1": 0.4,
+               "blend_t2": 0.6,
+               "rounds": 0}
 
 
 @dataclass
@@ -34,12 +54,13 @@ class ReproduceConfig:
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    # the motion-start network trains 30 epochs past its threshold (met at epoch 1: the identified analytic
-    # model already scores below it); the reversal network until its threshold, at most 60 epochs
+    # with selection.enabled=false (the settings chosen by hand on Tables 2-5): the motion-start network trains 30
+    # epochs past its threshold, the reversal network until its threshold, at most 60 epochs. With the selection
+    # (the default) each network trains to the largest of its epoch candidates and the validation picks the epoch.
     start_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="start", max_epochs=60,
                                                                             min_epochs=30))
     reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse", max_epochs=60))
-    max_epochs: Optional[int] = None  # caps both regions' epochs (null: each region's own)
+    max_epochs: Optional[int] = None  # caps both regions' epochs and the epoch candidates (null: no cap)
     seed: int = 0
     device: str = "cpu"
     patience: int = 20
@@ -47,8 +68,15 @@ class ReproduceConfig:
     tensorboard: bool = True
     threads: Optional[int] = None  # torch intra-op threads of the training; null: torch's default
     blend: BlendConfig = field(default_factory=BlendConfig)
-    cases: dict[str, CaseConfig] = field(default_factory=_default_cases)
+    cases: dict[str, CaseConfig] = field(default_factory=_default_cases)  # the test: Tables 2-5
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
+    phase: PhaseConfig = field(default_factory=PhaseConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)  # the validation set and what it chooses
+    training: RoundsConfig = field(default_factory=RoundsConfig)  # rounds of learning from compensated records
+    # model.inputs of an 'mbnn_inputs' variant (the MBNN with more inputs than the velocity): when non-empty, a
+    # second pair of networks trains with these inputs (the chosen lead, its epochs chosen on the validation set)
+    # and the tables get its column; empty: no such column
+    mbnn_inputs: list[str] = field(default_factory=list)
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
@@ -69,46 +97,453 @@ class ReproduceConfig:
         self.reverse_region.validate("reverse_region")
         self.start_region.check_sensor_model(self.sensors.estimator, "start_region")
         self.reverse_region.check_sensor_model(self.sensors.estimator, "reverse_region")
+        self.training.validate(self.selection.enabled)
+        if self.selection.enabled:
+            self.selection.validate(self.plant)
         self.train_config(self.start_region).validate()
         self.train_config(self.reverse_region).validate()
+        if self.mbnn_inputs:
+            names = {f.name for f in dataclasses.fields(MBNNConfig)}
+            require("inputs" in names, "mbnn_inputs", "empty: this build's model has no model.inputs", list(self.mbnn_inputs))
+            dataclasses.replace(self.model, inputs=list(self.mbnn_inputs)).validate("mbnn_inputs")
         self.compensate_config("x", "y").validate()
         return self
 
-    def compensate_config(self, start_ck: str, reverse_ck: str) -> CompensateConfig:
+    def compensate_config(self, start_ck: str, reverse_ck: str, blend: BlendConfig | None = None) -> CompensateConfig:
         return CompensateConfig(plant=self.plant, sensors=self.sensors, controller=self.controller,
-                                start_checkpoint=start_ck, reverse_checkpoint=reverse_ck, blend=self.blend,
-                                cases=self.cases, robustness=self.robustness, plots=self.plots)
+                                start_checkpoint=start_ck, reverse_checkpoint=reverse_ck, blend=blend or self.blend,
+                                cases=self.cases, robustness=self.robustness, phase=self.phase, plots=self.plots)
+
+
+# ----------------------------------------------------------------------------------------------
+# training with snapshots
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Trained:
+    """One network's training run: its result, its run directory and its weights at the wanted epochs."""
+
+    result: FitResult
+    cfg: TrainConfig
+    out: Path
+    states: dict[int, dict] = field(default_factory=dict)
+
+    def model(self, epoch: int) -> LuGreMBNN:
+        """The network as it was after ``epoch`` epochs (0: the init)."""
+        model = copy.deepcopy(self.result.model).cpu()
+        model.load_state_dict(self.states[epoch])
+        return model
+
+    def metrics(self, epoch: int) -> dict[str, Any]:
+        """metrics.json of the run, with cost, held-out cost and epochs at ``epoch`` (the trained epochs beside)."""
+        m = json.loads((self.out / "metrics.json").read_text())
+        h = self.result.history
+        m.update(trained_epochs=m["epochs"], epochs=epoch, selected_epoch=epoch,
+                 cost=h["cost"][epoch - 1] if epoch else h.get("initial_cost"),
+                 heldout_cost=h["heldout_cost"][epoch - 1] if epoch else None,
+                 converged=bool(epoch) and h["cost"][epoch - 1] < m["threshold"])
+        return m
+
+
+def _capped(epochs: list[int], cap: Optional[int]) -> list[int]:
+    values = sorted({int(e) for e in epochs})
+    return sorted({min(e, cap) for e in values}) if cap is not None else values
+
+
+def train_network(cfg: TrainConfig, out: Path, records: tuple[Records, Records], keep: set[int],
+                  previous: Optional[Trained] = None, initial: Optional[FitResult] = None) -> Trained:
+    """Train (or, with ``previous``, go on training) one network, keeping its weights at the epochs ``keep``."""
+    out.mkdir(parents=True, exist_ok=True)
+    states = dict(previous.states) if previous is not None else {}
+
+    def snapshot(epoch: int, model: LuGreMBNN) -> None:
+        if epoch in keep:
+            states[epoch] = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+
+    code, result = train_run(cfg, out, records=records, snapshot=snapshot, initial=initial)
+    if code:
+        raise _Stop(code)
+    missing = sorted(e for e in keep if e not in states and e <= result.epochs)
+    if missing:
+        raise RuntimeError(f"train_network: no snapshot at epochs {missing}")
+    return Trained(result, cfg, out, states)
+
+
+class _Stop(Exception):
+    """A training run that stopped with a non-zero exit code (diverged): reproduce exits with it."""
+
+    def __init__(self, code: int):
+        super().__init__(code)
+        self.code = code
+
+
+def _budget(cfg: ReproduceConfig, name: str, lead: float, epochs: int, resume: bool) -> TrainConfig:
+    """The TrainConfig of network ``name`` with input lead ``lead``, trained exactly ``epochs`` epochs."""
+    tc = cfg.train_config(cfg.start_region if name == "start" else cfg.reverse_region)
+    n = max(1, epochs)  # min_epochs = max_epochs: neither the threshold nor the plateau stops it earlier
+    return dataclasses.replace(tc, region=dataclasses.replace(tc.region, max_epochs=n, min_epochs=n),
+                               model=dataclasses.replace(tc.model, input_lead=lead), resume=resume)
+
+
+# ----------------------------------------------------------------------------------------------
+# the selection stages
+# ----------------------------------------------------------------------------------------------
+class Selection:
+    """The validation set's choices, stage by stage (``SelectionConfig``), and what each candidate scored."""
+
+    def __init__(self, cfg: ReproduceConfig):
+        self.cfg, self.sel = cfg, cfg.selection
+        self.validator = Validator(self.sel, cfg.plant, cfg.sensors, cfg.controller)
+        self.scores: dict[str, list[dict[str, Any]]] = {}
+        self.blend = cfg.blend
+
+    def _kind(self) -> str:
+        return "mbnn_time" if self.blend.default == "time" else "mbnn_state"
+
+    def pair_scores(self, start: Trained, reverse: Trained, pairs: list[tuple[int, int]],
+                    label: str = "") -> list[dict[str, Any]]:
+        """The validation score of each (start epoch, reversal epoch) pair with the current blend."""
+        comp = mbnn_compensator(self._kind(), self.blend, self.cfg.plant)
+        models_s = {e: start.model(e) for e in {p[0] for p in pairs}}
+        models_r = {e: reverse.model(e) for e in {p[1] for p in pairs}}
+        comps = {(es, er): (comp, pair_arrays(models_s[es], models_r[er])) for es, er in pairs}
+        scores = self.validator.scores(comps)
+        return [{"setting": f"{label}start {es}, reverse {er}", "start_epochs": es, "reverse_epochs": er,
+                 "blend": self._blend_label(), "score": scores[(es, er)]} for es, er in comps]
+
+    def _blend_label(self, blend: BlendConfig | None = None) -> str:
+        b = blend or self.blend
+        return f"time, t1 {b.t1:g}, t2 {b.t2:g}" if b.default == "time" else "state"
+
+    def blend_scores(self, start: LuGreMBNN, reverse: LuGreMBNN) -> list[dict[str, Any]]:
+        """Every blend of the candidates (the time blend's (t1, t1 + ramp), the state blend) with the given
+        networks (all in one batch per case)."""
+        arrays = pair_arrays(start, reverse)
+        comps = {}
+        for default in dict.fromkeys(self.sel.blend_default):
+            if default == "state":
+                blend = dataclasses.replace(self.blend, default="state")
+                comps[("state", blend.t1, blend.t2)] = (mbnn_compensator("mbnn_state", blend, self.cfg.plant), arrays)
+                continue
+            for t1 in self.sel.blend_t1:
+                for ramp in self.sel.blend_ramp:
+                    t2 = round(float(t1 + ramp), 9)
+                    blend = dataclasses.replace(self.blend, default="time", t1=float(t1), t2=t2)
+                    comps[("time", float(t1), t2)] = (mbnn_compensator("mbnn_time", blend, self.cfg.plant), arrays)
+        scores = self.validator.scores(comps)
+        return [{"setting": f"time, t1 {t1:g}, t2 {t2:g}" if d == "time" else "state", "blend_default": d,
+                 "blend_t1": t1, "blend_t2": t2, "score": scores[(d, t1, t2)]} for d, t1, t2 in comps]
+
+    def joint(self, start: Trained, reverse: Trained, start_epochs: list[int], reverse_epochs: list[int],
+              label: str = "", passes: int = 4, tune_blend: bool = True) -> tuple[dict[str, Any], list, list]:
+        """Stages 2 and 3 by coordinate descent: the start network's epoch (the others held), the reversal
+        network's epoch, the blend, in turns, from the largest epochs and ``self.blend``, until a whole pass changes
+        nothing (at most ``passes``). Returns (the chosen row, every epoch row scored, the last blend rows) and
+        leaves the chosen blend in ``self.blend``."""
+        es, er = max(start_epochs), max(reverse_epochs)
+        seen: dict[tuple, dict[str, Any]] = {}  # (es, er, blend) -> row
+        epoch_rows: list[dict[str, Any]] = []
+        blends: list[dict[str, Any]] = []
+
+        def scored(pairs):
+            todo = [p for p in pairs if (*p, self._blend_label()) not in seen]
+            if todo:
+                for row in self.pair_scores(start, reverse, todo, label):
+                    seen[(row["start_epochs"], row["reverse_epochs"], row["blend"])] = row
+                    epoch_rows.append(row)
+            return [seen[(*p, self._blend_label())] for p in pairs]
+
+        for _ in range(passes):
+            before = (es, er, self._blend_label())
+            es = best(scored([(e, er) for e in start_epochs]))["start_epochs"]
+            er = best(scored([(es, e) for e in reverse_epochs]))["reverse_epochs"]
+            if tune_blend:
+                blends = self.blend_scores(start.model(es), reverse.model(er))
+                chosen = best(blends)
+                self.blend = dataclasses.replace(self.blend, default=chosen["blend_default"], t1=chosen["blend_t1"],
+                                                 t2=chosen["blend_t2"])
+            if (es, er, self._blend_label()) == before:
+                break
+        top = scored([(es, er)])[0]
+        return ({**top, "blend_default": self.blend.default, "blend_t1": self.blend.t1, "blend_t2": self.blend.t2},
+                epoch_rows, blends)
+
+
+def _records(cfg: ReproduceConfig, loop, compensator=None, arrays=None) -> dict[str, tuple[Records, Records]]:
+    out = {}
+    for name in REGIONS:
+        region = cfg.start_region if name == "start" else cfg.reverse_region
+        out[name] = (record(loop, region, compensator=compensator, mbnn=arrays),
+                     record(loop, region, heldout=True, compensator=compensator, mbnn=arrays))
+    return out
+
+
+def _union(a: Records, b: Records) -> Records:
+    """Two record sets of the same length as one (batch axis)."""
+    return dataclasses.replace(a, u=torch.cat([a.u, b.u]), v_meas=torch.cat([a.v_meas, b.v_meas]),
+                               v=torch.cat([a.v, b.v]), friction=torch.cat([a.friction, b.friction]),
+                               start=torch.cat([a.start, b.start]), labels=a.labels + [f"{s} (compensated)"
+                                                                                       for s in b.labels])
+
+
+def _selected_checkpoint(path: Path, trained: Trained, epoch: int) -> None:
+    """The chosen snapshot as a checkpoint compensate.py, simulate.py and export.py read."""
+    h = trained.result.history
+    history = {**{k: (v[:epoch] if isinstance(v, list) else v) for k, v in h.items()}, "selected_epoch": epoch}
+    save_checkpoint(path, trained.model(epoch), SimpleNamespace(state_dict=lambda: {}), dataclasses.asdict(trained.cfg),
+                    trained.cfg, trained.result.nominal, epoch, history)
 
 
 def main(cfg: ReproduceConfig, out: Path) -> int:
+    try:
+        return _main(cfg, out)
+    except _Stop as stop:
+        return stop.code
+
+
+def _main(cfg: ReproduceConfig, out: Path) -> int:
     t0 = time.time()
-    trained = {}
-    for name, region in (("start", cfg.start_region), ("reverse", cfg.reverse_region)):
-        sub = out / f"train_{name}"
-        sub.mkdir(exist_ok=True)
-        print(f"== training the '{name}' network -> {sub}")
-        code = train(cfg.train_config(region), sub)
-        if code:
-            return code
-        trained[name] = json.loads((sub / "metrics.json").read_text())
-    print("== compensation")
-    results = compensate(cfg.compensate_config(str(out / "train_start" / "checkpoint.pt"),
-                                               str(out / "train_reverse" / "checkpoint.pt")), out)
-    summary: dict[str, Any] = {"training": trained, "wall_time_s": None, "reductions_percent": {}}
+    times: dict[str, float] = {}
+    loop = cfg.plant.loop(cfg.sensors, cfg.controller)
+    print(f"== recording the training commands on plant '{cfg.plant.name}' ({cfg.plant.simulated})")
+    records = _records(cfg, loop)
+    times["recording_s"] = time.time() - t0
+    selection: dict[str, Any] = {}
+    val_tables, val_scores = None, None
+    blend = cfg.blend
+    if not cfg.selection.enabled:
+        trained = {}
+        for name in REGIONS:
+            region = cfg.start_region if name == "start" else cfg.reverse_region
+            print(f"== training the '{name}' network -> {out / f'train_{name}'}")
+            run = train_network(cfg.train_config(region), out / f"train_{name}", records[name], keep=set())
+            run.states[run.result.epochs] = {k: v.detach().cpu().clone() for k, v in run.result.model.state_dict().items()}
+            trained[name] = run
+        epochs = {name: trained[name].result.epochs for name in REGIONS}
+        times["training_s"] = time.time() - t0 - times["recording_s"]
+    else:
+        sel = cfg.selection
+        chooser = Selection(cfg)
+        cap = cfg.max_epochs
+        cands = {"start": _capped(sel.start_epochs, cap), "reverse": _capped(sel.reverse_epochs, cap)}
+        leads = list(dict.fromkeys(float(x) for x in sel.input_lead))
+        full = {name: max(cands[name]) for name in REGIONS}
+        runs: dict[float, dict[str, Trained]] = {}
+        if len(leads) > 1:  # stage 1: each lead's networks for lead_epochs, then the best pair of each lead
+            t1 = time.time()
+            screen = {name: min(sel.lead_epochs, full[name]) for name in REGIONS}
+            rows = []
+            for lead in leads:
+                runs[lead] = {}
+                for name in REGIONS:
+                    sub = out / f"lead_{lead:g}" / f"train_{name}"
+                    print(f"== input lead {lead:g}: training the '{name}' network {screen[name]} epochs -> {sub}")
+                    keep = {e for e in cands[name] if e <= screen[name]} | {screen[name]}
+                    runs[lead][name] = train_network(_budget(cfg, name, lead, screen[name], False), sub,
+                                                     records[name], keep)
+                chooser.blend = cfg.blend
+                top, _, _ = chooser.joint(runs[lead]["start"], runs[lead]["reverse"], sorted(runs[lead]["start"].states),
+                                          sorted(runs[lead]["reverse"].states))
+                rows.append({"setting": f"lead {lead:g}", "input_lead": lead, "score": top["score"],
+                             "start_epochs": top["start_epochs"], "reverse_epochs": top["reverse_epochs"],
+                             "blend": top["blend"], "blend_default": top["blend_default"],
+                             "blend_t1": top["blend_t1"], "blend_t2": top["blend_t2"]})
+                print(f"   lead {lead:g}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
+                      f"{top['reverse_epochs']}, blend {top['blend']})")
+            chooser.scores["input_lead"] = rows
+            chosen_row = best(rows)
+            lead = chosen_row["input_lead"]  # the next stages start from its blend
+            chooser.blend = dataclasses.replace(cfg.blend, default=chosen_row["blend_default"],
+                                                t1=chosen_row["blend_t1"], t2=chosen_row["blend_t2"])
+            times["lead_screening_s"] = time.time() - t1
+        else:
+            lead = leads[0]
+        print(f"== input lead {lead:g}: training both networks to epochs {full['start']} / {full['reverse']}")
+        t1 = time.time()
+        trained = {}
+        for name in REGIONS:
+            previous = runs.get(lead, {}).get(name)
+            sub = previous.out if previous is not None else out / f"train_{name}"
+            keep = set(cands[name])
+            if previous is not None and previous.result.epochs >= full[name]:
+                trained[name] = previous
+                continue
+            trained[name] = train_network(_budget(cfg, name, lead, full[name], previous is not None), sub,
+                                          records[name], keep, previous=previous)
+        times["training_s"] = time.time() - t1
+        # stages 2 and 3: the epochs of both networks and the blend, by turns
+        t1 = time.time()
+        top, pairs, rows = chooser.joint(trained["start"], trained["reverse"], cands["start"], cands["reverse"])
+        chooser.scores["epochs"], chooser.scores["blend"] = pairs, rows
+        epochs = {"start": top["start_epochs"], "reverse": top["reverse_epochs"]}
+        blend = chooser.blend
+        print(f"== chosen on the validation set: epochs start {epochs['start']}, reverse {epochs['reverse']} "
+              f"({len(pairs)} pairs), blend {top['blend']} ({len(rows)} candidates): score {top['score']:.4f} "
+              f"({time.time() - t1:.0f} s)")
+        times["selection_s"] = time.time() - t1
+        # stage 4: rounds of learning from compensated records
+        kept_round = 0
+        if cfg.training.rounds:
+            t1 = time.time()
+            trained, epochs, kept_round = _rounds(cfg, chooser, loop, records, trained, epochs, cands, lead, out)
+            blend = chooser.blend
+            times["rounds_s"] = time.time() - t1
+        selection = {
+            "rule": rule_text(sel, cfg.training),
+            "chosen": {"input_lead": lead, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
+                       "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
+                       "rounds": kept_round},
+            "candidates": {"input_lead": leads, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
+                           "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
+                           "blend_t2": f"t1 + {list(sel.blend_ramp)}",
+                           "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data})"},
+            "hand_picked": HAND_PICKED,
+            "scores": chooser.scores,
+            "validation_evaluations": chooser.validator.evaluations,
+        }
+    inputs = None
+    if cfg.mbnn_inputs:
+        inputs = _inputs_variant(cfg, records, float(trained["start"].cfg.model.input_lead), blend, out)
+    models = {name: trained[name].model(epochs[name]) for name in REGIONS}
+    priors = [identified_prior(models[name], trained[name].result.init_report, cfg.plant.nominal.friction)
+              for name in REGIONS]
+    nets = Networks(models["start"], models["reverse"], tuple(priors) if all(p is not None for p in priors) else None,
+                    inputs)
+    for name in REGIONS:
+        _selected_checkpoint(out / f"selected_{name}.pt", trained[name], epochs[name])
+    if cfg.selection.enabled:
+        comps = lineup(blend, cfg.plant, nets)
+        val_tables, val_scores, val_by_phase = chooser.validator.tables(comps, cfg.plant.name)
+    print("== compensation (Tables 2-5, the test) with the chosen settings")
+    t1 = time.time()
+    ccfg = cfg.compensate_config(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), blend)
+    results, case_runs = evaluate(ccfg, nets)
+    times["compensation_s"] = time.time() - t1
+    if selection:
+        results["selection"] = selection
+        results["validation"] = {"cases": val_tables, "scores": val_scores, "scores_by_phase": val_by_phase,
+                                 "offsets_blu": list(cfg.selection.offsets_blu),
+                                 "windows_s": {k: {r: list(w) for r, w in c.regions.items()}
+                                               for k, c in cfg.selection.cases.items()},
+                                 "score_rule": f"mean over the regions, {list(cfg.selection.indices)} and the encoder "
+                                               f"phases {list(cfg.selection.offsets_blu)} of E / E_none",
+                                 "plant": cfg.plant.name}
+    write_outputs(ccfg, out, results, case_runs, progress=False)
+    summary: dict[str, Any] = {
+        "training": {name: trained[name].metrics(epochs[name]) for name in REGIONS},
+        "plant": cfg.plant.name, "selection": selection or None,
+        "validation_scores": val_scores, "reductions_percent": {}, "wall_time_s": None, "stage_times_s": times}
+    shown = [k for k in ("mbnn", "identified_lugre", "mbnn_inputs", "oracle", "oracle_lead", "true_friction")
+             if k in results["compensators"]]
     for case, data in results["cases"].items():
         for region, comp in data["regions"].items():
             summary["reductions_percent"][f"{case}/{region}"] = {
-                k: {name: reduction(comp["none"][k], comp[name][k]) for name in ("mbnn", "oracle", "oracle_lead")}
-                for k in ("emax", "erms")}
+                k: {name: reduction(comp["none"][k], comp[name][k]) for name in shown} for k in ("emax", "erms")}
     summary["wall_time_s"] = time.time() - t0
     write_text(out / "summary.json", json.dumps(summary, indent=2))
-    print("\n== summary")
-    for name, m in trained.items():
-        print(f"training {name:8s}: E = {m['cost']:.4g} (mm/s)^2 (threshold {m['threshold']:g}), held-out "
-              f"{m['heldout_cost']:.4g}, {m['epochs']} epochs, converged={m['converged']}")
-    print(f"{'case/region':22s} {'Emax red. % MBNN (oracle)':>28s} {'Erms red. % MBNN (oracle)':>28s}")
-    for key, red in summary["reductions_percent"].items():
-        print(f"{key:22s} {red['emax']['mbnn']:>15.1f} ({red['emax']['oracle']:5.1f})"
-              f"{red['erms']['mbnn']:>19.1f} ({red['erms']['oracle']:5.1f})")
+    _print_summary(summary, results)
     print(f"total {summary['wall_time_s']:.0f} s; everything is in {out}")
     return 0
+
+
+def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead, out):
+    """Stage 4 (``RoundsConfig``): returns the kept networks' runs, their epochs and the number of rounds kept
+    (``chooser.blend``: the kept round's blend)."""
+    rc = cfg.training
+    current = {"trained": trained, "epochs": epochs, "blend": chooser.blend}
+    rows = [{"setting": "0 rounds", "round": 0, "score": best(chooser.scores["blend"])["score"],
+             "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"]}]
+    data = {name: records[name] for name in REGIONS}
+    kept = 0
+    for r in range(1, rc.rounds + 1):
+        t0 = time.time()
+        models = {name: current["trained"][name].model(current["epochs"][name]) for name in REGIONS}
+        comp = mbnn_compensator("mbnn_time" if current["blend"].default == "time" else "mbnn_state", current["blend"],
+                                cfg.plant)
+        print(f"== round {r}: recording the training commands with the MBNN in the loop")
+        new = _records(cfg, loop, comp, pair_arrays(models["start"], models["reverse"]))
+        if rc.round_data == "union":
+            data = {name: (_union(data[name][0], new[name][0]), _union(data[name][1], new[name][1]))
+                    for name in REGIONS}
+        else:
+            data = new
+        runs = {}
+        for name in REGIONS:
+            prev = current["trained"][name]
+            initial = dataclasses.replace(prev.result, model=models[name])
+            sub = out / f"round_{r}" / f"train_{name}"
+            print(f"== round {r}: training the '{name}' network on {data[name][0].u.shape[0]} records -> {sub}")
+            runs[name] = train_network(_budget(cfg, name, lead, max(cands[name]), False), sub, data[name],
+                                       set(cands[name]), initial=initial)
+        chooser.blend = current["blend"]
+        top, pairs, _ = chooser.joint(runs["start"], runs["reverse"], cands["start"], cands["reverse"],
+                                      label=f"round {r}: ")
+        chooser.scores.setdefault("round_epochs", []).extend(pairs)
+        rows.append({"setting": f"{r} rounds", "round": r, "score": top["score"], "start_epochs": top["start_epochs"],
+                     "reverse_epochs": top["reverse_epochs"], "blend": top["blend"]})
+        print(f"   round {r}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
+              f"{top['reverse_epochs']}, blend {top['blend']}; before {best(rows[:-1])['score']:.4f}; "
+              f"{time.time() - t0:.0f} s)")
+        if not top["score"] < best(rows[:-1])["score"]:
+            break  # the validation error stopped falling
+        kept = r
+        current = {"trained": runs, "epochs": {"start": top["start_epochs"], "reverse": top["reverse_epochs"]},
+                   "blend": chooser.blend}
+    chooser.scores["rounds"] = rows
+    chooser.blend = current["blend"]
+    print(f"== rounds kept: {kept} of {len(rows) - 1} run")
+    return current["trained"], current["epochs"], kept
+
+
+def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConfig, out: Path):
+    """The 'mbnn_inputs' column: both networks with model.inputs = cfg.mbnn_inputs, the chosen lead, their epochs
+    chosen on the validation set as the MBNN's (every pair of the candidates; the configured budgets without the
+    selection)."""
+    sel = cfg.selection
+    variant = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=list(cfg.mbnn_inputs)))
+    runs = {}
+    for name in REGIONS:
+        sub = out / f"inputs_train_{name}"
+        region = cfg.start_region if name == "start" else cfg.reverse_region
+        if sel.enabled:
+            cands = _capped(sel.start_epochs if name == "start" else sel.reverse_epochs, cfg.max_epochs)
+            tc, keep = _budget(variant, name, lead, max(cands), False), set(cands)
+        else:
+            tc, keep = dataclasses.replace(variant.train_config(region)), set()
+        print(f"== mbnn_inputs ({', '.join(cfg.mbnn_inputs)}): training the '{name}' network -> {sub}")
+        runs[name] = train_network(tc, sub, records[name], keep)
+        if not keep:
+            runs[name].states[runs[name].result.epochs] = {k: v.detach().cpu().clone()
+                                                            for k, v in runs[name].result.model.state_dict().items()}
+    if sel.enabled:
+        chooser = Selection(cfg)
+        chooser.blend = blend
+        top, _, _ = chooser.joint(runs["start"], runs["reverse"], sorted(runs["start"].states),
+                                  sorted(runs["reverse"].states), tune_blend=False)
+        epochs = (top["start_epochs"], top["reverse_epochs"])
+    else:
+        epochs = (runs["start"].result.epochs, runs["reverse"].result.epochs)
+    return runs["start"].model(epochs[0]), runs["reverse"].model(epochs[1])
+
+
+def _print_summary(summary: dict, results: dict) -> None:
+    print("\n== summary")
+    sel = summary.get("selection")
+    if sel:
+        print("chosen on the validation set: " + ", ".join(f"{k} = {v}" for k, v in sel["chosen"].items())
+              + f" (hand-picked before: " + ", ".join(f"{k} = {v}" for k, v in sel["hand_picked"].items()) + ")")
+        vs = summary["validation_scores"]
+        print("validation scores (E / E_none, lower is better): " + ", ".join(
+            f"{k} {vs[k]:.4f}" for k in ("mbnn", "identified_lugre", "mbnn_inputs", "oracle", "oracle_lead",
+                                         "true_friction") if k in vs))
+    for name, m in summary["training"].items():
+        print(f"training {name:8s}: E = {m['cost']:.4g} (mm/s)^2 (threshold {m['threshold']:g}) at epoch "
+              f"{m['epochs']} of {m['trained_epochs']}")
+    print("test (Tables 2-5), reductions %:")
+    print(f"{'case/region':22s} {'Emax: MBNN (identified, oracle, true)':>40s} {'Erms: MBNN (identified, oracle, true)':>40s}")
+    for key, red in summary["reductions_percent"].items():
+        cells = []
+        for k in ("emax", "erms"):
+            r = red[k]
+            cells.append(f"{r['mbnn']:6.1f} ({r.get('identified_lugre', float('nan')):5.1f}, {r['oracle']:5.1f}, "
+                         f"{r['true_friction']:5.1f})")
+        print(f"{key:22s} {cells[0]:>40s} {cells[1]:>40s}")

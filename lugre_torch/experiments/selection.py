@@ -1,0 +1,206 @@
+"""The closed-loop validation set and the rules that choose reproduce.py's settings on it.
+
+Tables 2-5 are the test: nothing is chosen by looking at them. Every choice
+(the two networks' training epochs, ``model.input_lead``, the time blend's
+t1 and t2, the number of rounds of learning from compensated records) is
+made here, by code, on other commands (``SelectionConfig.cases``: other
+amplitudes, frequencies and start times, a motion start of eq 42 outside the
+training range, a mixed profile), with region windows like the tables'.
+
+The score of a compensator is the mean, over the validation cases' regions,
+the indices in ``indices`` (E_max, E_rms) and the encoder phases in
+``offsets_blu``, of its error relative to no compensation (E / E_none): 1 is
+no better than nothing, 0 is perfect; lower is better.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import require
+from ..physics.loop import Compensator, Controller, PlantConfig
+from ..physics.sensors import Sensors
+from .compensate import CaseConfig, CommandTerm, Entry, check_cases, run_cases
+
+INDICES = ("emax", "erms")
+
+
+def _validation_cases() -> dict[str, CaseConfig]:
+    """Commands apart from Tables 2-5 (40 sin(pi t), 40 sin(0.4 pi t), 70 sin(2 pi t) mm/s from rest at t = 0)
+    and from the training commands' families where they can be; windows [t0, t1) in s like the tables': the
+    motion start up to the first velocity peak (at most 0.8 s), +-0.15 s around each reversal (+-0.08 s at 1.5 Hz).
+    """
+    return {
+        # 30 mm/s at 0.75 Hz: peak at 0.333 s, reversals at 0.667 and 1.333 s
+        "sine_30_0.75hz": CaseConfig("sine", 2.0, 0.0, {"start": [0.0, 0.33], "reversal_1": [0.52, 0.82],
+                                                        "reversal_2": [1.18, 1.48]},
+                                     amplitude_mm_s=30.0, frequency_hz=0.75),
+        # 55 mm/s at 0.3 Hz: a slow, long motion start (peak at 0.833 s), reversal at 1.667 s
+        "sine_55_0.3hz": CaseConfig("sine", 2.2, 0.0, {"start": [0.0, 0.8], "reversal": [1.52, 1.82]},
+                                    amplitude_mm_s=55.0, frequency_hz=0.3),
+        # 50 mm/s at 1.5 Hz: reversals every 0.333 s, the first before the time blend's t1
+        "sine_50_1.5hz": CaseConfig("sine", 1.2, 0.0, {"start": [0.0, 0.16], "reversal_1": [0.25, 0.42],
+                                                       "reversal_3": [0.92, 1.08]},
+                                    amplitude_mm_s=50.0, frequency_hz=1.5),
+        # eq 42 beyond the start network's training range (25-40 mm/s, m 2-9 1/s): 45 mm/s, m = 1.5 1/s
+        "start_45_m1.5": CaseConfig("start", 1.2, 0.0, {"start": [0.0, 0.6]}, amplitude_mm_s=45.0, rate=1.5),
+        # a late start: 40 mm/s at 0.6 Hz from t = 0.25 s (peak at 0.667 s, reversals at 1.083 and 1.917 s)
+        "late_sine_40_0.6hz": CaseConfig("sine", 2.2, 0.25, {"start": [0.25, 0.65], "reversal_1": [0.93, 1.23],
+                                                             "reversal_2": [1.77, 2.07]},
+                                         amplitude_mm_s=40.0, frequency_hz=0.6),
+        # mixed: a motion start to 20 mm/s (eq 42, m = 6 1/s) with 35 sin(2 pi (t - 0.8)) mm/s on top from
+        # t = 0.8 s, which reverses the stage at 1.397 and 1.703 s
+        "mixed_start_sine": CaseConfig("start", 2.0, 0.0, {"start": [0.0, 0.5], "reversal_1": [1.25, 1.55],
+                                                           "reversal_2": [1.56, 1.85]},
+                                       amplitude_mm_s=20.0, rate=6.0,
+                                       plus=[CommandTerm("sine", 35.0, 1.0, None, 0.8)]),
+    }
+
+
+@dataclass
+class SelectionConfig:
+    """What reproduce.py chooses on the validation set, among which candidates, and how it scores them.
+
+    The rule (``reproduce.main``), stage by stage, each on the validation score (lower is better; ties: the
+    first candidate):
+    1. ``input_lead``: each lead's two networks train ``lead_epochs`` epochs on the same records; a lead scores the
+       best pair of its snapshots at the epoch candidates up to ``lead_epochs`` (a lead needs a training each:
+       keep the list short);
+    2. the epochs: the chosen lead's trainings go on to the largest candidate; every pair (start epoch, reversal
+       epoch) of ``start_epochs`` x ``reverse_epochs`` is scored (snapshots of the one run: epoch 0 is the
+       identified analytic model before any training);
+    3. the blend: for 'time' in ``blend_default`` every t1 of ``blend_t1`` with every t2 = t1 + ``blend_ramp``,
+       for 'state' the state blend as configured (blend.*); the best becomes blend.default (and t1, t2);
+    4. rounds (``training.rounds`` > 0): see ``RoundsConfig``.
+    Each stage uses the choices of the stages before it and the configured settings of those after it.
+    """
+
+    enabled: bool = True  # false: the configured model.input_lead, blend.t1/t2 and region budgets, as before
+    cases: dict[str, CaseConfig] = field(default_factory=_validation_cases)
+    indices: list[str] = field(default_factory=lambda: list(INDICES))  # the indices the score averages
+    # encoder phases (fractions of one count) the score averages over: a figure moves ~10 % with the phase
+    offsets_blu: list[float] = field(default_factory=lambda: [0.0, 0.5])
+    input_lead: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])  # samples (model.input_lead)
+    lead_epochs: int = 2  # the epochs each lead's networks train before the leads are compared
+    start_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20, 30])
+    reverse_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20])
+    # which blend 'mbnn' is (blend.default): 'time' (the paper's eqs 39-40) and/or 'state'
+    blend_default: list[str] = field(default_factory=lambda: ["time"])
+    blend_t1: list[float] = field(default_factory=lambda: [0.2, 0.3, 0.4, 0.5, 0.6])  # s
+    blend_ramp: list[float] = field(default_factory=lambda: [0.1, 0.2, 0.4])  # s, t2 - t1
+
+    def validate(self, plant: PlantConfig, path: str = "selection") -> "SelectionConfig":
+        require(len(self.cases) >= 1, f"{path}.cases", "at least one validation case")
+        for name, case in self.cases.items():
+            require(len(case.regions) >= 1, f"{path}.cases.{name}.regions", "at least one region window")
+        check_cases(self.cases, plant, f"{path}.cases")
+        require(len(self.indices) >= 1 and all(k in INDICES for k in self.indices), f"{path}.indices",
+                f"a non-empty list of {', '.join(INDICES)}", list(self.indices))
+        require(len(self.offsets_blu) >= 1, f"{path}.offsets_blu", "a non-empty list")
+        for i, f in enumerate(self.offsets_blu):
+            require(math.isfinite(f) and 0 <= f < 1, f"{path}.offsets_blu.{i}", "in [0, 1) (a fraction of one count)", f)
+        require(len(self.input_lead) >= 1, f"{path}.input_lead", "a non-empty list")
+        for i, lead in enumerate(self.input_lead):
+            require(math.isfinite(lead) and 0 <= lead <= 4, f"{path}.input_lead.{i}", "in [0, 4] samples", lead)
+        require(self.lead_epochs >= 0, f"{path}.lead_epochs", ">= 0", self.lead_epochs)
+        for key in ("start_epochs", "reverse_epochs"):
+            values = getattr(self, key)
+            require(len(values) >= 1, f"{path}.{key}", "a non-empty list")
+            for i, e in enumerate(values):
+                require(int(e) == e and e >= 0, f"{path}.{key}.{i}", "an integer >= 0", e)
+        require(len(self.blend_default) >= 1 and all(b in ("time", "state") for b in self.blend_default),
+                f"{path}.blend_default", "a non-empty list of 'time', 'state'", list(self.blend_default))
+        require(len(self.blend_t1) >= 1 and len(self.blend_ramp) >= 1, f"{path}.blend_t1",
+                "non-empty lists blend_t1 and blend_ramp")
+        for i, t1 in enumerate(self.blend_t1):
+            require(math.isfinite(t1) and t1 >= 0, f"{path}.blend_t1.{i}", ">= 0 s", t1)
+        for i, ramp in enumerate(self.blend_ramp):
+            require(math.isfinite(ramp) and ramp > 0, f"{path}.blend_ramp.{i}", "> 0 s", ramp)
+        return self
+
+
+@dataclass
+class RoundsConfig:
+    """Learning from compensated records (``training.rounds``).
+
+    A round records each region's training (and held-out) commands again with the current compensator in the
+    loop (the selected MBNN pair, the selected blend), retrains both networks from their current weights on the
+    union of every record so far (``round_data`` 'union') or on the new records alone ('new'), and takes the best
+    pair of the new snapshots (``selection.start_epochs`` x ``selection.reverse_epochs``; epoch 0 is the current
+    pair) on the validation score. Rounds stop when the score stops falling; the round with the lowest score is
+    kept (0: none). 0 rounds: off (the default, until it is measured to help: docs/results.md).
+    """
+
+    rounds: int = 0
+    round_data: str = "union"  # union | new
+
+    def validate(self, selection_enabled: bool, path: str = "training") -> "RoundsConfig":
+        require(isinstance(self.rounds, int) and self.rounds >= 0, f"{path}.rounds", ">= 0 (0: no rounds)",
+                self.rounds)
+        require(self.round_data in ("union", "new"), f"{path}.round_data", "one of 'union', 'new'", self.round_data)
+        require(self.rounds == 0 or selection_enabled, f"{path}.rounds",
+                "0 with selection.enabled=false (the rounds kept are chosen on the validation set)", self.rounds)
+        return self
+
+
+def score_of(tables: dict, names: list[str], indices: list[str], none_tables: dict) -> dict[str, float]:
+    """Mean over cases, regions and ``indices`` of E / E_none for each compensator of ``names``."""
+    out = {}
+    for name in names:
+        ratios = [data["regions"][region][name][k] / none_tables[case]["regions"][region]["none"][k]
+                  for case, data in tables.items() for region in data["regions"] for k in indices]
+        out[name] = float(np.mean(ratios))
+    return out
+
+
+class Validator:
+    """Scores compensators on the validation set: one loop per encoder phase, 'none' run once for each."""
+
+    def __init__(self, sel: SelectionConfig, plant: PlantConfig, sensors: Sensors, controller: Controller):
+        self.sel = sel
+        self.loops = [plant.loop(dataclasses.replace(sensors, position_offset=f * sensors.blu), controller)
+                      for f in sel.offsets_blu]
+        none = {"none": (Compensator("none"), None)}
+        self.none = [run_cases(loop, sel.cases, none)[0] for loop in self.loops]
+        self.evaluations = 0  # compensator runs scored (for the report of what the selection cost)
+
+    def scores(self, comps: dict[str, Entry], by_phase: bool = False):
+        """Each compensator's validation score (the mean over the encoder phases too); with ``by_phase`` also
+        each phase's own score ({name: [score at each of offsets_blu]})."""
+        names = list(comps)
+        per_phase = [score_of(run_cases(loop, self.sel.cases, comps)[0], names, self.sel.indices, none)
+                     for loop, none in zip(self.loops, self.none)]
+        self.evaluations += len(names) * len(self.loops)
+        mean = {name: float(np.mean([s[name] for s in per_phase])) for name in names}
+        return (mean, {name: [s[name] for s in per_phase] for name in names}) if by_phase else mean
+
+    def tables(self, comps: dict[str, Entry], plant_name: str = "") -> tuple[dict, dict, dict]:
+        """The validation table at the first encoder phase: (results-style cases, scores, scores by phase)."""
+        tables, _ = run_cases(self.loops[0], self.sel.cases, comps, plant_name)
+        return (tables, *self.scores(comps, by_phase=True))
+
+
+def best(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The row with the lowest finite score (the first of equal ones)."""
+    finite = [r for r in rows if math.isfinite(r["score"])]
+    return min(finite or rows, key=lambda r: r["score"])
+
+
+RULE = ("each stage takes the candidate with the lowest validation score (mean over the validation cases' regions, "
+        "the indices {indices} and the encoder phases {offsets} of one count, of E / E_none; ties: the first): "
+        "1. model.input_lead among {leads} after {lead_epochs} epochs of both networks (the best pair of snapshots); "
+        "2. the epochs of the chosen lead's networks, every pair of start {start} x reversal {reverse} (snapshots of "
+        "one run each; 0 = the identified analytic model); 3. the blend among {blends} (time: t1 in {t1}, "
+        "t2 = t1 + {ramp}); "
+        "4. training rounds on compensated records, up to training.rounds = {rounds} ({data}), stopping when the "
+        "score stops falling")
+
+
+def rule_text(sel: SelectionConfig, rounds: RoundsConfig) -> str:
+    return RULE.format(indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
+                       lead_epochs=sel.lead_epochs, start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
+                       t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data)

@@ -1,0 +1,265 @@
+"""The experiments layer of issue 13: the compensators 'identified_lugre' and the validation set's parts.
+
+References written out here: the analytic bilinear LuGre of eqs 13-17 stepped in numpy on the loop's own
+v_meas, commands summed by hand, indices recomputed from the recorded signals, and independent closed-loop runs
+with a shifted encoder. Plus fit's snapshot and warm-start hooks and records of a compensated stage.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lugre_torch.experiments.baselines import BlendConfig, identified_arrays, identified_prior
+from lugre_torch.experiments.compensate import (CaseConfig, CommandTerm, CompensateConfig, Networks, lineup,
+                                                phase_sensitivity, run_case, run_cases)
+from lugre_torch.experiments.selection import SelectionConfig, Validator
+from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
+from lugre_torch.physics import commands as C
+from lugre_torch.physics.loop import Compensator, Controller, PlantConfig, run_closed_loop
+from lugre_torch.physics.metrics import indices
+from lugre_torch.physics.params import drifted_table1
+from lugre_torch.physics.sensors import Sensors
+
+DT = 5e-4
+
+
+def _pair(lead: float = 0.5):
+    """A start and a reversal MBNN whose priors are LuGre models other than the nominal one and whose nets add a
+    correction (random output layers): the MBNN and its prior alone then differ."""
+    plant = PlantConfig()
+    true = drifted_table1().friction
+    cfg = MBNNConfig(hidden=3, input_lead=lead)
+    start = LuGreMBNN(cfg, plant.nominal.friction, DT, True)
+    reverse = LuGreMBNN(cfg, plant.nominal.friction, DT, False)
+    start.use_prior(true)
+    reverse.use_prior(dataclasses.replace(true, Fc=15.5, sigma1=1.6e4))
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for m in (start, reverse):
+            for net in m._nets():
+                net.output_layer.weight.copy_(0.05 * torch.randn(net.output_layer.weight.shape, generator=g,
+                                                                 dtype=torch.float64))
+    return plant, start, reverse
+
+
+def _analytic_friction(prior_lugre, stribeck: bool, v_in: np.ndarray, v_in_prev: np.ndarray) -> np.ndarray:
+    """Eqs 13-17 for LuGre parameters p on the input velocity: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}),
+    T_f = phi z + sigma1 v; g(v) of eq 6 (Stribeck) or Fc."""
+    p, T = prior_lugre, DT
+
+    def g(v):
+        return p.Fc + (p.Fs - p.Fc) * np.exp(-(np.abs(v) / p.vs) ** p.stribeck_exponent) if stribeck else p.Fc
+
+    den = 1 + T / 2 * p.sigma0 * np.abs(v_in) / g(v_in)
+    theta = T / 2 / den
+    varphi = (1 - T / 2 * p.sigma0 * np.abs(v_in_prev) / g(v_in_prev)) / den
+    phi = p.sigma0 * (1 - p.sigma1 * np.abs(v_in) / g(v_in))
+    z, out = 0.0, np.zeros_like(v_in)
+    for k in range(v_in.size):
+        z = varphi[k] * z + theta[k] * (v_in[k] + v_in_prev[k])
+        out[k] = phi[k] * z + p.sigma1 * v_in[k]
+    return out
+
+
+def test_identified_lugre_is_the_mbnns_prior_alone_in_its_discretization():
+    """'identified_lugre' on the loop's own v_meas equals eqs 13-17 for each network's prior (stepped here, with the
+    MBNN's input lead and the time blend's weight), while the MBNN with its nets differs from it."""
+    plant, start, reverse = _pair(lead=0.5)
+    priors = (identified_prior(start, None, plant.nominal.friction), identified_prior(reverse, None, plant.nominal.friction))
+    comps = lineup(BlendConfig(), plant, Networks(start, reverse, priors))
+    assert comps["identified_lugre"][1] is not comps["mbnn"][1]
+    loop = plant.loop(Sensors(), Controller())
+    case = CaseConfig("sin_2pi", 1.0, 0.0, {"reversal": [0.4, 0.6]})  # a start, a reversal, the blend in between
+    cmd, names, res = run_case(loop, case, {k: comps[k] for k in ("mbnn", "identified_lugre")})
+    i = names.index("identified_lugre")
+    vm = res.v_meas[i]
+    prev = np.r_[vm[0], vm[:-1]]
+    prev2 = np.r_[vm[0], vm[0], vm[:-2]]
+    v_in, v_in_prev = vm + 0.5 * (vm - prev), prev + 0.5 * (prev - prev2)
+    f0 = _analytic_friction(start.prior_lugre(), True, v_in, v_in_prev)
+    f1 = _analytic_friction(reverse.prior_lugre(), False, v_in, v_in_prev)
+    r = res.blend[i]
+    assert r[0] == 0 and r[-1] == 1 and ((r > 0) & (r < 1)).any()
+    ref = (1 - r) * f0 + r * f1
+    assert np.abs(ref).max() > 15
+    np.testing.assert_allclose(res.compensation[i], ref, rtol=0, atol=1e-8 * np.abs(ref).max())
+    j = names.index("mbnn")
+    assert np.abs(res.compensation[j] - res.compensation[i]).max() > 0.1  # the nets' correction is removed
+
+
+def test_identified_prior_of_a_plain_mbnn_comes_from_its_init_report():
+    plant = PlantConfig()
+    plain = LuGreMBNN(MBNNConfig(hidden=3, residual=False), plant.nominal.friction, DT, False)
+    assert identified_prior(plain, {}, plant.nominal.friction) is None
+    prior = identified_prior(plain, {"identified": {"Fc": 16.0, "sigma0": 1.5e6, "sigma1": 1.8e4}},
+                             plant.nominal.friction)
+    from lugre_torch.physics import _kernels as K
+
+    assert prior[K.R_FC] == 16.0 and prior[K.R_S0] == 1.5e6 and prior[K.R_S1] == 1.8e4 and prior[K.R_ON] == 1
+    assert prior[K.R_FS] == plant.nominal.friction.Fs and prior[K.R_STRIBECK] == 0 and prior[K.R_T] == DT
+    arrays = identified_arrays(lineup(BlendConfig(), plant, Networks(*_pair()[1:]))["mbnn"][1], (prior, prior))
+    assert not arrays.w2.any() and not arrays.b2.any() and (arrays.sigma1 == 1.8e4).all()
+
+
+def test_a_mixed_case_is_the_sum_of_its_commands():
+    case = CaseConfig("start", 2.0, 0.0, {"start": [0.0, 0.5]}, amplitude_mm_s=20.0, rate=6.0,
+                      plus=[CommandTerm("sine", 35.0, 1.0, None, 0.8)]).validate("case", DT)
+    cmd = case.make(DT)
+    t = C.time_grid(2.0, DT)
+    a = C.motion_start(t, 20.0, 6.0)
+    b = C.sine(t, 35.0, 2 * math.pi, 0.8)
+    for key in ("v", "a", "x"):
+        np.testing.assert_array_equal(getattr(cmd, key), getattr(a, key) + getattr(b, key))
+    assert np.abs(np.gradient(cmd.x, DT) - cmd.v)[1:-1].max() < DT * np.abs(cmd.a).max()  # x' = v (a kinks)
+    crossings = t[2:][np.diff(np.sign(cmd.v[1:])) != 0]  # the stage is reversed twice, inside the default windows
+    np.testing.assert_allclose(crossings, [1.3965, 1.703], atol=1e-3)
+    with pytest.raises(Exception, match=r"^case\.plus\.0\.command"):
+        dataclasses.replace(case, plus=[CommandTerm("jump")]).validate("case", DT)
+    with pytest.raises(Exception, match=r"^case\.plus\.0\.frequency_hz"):
+        dataclasses.replace(case, plus=[CommandTerm("sine", 10.0, 5000.0)]).validate("case", DT)
+
+
+def test_validation_score_is_the_mean_error_relative_to_none():
+    """Validator.scores: the mean over cases, regions and indices of E / E_none, recomputed from the signals; 'none'
+    scores exactly 1; with two encoder phases, the mean over both."""
+    plant = PlantConfig()
+    cases = {"a": CaseConfig("sine", 1.0, 0.0, {"start": [0.0, 0.25], "reversal": [0.4, 0.6]}, amplitude_mm_s=30.0,
+                             frequency_hz=1.0),
+             "b": CaseConfig("start", 0.5, 0.1, {"start": [0.1, 0.5]}, amplitude_mm_s=35.0, rate=5.0)}
+    sel = SelectionConfig(cases=cases, offsets_blu=[0.0, 0.5])
+    val = Validator(sel, plant, Sensors(), Controller())
+    oracle = Compensator("observer", friction=plant.true.friction, switch=plant.stribeck)
+    got = val.scores({"none": (Compensator("none"), None), "oracle": (oracle, None)})
+    assert got["none"] == 1.0
+    ratios = []
+    for f in (0.0, 0.5):
+        loop = plant.loop(dataclasses.replace(Sensors(), position_offset=f * Sensors().blu), Controller())
+        for case in cases.values():
+            cmd = case.make(DT)
+            res = run_closed_loop(loop, [cmd.v] * 2, [cmd.a] * 2, [cmd.x] * 2, [Compensator("none"), oracle])
+            for win in case.regions.values():
+                e0, e1 = (indices(res.t, res.v_ref[i], res.v[i], win) for i in (0, 1))
+                ratios += [e1["emax"] / e0["emax"], e1["erms"] / e0["erms"]]
+    assert got["oracle"] == pytest.approx(np.mean(ratios), rel=1e-12)
+    assert 0 < got["oracle"] < 0.2
+
+
+def test_phase_sensitivity_is_the_largest_change_over_the_encoder_offsets():
+    plant = PlantConfig()
+    cases = {"t5": CaseConfig("sin_2pi", 1.2, 0.0, {"reversal": [0.4, 0.6]})}
+    cfg = CompensateConfig(cases=cases)
+    loop = plant.loop(Sensors(), Controller())
+    comps = {"none": (Compensator("none"), None),
+             "oracle": (Compensator("observer", friction=plant.true.friction, switch=plant.stribeck), None)}
+    base, _ = run_cases(loop, cases, comps)
+    out = phase_sensitivity(cfg, loop, comps, base)
+    assert out["offsets_blu"] == [0.25, 0.5, 0.75] and set(out["max"]) == {"none", "oracle"}
+    cmd = cases["t5"].make(DT)
+    e0 = base["t5"]["regions"]["reversal"]["oracle"]
+    changes = []
+    for f in (0.25, 0.5, 0.75):
+        shifted = plant.loop(dataclasses.replace(Sensors(), position_offset=f * 0.0791e-6), Controller())
+        res = run_closed_loop(shifted, cmd.v, cmd.a, cmd.x, [comps["oracle"][0]])
+        e = indices(res.t, res.v_ref[0], res.v[0], [0.4, 0.6])
+        changes.append(abs(e["emax"] - e0["emax"]) / e0["emax"])
+    assert out["cases"]["t5"]["reversal"]["oracle"]["emax"] == pytest.approx(max(changes), rel=1e-12)
+    assert max(changes) > 0  # the phase moves the figure
+
+
+TINY = dict(n_train=2, n_heldout=1, duration=0.3)
+
+
+def _tiny_train_config(epochs: int):
+    from lugre_torch.learning.fit import TrainConfig
+    from lugre_torch.learning.records import RegionConfig
+
+    # init 'analytic': no identification (cheap); the nets correct Table 1's LuGre
+    return TrainConfig(region=RegionConfig(name="start", max_epochs=epochs, min_epochs=epochs, **TINY),
+                       model=MBNNConfig(hidden=3, v_max=0.06, init="analytic"), tensorboard=False, patience=0)
+
+
+def test_fit_snapshot_and_warm_start():
+    """fit(snapshot=): the weights after epoch e of a longer run are those of a run of e epochs; fit(initial=):
+    a run that starts from a result starts from its weights (its epoch 0) and its nominal plant."""
+    from lugre_torch.learning.fit import fit
+
+    seen = {}
+    two = fit(_tiny_train_config(2), progress=False,
+              snapshot=lambda e, m: seen.__setitem__(e, {k: v.clone() for k, v in m.state_dict().items()}))
+    assert sorted(seen) == [0, 1, 2]
+    one = fit(_tiny_train_config(1), progress=False, records=(two.train, two.heldout))
+    for key, value in one.model.state_dict().items():
+        torch.testing.assert_close(seen[1][key], value, rtol=0, atol=0)
+    for key, value in two.model.state_dict().items():
+        torch.testing.assert_close(seen[2][key], value, rtol=0, atol=0)
+    first = {}
+    again = fit(_tiny_train_config(1), progress=False, records=(two.train, two.heldout), initial=two,
+                snapshot=lambda e, m: first.setdefault(e, {k: v.clone() for k, v in m.state_dict().items()}))
+    for key, value in two.model.state_dict().items():
+        torch.testing.assert_close(first[0][key], value, rtol=0, atol=0)
+    assert (again.nominal.J, again.nominal.B) == (two.nominal.J, two.nominal.B)
+    assert not torch.equal(again.model.state_dict()["theta_nn.output_layer.weight"],
+                           two.model.state_dict()["theta_nn.output_layer.weight"])  # and it trained on
+    assert again.history["initial_cost"] == pytest.approx(two.history["cost"][-1], rel=1e-12)
+
+
+def test_records_of_a_compensated_stage():
+    """record(compensator=): the region's same commands with the compensator in the loop; u is the whole force
+    (controller + compensation), so the stage that knows its friction tracks far better."""
+    from lugre_torch.learning.records import RegionConfig, record
+
+    loop = PlantConfig().loop(Sensors(), Controller())
+    region = RegionConfig(name="start", **TINY)
+    plain = record(loop, region)
+    comp = record(loop, region, compensator=Compensator("true_friction"))
+    assert plain.labels == comp.labels
+    v_ref = torch.as_tensor(np.stack([c.v for c in _commands(region)]))
+    err_plain, err_comp = (plain.v - v_ref).abs().max(), (comp.v - v_ref).abs().max()
+    assert err_comp < 0.2 * err_plain
+    # the compensated u carries the friction it cancels: on average over the motion it is the friction more
+    assert float((comp.u - plain.u).abs().max()) > 10.0
+
+
+def _commands(region):
+    from lugre_torch.learning.records import sample_commands
+
+    return sample_commands(region, DT, region.n_train, region.seed)[0]
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"training": {"rounds": -1}}, "training.rounds: must be >= 0"),
+    ({"training": {"round_data": "both"}}, "training.round_data"),
+    ({"training": {"rounds": 2}, "selection": {"enabled": False}}, "training.rounds"),
+    ({"selection": {"input_lead": [0.5, 9.0]}}, "selection.input_lead.1"),
+    ({"selection": {"start_epochs": []}}, "selection.start_epochs"),
+    ({"selection": {"reverse_epochs": [1, -2]}}, "selection.reverse_epochs.1"),
+    ({"selection": {"offsets_blu": [1.0]}}, "selection.offsets_blu.0"),
+    ({"selection": {"indices": ["emax", "e99"]}}, "selection.indices"),
+    ({"selection": {"blend_default": ["time", "space"]}}, "selection.blend_default"),
+    ({"selection": {"blend_ramp": [0.0]}}, "selection.blend_ramp.0"),
+    ({"selection": {"cases": {"v": {"command": "sine", "frequency_hz": 5000.0, "regions": {"r": [0.0, 1.0]}}}}},
+     "selection.cases.v.frequency_hz"),
+    ({"selection": {"cases": {"v": {"command": "sine", "regions": {"r": [0.5, 9.0]}}}}}, "selection.cases.v.regions.r"),
+    ({"selection": {"cases": {"v": {"command": "sine"}}}}, "selection.cases.v.regions"),
+    ({"phase": {"offsets_blu": [1.5]}}, "phase.offsets_blu.0"),
+    ({"phase": {"compensators": ["mbnn", "psychic"]}}, "phase.compensators.1"),
+    ({"mbnn_inputs": ["direction"]}, "mbnn_inputs"),
+])
+def test_reproduce_config_rejects_bad_selection_settings(change, field):
+    """The schema's own validation (what scripts/reproduce.py runs before anything): one ConfigError naming the key."""
+    from omegaconf import OmegaConf
+
+    from lugre_torch.errors import ConfigError
+    from lugre_torch.experiments.config import to_schema
+    from lugre_torch.experiments.reproduce import ReproduceConfig
+    from lugre_torch.learning.mbnn import MBNNConfig
+
+    if "mbnn_inputs" in change and "inputs" in {f.name for f in dataclasses.fields(MBNNConfig)}:
+        change = {"mbnn_inputs": ["no_such_input"]}  # model.inputs exists: an unknown name is the bad input
+    with pytest.raises(ConfigError) as err:
+        to_schema(OmegaConf.create(change), ReproduceConfig)
+    assert str(err.value).startswith(field), str(err.value)

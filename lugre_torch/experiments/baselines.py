@@ -2,12 +2,12 @@
 
 'none', 'coulomb' and 'static' use the nominal (Table 1) friction;
 'nominal_observer' is the LuGre observer with it; 'oracle' is the LuGre
-observer with the simulated plant's own friction (not realizable: it knows
-the plant), 'oracle_lead' the same on v_meas advanced as the MBNN's input is;
-'true_friction' feeds the true plant's own friction at its true state at each
-sample instant forward (not realizable either: the limit of a friction
-compensator that knows the friction at the sample instants and holds it over
-the sample). 'identified_lugre' (``identified_arrays``) is the MBNN's prior
+observer with the simulated plant's own friction and effects, ripple included
+(not realizable: it knows the plant), 'oracle_lead' the same on v_meas
+advanced as the MBNN's input is; 'true_friction' feeds the true plant's own
+friction and ripple at its true state at each sample instant forward (not
+realizable either: the limit of a compensator that knows these forces at the
+sample instants and holds them over the sample). 'identified_lugre' (``identified_arrays``) is the MBNN's prior
 alone: the identified analytic LuGre in the MBNN's discretization, on the
 MBNN's input.
 """
@@ -81,10 +81,11 @@ def baseline_compensator(name: str, plant: PlantConfig, input_lead: Optional[flo
         return Compensator("static", friction=nominal)
     if name == "nominal_observer":
         return Compensator("observer", friction=nominal, switch=plant.stribeck)
-    if name == "oracle":
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck)
+    true = plant.simulated_stage
+    if name == "oracle":  # every effect of the true plant, ripple included, on the measured signals
+        return Compensator("observer", friction=true.friction, effects=true.effects, switch=plant.stribeck)
     if name == "oracle_lead":  # the oracle on the input the MBNN sees by default (model.input_lead)
-        return Compensator("observer", friction=plant.simulated_stage.friction, switch=plant.stribeck,
+        return Compensator("observer", friction=true.friction, effects=true.effects, switch=plant.stribeck,
                            input_lead=MBNNConfig().input_lead if input_lead is None else input_lead)
     if name == "true_friction":
         return Compensator("true_friction")

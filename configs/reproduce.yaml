@@ -1,6 +1,8 @@
-# python scripts/reproduce.py [model.hidden=20] [experiment=plain_nets]: train both networks, compensate,
-# print the tables. The values (the two regions, the blend, the evaluation cases of Tables 2-5, the
-# robustness variants) are the schema's: lugre_torch.experiments.reproduce.ReproduceConfig.
+# python scripts/reproduce.py [plant=realistic] [model.hidden=20] [experiment=plain_nets] [training.rounds=2]:
+# train both networks, choose the input lead, the epochs, the blend (and the rounds) on the closed-loop
+# validation set (selection.*), then compensate and print Tables 2-5 with the chosen settings. The values
+# (the two regions, the blend, the validation set and its candidates, the evaluation cases of Tables 2-5,
+# the encoder phases, the robustness variants) are the schema's: lugre_torch.experiments.reproduce.ReproduceConfig.
 defaults:
   - reproduce_schema
   - plant: table1

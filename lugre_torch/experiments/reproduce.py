@@ -7,14 +7,15 @@ rounds of learning from compensated records; Tables 2-5 are never looked at),
 then runs the compensation comparison (Tables 2-5) with the chosen settings
 only: results.json, results.md, fig11-14.png, summary.json, the chosen
 networks as selected_start.pt / selected_reverse.pt, and the training runs
-(train_start/, train_reverse/; lead_<L>/train_*/ when several leads are
-candidates; round_<r>/train_*/ for rounds).
+(train_start/, train_reverse/: the chosen lead's; lead_<L>/train_*/: the other
+lead candidates' screening runs; round_<r>/train_*/: the rounds).
 """
 from __future__ import annotations
 
 import copy
 import dataclasses
 import json
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -352,6 +353,11 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             chooser.scores["input_lead"] = rows
             chosen_row = best(rows)
             lead = chosen_row["input_lead"]  # the next stages start from its blend
+            for name in REGIONS:  # the chosen lead's runs go on in train_<name>/ (the other leads stay in lead_<L>/)
+                run = runs[lead][name]
+                shutil.move(str(run.out), str(out / f"train_{name}"))
+                run.out = out / f"train_{name}"
+            (out / f"lead_{lead:g}").rmdir()
             chooser.blend = dataclasses.replace(cfg.blend, default=chosen_row["blend_default"],
                                                 t1=chosen_row["blend_t1"], t2=chosen_row["blend_t2"])
             times["lead_screening_s"] = time.time() - t1

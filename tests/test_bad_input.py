@@ -61,6 +61,7 @@ def test_train_bad_input(tmp_path, override, field):
     # the training's own checks (memory, sampling), under the reproduce key
     ("start_region.duration=1e6", "start_region.duration"),
     ("reverse_region.frequency_hz=[1,2000]", "reverse_region.frequency_hz"),
+    ("training.rounds=-1", "training.rounds: must be >= 0"),  # the selection's other fields: test_selection.py
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"

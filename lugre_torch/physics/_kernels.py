@@ -212,6 +212,7 @@ N_CTRL = 11  # C_OFFSET: the encoder grid's phase (sensors.position_offset)
 # compensator kinds (per batch row)
 COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
 COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
+COMP_TRUE = 8  # the true plant's own friction at its true state (true_disturbance), fed forward: not realizable
 # compensator row: a plant vector (friction model of static/observer kinds), then the blend
 # Q_LEAD: samples an observer's input velocity is advanced by, v + lead (v - v_prev)
 Q_T1, Q_T2, Q_VEXIT, Q_VSTILL, Q_REARM, Q_BLEND, Q_CLIP, Q_LEAD = range(N_PLANT, N_PLANT + 8)
@@ -368,6 +369,15 @@ def observer_step(q, v, z, latched, still, dt, x, t):
     return friction_at(v, z, q, s, x, t) + ripple_at(q, x), z, latched, still
 
 
+@njit(cache=True, inline="always")
+def true_disturbance(x, v, z, t, p, stribeck):
+    """The force (N) the true plant's friction and force ripple exert at its true state (x, v, z) at time t (what
+    opposes u in ``_rhs``): what the compensator 'true_friction' feeds forward at each sample instant (not
+    realizable on hardware; the limit of what a compensator that knows these forces at the sample instants and
+    holds them over the sample can reach in this loop)."""
+    return friction_at(v, z, p, stribeck, x, t) + ripple_at(p, x)
+
+
 @njit(cache=True, parallel=True)
 def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
                 lead, extra, aW1, ab1, aw2, ab2, alin, ascale, pos_noise, vel_noise,
@@ -433,6 +443,8 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             elif kind == COMP_OBSERVER:
                 vo = lead_velocity(vm, vprev, q[b, Q_LEAD])
                 comp, zo, olatch, ostill = observer_step(q[b], vo, zo, olatch, ostill, dt, xm, t)
+            elif kind == COMP_TRUE:  # before the MBNN kinds' branch (kind >= COMP_MBNN_START)
+                comp = true_disturbance(x, v, z, t, p, s)
             elif kind >= COMP_MBNN_START:
                 # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])

@@ -420,7 +420,7 @@ def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
     z, latched, still, ref = 0.0, False, 0.0, np.zeros_like(vm)
     for k in range(vm.size):
         v_in = vm[k] + lead * (vm[k] - vm[max(k - 1, 0)])
-        ref[k], z, latched, still = K.observer_step(q, v_in, z, latched, still, loop.dt)
+        ref[k], z, latched, still = K.observer_step(q, v_in, z, latched, still, loop.dt, res.x_meas[0, k], k * loop.dt)
     np.testing.assert_allclose(res.compensation[0], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 

@@ -72,6 +72,21 @@ def test_levels_equal_local_friction(name):
         assert got[:, 1].std() > 0.02 * stage.friction.Fc
 
 
+@pytest.mark.parametrize("name", STAGES)
+def test_true_disturbance_equals_friction_force_plus_ripple(name):
+    """What true_friction feeds forward: the LuGre force at the local levels plus the ripple (torch twins)."""
+    stage = STAGES[name]
+    p = stage.friction
+    z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
+    pv = plant_vector(stage, StribeckSwitch())
+    x, v, t = torch.tensor(X), torch.tensor(V), torch.tensor(TT)
+    ref = (fr.friction_force(v, torch.tensor(z), P.local_friction(stage, x, v, t), True)
+           + P.ripple_force(x, stage.effects)).numpy()
+    got = np.array([K.true_disturbance(X[k], V[k], z[k], TT[k], pv, True) for k in range(V.size)])
+    scale = p.sigma0 * np.abs(z) + p.sigma1 * (np.abs(V) + p.sigma0 * np.abs(V * z) / p.Fc) + 5.0
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * scale.max())
+
+
 def test_ripple_at_equals_ripple_force():
     stage = realistic()
     pv = plant_vector(stage, StribeckSwitch())

@@ -160,8 +160,9 @@ def test_train_min_epochs_defers_the_threshold_stop(tmp_path):
 def test_train_with_the_sensor_model(tmp_path):
     """region.nominal_sensor=alpha_beta trains (reverse region, window after the first peak) and says so."""
     out = tmp_path / "ab"
+    # a threshold below reach, so both epochs run (the identified init meets the paper's 0.02 at once)
     run("train.py", "region=reverse", "region.nominal_sensor=alpha_beta", "region.max_epochs=2", "region.frequency_hz=[3.0,5.0]",
-        *TINY_TRAIN, f"hydra.run.dir={out}")
+        "region.threshold=1e-6", *TINY_TRAIN, f"hydra.run.dir={out}")
     m = json.loads((out / "metrics.json").read_text())
     assert m["nominal_sensor"] == "alpha_beta" and m["epochs"] == 2 and m["cost"] < m["initial_cost"]
     assert torch.load(out / "checkpoint.pt", weights_only=False)["nominal_sensor"] == "alpha_beta"

@@ -124,9 +124,9 @@ def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
     p = stage.friction
     z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
     u = RNG.uniform(-40.0, 40.0, V.size)
-    vdot, zdot, _p = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck,
+    vdot, zdot, a_t = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck,
                             torch.tensor(TT))
-    vdot, zdot = vdot.numpy(), zdot.numpy()
+    vdot, zdot, a_t = vdot.numpy(), zdot.numpy(), a_t.numpy()
     pv = plant_vector(stage, StribeckSwitch())
     g = fr.stribeck_g(torch.tensor(V), P.local_friction(stage, torch.tensor(X), torch.tensor(V), torch.tensor(TT)),
                       stribeck).numpy()
@@ -135,6 +135,7 @@ def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
         assert kz == pytest.approx(zdot[k], rel=1e-12, abs=1e-12 * (abs(V[k]) + 1e-9))
         assert kv == pytest.approx(vdot[k], rel=1e-10, abs=1e-12 * (abs(u[k]) + p.sigma1 * abs(V[k])) / stage.J)
         assert a == pytest.approx(p.sigma0 * abs(V[k]) / g[k], rel=1e-14)
+        assert a == pytest.approx(a_t[k], rel=1e-14)
 
 
 @pytest.mark.parametrize("name", STAGES)

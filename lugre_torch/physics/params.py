@@ -107,9 +107,10 @@ class Effects:
         return self
 
     @property
-    def neutral(self) -> bool:
-        return (not any(self.ripple_amplitude) and self.coulomb_variation == 0 and self.drift_rate == 0
-                and self.negative_coulomb == 1 and self.negative_static == 1)
+    def levels_neutral(self) -> bool:
+        """True when Fs and Fc are the friction's own everywhere (no variation, drift or asymmetry)."""
+        return (self.coulomb_variation == 0 and self.drift_rate == 0 and self.negative_coulomb == 1
+                and self.negative_static == 1)
 
 
 @dataclass

@@ -27,7 +27,7 @@ def local_friction(stage: Stage, x, v, t) -> LuGre:
     """The stage's LuGre parameters at position x, direction sgn v and time t (params.Effects): Fs and Fc
     become tensors of x's shape (or stay numbers when the effects leave the levels alone)."""
     e, p = stage.effects, stage.friction
-    if e.coulomb_variation == 0 and e.drift_rate == 0 and e.negative_coulomb == 1 and e.negative_static == 1:
+    if e.levels_neutral:
         return p
     f = 1.0
     if e.coulomb_variation != 0:
@@ -52,10 +52,12 @@ def ripple_force(x, effects: Effects):
 
 
 def _rhs(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, stribeck, t):
+    """(dv/dt, dz/dt) of eq 1 with the stage's effects, and a = sigma0 |v| / g(v) at the local levels."""
     p = local_friction(stage, x, v, t)
-    zdot = v - p.sigma0 * v.abs() / stribeck_g(v, p, stribeck) * z
+    a = p.sigma0 * v.abs() / stribeck_g(v, p, stribeck)
+    zdot = v - a * z
     vdot = (u - ripple_force(x, stage.effects) - (stage.B + p.sigma2) * v - p.sigma0 * z - p.sigma1 * zdot) / stage.J
-    return vdot, zdot, p
+    return vdot, zdot, a
 
 
 def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, stribeck: Tensor | bool = True):
@@ -72,8 +74,8 @@ def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, st
     """
     J, B = stage.J, stage.B
     gh = K.GAMMA * h
-    rv, rz, p = _rhs(x, v, z, u, stage, stribeck, t)
-    a = p.sigma0 * v.abs() / stribeck_g(v, p, stribeck)
+    p = stage.friction  # the sigmas (the effects change only the levels Fs, Fc)
+    rv, rz, a = _rhs(x, v, z, u, stage, stribeck, t)
     c = B + p.sigma1 + p.sigma2
     kz_v = gh * (p.sigma0 - p.sigma1 * a) / J
     wvv, wzz = 1.0 + gh * c / J, 1.0 + gh * a
@@ -81,7 +83,7 @@ def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, st
     k1v = (rv * wzz - kz_v * rz) / det
     k1z = (rz * wvv + gh * rv) / det
     k1x = v + gh * k1v
-    fv, fz, _p = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, stage, stribeck, t + h)
+    fv, fz, _a = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, stage, stribeck, t + h)
     rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
     k2v = (rv * wzz - kz_v * rz) / det
     k2z = (rz * wvv + gh * rv) / det

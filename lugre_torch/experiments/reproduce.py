@@ -43,9 +43,9 @@ from .train import run as train_run
 REGIONS = ("start", "reverse")
 # the settings chosen by hand (looking at Tables 2-5) before the validation set existed
 HAND_PICKED = {"input_lead": 0.5, "start_epochs": "30 (min_epochs, at most 60)",
-               "reverse_epochs": "until the threshold (16), at most 60", "blend_default": "time", "blend_t1": 0.4,
+               "reverse_epochs": "until the threshold 0.02 (mm/s)^2, at most 60", "blend_default": "time", "blend_t1": 0.4,
                "blend_t2": 0.6,
-               "rounds": 0}
+               "rounds": "0 (none)"}
 
 
 @dataclass
@@ -98,7 +98,7 @@ class ReproduceConfig:
         self.reverse_region.validate("reverse_region")
         self.start_region.check_sensor_model(self.sensors.estimator, "start_region")
         self.reverse_region.check_sensor_model(self.sensors.estimator, "reverse_region")
-        self.training.validate(self.selection.enabled)
+        self.training.validate()
         if self.selection.enabled:
             self.selection.validate(self.plant)
         self.train_config(self.start_region).validate()
@@ -312,6 +312,9 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     val_tables, val_scores = None, None
     blend = cfg.blend
     if not cfg.selection.enabled:
+        if cfg.training.rounds:
+            print(f"(training.rounds = {cfg.training.rounds} not run: rounds are kept on the validation score, and "
+                  "selection.enabled=false)")
         trained = {}
         for name in REGIONS:
             region = cfg.start_region if name == "start" else cfg.reverse_region

@@ -75,7 +75,7 @@ class SelectionConfig:
        identified analytic model before any training);
     3. the blend: for 'time' in ``blend_default`` every t1 of ``blend_t1`` with every t2 = t1 + ``blend_ramp``,
        for 'state' the state blend as configured (blend.*); the best becomes blend.default (and t1, t2);
-    4. rounds (``training.rounds`` > 0): see ``RoundsConfig``.
+    4. rounds (``training.rounds``, default 2): see ``RoundsConfig``.
     Each stage uses the choices of the stages before it and the configured settings of those after it.
     """
 
@@ -129,21 +129,21 @@ class RoundsConfig:
 
     A round records each region's training (and held-out) commands again with the current compensator in the
     loop (the selected MBNN pair, the selected blend), retrains both networks from their current weights on the
-    union of every record so far (``round_data`` 'union') or on the new records alone ('new'), and takes the best
+    new records alone (``round_data`` 'new') or on the union of every record so far ('union'), and takes the best
     pair of the new snapshots (``selection.start_epochs`` x ``selection.reverse_epochs``; epoch 0 is the current
-    pair) on the validation score. Rounds stop when the score stops falling; the round with the lowest score is
-    kept (0: none). 0 rounds: off (the default, until it is measured to help: docs/results.md).
+    pair) and blend on the validation score. Rounds stop when the score stops falling; the round with the lowest
+    score is kept (0: none). Measured (docs/results.md): 2 rounds on the new records lower the validation score
+    by 23 %, on the union by 6 %, so the default is 2 rounds, 'new'. They need the validation set: with
+    selection.enabled=false no round runs.
     """
 
-    rounds: int = 0
-    round_data: str = "union"  # union | new
+    rounds: int = 2
+    round_data: str = "new"  # new | union
 
-    def validate(self, selection_enabled: bool, path: str = "training") -> "RoundsConfig":
+    def validate(self, path: str = "training") -> "RoundsConfig":
         require(isinstance(self.rounds, int) and self.rounds >= 0, f"{path}.rounds", ">= 0 (0: no rounds)",
                 self.rounds)
-        require(self.round_data in ("union", "new"), f"{path}.round_data", "one of 'union', 'new'", self.round_data)
-        require(self.rounds == 0 or selection_enabled, f"{path}.rounds",
-                "0 with selection.enabled=false (the rounds kept are chosen on the validation set)", self.rounds)
+        require(self.round_data in ("union", "new"), f"{path}.round_data", "one of 'new', 'union'", self.round_data)
         return self
 
 

@@ -101,11 +101,9 @@ class ReproduceConfig:
         self.training.validate()
         if self.selection.enabled:
             self.selection.validate(self.plant)
-        self.train_config(self.start_region).validate()
-        self.train_config(self.reverse_region).validate()
+        self.train_config(self.start_region).validate("start_region")
+        self.train_config(self.reverse_region).validate("reverse_region")
         if self.mbnn_inputs:
-            names = {f.name for f in dataclasses.fields(MBNNConfig)}
-            require("inputs" in names, "mbnn_inputs", "empty: this build's model has no model.inputs", list(self.mbnn_inputs))
             dataclasses.replace(self.model, inputs=list(self.mbnn_inputs)).validate("mbnn_inputs")
         self.compensate_config("x", "y").validate()
         return self

@@ -233,6 +233,7 @@ def _commands(region):
 @pytest.mark.parametrize("change, field", [
     ({"training": {"rounds": -1}}, "training.rounds: must be >= 0"),
     ({"training": {"round_data": "both"}}, "training.round_data"),
+    ({"training": {"round_epochs": [1, -1]}}, "training.round_epochs.1"),
     ({"selection": {"input_lead": [0.5, 9.0]}}, "selection.input_lead.1"),
     ({"selection": {"start_epochs": []}}, "selection.start_epochs"),
     ({"selection": {"reverse_epochs": [1, -2]}}, "selection.reverse_epochs.1"),

@@ -402,7 +402,8 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             "candidates": {"input_lead": leads, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
-                           "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data})"},
+                           "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "
+                                     f"{_capped(cfg.training.round_epochs, cap)} in each)"},
             "hand_picked": HAND_PICKED,
             "scores": chooser.scores,
             "validation_evaluations": chooser.validator.evaluations,
@@ -456,6 +457,7 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead
     """Stage 4 (``RoundsConfig``): returns the kept networks' runs, their epochs and the number of rounds kept
     (``chooser.blend``: the kept round's blend)."""
     rc = cfg.training
+    cands = {name: _capped(rc.round_epochs, cfg.max_epochs) for name in REGIONS}  # each round's epoch candidates
     current = {"trained": trained, "epochs": epochs, "blend": chooser.blend}
     rows = [{"setting": "0 rounds", "round": 0, "score": best(chooser.scores["blend"])["score"],
              "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"]}]

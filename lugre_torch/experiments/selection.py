@@ -75,7 +75,7 @@ class SelectionConfig:
        identified analytic model before any training);
     3. the blend: for 'time' in ``blend_default`` every t1 of ``blend_t1`` with every t2 = t1 + ``blend_ramp``,
        for 'state' the state blend as configured (blend.*); the best becomes blend.default (and t1, t2);
-    4. rounds (``training.rounds``, default 2): see ``RoundsConfig``.
+    4. rounds (``training.rounds``, default 1): see ``RoundsConfig``.
     Each stage uses the choices of the stages before it and the configured settings of those after it.
     """
 
@@ -130,20 +130,25 @@ class RoundsConfig:
     A round records each region's training (and held-out) commands again with the current compensator in the
     loop (the selected MBNN pair, the selected blend), retrains both networks from their current weights on the
     new records alone (``round_data`` 'new') or on the union of every record so far ('union'), and takes the best
-    pair of the new snapshots (``selection.start_epochs`` x ``selection.reverse_epochs``; epoch 0 is the current
-    pair) and blend on the validation score. Rounds stop when the score stops falling; the round with the lowest
-    score is kept (0: none). Measured (docs/results.md): 2 rounds on the new records lower the validation score
-    by 23 %, on the union by 6 %, so the default is 2 rounds, 'new'. They need the validation set: with
-    selection.enabled=false no round runs.
+    pair of the new snapshots (``round_epochs`` for both networks; epoch 0 is the current pair) and blend on the
+    validation score. Rounds stop when the score stops falling; the round with the lowest score is kept (0: none).
+    Measured (docs/results.md): one round on the new records lowers the validation score by 22 %, a second by
+    1.4 % more (less than the score's spread between two encoder phases), on the union by 3 % and 6 %; so the
+    default is 1 round, 'new', its epochs up to 10 (round 1 chose 1 and 10 among 0-30 and 0-20). They need the
+    validation set: with selection.enabled=false no round runs.
     """
 
-    rounds: int = 2
+    rounds: int = 1
     round_data: str = "new"  # new | union
+    round_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10])  # each round's snapshots, both nets
 
     def validate(self, path: str = "training") -> "RoundsConfig":
         require(isinstance(self.rounds, int) and self.rounds >= 0, f"{path}.rounds", ">= 0 (0: no rounds)",
                 self.rounds)
         require(self.round_data in ("union", "new"), f"{path}.round_data", "one of 'new', 'union'", self.round_data)
+        require(len(self.round_epochs) >= 1, f"{path}.round_epochs", "a non-empty list")
+        for i, e in enumerate(self.round_epochs):
+            require(int(e) == e and e >= 0, f"{path}.round_epochs.{i}", "an integer >= 0", e)
         return self
 
 
@@ -196,11 +201,12 @@ RULE = ("each stage takes the candidate with the lowest validation score (mean o
         "2. the epochs of the chosen lead's networks, every pair of start {start} x reversal {reverse} (snapshots of "
         "one run each; 0 = the identified analytic model); 3. the blend among {blends} (time: t1 in {t1}, "
         "t2 = t1 + {ramp}); "
-        "4. training rounds on compensated records, up to training.rounds = {rounds} ({data}), stopping when the "
-        "score stops falling")
+        "4. training rounds on compensated records, up to training.rounds = {rounds} ({data}; epochs {round_epochs} "
+        "in each), stopping when the score stops falling")
 
 
 def rule_text(sel: SelectionConfig, rounds: RoundsConfig) -> str:
     return RULE.format(indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
                        lead_epochs=sel.lead_epochs, start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
-                       t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data)
+                       t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,
+                       round_epochs=list(rounds.round_epochs))

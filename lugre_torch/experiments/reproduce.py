@@ -43,9 +43,9 @@ from .train import run as train_run
 REGIONS = ("start", "reverse")
 # the settings chosen by hand (looking at Tables 2-5) before the validation set existed
 HAND_PICKED = {"input_lead": 0.5, "start_epochs": "30 (min_epochs, at most 60)",
-               "reverse_epochs": "until the threshold (16), at most 60", "blend_default": "time", "blend_t1": 0.4,
+               "reverse_epochs": "until the threshold 0.02 (mm/s)^2, at most 60", "blend_default": "time", "blend_t1": 0.4,
                "blend_t2": 0.6,
-               "rounds": 0}
+               "rounds": "0 (none)"}
 
 
 @dataclass
@@ -98,7 +98,7 @@ class ReproduceConfig:
         self.reverse_region.validate("reverse_region")
         self.start_region.check_sensor_model(self.sensors.estimator, "start_region")
         self.reverse_region.check_sensor_model(self.sensors.estimator, "reverse_region")
-        self.training.validate(self.selection.enabled)
+        self.training.validate()
         if self.selection.enabled:
             self.selection.validate(self.plant)
         self.train_config(self.start_region).validate("start_region")
@@ -310,6 +310,9 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     val_tables, val_scores = None, None
     blend = cfg.blend
     if not cfg.selection.enabled:
+        if cfg.training.rounds:
+            print(f"(training.rounds = {cfg.training.rounds} not run: rounds are kept on the validation score, and "
+                  "selection.enabled=false)")
         trained = {}
         for name in REGIONS:
             region = cfg.start_region if name == "start" else cfg.reverse_region
@@ -399,7 +402,8 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             "candidates": {"input_lead": leads, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
-                           "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data})"},
+                           "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "
+                                     f"{_capped(cfg.training.round_epochs, cap)} in each)"},
             "hand_picked": HAND_PICKED,
             "scores": chooser.scores,
             "validation_evaluations": chooser.validator.evaluations,
@@ -453,6 +457,7 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead
     """Stage 4 (``RoundsConfig``): returns the kept networks' runs, their epochs and the number of rounds kept
     (``chooser.blend``: the kept round's blend)."""
     rc = cfg.training
+    cands = {name: _capped(rc.round_epochs, cfg.max_epochs) for name in REGIONS}  # each round's epoch candidates
     current = {"trained": trained, "epochs": epochs, "blend": chooser.blend}
     rows = [{"setting": "0 rounds", "round": 0, "score": best(chooser.scores["blend"])["score"],
              "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"]}]

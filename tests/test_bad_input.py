@@ -3,11 +3,12 @@ no run directory (the scripts' other behaviour: test_scripts.py)."""
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+import scriptrun
 
 from test_scripts import ROOT, assert_one_line_error, run
 
@@ -70,8 +71,8 @@ def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
 
 def test_bad_input_leaves_no_empty_output_parents(tmp_path):
     """A run refused for bad input in the default run directory leaves no outputs/<script>/ behind."""
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "simulate.py"), "plant.dt=1"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "simulate.py"), "plant.dt=1"], cwd=tmp_path,
+                         timeout=300)
     assert proc.returncode == 2 and proc.stderr.startswith("error: plant.dt:"), proc.stderr
     assert list(tmp_path.iterdir()) == []
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+import scriptrun
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
 # the exported-step figures need a C compiler, onnx and onnxruntime
@@ -33,8 +35,7 @@ EXPORT_FIGURES = ("export_c_step_ns_median", "export_c_step_ns_p99", "export_c_s
 
 
 def run(args: list[str]) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=400)
+    return scriptrun.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, timeout=400)
 
 
 def positive_finite(x) -> bool:

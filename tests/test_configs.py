@@ -8,11 +8,12 @@ Also: each named variant in ``configs/experiment/`` composes and trains for one 
 from __future__ import annotations
 
 import dataclasses
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+import scriptrun
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -94,10 +95,10 @@ def test_named_variants_compose_and_change_only_the_model(experiment):
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_named_variants_train_for_one_epoch(experiment, tmp_path):
     out = tmp_path / experiment
-    proc = subprocess.run(
+    proc = scriptrun.run(
         [sys.executable, str(ROOT / "scripts" / "train.py"), f"experiment={experiment}", "region.n_train=2",
          "region.n_heldout=1", "region.duration=0.3", "region.max_epochs=1", "model.hidden=3", "tensorboard=false",
-         f"hydra.run.dir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+         f"hydra.run.dir={out}"], cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     import json
 

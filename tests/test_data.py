@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import scriptrun
 import torch
 from scipy.integrate import solve_ivp
 
@@ -191,9 +193,9 @@ def test_simulated_log_round_trip_recovers_the_plant(tmp_path):
 
     out = tmp_path / "sim"
     true = drifted_table1()
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "simulate.py"), "command.duration=2.5", "plot=false",
-                           f"plant.true.friction.Fs={true.friction.Fc}", f"hydra.run.dir={out}"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "simulate.py"), "command.duration=2.5", "plot=false",
+                          f"plant.true.friction.Fs={true.friction.Fc}", f"hydra.run.dir={out}"], cwd=ROOT,
+                         timeout=300, env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert proc.returncode == 0, proc.stderr
     cfg = D.DataConfig(kind="file", path=str(out / "trajectory.npz"), time="t", position="x", force="u",
                        controller=D.RecordController(kind="none"), velocity_estimate="zero_phase",
@@ -230,8 +232,8 @@ def test_csv_and_npz_load_the_same_log(tmp_path):
 # --- bad input, as a user types it -------------------------------------------------------------------------------
 def run_train(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
+    return scriptrun.run([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT, env=env,
+                         timeout=300)
 
 
 def assert_one_line_error(proc, field: str, run_dir: Path, *words: str) -> None:

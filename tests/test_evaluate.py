@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import scriptrun
 import torch
 from scipy.io import loadmat
 from scipy.signal import butter, filtfilt
@@ -30,8 +32,8 @@ METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error
 
 def run(script: str, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=600)
+    return scriptrun.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=env,
+                         timeout=600)
 
 
 @pytest.fixture(scope="module")

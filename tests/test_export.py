@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import scriptrun
 import torch
 
 from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
@@ -328,8 +330,7 @@ def test_the_external_loop_is_the_compiled_loop():
 
 
 def run_script(script: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    return scriptrun.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, timeout=300)
 
 
 @needs_onnx

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import scriptrun
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,8 +26,8 @@ TINY_TRAIN = ["region.n_train=2", "region.n_heldout=1", "region.duration=0.3", "
 def run(script: str, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "HYDRA_FULL_ERROR": ""}
     env.pop("HYDRA_FULL_ERROR")
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=600)
+    proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=env,
+                         timeout=600)
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} {args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -279,19 +281,29 @@ def test_reproduce_tiny(tmp_path):
     tiny = [a.replace("region.", "start_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a.replace("region.", "reverse_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a for a in TINY_TRAIN if not a.startswith("region.")] + ["reverse_region.frequency_hz=[3,5]"]
-    # one lead (no screening), one encoder phase, a round on compensated records (the new ones alone)
+    # one lead (no screening), one encoder phase, a round on compensated records (the new ones alone), a variant
+    # with a direction input beside the velocity-only pair
     run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
         "selection.offsets_blu=[0]", "phase.offsets_blu=[0.5]", "training.rounds=1", "training.round_data=new",
-        "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", f"hydra.run.dir={out}")
+        "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", "mbnn_inputs=[direction]",
+        f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
-                 "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json"):
+                 "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json",
+                 "inputs_train_start/metrics.json", "inputs_round_1/train_reverse/metrics.json"):
         assert (out / name).exists(), name
     res = json.loads((out / "results.json").read_text())
     sel = res["selection"]
     # each choice is the candidate with the lowest validation score among those scored
     rounds = sel["scores"]["rounds"]
-    assert sel["chosen"]["rounds"] == min(rounds, key=lambda r: r["score"])["round"] and len(rounds) == 2
-    if sel["chosen"]["rounds"] == 0:
+    assert sel["chosen"]["rounds"] in (r["round"] for r in rounds) and len(rounds) == 2
+    pairs = sel["scores"]["inputs"]  # 'mbnn': the pair (velocity only, with the inputs) of the lower score
+    assert [p["inputs"] for p in pairs] == [[], ["direction"]]
+    chosen_pair = min(pairs, key=lambda r: r["score"])
+    assert sel["chosen"]["inputs"] == chosen_pair["inputs"] and sel["chosen"]["rounds"] == chosen_pair["rounds"]
+    plain_rounds = sel["scores"]["rounds"]
+    assert pairs[0]["score"] == min(r["score"] for r in plain_rounds)
+    assert pairs[1]["score"] == min(r["score"] for r in sel["scores"]["inputs_rounds"])
+    if sel["chosen"]["rounds"] == 0 and not sel["chosen"]["inputs"]:
         epochs, blend = min(sel["scores"]["epochs"], key=lambda r: r["score"]), min(sel["scores"]["blend"],
                                                                                     key=lambda r: r["score"])
         assert (sel["chosen"]["start_epochs"], sel["chosen"]["reverse_epochs"]) == (epochs["start_epochs"],
@@ -304,7 +316,7 @@ def test_reproduce_tiny(tmp_path):
     for case in res["cases"].values():
         assert case["plant"] == "table1"
         for comp in case["regions"].values():
-            assert {"identified_lugre", "true_friction", "mbnn"} <= set(comp) and "mbnn_inputs" not in comp
+            assert {"identified_lugre", "true_friction", "mbnn", "mbnn_inputs"} <= set(comp)
     assert res["phase_sensitivity"]["offsets_blu"] == [0.5]
     md = (out / "results.md").read_text()
     assert "Settings chosen on the validation set" in md and "Validation set" in md and "encoder phase" in md
@@ -320,7 +332,9 @@ def test_reproduce_tiny(tmp_path):
     nets = networks_from_checkpoints(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), PlantConfig())
     again, _ = evaluate(CompensateConfig(blend=blend, robustness=replace(CompensateConfig().robustness, enabled=False),
                                          phase=replace(CompensateConfig().phase, enabled=False)), nets, progress=False)
-    assert again["cases"] == res["cases"]
+    for key, case in again["cases"].items():
+        for region, comps in case["regions"].items():
+            assert comps == {k: v for k, v in res["cases"][key]["regions"][region].items() if k != "mbnn_inputs"}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["training"]["start"]["epochs"] == ch["start_epochs"] and summary["selection"]["chosen"] == ch
 

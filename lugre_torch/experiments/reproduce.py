@@ -24,7 +24,7 @@ from typing import Any, Optional
 
 import torch
 
-from ..errors import ConfigError, require
+from ..errors import require
 from ..files import write_text
 from ..learning.checkpoint import save_checkpoint
 from ..learning.fit import FitResult, TrainConfig
@@ -41,6 +41,10 @@ from .selection import RoundsConfig, SelectionConfig, Validator, best, rule_text
 from .train import run as train_run
 
 REGIONS = ("start", "reverse")
+# the 'mbnn_inputs' variant of each plant preset (mbnn_inputs=null): none on table1 (LuGre with drifted parameters:
+# no effect of the position; the paper's architecture), on realistic the features of its effects (the ripple at the
+# magnet pitch, the levels along the guide, the asymmetry): the validation set decides whether 'mbnn' uses them
+INPUTS_FOR_PLANT = {"table1": [], "realistic": ["direction", "ripple", "position"]}
 # the settings chosen by hand (looking at Tables 2-5) before the validation set existed
 HAND_PICKED = {"input_lead": 0.5, "start_epochs": "30 (min_epochs, at most 60)",
                "reverse_epochs": "until the threshold 0.02 (mm/s)^2, at most 60", "blend_default": "time", "blend_t1": 0.4,
@@ -75,9 +79,10 @@ class ReproduceConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)  # the validation set and what it chooses
     training: RoundsConfig = field(default_factory=RoundsConfig)  # rounds of learning from compensated records
     # model.inputs of an 'mbnn_inputs' variant (the MBNN with more inputs than the velocity): when non-empty, a
-    # second pair of networks trains with these inputs (the chosen lead, its epochs chosen on the validation set)
-    # and the tables get its column; empty: no such column
-    mbnn_inputs: list[str] = field(default_factory=list)
+    # second pair of networks trains with these inputs (the chosen lead; its epochs, blend and rounds chosen on the
+    # validation set like the velocity-only pair's), the tables get its column, and 'mbnn' is whichever of the two
+    # pairs scores lower on the validation set. null: the plant preset's (INPUTS_FOR_PLANT); []: no variant
+    mbnn_inputs: Optional[list[str]] = None
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
@@ -103,10 +108,16 @@ class ReproduceConfig:
             self.selection.validate(self.plant)
         self.train_config(self.start_region).validate("start_region")
         self.train_config(self.reverse_region).validate("reverse_region")
-        if self.mbnn_inputs:
-            dataclasses.replace(self.model, inputs=list(self.mbnn_inputs)).validate("mbnn_inputs")
+        if self.inputs_variant():
+            dataclasses.replace(self.model, inputs=self.inputs_variant()).validate("mbnn_inputs")
         self.compensate_config("x", "y").validate()
         return self
+
+    def inputs_variant(self) -> list[str]:
+        """The variant's model.inputs: ``mbnn_inputs``, or the plant preset's when it is null ([]: none)."""
+        if self.mbnn_inputs is None:
+            return list(INPUTS_FOR_PLANT.get(self.plant.name, []))
+        return list(self.mbnn_inputs)
 
     def compensate_config(self, start_ck: str, reverse_ck: str, blend: BlendConfig | None = None) -> CompensateConfig:
         return CompensateConfig(plant=self.plant, sensors=self.sensors, controller=self.controller,
@@ -387,30 +398,53 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
               f"({len(pairs)} pairs), blend {top['blend']} ({len(rows)} candidates): score {top['score']:.4f} "
               f"({time.time() - t1:.0f} s)")
         times["selection_s"] = time.time() - t1
+        score = top["score"]
         # stage 4: rounds of learning from compensated records
         kept_round = 0
         if cfg.training.rounds:
             t1 = time.time()
-            trained, epochs, kept_round = _rounds(cfg, chooser, loop, records, trained, epochs, cands, lead, out)
+            trained, epochs, kept_round, score = _rounds(cfg, chooser, loop, records, trained, epochs, lead, out,
+                                                         score)
             blend = chooser.blend
             times["rounds_s"] = time.time() - t1
+        chosen_inputs: list[str] = []
+        inputs = None
+        if cfg.inputs_variant():  # stage 5: the variant with model.inputs, through stages 2-4; the lower score is 'mbnn'
+            t1 = time.time()
+            variant = _inputs_variant(cfg, records, lead, blend, loop, out, chooser.validator)
+            inputs = (variant["trained"]["start"].model(variant["epochs"]["start"]),
+                      variant["trained"]["reverse"].model(variant["epochs"]["reverse"]))
+            chooser.scores.update(variant["scores"])
+            chooser.scores["inputs"] = [
+                {"setting": "velocity only", "inputs": [], "score": score, "rounds": kept_round},
+                {"setting": f"inputs {cfg.inputs_variant()}", "inputs": cfg.inputs_variant(),
+                 "score": variant["score"], "rounds": variant["rounds"]}]
+            print(f"== mbnn: velocity only {score:.4f}, with inputs {cfg.inputs_variant()} {variant['score']:.4f} "
+                  f"on the validation set")
+            if variant["score"] < score:
+                chosen_inputs = cfg.inputs_variant()
+                trained, epochs, blend, kept_round = (variant["trained"], variant["epochs"], variant["blend"],
+                                                      variant["rounds"])
+            times["inputs_variant_s"] = time.time() - t1
         selection = {
-            "rule": rule_text(sel, cfg.training),
+            "rule": rule_text(sel, cfg.training, cfg.inputs_variant()),
             "chosen": {"input_lead": lead, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
                        "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
-                       "rounds": kept_round},
+                       "rounds": kept_round, "inputs": chosen_inputs},
             "candidates": {"input_lead": leads, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
                            "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "
-                                     f"{_capped(cfg.training.round_epochs, cap)} in each)"},
+                                     f"{_capped(cfg.training.round_epochs, cap)} in each)",
+                           "inputs": [[]] + ([cfg.inputs_variant()] if cfg.inputs_variant() else [])},
             "hand_picked": HAND_PICKED,
             "scores": chooser.scores,
             "validation_evaluations": chooser.validator.evaluations,
         }
-    inputs = None
-    if cfg.mbnn_inputs:
-        inputs = _inputs_variant(cfg, records, float(trained["start"].cfg.model.input_lead), blend, out)
+    if not cfg.selection.enabled and cfg.inputs_variant():
+        variant = _inputs_variant(cfg, records, float(trained["start"].cfg.model.input_lead), blend, loop, out)
+        inputs = (variant["trained"]["start"].model(variant["epochs"]["start"]),
+                  variant["trained"]["reverse"].model(variant["epochs"]["reverse"]))
     models = {name: trained[name].model(epochs[name]) for name in REGIONS}
     priors = [identified_prior(models[name], trained[name].result.init_report, cfg.plant.nominal.friction)
               for name in REGIONS]
@@ -453,13 +487,14 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     return 0
 
 
-def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead, out):
-    """Stage 4 (``RoundsConfig``): returns the kept networks' runs, their epochs and the number of rounds kept
-    (``chooser.blend``: the kept round's blend)."""
+def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, score: float, sub: str = ""):
+    """Stage 4 (``RoundsConfig``) from networks of validation score ``score``: returns the kept networks' runs,
+    their epochs, the number of rounds kept and its score (``chooser.blend``: the kept round's blend). The rounds'
+    runs go to ``out/<sub>round_<r>/``."""
     rc = cfg.training
     cands = {name: _capped(rc.round_epochs, cfg.max_epochs) for name in REGIONS}  # each round's epoch candidates
     current = {"trained": trained, "epochs": epochs, "blend": chooser.blend}
-    rows = [{"setting": "0 rounds", "round": 0, "score": best(chooser.scores["blend"])["score"],
+    rows = [{"setting": "0 rounds", "round": 0, "score": score,
              "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"]}]
     data = {name: records[name] for name in REGIONS}
     kept = 0
@@ -479,14 +514,14 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead
         for name in REGIONS:
             prev = current["trained"][name]
             initial = dataclasses.replace(prev.result, model=models[name])
-            sub = out / f"round_{r}" / f"train_{name}"
-            print(f"== round {r}: training the '{name}' network on {data[name][0].u.shape[0]} records -> {sub}")
-            runs[name] = train_network(_budget(cfg, name, lead, max(cands[name]), False), sub, data[name],
+            run_dir = out / f"{sub}round_{r}" / f"train_{name}"
+            print(f"== round {r}: training the '{name}' network on {data[name][0].u.shape[0]} records -> {run_dir}")
+            runs[name] = train_network(_budget(cfg, name, lead, max(cands[name]), False), run_dir, data[name],
                                        set(cands[name]), initial=initial)
         chooser.blend = current["blend"]
         top, pairs, _ = chooser.joint(runs["start"], runs["reverse"], cands["start"], cands["reverse"],
                                       label=f"round {r}: ")
-        chooser.scores.setdefault("round_epochs", []).extend(pairs)
+        chooser.scores.setdefault(f"{sub}round_epochs", []).extend(pairs)
         rows.append({"setting": f"{r} rounds", "round": r, "score": top["score"], "start_epochs": top["start_epochs"],
                      "reverse_epochs": top["reverse_epochs"], "blend": top["blend"]})
         print(f"   round {r}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
@@ -497,18 +532,20 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, cands, lead
         kept = r
         current = {"trained": runs, "epochs": {"start": top["start_epochs"], "reverse": top["reverse_epochs"]},
                    "blend": chooser.blend}
-    chooser.scores["rounds"] = rows
+    chooser.scores[f"{sub}rounds"] = rows
     chooser.blend = current["blend"]
     print(f"== rounds kept: {kept} of {len(rows) - 1} run")
-    return current["trained"], current["epochs"], kept
+    return current["trained"], current["epochs"], kept, rows[kept]["score"]
 
 
-def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConfig, out: Path):
-    """The 'mbnn_inputs' column: both networks with model.inputs = cfg.mbnn_inputs, the chosen lead, their epochs
-    chosen on the validation set as the MBNN's (every pair of the candidates; the configured budgets without the
-    selection)."""
+def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConfig, loop, out: Path,
+                   validator: Optional[Validator] = None) -> dict[str, Any]:
+    """The 'mbnn_inputs' pair: both networks with model.inputs = ``cfg.inputs_variant()`` and the chosen lead.
+    With the selection, stages 2-4 as for the velocity-only pair (epochs and blend from ``blend``, then the rounds;
+    runs in ``inputs_train_<name>/`` and ``inputs_round_<r>/``); without it the configured budgets. Returns the
+    runs, the epochs, the blend, the rounds kept and the validation score (None without the selection)."""
     sel = cfg.selection
-    variant = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=list(cfg.mbnn_inputs)))
+    variant = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=cfg.inputs_variant()))
     runs = {}
     for name in REGIONS:
         sub = out / f"inputs_train_{name}"
@@ -518,20 +555,28 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
             tc, keep = _budget(variant, name, lead, max(cands), False), set(cands)
         else:
             tc, keep = dataclasses.replace(variant.train_config(region)), set()
-        print(f"== mbnn_inputs ({', '.join(cfg.mbnn_inputs)}): training the '{name}' network -> {sub}")
+        print(f"== mbnn_inputs ({', '.join(cfg.inputs_variant())}): training the '{name}' network -> {sub}")
         runs[name] = train_network(tc, sub, records[name], keep)
         if not keep:
             runs[name].states[runs[name].result.epochs] = {k: v.detach().cpu().clone()
                                                             for k, v in runs[name].result.model.state_dict().items()}
-    if sel.enabled:
-        chooser = Selection(cfg)
-        chooser.blend = blend
-        top, _, _ = chooser.joint(runs["start"], runs["reverse"], sorted(runs["start"].states),
-                                  sorted(runs["reverse"].states), tune_blend=False)
-        epochs = (top["start_epochs"], top["reverse_epochs"])
-    else:
-        epochs = (runs["start"].result.epochs, runs["reverse"].result.epochs)
-    return runs["start"].model(epochs[0]), runs["reverse"].model(epochs[1])
+    if not sel.enabled:
+        return {"trained": runs, "epochs": {name: runs[name].result.epochs for name in REGIONS}, "blend": blend,
+                "rounds": 0, "score": None}
+    chooser = Selection(variant)
+    if validator is not None:
+        chooser.validator = validator  # the same set (and its count of evaluations)
+    chooser.blend = blend
+    top, pairs, rows = chooser.joint(runs["start"], runs["reverse"], sorted(runs["start"].states),
+                                     sorted(runs["reverse"].states), label="inputs: ")
+    chooser.scores["inputs_epochs"], chooser.scores["inputs_blend"] = pairs, rows
+    epochs = {"start": top["start_epochs"], "reverse": top["reverse_epochs"]}
+    score, kept = top["score"], 0
+    if cfg.training.rounds:
+        runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
+                                            sub="inputs_")
+    return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score,
+            "scores": chooser.scores}
 
 
 def _print_summary(summary: dict, results: dict) -> None:
@@ -539,7 +584,7 @@ def _print_summary(summary: dict, results: dict) -> None:
     sel = summary.get("selection")
     if sel:
         print("chosen on the validation set: " + ", ".join(f"{k} = {v}" for k, v in sel["chosen"].items())
-              + f" (hand-picked before: " + ", ".join(f"{k} = {v}" for k, v in sel["hand_picked"].items()) + ")")
+              + " (hand-picked before: " + ", ".join(f"{k} = {v}" for k, v in sel["hand_picked"].items()) + ")")
         vs = summary["validation_scores"]
         print("validation scores (E / E_none, lower is better): " + ", ".join(
             f"{k} {vs[k]:.4f}" for k in ("mbnn", "identified_lugre", "mbnn_inputs", "oracle", "oracle_lead",

@@ -202,11 +202,13 @@ RULE = ("each stage takes the candidate with the lowest validation score (mean o
         "one run each; 0 = the identified analytic model); 3. the blend among {blends} (time: t1 in {t1}, "
         "t2 = t1 + {ramp}); "
         "4. training rounds on compensated records, up to training.rounds = {rounds} ({data}; epochs {round_epochs} "
-        "in each), stopping when the score stops falling")
+        "in each), stopping when the score stops falling{inputs}")
 
 
-def rule_text(sel: SelectionConfig, rounds: RoundsConfig) -> str:
-    return RULE.format(indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
+def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None) -> str:
+    more = (f"; 5. the inputs: a pair with model.inputs = {list(inputs)} through stages 2-4 from the chosen lead and "
+            "blend; 'mbnn' is the lower-scoring of the velocity-only and that pair") if inputs else ""
+    return RULE.format(inputs=more, indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
                        lead_epochs=sel.lead_epochs, start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
                        t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,
                        round_epochs=list(rounds.round_epochs))

@@ -73,7 +73,7 @@ def test_emps_force_units_and_the_controller_formula_reproduce_vir(emps):
     k0 = 5000
     f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     res = run_record_loop(plant, f64(qg[None, k0:k0 + 1]), f64(q[None, k0 - 2:k0 + 1]), f64([0.0]),
-                          lambda v, vp, s: (torch.zeros_like(v), s))
+                          lambda v, vp, s, q: (torch.zeros_like(v), s))
     assert float(res.force[0, 0]) == pytest.approx(emps.drive_gain * vir[k0 - 2], rel=1e-12)
 
 
@@ -109,7 +109,7 @@ def test_record_loop_plant_is_the_exact_rigid_body():
     N = 60
     t = np.arange(N) * plant.dt
     qg = 0.002 * np.sin(2 * np.pi * 3 * t)
-    fric = lambda v, vp, s: (20.0 * torch.tanh(v / 1e-3), s)  # noqa: E731 - a smooth Coulomb-like friction
+    fric = lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s)  # noqa: E731 - a smooth Coulomb-like friction
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
                           torch.zeros(1, dtype=torch.float64), fric)
     q, v = 0.0, 0.0
@@ -121,8 +121,43 @@ def test_record_loop_plant_is_the_exact_rigid_body():
         q, v = sol.y[0, -1], sol.y[1, -1]
 
 
-def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synthetic):
-    """autograd through the re-run loop (and the MBNN in it) equals central differences of the cost."""
+def test_record_loop_passes_each_sample_position_to_the_friction():
+    """A friction of position alone, F = A sin(2 pi q / p) (a force ripple), in the loop: against an independent
+    re-run (the controller's formula in plain Python, each sample's rigid body by solve_ivp with u and F held),
+    the loop's q, v, force and friction agree; F[k] is the ripple at the loop's own q[k] (the measured q[k0] at
+    the start, the simulated position after), and without the ripple the trajectory differs (the position matters)."""
+    A, pitch = 15.0, 0.004
+    plant = RecordPlant(J=95.0, B=200.0, offset=-3.0, kp=160.0, kv=243.0, gain=35.0, saturation=10.0, dt=1e-3)
+    N = 80
+    t = np.arange(N) * plant.dt
+    q_init = np.array([0.0100, 0.0101, 0.0102])  # q[k0-2], q[k0-1], q[k0], m
+    v0 = 0.1
+    qg = q_init[2] + v0 * t + 0.003 * np.sin(2 * np.pi * 4 * t)
+    ripple = lambda q: A * np.sin(2 * np.pi * q / pitch)  # noqa: E731
+    f64 = lambda x: torch.as_tensor(np.asarray(x, dtype=float), dtype=torch.float64)  # noqa: E731
+    res = run_record_loop(plant, f64(qg[None]), f64(q_init[None]), f64([v0]),
+                          lambda v, vp, s, q: (A * torch.sin(2 * np.pi * q / pitch), s))
+    qs, v = list(q_init), v0
+    for k in range(N):
+        q = qs[-1]
+        vir = min(10.0, max(-10.0, plant.kv * (plant.kp * (qg[k] - q) - (q - qs[-3]) / (2 * plant.dt))))
+        u, F = plant.gain * vir, ripple(q)
+        assert res.q[0, k].item() == pytest.approx(q, abs=1e-12) and res.v[0, k].item() == pytest.approx(v, abs=1e-10)
+        assert res.force[0, k].item() == pytest.approx(u, abs=1e-6) and res.friction[0, k].item() == pytest.approx(F, abs=1e-9)
+        sol = solve_ivp(lambda _, y: [y[1], (u - plant.B * y[1] - plant.offset - F) / plant.J], (0, plant.dt),
+                        [q, v], rtol=1e-12, atol=1e-15)
+        qs.append(sol.y[0, -1])
+        v = sol.y[1, -1]
+    assert res.friction[0, 0].item() == pytest.approx(ripple(q_init[2]), rel=1e-12)
+    flat = run_record_loop(plant, f64(qg[None]), f64(q_init[None]), f64([v0]), lambda v, vp, s, q: (0.0 * v, s))
+    assert float((flat.q - res.q).abs().max()) > 1e-7
+
+
+@pytest.mark.parametrize("inputs", [[], ["direction", "ripple", "position"]])
+def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synthetic, inputs):
+    """autograd through the re-run loop (and the MBNN in it) equals central differences of the cost; with
+    position inputs (model.inputs) the model reads the loop's own q[k], so the gradient also runs through the
+    simulated position."""
     from lugre_torch.learning.closed_loop import closed_loop_cost, loop_windows
     from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
     from lugre_torch.physics.params import LuGre
@@ -131,7 +166,9 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     w = loop_windows(log, np.array([3000, 9000]), 40, 0.02)
     lugre = LuGre(Fs=20.0, Fc=20.0, vs=1e-3, sigma0=2e6, sigma1=2.8e4)
     torch.manual_seed(0)
-    model = LuGreMBNN(MBNNConfig(hidden=2, input_lead=0.0), lugre, log.dt, False)
+    cfg = MBNNConfig(hidden=2, input_lead=0.0, inputs=inputs, pitch=0.01, x_scale=0.25,
+                     net_inputs=["direction", "position"])
+    model = LuGreMBNN(cfg, lugre, log.dt, False)
     model.use_prior(lugre)
     with torch.no_grad():
         for p in model.parameters():
@@ -143,7 +180,9 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     for p, g in zip(params, grads):
         flat = p.data.view(-1)
         for i in range(min(2, flat.numel())):
-            h = 1e-6
+            # the cost rounds at ~1e-12 relative (phi z + sigma1 v: two ~4 kN terms over 40 steps; measured),
+            # so a step of 1e-6 differences that noise (0.7 % off); at 1e-4 the truncation is below 1e-4
+            h = 1e-4
             old = flat[i].item()
             with torch.no_grad():
                 flat[i] = old + h
@@ -171,7 +210,7 @@ def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, **override) -> 
     qg = 0.1 * (1 - np.cos(2 * np.pi * 0.25 * t))
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
-                          torch.zeros(1, dtype=torch.float64), lambda v, vp, s: (20.0 * torch.tanh(v / 1e-3), s))
+                          torch.zeros(1, dtype=torch.float64), lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s))
     arrays = {"t": t, "qm": res.q[0].numpy(), "qg": qg, "vir": res.force[0].numpy() / 35.15, "gtau": 35.15,
               "kp": 160.18, "kv": 243.45, **override}
     np.savez(path, **arrays)
@@ -302,7 +341,7 @@ def test_known_disturbance_is_added_to_the_drive_force_and_to_the_rerun(tmp_path
     dist = D.load_log(_synthetic_config(path, disturbance="d", disturbance_scale=5.0))
     np.testing.assert_allclose(dist.force, plain.force + 10.0, rtol=0, atol=1e-12)
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, plain.dt)
-    fric = lambda v, vp, s: (torch.zeros_like(v), s)  # noqa: E731
+    fric = lambda v, vp, s, q: (torch.zeros_like(v), s)  # noqa: E731
     w0, w1 = (loop_windows(log, np.array([500]), 5, 0.0) for log in (plain, dist))
     r0 = run_record_loop(plant, w0.reference, w0.q_init, w0.v0, fric, None, w0.disturbance)
     r1 = run_record_loop(plant, w1.reference, w1.q_init, w1.v0, fric, None, w1.disturbance)

@@ -8,10 +8,11 @@ span (the last data.heldout_fraction) or the whole file (data.split=all).
 Relative error = 100 ||y - y_hat|| / ||y|| over the span.
 - inverse_force_error_pct: the force J a + B v + offset + F(v) from the measured motion (the
   zero-phase v, a) against the applied force; each model's friction driven by the measured velocity
-  (the MBNN's bristle state from the record's start).
+  (and, for an MBNN with position inputs, model.inputs, the encoder position; the bristle state from
+  the record's start).
 - sim_*: the identified plant with the model's friction re-run from the span's first measured state
   by the record's reference through the record's controller, the known disturbance added to the
-  controller's output (``physics.record_loop``); its force, velocity (against the zero-phase
+  controller's output (``physics.record_loop``; a position-input MBNN reads the loop's position); its force, velocity (against the zero-phase
   estimate) and position (RMSE in mm) against the record's.
 Writes evaluation.json, evaluation.md, simulation.png and friction_map.png.
 """
@@ -76,12 +77,7 @@ def _load(cfg: EvaluateConfig) -> tuple[dict, LuGreMBNN]:
             f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", cfg.checkpoint)
     require(ck["region"] == "all", "checkpoint", f"a region=all checkpoint (this one: region {ck['region']!r})",
             cfg.checkpoint)
-    model = model_from_checkpoint(ck, "checkpoint")
-    # the simulation re-runs the record's loop (physics.record_loop), which gives the model no position
-    require(not model.cfg.needs_position, "checkpoint", "a model without the position inputs 'ripple' and "
-            f"'position' (this one: model.inputs = {list(model.cfg.inputs)}; evaluate.py re-runs the velocity only)",
-            cfg.checkpoint)
-    return ck, model
+    return ck, model_from_checkpoint(ck, "checkpoint")
 
 
 def prior_model(ck: dict) -> LuGreMBNN:
@@ -123,20 +119,20 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
     g, info = log.gains, ck["log"]
     J, B = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"]
     rp = lambda J_, B_, off: RecordPlant(J_, B_, off, g["kp"], g["kv"], log.drive_gain, g["saturation"], log.dt)  # noqa: E731
-    vt = torch.as_tensor(log.v, dtype=torch.float64)
+    vt, qt = (torch.as_tensor(x, dtype=torch.float64) for x in (log.v, log.q))
     out, sims, maps = {}, {}, {}
     models = {"coulomb_viscous": None, "lugre": prior_model(ck), "mbnn": mbnn}
     for name, model in tqdm(models.items(), desc="evaluate", unit="model", disable=not progress):
         if model is None:
             plant = rp(ref.M, ref.Fv, ref.offset)
             inv = ref.friction(log.v[k0:k1])
-            fric, state = (lambda v, vp, s: (ref.Fc * torch.sign(v), s)), None
+            fric, state = (lambda v, vp, s, q: (ref.Fc * torch.sign(v), s)), None
         else:
             plant = rp(J, B, info["offset"])
             with torch.no_grad():
-                inv = model(vt)[0].numpy()[k0:k1]
+                inv = model(vt, x_meas=qt)[0].numpy()[k0:k1]
                 W = min(int(round(WARMUP_S / log.dt)), k0)
-                fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0])
+                fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0])
         out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state)
         maps[name] = inv
     return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"]}

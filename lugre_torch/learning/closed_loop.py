@@ -3,8 +3,9 @@
 Each window starts from its measured state (the positions q[k0-2..k0], the velocity v[k0]) and is
 driven by the record's reference through the record's controller (``physics.record_loop``) with
 the model's friction in the identified plant J a + B v + offset + F; the bristle state z at k0 is
-the model run over the ``warmup_s`` of measured velocity before the window (z = 0 at the log's
-start). The cost is the applied-force error expressed as the velocity error the record's velocity
+the model run over the ``warmup_s`` of measured velocity (and encoder position) before the window
+(z = 0 at the log's start). The model's position inputs (model.inputs 'ripple', 'position') read the
+loop's position q[k] at each sample, the one its controller reads. The cost is the applied-force error expressed as the velocity error the record's velocity
 loop would need to make it,
     E = 1/2 mean ((u_sim - u) / (kv gain))^2   in (mm/s)^2,
 so that it has eq 25's units; autograd differentiates it end to end through the loop.
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..errors import require
 from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop
 from .data import Log
 from .mbnn import LuGreMBNN, lead_velocity
@@ -36,11 +38,13 @@ class LoopWindows:
     q: Tensor  # (batch, L) the encoder position
     disturbance: Tensor  # (batch, L) N
     warmup: Tensor  # (batch, W) the measured velocity before k0 (z's warm-up), W may be 0
+    warmup_q: Tensor  # (batch, W) the encoder position over the warm-up
     starts: np.ndarray
 
     def to(self, device) -> "LoopWindows":
         return LoopWindows(*(x.to(device) for x in (self.reference, self.q_init, self.v0, self.force, self.v,
-                                                     self.q, self.disturbance, self.warmup)), self.starts)
+                                                     self.q, self.disturbance, self.warmup, self.warmup_q)),
+                           self.starts)
 
 
 def loop_windows(log: Log, starts: np.ndarray, L: int, warmup_s: float = 0.2) -> LoopWindows:
@@ -52,34 +56,42 @@ def loop_windows(log: Log, starts: np.ndarray, L: int, warmup_s: float = 0.2) ->
     back = starts[:, None] + np.arange(-W, 0)[None, :]
     return LoopWindows(f64(log.reference[idx]), f64(log.q[starts[:, None] + np.arange(-2, 1)[None, :]]),
                        f64(log.v[starts]), f64(log.force[idx]), f64(log.v[idx]), f64(log.q[idx]),
-                       f64(log.disturbance[idx]), f64(log.v[back]), starts)
+                       f64(log.disturbance[idx]), f64(log.v[back]), f64(log.q[back]), starts)
 
 
-def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor):
+def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor | None = None,
+                  q0: Tensor | None = None):
     """(friction callable, its initial state) for ``run_record_loop``: the MBNN one sample at a time.
 
     The state is (z, the nets' previous input); z starts where the model, run over the measured
-    ``warmup`` velocity (batch, W), leaves it.
+    ``warmup`` velocity (batch, W) and, for a model with position inputs (model.inputs 'ripple',
+    'position'), the measured ``warmup_q`` (batch, W) and q0 = q[k0] (batch,) (m), leaves it. In the
+    loop the model's position is the loop's q[k] (``physics.record_loop``), as the model's encoder
+    reading (not advanced by model.input_lead; the velocity is).
     """
-    lead = model.cfg.input_lead
+    lead, pos = model.cfg.input_lead, model.cfg.needs_position
+    if pos and warmup.shape[-1] > 0:
+        require(warmup_q is not None and q0 is not None, "warmup_q", "given with q0 (model.inputs "
+                f"{list(model.cfg.inputs)} read the position)")
     if warmup.shape[-1] > 0:
         seq = torch.cat([warmup, v0.unsqueeze(-1)], -1)
-        _, z = model(seq)
+        xs = torch.cat([warmup_q, q0.unsqueeze(-1)], -1) if pos else None
+        _, z = model(seq, x_meas=xs)
         z0, vin_prev = z[..., -2], lead_velocity(seq, lead)[..., -2]
     else:
         z0, vin_prev = torch.zeros_like(v0), v0
 
-    def friction(v, v_prev, state):
+    def friction(v, v_prev, state, q):
         z, p = state
         vin = v + lead * (v - v_prev)
-        F, z = model.step(vin, p, z)
+        F, z = model.step(vin, p, z, q if pos else None)
         return F, (z, vin)
 
     return friction, (z0, vin_prev)
 
 
 def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> RecordLoopResult:
-    friction, state = mbnn_friction(model, w.warmup, w.v0)
+    friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2])
     return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
 
 

@@ -89,10 +89,6 @@ class TrainConfig:
                 "adam or sgd with objective=closed_loop (Levenberg-Marquardt needs eq 25's residuals)",
                 self.optim.name)
         self.model.validate()
-        # the record's loop (physics.record_loop) hands the friction model the velocity only
-        require(not (self.model.needs_position and self.resolved_objective == "closed_loop"), "model.inputs",
-                "without 'ripple' and 'position' with objective=closed_loop (the re-run record loop gives the "
-                "model no position; objective=paper passes the log's encoder position)", list(self.model.inputs))
         self.optim.validate()
         resolve_device(self.device)
         require(self.method in ("scan", "loop", "step"), "method", "one of 'scan', 'loop', 'step'", self.method)

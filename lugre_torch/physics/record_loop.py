@@ -5,11 +5,14 @@ Controller (EMPS, ``data.controller.kind = emps_cascade``), each sample k, no co
     vir[k] = sat(kv (kp (qg[k] - q[k]) - dq[k]), +-saturation)
     u[k] = gain vir[k] + d[k]                                         (d: a known disturbance, N)
 Plant: the rigid body J dv/dt = u - B v - offset - F with u and the friction F held over the sample
-(F[k] from the model at the sample's velocity), integrated exactly (zero-order hold):
+(F[k] from the model at the sample's velocity and encoder position), integrated exactly (zero-order hold):
     v[k+1] = e v[k] + (1 - e) w / B,   e = exp(-B dt / J),  w = u[k] - offset - F[k]
     q[k+1] = q[k] + (w / B) dt + (v[k] - w / B) (1 - e) J / B.
-The friction is a callable ``friction(v, v_prev, state) -> (F, state)`` on (batch,) tensors: the
-physics layer takes the model as a function, it does not know what computes it. Differentiable
+The friction is a callable ``friction(v, v_prev, state, q) -> (F, state)`` on (batch,) tensors: v = v[k],
+v_prev = v[k-1] (m/s; v[k0-1] = v[k0] at the window's start), q = q[k] (m), the position the
+controller reads at that sample (the measured q[k0] at the window's start, the simulated one
+after), F in N. The physics layer takes the model as a function, it does not know what computes
+it (a model of the velocity alone ignores q). Differentiable
 end to end by autograd (the closed-loop objective), batched over windows that start from their
 measured state.
 """
@@ -22,7 +25,7 @@ from typing import Any, Callable
 import torch
 
 Tensor = torch.Tensor
-Friction = Callable[[Tensor, Tensor, Any], tuple[Tensor, Any]]
+Friction = Callable[[Tensor, Tensor, Any, Tensor], tuple[Tensor, Any]]
 
 
 @dataclass
@@ -65,7 +68,7 @@ def run_record_loop(plant: RecordPlant, reference: Tensor, q_init: Tensor, v0: T
         dq = (q - q_m2) / (2.0 * dt)
         vir = torch.clamp(plant.kv * (plant.kp * (reference[:, k] - q) - dq), -plant.saturation, plant.saturation)
         u = plant.gain * vir + (disturbance[:, k] if disturbance is not None else 0.0)
-        F, state = friction(v, v_prev, state)
+        F, state = friction(v, v_prev, state, q)
         qs.append(q), vs.append(v), us.append(u), fs.append(F)
         w = (u - plant.offset - F) / B
         q_m2, q_m1, q, v_prev, v = q_m1, q, q + w * dt + (v - w) * ce, v, e * v + (1.0 - e) * w

@@ -176,6 +176,8 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     plant = RecordPlant(95.0, 203.0, -3.0, 160.18, 243.45, 35.15, 10.0, log.dt)
     params = list(model.parameters())
     loss = closed_loop_cost(model, plant, w)
+    # a re-run that left the drive's range (a model pushing the axis harder than the 351 N saturation) is inf/NaN
+    assert math.isfinite(loss.item())
     grads = torch.autograd.grad(loss, params)
     for p, g in zip(params, grads):
         flat = p.data.view(-1)
@@ -205,9 +207,13 @@ def emps_or_synthetic(tmp_path_factory):
 
 
 def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, **override) -> None:
-    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N), saved like EMPS's variables."""
+    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N), saved like EMPS's variables.
+
+    Its kinematics are EMPS's: a 0.254 m stroke with a 6.24 s period (peak speed 0.128 m/s, EMPS's
+    largest; at samples 3000 and 9000, where the gradient test's windows start, 0.016 and 0.046 m/s,
+    EMPS's there being 0.042)."""
     t = np.arange(n) * dt
-    qg = 0.1 * (1 - np.cos(2 * np.pi * 0.25 * t))
+    qg = 0.127 * (1 - np.cos(2 * np.pi * t / 6.24))
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
                           torch.zeros(1, dtype=torch.float64), lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s))

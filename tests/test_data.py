@@ -206,8 +206,9 @@ def emps_or_synthetic(tmp_path_factory):
     return D.load_log(_synthetic_config(path))
 
 
-def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, **override) -> None:
-    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N), saved like EMPS's variables.
+def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, ripple: float = 0.0, **override) -> None:
+    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N, plus ``ripple`` N sin(2 pi q / 2.5 mm)),
+    saved like EMPS's variables.
 
     Its kinematics are EMPS's: a 0.254 m stroke with a 6.24 s period (peak speed 0.128 m/s, EMPS's
     largest; at samples 3000 and 9000, where the gradient test's windows start, 0.016 and 0.046 m/s,
@@ -216,7 +217,8 @@ def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, **override) -> 
     qg = 0.127 * (1 - np.cos(2 * np.pi * t / 6.24))
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
-                          torch.zeros(1, dtype=torch.float64), lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s))
+                          torch.zeros(1, dtype=torch.float64),
+                          lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3) + ripple * torch.sin(2 * np.pi * q / 2.5e-3), s))
     arrays = {"t": t, "qm": res.q[0].numpy(), "qg": qg, "vir": res.force[0].numpy() / 35.15, "gtau": 35.15,
               "kp": 160.18, "kv": 243.45, **override}
     np.savez(path, **arrays)
@@ -352,3 +354,62 @@ def test_known_disturbance_is_added_to_the_drive_force_and_to_the_rerun(tmp_path
     r0 = run_record_loop(plant, w0.reference, w0.q_init, w0.v0, fric, None, w0.disturbance)
     r1 = run_record_loop(plant, w1.reference, w1.q_init, w1.v0, fric, None, w1.disturbance)
     assert float(r1.force[0, 0] - r0.force[0, 0]) == pytest.approx(10.0, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_evaluate_accepts_a_position_input_checkpoint(tmp_path):
+    """scripts/train.py then scripts/evaluate.py on a log with model.inputs [direction, ripple, position] (the
+    synthetic log given a force ripple of 3 N at a 2.5 mm pitch): both run; the mbnn row's inverse force error
+    is the checkpoint's model driven by the measured velocity and the encoder position (recomputed here), and
+    its simulation is the record re-run in a plain loop here (the controller's formula, the rigid body under
+    ZOH, the model's step reading the loop's own position)."""
+    from lugre_torch.learning.checkpoint import load_checkpoint, model_from_checkpoint
+    from lugre_torch.learning.closed_loop import mbnn_friction
+
+    path = tmp_path / "log.npz"
+    _synthetic_log(path, ripple=3.0)
+    train, ev = tmp_path / "train", tmp_path / "eval"
+    proc = run_train("data=emps", f"data.path={path}", "region=all", "region.max_epochs=2", "model.hidden=2",
+                     "model.hidden_additive=4", "tensorboard=false", "patience=0", "model.pitch=0.0025",
+                     "'model.inputs=[direction,ripple,position]'", "model.x_scale=0.25", f"hydra.run.dir={train}")
+    assert proc.returncode == 0, proc.stderr
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={train / 'checkpoint.pt'}",
+                           "data=emps", f"data.path={path}", "plots=false", f"hydra.run.dir={ev}"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    m = json.loads((ev / "evaluation.json").read_text())["models"]["mbnn"]
+    ck = load_checkpoint(train / "checkpoint.pt")
+    model = model_from_checkpoint(ck)
+    assert model.cfg.needs_position and model.a_nn is not None
+    log = D.load_log(_synthetic_config(path))
+    k0 = D.split_index(log, _synthetic_config(path))
+    J, B, off = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"], ck["log"]["offset"]
+    f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
+    with torch.no_grad():
+        F = model(f64(log.v), x_meas=f64(log.q))[0].numpy()
+    rel = lambda y_hat, y: 100 * np.linalg.norm(y - y_hat) / np.linalg.norm(y)  # noqa: E731
+    s = slice(k0, log.n)
+    assert m["inverse_force_error_pct"] == pytest.approx(rel(J * log.a[s] + B * log.v[s] + off + F[s], log.force[s]),
+                                                         rel=1e-9)
+    # the re-run: the model's state at k0 from its warm-up over the measured record (0.2 s), then a plain loop
+    g, dt, lead = log.gains, log.dt, model.cfg.input_lead
+    W = 200
+    with torch.no_grad():
+        _, (z, vin_prev) = mbnn_friction(model, f64(log.v[None, k0 - W:k0]), f64(log.v[None, k0]),
+                                         f64(log.q[None, k0 - W:k0]), f64(log.q[None, k0]))
+    e = math.exp(-B * dt / J)
+    x, v, v_prev, u_sim = [log.q[k0 - 2], log.q[k0 - 1], log.q[k0]], log.v[k0], log.v[k0], []
+    for k in range(k0, log.n):
+        vir = min(10.0, max(-10.0, g["kv"] * (g["kp"] * (log.reference[k] - x[-1]) - (x[-1] - x[-3]) / (2 * dt))))
+        u = log.drive_gain * vir
+        vin = v + lead * (v - v_prev)
+        with torch.no_grad():
+            Fk, z = model.step(f64([vin]), vin_prev, z, f64([x[-1]]))
+        vin_prev, Fk = f64([vin]), float(Fk[0])
+        u_sim.append(u)
+        w = (u - off - Fk) / B
+        x, v_prev, v = [x[-2], x[-1], x[-1] + w * dt + (v - w) * (1 - e) * J / B], v, e * v + (1 - e) * w
+    assert m["sim_force_error_pct"] == pytest.approx(rel(np.array(u_sim), log.force[s]), rel=1e-6)

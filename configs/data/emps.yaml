@@ -15,3 +15,12 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
   kp: kp                   # 1/s, the file's variable
   kv: kv                   # V/(m/s), the file's variable
   saturation: 10.0         # V
+# The model is chosen on this log by code (experiments/train.py, train_candidates): each candidate (model.*
+# fields over the model config) is trained, and the one with the lowest closed-loop cost on the validation part
+# of the training span wins (never the held-out span). The candidates: the velocity-input MBNN (the paper's
+# inputs), and the MBNN whose additive net a_nn also reads the direction and the encoder position over the
+# 0.25 m stroke (the force along the ball screw: docs/recorded-data.md). data.model_candidates=[] trains the
+# model config alone.
+model_candidates:
+  - {}
+  - {inputs: [direction, position], x_scale: 0.25, hidden_additive: 20}

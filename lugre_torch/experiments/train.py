@@ -12,15 +12,17 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 
+from ..errors import require
 from ..files import write_text
 from ..learning.checkpoint import CHECKPOINT
 from ..learning.fit import FitResult, TrainConfig, fit
+from ..learning.mbnn import MBNNConfig
 from ..learning.objective import floor_cost, nominal_response
 
 
@@ -36,6 +38,55 @@ def hparams(cfg: TrainConfig) -> dict:
             elif isinstance(val, (list, tuple)) and all(isinstance(v, (int, float, str)) for v in val):
                 out[f"{prefix}.{key}"] = str(list(val))
     return out
+
+
+def candidate_configs(cfg: TrainConfig) -> list[TrainConfig]:
+    """cfg with each of data.model_candidates (model fields) over cfg.model, each validated; ConfigError naming
+    the candidate on a field the model config lacks or a bad value."""
+    out = []
+    names = {f.name for f in fields(MBNNConfig)}
+    for i, cand in enumerate(cfg.data.model_candidates):
+        path = f"data.model_candidates[{i}]"
+        for key in cand:
+            require(key in names, path, f"fields of the model config (unknown: {key!r})", dict(cand))
+        over = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in cand.items()}
+        model = replace(cfg.model, **over)
+        model.validate(path)
+        out.append(replace(cfg, model=model))
+    return out
+
+
+def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, overrides: list, fit_kwargs: dict):
+    """The rule that picks a log's model among data.model_candidates: each is trained as ``fit`` trains one
+    (into out/candidates/<i>/, its epoch chosen by the validation rule), and the one with the lowest closed-loop
+    cost on the validation part (its selected epoch's ``history["select"]``: the record's loop re-run over the
+    validation windows, part of the training span, never the held-out span) is the run's result; its checkpoint
+    is copied to out/checkpoint.pt. Returns (its config, its FitResult, the record of the choice), or None if
+    every candidate diverged."""
+    import math
+    import shutil
+
+    runs, scores = [], []
+    for i, (c, over) in enumerate(zip(candidates, overrides)):
+        d = out / "candidates" / str(i)
+        d.mkdir(parents=True, exist_ok=True)
+        print(f"candidate {i} of data.model_candidates: {dict(over) or '(the model config)'}")
+        t0 = time.time()
+        r = fit(c, d, {**cfg_dict, "model": {**cfg_dict.get("model", {}), **asdict(c.model)}}, None, **fit_kwargs)
+        score = min(r.history.get("select") or [math.inf]) if r.stop_reason != "diverged" else math.inf
+        runs.append((c, r, time.time() - t0))
+        scores.append(score if math.isfinite(score) else math.inf)
+    if all(math.isinf(x) for x in scores):
+        return None
+    pick = min(range(len(scores)), key=scores.__getitem__)
+    shutil.copy2(out / "candidates" / str(pick) / CHECKPOINT, out / CHECKPOINT)
+    record = {"rule": "lowest closed-loop validation cost (at each candidate's selected epoch)", "chosen": pick,
+              "candidates": [{"model": dict(over), "validation_closed_loop_cost": s,
+                              "selected_epoch": r.history.get("selected_epoch"), "epochs": r.epochs,
+                              "wall_time_s": w} for over, s, (_, r, w) in zip(overrides, scores, runs)]}
+    print("model by the validation rule: candidate " + str(pick) + " (closed-loop validation costs "
+          + ", ".join(f"{s:.4g}" for s in scores) + " (mm/s)^2)")
+    return runs[pick][0], runs[pick][1], record
 
 
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
@@ -67,19 +118,37 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
 
     prep = None
     fit_kwargs: dict = {}
+    candidates: list[TrainConfig] = []
     if cfg.data.is_file:
         from ..learning import log_training
 
         cfg.validate()  # bad config before reading the file
+        candidate_configs(cfg)
+        require(not (cfg.resume and cfg.data.model_candidates), "resume",
+                "false with data.model_candidates (each candidate is a run of its own; data.model_candidates=[] "
+                "resumes one)", cfg.resume)
         prep = log_training.prepare(cfg.data, cfg.region.name)
         cfg = log_training.training_config(cfg, prep)
-        plant_choice = None
-        if cfg.model.init == "identified" and cfg.model.identify_plant:  # false: the least-squares J, B as configured
-            flag, plant_choice = log_training.select_plant(cfg, prep)
-            cfg = replace(cfg, model=replace(cfg.model, identify_plant=flag))
-            print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
-                  f"(closed-loop validation cost {plant_choice['validation_cost_reidentified_plant']:.4g} vs "
-                  f"{plant_choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
+        plants: dict = {}
+
+        def plant_rule(c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+            """c with the validation rule's J, B (log_training.select_plant); the identified analytic LuGre it
+            compares depends on these model fields only (the nets start at zero correction)."""
+            if not (c.model.init == "identified" and c.model.identify_plant):  # false: the least-squares J, B
+                return c, None
+            key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1)
+            if key not in plants:
+                plants[key] = log_training.select_plant(c, prep)
+                flag, choice = plants[key]
+                print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
+                      f"(closed-loop validation cost {choice['validation_cost_reidentified_plant']:.4g} vs "
+                      f"{choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
+            flag, choice = plants[key]
+            return replace(c, model=replace(c.model, identify_plant=flag)), choice
+
+        if cfg.data.model_candidates:
+            candidates = [plant_rule(c)[0] for c in candidate_configs(cfg)]
+        cfg, plant_choice = plant_rule(cfg)
         info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
                 "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
                                                                                    prep.train_span[1] - 1)]}
@@ -93,8 +162,18 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
               f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
               f"{cfg.resolved_objective}")
+    model_selection = None
     try:
-        result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **{**fit_kwargs, **fit_extra})
+        if candidates:
+            picked = train_candidates(candidates, out, cfg_dict, cfg.data.model_candidates, fit_kwargs)
+            if picked is None:
+                print("error: training diverged for every one of data.model_candidates (their runs: "
+                      f"{out / 'candidates'})", flush=True)
+                return 3, None
+            cfg, result, model_selection = picked
+            plant_choice = plant_rule(cfg)[1]
+        else:
+            result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **{**fit_kwargs, **fit_extra})
         if result.stop_reason == "diverged":
             h = result.history
             print(f"error: training diverged at epoch {h['diverged_epoch']}: the cost is {h['diverged_cost']}; the "
@@ -151,7 +230,7 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         **({"log": {"path": prep.log.path, "sha256": prep.log.sha256, "J": nominal.J, "B": nominal.B,
                     "offset": prep.reference.offset, "dt": prep.log.dt,
                     "coulomb_viscous_train": vars(prep.reference), "plant_selection": plant_choice,
-                    "validation_closed_loop_cost": validation_loop_cost,
+                    "validation_closed_loop_cost": validation_loop_cost, "model_selection": model_selection,
                     "selected_epoch": history.get("selected_epoch"),
                     "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",

@@ -23,6 +23,7 @@ import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -89,6 +90,11 @@ class DataConfig:
     # s of record before each window over which the friction model's state runs but no cost is counted
     # (Records.start): a window that starts mid-motion or at a reversal then has its bristle state
     warmup_s: float = 0.1
+    # model settings to choose from on this log, each a dict of model.* fields over the run's model config
+    # ({} is the model config itself): scripts/train.py trains each and keeps the one with the lowest
+    # closed-loop cost on the validation part (experiments/train.py, ``train_candidates``); []: the model
+    # config alone
+    model_candidates: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def is_file(self) -> bool:
@@ -132,6 +138,8 @@ class DataConfig:
                 self.validation_fraction)
         require(math.isfinite(self.segment_s) and self.segment_s > 0, f"{path}.segment_s", "> 0 s", self.segment_s)
         require(math.isfinite(self.warmup_s) and self.warmup_s >= 0, f"{path}.warmup_s", ">= 0 s", self.warmup_s)
+        for i, cand in enumerate(self.model_candidates):
+            require(isinstance(cand, dict), f"{path}.model_candidates[{i}]", "a mapping of model fields", cand)
         return self
 
 

@@ -319,6 +319,9 @@ def test_train_on_a_log_bad_input(tmp_path):
         (["region=start"], "region.name", ("start from standstill",)),
         (["objective=closed_loop"], "optim", ("adam",)),
         (["data=simulated"], "region.name", ("recorded log",)),  # region=all needs a log
+        (["data.model_candidates=[{hiden: 3}]"], "data.model_candidates[0]", ("unknown: 'hiden'",)),
+        (["data.model_candidates=[{inputs: [speed]}]"], "data.model_candidates[0].inputs", ("speed",)),
+        (["resume=true"], "resume", ("model_candidates",)),
     ]
     for args, field, words in cases:
         out = tmp_path / f"run_{field}_{len(words)}"
@@ -371,7 +374,8 @@ def test_evaluate_accepts_a_position_input_checkpoint(tmp_path):
     train, ev = tmp_path / "train", tmp_path / "eval"
     proc = run_train("data=emps", f"data.path={path}", "region=all", "region.max_epochs=2", "model.hidden=2",
                      "model.hidden_additive=4", "tensorboard=false", "patience=0", "model.pitch=0.0025",
-                     "'model.inputs=[direction,ripple,position]'", "model.x_scale=0.25", f"hydra.run.dir={train}")
+                     "model.inputs=[direction,ripple,position]", "model.x_scale=0.25", "data.model_candidates=[]",
+                     f"hydra.run.dir={train}")
     assert proc.returncode == 0, proc.stderr
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={train / 'checkpoint.pt'}",

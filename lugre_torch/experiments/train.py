@@ -118,7 +118,7 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
 
     prep = None
     fit_kwargs: dict = {}
-    candidates: list[TrainConfig] = []
+    candidates: list[tuple[TrainConfig, dict | None]] = []  # (config, its plant rule's record)
     if cfg.data.is_file:
         from ..learning import log_training
 
@@ -147,7 +147,7 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
             return replace(c, model=replace(c.model, identify_plant=flag)), choice
 
         if cfg.data.model_candidates:
-            candidates = [plant_rule(c)[0] for c in candidate_configs(cfg)]
+            candidates = [plant_rule(c) for c in candidate_configs(cfg)]
         cfg, plant_choice = plant_rule(cfg)
         info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
                 "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
@@ -165,13 +165,13 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
     model_selection = None
     try:
         if candidates:
-            picked = train_candidates(candidates, out, cfg_dict, cfg.data.model_candidates, fit_kwargs)
+            picked = train_candidates([c for c, _ in candidates], out, cfg_dict, cfg.data.model_candidates, fit_kwargs)
             if picked is None:
                 print("error: training diverged for every one of data.model_candidates (their runs: "
                       f"{out / 'candidates'})", flush=True)
                 return 3, None
             cfg, result, model_selection = picked
-            plant_choice = plant_rule(cfg)[1]
+            plant_choice = candidates[model_selection["chosen"]][1]
         else:
             result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **{**fit_kwargs, **fit_extra})
         if result.stop_reason == "diverged":

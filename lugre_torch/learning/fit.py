@@ -6,7 +6,9 @@ the cost of eq 25 until the first of:
 - E < ``region.threshold`` (the paper's stop rule), not before ``region.min_epochs``;
 - ``region.max_epochs``;
 - a plateau: E fell less than ``min_rel_improvement`` over ``patience`` epochs;
-- a non-finite cost (``stop_reason == "diverged"``; the last finite checkpoint is kept).
+- a non-finite cost (``stop_reason == "diverged"``; the last finite checkpoint is kept);
+- with a validation score (``select``, on a log): ``select_patience`` epochs after its best
+  (``stop_reason == "validation"``; the best epoch's weights are the result either way).
 With ``out`` it writes ``checkpoint.pt`` there every ``checkpoint_every`` epochs
 (atomically), and ``resume`` continues from it.
 """
@@ -62,6 +64,9 @@ class TrainConfig:
     checkpoint_every: int = 1  # epochs
     patience: int = 20  # stop when E improved < min_rel_improvement over this many epochs (0: never)
     min_rel_improvement: float = 0.01
+    # with a validation score (fit's select: a log's closed-loop validation cost): stop this many epochs after
+    # its best (the best epoch is the result either way; 0: never)
+    select_patience: int = 10
     tensorboard: bool = True
     threads: Optional[int] = None  # torch intra-op threads; null: SLURM_CPUS_PER_TASK if set, else torch's default
 
@@ -97,6 +102,7 @@ class TrainConfig:
         require(self.checkpoint_every >= 1, "checkpoint_every", ">= 1", self.checkpoint_every)
         require(self.threads is None or self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
         require(self.patience >= 0, "patience", ">= 0", self.patience)
+        require(self.select_patience >= 0, "select_patience", ">= 0", self.select_patience)
         require(0 <= self.min_rel_improvement < 1, "min_rel_improvement", "in [0, 1)", self.min_rel_improvement)
         r = self.region
         # training holds the records as tensors and the nets' features, activations and gradients: ~1 kB a sample
@@ -202,7 +208,7 @@ class FitResult:
     model: LuGreMBNN
     nominal: Stage  # the nominal plant the cost ran through (J, B re-identified with model.identify_plant)
     history: dict  # per epoch: cost, heldout_cost, lr (or LM damping), grad_norm; initial_cost, init_report
-    stop_reason: str  # threshold | max_epochs | plateau | diverged
+    stop_reason: str  # threshold | max_epochs | plateau | validation | diverged
     train: Records
     heldout: Records
     threshold: float
@@ -381,6 +387,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             continue
         if e < cfg.region.threshold:
             stop_reason = "threshold"
+            break
+        if cfg.select_patience and "epoch" in best and epoch + 1 - best["epoch"] >= cfg.select_patience:
+            stop_reason = "validation"
             break
         p = cfg.patience
         if p and len(history["cost"]) > p and e > (1 - cfg.min_rel_improvement) * history["cost"][-1 - p]:

@@ -323,8 +323,8 @@ def test_train_on_a_log_bad_input(tmp_path):
         (["data.model_candidates=[{inputs: [speed]}]"], "data.model_candidates[0].inputs", ("speed",)),
         (["resume=true"], "resume", ("model_candidates",)),
     ]
-    for args, field, words in cases:
-        out = tmp_path / f"run_{field}_{len(words)}"
+    for i, (args, field, words) in enumerate(cases):
+        out = tmp_path / f"run_{i}"  # not the field: a name with [] is no Hydra override value
         if not EMPS.is_file() and not args[0].startswith(("data.path", "data=")):
             continue  # the case needs the EMPS record itself
         base = ["region=all"] + ([] if args[0].startswith("data=") else ["data=emps"])

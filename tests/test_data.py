@@ -75,7 +75,7 @@ def test_emps_force_units_and_the_controller_formula_reproduce_vir(emps):
     k0 = 5000
     f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     res = run_record_loop(plant, f64(qg[None, k0:k0 + 1]), f64(q[None, k0 - 2:k0 + 1]), f64([0.0]),
-                          lambda v, vp, s: (torch.zeros_like(v), s))
+                          lambda v, vp, s, q: (torch.zeros_like(v), s))
     assert float(res.force[0, 0]) == pytest.approx(emps.drive_gain * vir[k0 - 2], rel=1e-12)
 
 
@@ -111,7 +111,7 @@ def test_record_loop_plant_is_the_exact_rigid_body():
     N = 60
     t = np.arange(N) * plant.dt
     qg = 0.002 * np.sin(2 * np.pi * 3 * t)
-    fric = lambda v, vp, s: (20.0 * torch.tanh(v / 1e-3), s)  # noqa: E731 - a smooth Coulomb-like friction
+    fric = lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s)  # noqa: E731 - a smooth Coulomb-like friction
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
                           torch.zeros(1, dtype=torch.float64), fric)
     q, v = 0.0, 0.0
@@ -123,8 +123,43 @@ def test_record_loop_plant_is_the_exact_rigid_body():
         q, v = sol.y[0, -1], sol.y[1, -1]
 
 
-def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synthetic):
-    """autograd through the re-run loop (and the MBNN in it) equals central differences of the cost."""
+def test_record_loop_passes_each_sample_position_to_the_friction():
+    """A friction of position alone, F = A sin(2 pi q / p) (a force ripple), in the loop: against an independent
+    re-run (the controller's formula in plain Python, each sample's rigid body by solve_ivp with u and F held),
+    the loop's q, v, force and friction agree; F[k] is the ripple at the loop's own q[k] (the measured q[k0] at
+    the start, the simulated position after), and without the ripple the trajectory differs (the position matters)."""
+    A, pitch = 15.0, 0.004
+    plant = RecordPlant(J=95.0, B=200.0, offset=-3.0, kp=160.0, kv=243.0, gain=35.0, saturation=10.0, dt=1e-3)
+    N = 80
+    t = np.arange(N) * plant.dt
+    q_init = np.array([0.0100, 0.0101, 0.0102])  # q[k0-2], q[k0-1], q[k0], m
+    v0 = 0.1
+    qg = q_init[2] + v0 * t + 0.003 * np.sin(2 * np.pi * 4 * t)
+    ripple = lambda q: A * np.sin(2 * np.pi * q / pitch)  # noqa: E731
+    f64 = lambda x: torch.as_tensor(np.asarray(x, dtype=float), dtype=torch.float64)  # noqa: E731
+    res = run_record_loop(plant, f64(qg[None]), f64(q_init[None]), f64([v0]),
+                          lambda v, vp, s, q: (A * torch.sin(2 * np.pi * q / pitch), s))
+    qs, v = list(q_init), v0
+    for k in range(N):
+        q = qs[-1]
+        vir = min(10.0, max(-10.0, plant.kv * (plant.kp * (qg[k] - q) - (q - qs[-3]) / (2 * plant.dt))))
+        u, F = plant.gain * vir, ripple(q)
+        assert res.q[0, k].item() == pytest.approx(q, abs=1e-12) and res.v[0, k].item() == pytest.approx(v, abs=1e-10)
+        assert res.force[0, k].item() == pytest.approx(u, abs=1e-6) and res.friction[0, k].item() == pytest.approx(F, abs=1e-9)
+        sol = solve_ivp(lambda _, y: [y[1], (u - plant.B * y[1] - plant.offset - F) / plant.J], (0, plant.dt),
+                        [q, v], rtol=1e-12, atol=1e-15)
+        qs.append(sol.y[0, -1])
+        v = sol.y[1, -1]
+    assert res.friction[0, 0].item() == pytest.approx(ripple(q_init[2]), rel=1e-12)
+    flat = run_record_loop(plant, f64(qg[None]), f64(q_init[None]), f64([v0]), lambda v, vp, s, q: (0.0 * v, s))
+    assert float((flat.q - res.q).abs().max()) > 1e-7
+
+
+@pytest.mark.parametrize("inputs", [[], ["direction", "ripple", "position"]])
+def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synthetic, inputs):
+    """autograd through the re-run loop (and the MBNN in it) equals central differences of the cost; with
+    position inputs (model.inputs) the model reads the loop's own q[k], so the gradient also runs through the
+    simulated position."""
     from lugre_torch.learning.closed_loop import closed_loop_cost, loop_windows
     from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
     from lugre_torch.physics.params import LuGre
@@ -133,7 +168,9 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     w = loop_windows(log, np.array([3000, 9000]), 40, 0.02)
     lugre = LuGre(Fs=20.0, Fc=20.0, vs=1e-3, sigma0=2e6, sigma1=2.8e4)
     torch.manual_seed(0)
-    model = LuGreMBNN(MBNNConfig(hidden=2, input_lead=0.0), lugre, log.dt, False)
+    cfg = MBNNConfig(hidden=2, input_lead=0.0, inputs=inputs, pitch=0.01, x_scale=0.25,
+                     net_inputs=["direction", "position"])
+    model = LuGreMBNN(cfg, lugre, log.dt, False)
     model.use_prior(lugre)
     with torch.no_grad():
         for p in model.parameters():
@@ -141,11 +178,15 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     plant = RecordPlant(95.0, 203.0, -3.0, 160.18, 243.45, 35.15, 10.0, log.dt)
     params = list(model.parameters())
     loss = closed_loop_cost(model, plant, w)
+    # a re-run that left the drive's range (a model pushing the axis harder than the 351 N saturation) is inf/NaN
+    assert math.isfinite(loss.item())
     grads = torch.autograd.grad(loss, params)
     for p, g in zip(params, grads):
         flat = p.data.view(-1)
         for i in range(min(2, flat.numel())):
-            h = 1e-6
+            # the cost rounds at ~1e-12 relative (phi z + sigma1 v: two ~4 kN terms over 40 steps; measured),
+            # so a step of 1e-6 differences that noise (0.7 % off); at 1e-4 the truncation is below 1e-4
+            h = 1e-4
             old = flat[i].item()
             with torch.no_grad():
                 flat[i] = old + h
@@ -167,13 +208,19 @@ def emps_or_synthetic(tmp_path_factory):
     return D.load_log(_synthetic_config(path))
 
 
-def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, **override) -> None:
-    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N), saved like EMPS's variables."""
+def _synthetic_log(path: Path, n: int = 12000, dt: float = 1e-3, ripple: float = 0.0, **override) -> None:
+    """A closed-loop log of the record loop itself (J 95 kg, Coulomb 20 N, plus ``ripple`` N sin(2 pi q / 2.5 mm)),
+    saved like EMPS's variables.
+
+    Its kinematics are EMPS's: a 0.254 m stroke with a 6.24 s period (peak speed 0.128 m/s, EMPS's
+    largest; at samples 3000 and 9000, where the gradient test's windows start, 0.016 and 0.046 m/s,
+    EMPS's there being 0.042)."""
     t = np.arange(n) * dt
-    qg = 0.1 * (1 - np.cos(2 * np.pi * 0.25 * t))
+    qg = 0.127 * (1 - np.cos(2 * np.pi * t / 6.24))
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
     res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
-                          torch.zeros(1, dtype=torch.float64), lambda v, vp, s: (20.0 * torch.tanh(v / 1e-3), s))
+                          torch.zeros(1, dtype=torch.float64),
+                          lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3) + ripple * torch.sin(2 * np.pi * q / 2.5e-3), s))
     arrays = {"t": t, "qm": res.q[0].numpy(), "qg": qg, "vir": res.force[0].numpy() / 35.15, "gtau": 35.15,
               "kp": 160.18, "kv": 243.45, **override}
     np.savez(path, **arrays)
@@ -274,9 +321,12 @@ def test_train_on_a_log_bad_input(tmp_path):
         (["region=start"], "region.name", ("start from standstill",)),
         (["objective=closed_loop"], "optim", ("adam",)),
         (["data=simulated"], "region.name", ("recorded log",)),  # region=all needs a log
+        (["data.model_candidates=[{hiden: 3}]"], "data.model_candidates[0]", ("unknown: 'hiden'",)),
+        (["data.model_candidates=[{inputs: [speed]}]"], "data.model_candidates[0].inputs", ("speed",)),
+        (["resume=true"], "resume", ("model_candidates",)),
     ]
-    for args, field, words in cases:
-        out = tmp_path / f"run_{field}_{len(words)}"
+    for i, (args, field, words) in enumerate(cases):
+        out = tmp_path / f"run_{i}"  # not the field: a name with [] is no Hydra override value
         if not EMPS.is_file() and not args[0].startswith(("data.path", "data=")):
             continue  # the case needs the EMPS record itself
         base = ["region=all"] + ([] if args[0].startswith("data=") else ["data=emps"])
@@ -304,8 +354,68 @@ def test_known_disturbance_is_added_to_the_drive_force_and_to_the_rerun(tmp_path
     dist = D.load_log(_synthetic_config(path, disturbance="d", disturbance_scale=5.0))
     np.testing.assert_allclose(dist.force, plain.force + 10.0, rtol=0, atol=1e-12)
     plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, plain.dt)
-    fric = lambda v, vp, s: (torch.zeros_like(v), s)  # noqa: E731
+    fric = lambda v, vp, s, q: (torch.zeros_like(v), s)  # noqa: E731
     w0, w1 = (loop_windows(log, np.array([500]), 5, 0.0) for log in (plain, dist))
     r0 = run_record_loop(plant, w0.reference, w0.q_init, w0.v0, fric, None, w0.disturbance)
     r1 = run_record_loop(plant, w1.reference, w1.q_init, w1.v0, fric, None, w1.disturbance)
     assert float(r1.force[0, 0] - r0.force[0, 0]) == pytest.approx(10.0, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_evaluate_accepts_a_position_input_checkpoint(tmp_path):
+    """scripts/train.py then scripts/evaluate.py on a log with model.inputs [direction, ripple, position] (the
+    synthetic log given a force ripple of 3 N at a 2.5 mm pitch): both run; the mbnn row's inverse force error
+    is the checkpoint's model driven by the measured velocity and the encoder position (recomputed here), and
+    its simulation is the record re-run in a plain loop here (the controller's formula, the rigid body under
+    ZOH, the model's step reading the loop's own position)."""
+    from lugre_torch.learning.checkpoint import load_checkpoint, model_from_checkpoint
+    from lugre_torch.learning.closed_loop import mbnn_friction
+
+    path = tmp_path / "log.npz"
+    _synthetic_log(path, ripple=3.0)
+    train, ev = tmp_path / "train", tmp_path / "eval"
+    proc = run_train("data=emps", f"data.path={path}", "region=all", "region.max_epochs=2", "model.hidden=2",
+                     "model.hidden_additive=4", "tensorboard=false", "patience=0", "model.pitch=0.0025",
+                     "model.inputs=[direction,ripple,position]", "model.x_scale=0.25", "data.model_candidates=[]",
+                     f"hydra.run.dir={train}")
+    assert proc.returncode == 0, proc.stderr
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={train / 'checkpoint.pt'}",
+                           "data=emps", f"data.path={path}", "plots=false", f"hydra.run.dir={ev}"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    m = json.loads((ev / "evaluation.json").read_text())["models"]["mbnn"]
+    ck = load_checkpoint(train / "checkpoint.pt")
+    model = model_from_checkpoint(ck)
+    assert model.cfg.needs_position and model.a_nn is not None
+    log = D.load_log(_synthetic_config(path))
+    k0 = D.split_index(log, _synthetic_config(path))
+    J, B, off = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"], ck["log"]["offset"]
+    f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
+    with torch.no_grad():
+        F = model(f64(log.v), x_meas=f64(log.q))[0].numpy()
+    rel = lambda y_hat, y: 100 * np.linalg.norm(y - y_hat) / np.linalg.norm(y)  # noqa: E731
+    s = slice(k0, log.n)
+    assert m["inverse_force_error_pct"] == pytest.approx(rel(J * log.a[s] + B * log.v[s] + off + F[s], log.force[s]),
+                                                         rel=1e-9)
+    # the re-run: the model's state at k0 from its warm-up over the measured record (0.2 s), then a plain loop
+    g, dt, lead = log.gains, log.dt, model.cfg.input_lead
+    W = 200
+    with torch.no_grad():
+        _, (z, vin_prev) = mbnn_friction(model, f64(log.v[None, k0 - W:k0]), f64(log.v[None, k0]),
+                                         f64(log.q[None, k0 - W:k0]), f64(log.q[None, k0]))
+    e = math.exp(-B * dt / J)
+    x, v, v_prev, u_sim = [log.q[k0 - 2], log.q[k0 - 1], log.q[k0]], log.v[k0], log.v[k0], []
+    for k in range(k0, log.n):
+        vir = min(10.0, max(-10.0, g["kv"] * (g["kp"] * (log.reference[k] - x[-1]) - (x[-1] - x[-3]) / (2 * dt))))
+        u = log.drive_gain * vir
+        vin = v + lead * (v - v_prev)
+        with torch.no_grad():
+            Fk, z = model.step(f64([vin]), vin_prev, z, f64([x[-1]]))
+        vin_prev, Fk = f64([vin]), float(Fk[0])
+        u_sim.append(u)
+        w = (u - off - Fk) / B
+        x, v_prev, v = [x[-2], x[-1], x[-1] + w * dt + (v - w) * (1 - e) * J / B], v, e * v + (1 - e) * w
+    assert m["sim_force_error_pct"] == pytest.approx(rel(np.array(u_sim), log.force[s]), rel=1e-6)

@@ -294,6 +294,10 @@ def test_reproduce_tiny(tmp_path):
     res = json.loads((out / "results.json").read_text())
     sel = res["selection"]
     # each choice is the candidate with the lowest validation score among those scored
+    flags = sel["scores"]["identify_plant"]  # screened at the one lead: the configured flag, then the other
+    assert [r["identify_plant"] for r in flags] == [True, False]
+    assert sel["chosen"]["identify_plant"] == min(flags, key=lambda r: r["score"])["identify_plant"]
+    assert flags[0]["score"] == sel["scores"]["input_lead"][0]["score"]
     rounds = sel["scores"]["rounds"]
     assert sel["chosen"]["rounds"] in (r["round"] for r in rounds) and len(rounds) == 2
     pairs = sel["scores"]["inputs"]  # 'mbnn': the pair (velocity only, with the inputs) of the lower score

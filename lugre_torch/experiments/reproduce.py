@@ -46,7 +46,7 @@ REGIONS = ("start", "reverse")
 # magnet pitch, the levels along the guide, the asymmetry): the validation set decides whether 'mbnn' uses them
 INPUTS_FOR_PLANT = {"table1": [], "realistic": ["direction", "ripple", "position"]}
 # the settings chosen by hand (looking at Tables 2-5) before the validation set existed
-HAND_PICKED = {"input_lead": 0.5, "start_epochs": "30 (min_epochs, at most 60)",
+HAND_PICKED = {"input_lead": 0.5, "identify_plant": True, "start_epochs": "30 (min_epochs, at most 60)",
                "reverse_epochs": "until the threshold 0.02 (mm/s)^2, at most 60", "blend_default": "time", "blend_t1": 0.4,
                "blend_t2": 0.6,
                "rounds": "0 (none)"}
@@ -184,6 +184,11 @@ class _Stop(Exception):
     def __init__(self, code: int):
         super().__init__(code)
         self.code = code
+
+
+def _with_flag(cfg: ReproduceConfig, identify_plant: bool) -> ReproduceConfig:
+    """``cfg`` with model.identify_plant = ``identify_plant`` (every network trained after the choice uses it)."""
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, identify_plant=identify_plant))
 
 
 def _budget(cfg: ReproduceConfig, name: str, lead: float, epochs: int, resume: bool) -> TrainConfig:
@@ -340,36 +345,57 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
         cands = {"start": _capped(sel.start_epochs, cap), "reverse": _capped(sel.reverse_epochs, cap)}
         leads = list(dict.fromkeys(float(x) for x in sel.input_lead))
         full = {name: max(cands[name]) for name in REGIONS}
-        runs: dict[float, dict[str, Trained]] = {}
-        if len(leads) > 1:  # stage 1: each lead's networks for lead_epochs, then the best pair of each lead
+        flags = list(dict.fromkeys(bool(f) for f in sel.identify_plant))
+        if cfg.model.identify_plant in flags:  # the configured flag first: it is kept on a tie
+            flags = [cfg.model.identify_plant] + [f for f in flags if f != cfg.model.identify_plant]
+        cfg = _with_flag(cfg, flags[0])
+        screened: dict[str, Trained] = {}  # the chosen screening's runs, which go on training
+        if len(leads) > 1 or len(flags) > 1:  # stage 1: screening runs of lead_epochs, the best pair of each
             t1 = time.time()
             screen = {name: min(sel.lead_epochs, full[name]) for name in REGIONS}
-            rows = []
-            for lead in leads:
-                runs[lead] = {}
+
+            def screening(c: ReproduceConfig, lead: float, sub: Path, label: str):
+                runs = {}
                 for name in REGIONS:
-                    sub = out / f"lead_{lead:g}" / f"train_{name}"
-                    print(f"== input lead {lead:g}: training the '{name}' network {screen[name]} epochs -> {sub}")
+                    print(f"== {label}: training the '{name}' network {screen[name]} epochs -> {sub / f'train_{name}'}")
                     keep = {e for e in cands[name] if e <= screen[name]} | {screen[name]}
-                    runs[lead][name] = train_network(_budget(cfg, name, lead, screen[name], False), sub,
-                                                     records[name], keep)
+                    runs[name] = train_network(_budget(c, name, lead, screen[name], False), sub / f"train_{name}",
+                                               records[name], keep)
                 chooser.blend = cfg.blend
-                top, _, _ = chooser.joint(runs[lead]["start"], runs[lead]["reverse"], sorted(runs[lead]["start"].states),
-                                          sorted(runs[lead]["reverse"].states))
-                rows.append({"setting": f"lead {lead:g}", "input_lead": lead, "score": top["score"],
-                             "start_epochs": top["start_epochs"], "reverse_epochs": top["reverse_epochs"],
-                             "blend": top["blend"], "blend_default": top["blend_default"],
-                             "blend_t1": top["blend_t1"], "blend_t2": top["blend_t2"]})
-                print(f"   lead {lead:g}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
+                top, _, _ = chooser.joint(runs["start"], runs["reverse"], sorted(runs["start"].states),
+                                          sorted(runs["reverse"].states))
+                print(f"   {label}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
                       f"{top['reverse_epochs']}, blend {top['blend']})")
+                return runs, {"setting": label, "input_lead": lead, "identify_plant": c.model.identify_plant,
+                              "score": top["score"], "start_epochs": top["start_epochs"],
+                              "reverse_epochs": top["reverse_epochs"], "blend": top["blend"],
+                              "blend_default": top["blend_default"], "blend_t1": top["blend_t1"],
+                              "blend_t2": top["blend_t2"]}
+
+            candidates = {}  # setting -> (runs, row, dir)
+            for lead in leads:
+                sub = out / f"lead_{lead:g}"
+                runs, row = screening(cfg, lead, sub, f"lead {lead:g}")
+                candidates[row["setting"]] = (runs, row, sub)
+            rows = [c[1] for c in candidates.values()]
             chooser.scores["input_lead"] = rows
-            chosen_row = best(rows)
-            lead = chosen_row["input_lead"]  # the next stages start from its blend
-            for name in REGIONS:  # the chosen lead's runs go on in train_<name>/ (the other leads stay in lead_<L>/)
-                run = runs[lead][name]
-                shutil.move(str(run.out), str(out / f"train_{name}"))
-                run.out = out / f"train_{name}"
-            (out / f"lead_{lead:g}").rmdir()
+            lead = best(rows)["input_lead"]
+            flag_rows = [{**best(rows), "setting": f"identify_plant {str(flags[0]).lower()}"}]
+            for flag in flags[1:]:
+                sub = out / f"identify_plant_{str(flag).lower()}"
+                runs, row = screening(_with_flag(cfg, flag), lead, sub, f"identify_plant {str(flag).lower()}")
+                candidates[row["setting"]] = (runs, row, sub)
+                flag_rows.append(row)
+            chooser.scores["identify_plant"] = flag_rows
+            chosen_row = best(flag_rows)
+            cfg = _with_flag(cfg, chosen_row["identify_plant"])
+            key = chosen_row["setting"] if chosen_row["setting"] in candidates else f"lead {lead:g}"
+            runs, _, sub = candidates[key]
+            for name in REGIONS:  # the chosen runs go on in train_<name>/ (the others stay where they are)
+                shutil.move(str(runs[name].out), str(out / f"train_{name}"))
+                runs[name].out = out / f"train_{name}"
+                screened[name] = runs[name]
+            sub.rmdir()
             chooser.blend = dataclasses.replace(cfg.blend, default=chosen_row["blend_default"],
                                                 t1=chosen_row["blend_t1"], t2=chosen_row["blend_t2"])
             times["lead_screening_s"] = time.time() - t1
@@ -379,7 +405,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
         t1 = time.time()
         trained = {}
         for name in REGIONS:
-            previous = runs.get(lead, {}).get(name)
+            previous = screened.get(name)
             sub = previous.out if previous is not None else out / f"train_{name}"
             keep = set(cands[name])
             if previous is not None and previous.result.epochs >= full[name]:
@@ -428,10 +454,10 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             times["inputs_variant_s"] = time.time() - t1
         selection = {
             "rule": rule_text(sel, cfg.training, cfg.inputs_variant()),
-            "chosen": {"input_lead": lead, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
+            "chosen": {"input_lead": lead, "identify_plant": cfg.model.identify_plant, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
                        "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
                        "rounds": kept_round, "inputs": chosen_inputs},
-            "candidates": {"input_lead": leads, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
+            "candidates": {"input_lead": leads, "identify_plant": flags, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
                            "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "

@@ -69,7 +69,8 @@ class SelectionConfig:
     first candidate):
     1. ``input_lead``: each lead's two networks train ``lead_epochs`` epochs on the same records; a lead scores the
        best pair of its snapshots at the epoch candidates up to ``lead_epochs`` (a lead needs a training each:
-       keep the list short);
+       keep the list short); then, at the chosen lead, ``identify_plant`` the same way (model.identify_plant:
+       whether the identification fits the nominal plant's J and B beside the friction, or keeps them);
     2. the epochs: the chosen lead's trainings go on to the largest candidate; every pair (start epoch, reversal
        epoch) of ``start_epochs`` x ``reverse_epochs`` is scored (snapshots of the one run: epoch 0 is the
        identified analytic model before any training);
@@ -86,6 +87,10 @@ class SelectionConfig:
     offsets_blu: list[float] = field(default_factory=lambda: [0.0, 0.5])
     input_lead: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])  # samples (model.input_lead)
     lead_epochs: int = 2  # the epochs each lead's networks train before the leads are compared
+    # model.identify_plant candidates (screened like the leads, at the chosen lead): with effects the prior lacks
+    # the joint fit can trade friction for damping (realistic start records: Fc -> 0, B x 4), which the closed
+    # loop shows and the eq 25 cost does not
+    identify_plant: list[bool] = field(default_factory=lambda: [True, False])
     start_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20, 30])
     reverse_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20])
     # which blend 'mbnn' is (blend.default): 'time' (the paper's eqs 39-40) and/or 'state'
@@ -107,6 +112,9 @@ class SelectionConfig:
         for i, lead in enumerate(self.input_lead):
             require(math.isfinite(lead) and 0 <= lead <= 4, f"{path}.input_lead.{i}", "in [0, 4] samples", lead)
         require(self.lead_epochs >= 0, f"{path}.lead_epochs", ">= 0", self.lead_epochs)
+        require(len(self.identify_plant) >= 1, f"{path}.identify_plant", "a non-empty list of true, false")
+        for i, flag in enumerate(self.identify_plant):
+            require(isinstance(flag, bool), f"{path}.identify_plant.{i}", "true or false", flag)
         for key in ("start_epochs", "reverse_epochs"):
             values = getattr(self, key)
             require(len(values) >= 1, f"{path}.{key}", "a non-empty list")
@@ -197,7 +205,8 @@ def best(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 RULE = ("each stage takes the candidate with the lowest validation score (mean over the validation cases' regions, "
         "the indices {indices} and the encoder phases {offsets} of one count, of E / E_none; ties: the first): "
-        "1. model.input_lead among {leads} after {lead_epochs} epochs of both networks (the best pair of snapshots); "
+        "1. model.input_lead among {leads} after {lead_epochs} epochs of both networks (the best pair of snapshots), "
+        "then model.identify_plant among {flags} at the chosen lead, the same way; "
         "2. the epochs of the chosen lead's networks, every pair of start {start} x reversal {reverse} (snapshots of "
         "one run each; 0 = the identified analytic model); 3. the blend among {blends} (time: t1 in {t1}, "
         "t2 = t1 + {ramp}); "
@@ -209,6 +218,6 @@ def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | No
     more = (f"; 5. the inputs: a pair with model.inputs = {list(inputs)} through stages 2-4 from the chosen lead and "
             "blend; 'mbnn' is the lower-scoring of the velocity-only and that pair") if inputs else ""
     return RULE.format(inputs=more, indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
-                       lead_epochs=sel.lead_epochs, start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
+                       lead_epochs=sel.lead_epochs, flags=[bool(f) for f in sel.identify_plant], start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
                        t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,
                        round_epochs=list(rounds.round_epochs))

@@ -27,12 +27,12 @@ from lugre_torch.physics.sensors import Sensors
 DT = 5e-4
 
 
-def _pair(lead: float = 0.5):
+def _pair(lead: float = 0.5, inputs: tuple[str, ...] = ()):
     """A start and a reversal MBNN whose priors are LuGre models other than the nominal one and whose nets add a
-    correction (random output layers): the MBNN and its prior alone then differ."""
+    correction (random output layers; with ``inputs`` also a_nn's): the MBNN and its prior alone then differ."""
     plant = PlantConfig()
     true = drifted_table1().friction
-    cfg = MBNNConfig(hidden=3, input_lead=lead)
+    cfg = MBNNConfig(hidden=3, input_lead=lead, inputs=list(inputs))
     start = LuGreMBNN(cfg, plant.nominal.friction, DT, True)
     reverse = LuGreMBNN(cfg, plant.nominal.friction, DT, False)
     start.use_prior(true)
@@ -43,6 +43,9 @@ def _pair(lead: float = 0.5):
             for net in m._nets():
                 net.output_layer.weight.copy_(0.05 * torch.randn(net.output_layer.weight.shape, generator=g,
                                                                  dtype=torch.float64))
+            if m.a_nn is not None:
+                for w in (m.a_nn.output_layer.weight, m.a_nn.linear.weight):
+                    w.copy_(0.5 * torch.randn(w.shape, generator=g, dtype=torch.float64))
     return plant, start, reverse
 
 
@@ -65,10 +68,11 @@ def _analytic_friction(prior_lugre, stribeck: bool, v_in: np.ndarray, v_in_prev:
     return out
 
 
-def test_identified_lugre_is_the_mbnns_prior_alone_in_its_discretization():
+@pytest.mark.parametrize("inputs", [(), ("direction", "ripple", "position")])
+def test_identified_lugre_is_the_mbnns_prior_alone_in_its_discretization(inputs):
     """'identified_lugre' on the loop's own v_meas equals eqs 13-17 for each network's prior (stepped here, with the
-    MBNN's input lead and the time blend's weight), while the MBNN with its nets differs from it."""
-    plant, start, reverse = _pair(lead=0.5)
+    MBNN's input lead and the time blend's weight), while the MBNN with its nets (and a_nn) differs from it."""
+    plant, start, reverse = _pair(lead=0.5, inputs=inputs)
     priors = (identified_prior(start, None, plant.nominal.friction), identified_prior(reverse, None, plant.nominal.friction))
     comps = lineup(BlendConfig(), plant, Networks(start, reverse, priors))
     assert comps["identified_lugre"][1] is not comps["mbnn"][1]
@@ -248,6 +252,8 @@ def _commands(region):
     ({"phase": {"offsets_blu": [1.5]}}, "phase.offsets_blu.0"),
     ({"phase": {"compensators": ["mbnn", "psychic"]}}, "phase.compensators.1"),
     ({"mbnn_inputs": ["direction"]}, "mbnn_inputs"),
+    ({"selection": {"identify_plant": []}}, "selection.identify_plant"),
+    ({"plant": {"name": "realistic"}, "mbnn_inputs": None, "model": {"harmonics": 0}}, "mbnn_inputs"),
 ])
 def test_reproduce_config_rejects_bad_selection_settings(change, field):
     """The schema's own validation (what scripts/reproduce.py runs before anything): one ConfigError naming the key."""

@@ -114,7 +114,9 @@ def identified_prior(model: LuGreMBNN, init_report: Optional[dict], nominal: LuG
 def identified_arrays(arrays: MBNNArrays, priors: tuple[np.ndarray, np.ndarray]) -> MBNNArrays:
     """'identified_lugre': the networks of ``arrays`` with their nets' contribution removed (output layers zero),
     the prior ``priors`` (start, reversal) in their place and sigma_f its sigma1: the analytic bilinear LuGre of eqs
-    13-17 for the identified parameters, stepped as the MBNN is (same input lead, same blend)."""
+    13-17 for the identified parameters, stepped as the MBNN is (same input lead, same blend). The additive net
+    a_nn of the extra inputs is removed too (its output layer and linear path zero): the prior has no such force."""
     prior = np.stack([np.asarray(p, dtype=np.float64) for p in priors])
     return dataclasses.replace(arrays, w2=np.zeros_like(arrays.w2), b2=np.zeros_like(arrays.b2), prior=prior,
-                               sigma1=prior[:, K.R_S1].copy())
+                               sigma1=prior[:, K.R_S1].copy(), aw2=np.zeros_like(arrays.aw2),
+                               ab2=np.zeros_like(arrays.ab2), alin=np.zeros_like(arrays.alin))

@@ -128,9 +128,9 @@ def _child(message: dict) -> int:
     try:
         import atexit as _atexit
         import threading as _t
-        for t in _t.enumerate():  # as at an interpreter's exit: non-daemon threads end, then the atexit handlers
-            if t is not _t.main_thread() and not t.daemon:
-                t.join()
+        # as at an interpreter's exit: threading's own exit hooks (concurrent.futures and loky stop their
+        # executors there), the non-daemon threads joined, then the atexit handlers
+        _t._shutdown()
         _atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()

@@ -1213,18 +1213,19 @@ def test_mbnn_config_rejects_bad_inputs(kwargs, message):
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
 
 
-def test_position_inputs_refuse_the_closed_loop_objective():
-    """objective=closed_loop re-runs a log's loop (physics.record_loop), which hands the model no position."""
+def test_position_inputs_are_accepted_with_the_closed_loop_objective():
+    """objective=closed_loop re-runs a log's loop (physics.record_loop), which hands the model each sample's
+    position (its gradient with position inputs: tests/test_data.py); an unknown input name is still refused."""
     from lugre_torch.learning.data import DataConfig
     from lugre_torch.learning.optim import OptimConfig
 
     log = DataConfig(kind="file", name="log", path="log.mat", position="q", force="f")
-    cfg = TrainConfig(model=MBNNConfig(inputs=["ripple"]), data=log, region=R.RegionConfig(name="all"),
+    cfg = TrainConfig(model=MBNNConfig(inputs=["ripple", "position"]), data=log, region=R.RegionConfig(name="all"),
                       objective="closed_loop", optim=OptimConfig(name="adam"))
-    with pytest.raises(ConfigError, match=r"^model[.]inputs: must be without 'ripple' and 'position' with objective"):
-        cfg.validate()
-    cfg.model = MBNNConfig(inputs=["direction"])  # the velocity's direction is there
     cfg.validate()
+    cfg.model = MBNNConfig(inputs=["direction", "speed"])
+    with pytest.raises(ConfigError, match=r"^model[.]inputs: unknown input 'speed'"):
+        cfg.validate()
 
 
 def test_inputs_in_a_nn_alone_add_its_force_to_the_velocity_only_model(nominal, rec_sliding, monkeypatch):

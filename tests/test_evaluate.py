@@ -140,3 +140,69 @@ def test_evaluate_bad_input(trained, tmp_path):
         assert proc.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {field}"), proc.stderr
         assert words in err[0] and "Traceback" not in proc.stderr
         assert not out.exists()
+
+
+def _state_blend(v: np.ndarray, dt: float, v_exit: float, v_still: float, rearm: float, ramp: float) -> np.ndarray:
+    """The state blend's weight as evaluate.py's docstring states it, written out again here: r = 0 until |v| >=
+    v_exit, then (time since) / ramp up to 1; back to 0 after |v| < v_still for rearm seconds."""
+    r = np.zeros(v.size)
+    on, since, still = False, 0.0, 0.0
+    for k in range(v.size):
+        s = abs(v[k])
+        if not on and s >= v_exit:
+            on, since, still = True, 0.0, 0.0
+        elif on:
+            still = still + dt if s < v_still else 0.0
+            if still >= rearm:
+                on, still = False, 0.0
+        if on:
+            r[k] = min(1.0, since / ramp)
+            since += dt
+    return r
+
+
+def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_path):
+    """reverse_checkpoint adds 'mbnn_blend': never switched on it is the checkpoint alone; with the default blend its
+    inverse force error is the state blend of both networks' friction, recomputed here from the two checkpoints."""
+    from lugre_torch import load_model
+    from lugre_torch.learning.data import DataConfig, load_log
+    from omegaconf import OmegaConf
+
+    rev = tmp_path / "rev"
+    proc = run("train.py", "data=emps", "region=reverse", "data.model_candidates=[]", *TINY, f"hydra.run.dir={rev}")
+    assert proc.returncode == 0, proc.stderr
+    args = [f"checkpoint={trained / 'checkpoint.pt'}", f"reverse_checkpoint={rev / 'checkpoint.pt'}", "data=emps",
+            "plots=false"]
+    never = tmp_path / "never"
+    proc = run("evaluate.py", *args, "blend.exit_velocity=1000", f"hydra.run.dir={never}")
+    assert proc.returncode == 0, proc.stderr
+    models = json.loads((never / "evaluation.json").read_text())["models"]
+    assert models["mbnn_blend"] == models["mbnn"]
+    out = tmp_path / "blend"
+    proc = run("evaluate.py", *args, "blend.exit_velocity=0.01", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    ev = json.loads((out / "evaluation.json").read_text())
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(DataConfig),
+                                              OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml")))
+    log = load_log(cfg)
+    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    J, B, offset = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"], ck["log"]["offset"]
+    v, q = (torch.as_tensor(x, dtype=torch.float64) for x in (log.v, log.q))
+    with torch.no_grad():
+        F0 = load_model(trained / "checkpoint.pt")(v, x_meas=q)[0].numpy()
+        F1 = load_model(rev / "checkpoint.pt")(v, x_meas=q)[0].numpy()
+    r = _state_blend(log.v, log.dt, 0.01, 1e-4, 0.5, 0.2)
+    assert 0 < r.mean() < 1 and (r == 1).any() and (r == 0).any()
+    k0 = int(round(log.n * 0.8))
+    s = slice(k0, log.n)
+    f_hat = J * log.a[s] + B * log.v[s] + offset + ((1 - r) * F0 + r * F1)[s]
+    expect = 100 * np.linalg.norm(f_hat - log.force[s]) / np.linalg.norm(log.force[s])
+    assert ev["models"]["mbnn_blend"]["inverse_force_error_pct"] == pytest.approx(expect, rel=1e-9)
+    assert ev["models"]["mbnn_blend"] != ev["models"]["mbnn"]
+    for i, (extra, field) in enumerate([([f"reverse_checkpoint={trained / 'checkpoint.pt'}"], "reverse_checkpoint"),
+                                        (["blend.blend_time=0"], "blend.blend_time")]):
+        bad = tmp_path / f"bad{i}"
+        proc = run("evaluate.py", *args, *extra, f"hydra.run.dir={bad}")
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {field}"), proc.stderr
+        assert not bad.exists()

@@ -2,8 +2,10 @@
 
 Models: ``coulomb_viscous`` (the benchmark's reference model, identified by the project on the
 checkpoint's training span of the same record: ``learning.reference``), ``lugre`` (the identified
-analytic LuGre, the MBNN's prior alone) and ``mbnn`` (the checkpoint). Scored span: the held-out
-span (the last data.heldout_fraction) or the whole file (data.split=all).
+analytic LuGre, the MBNN's prior alone) and ``mbnn`` (the checkpoint); with ``reverse_checkpoint``
+also ``mbnn_blend``: the checkpoint (region all or start) and the reversal network (region reverse)
+blended by the motion's state, as the closed loop's state blend does (``blend_weights``). Scored span:
+the held-out span (the last data.heldout_fraction) or the whole file (data.split=all).
 
 Relative error = 100 ||y - y_hat|| / ||y|| over the span.
 - inverse_force_error_pct: the force J a + B v + offset + F(v) from the measured motion (the
@@ -19,9 +21,11 @@ Writes evaluation.json, evaluation.md, simulation.png and friction_map.png.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
@@ -41,9 +45,34 @@ WARMUP_S = 0.2  # s of measured velocity before the span that set the MBNN's bri
 
 
 @dataclass
+class LogBlend:
+    """The state blend of ``mbnn_blend`` (the closed loop's 'state' blend, ``_kernels`` COMP_MBNN_STATE):
+    weight r = 0 (the checkpoint) until |v| >= exit_velocity, then r = min(1, time since / blend_time) (the
+    reversal network); back to r = 0 after |v| < standstill_velocity for rearm_time."""
+
+    # m/s; null: the checkpoint's Stribeck exit velocity vs ln(1 / 0.01)^(1 / delta) (params.StribeckSwitch)
+    exit_velocity: Optional[float] = None
+    standstill_velocity: float = 1e-4  # m/s
+    rearm_time: float = 0.5  # s
+    blend_time: float = 0.2  # s
+
+    def validate(self, path: str = "blend") -> "LogBlend":
+        ev = self.exit_velocity
+        require(ev is None or (math.isfinite(ev) and ev >= 0), f"{path}.exit_velocity", ">= 0 m/s or null", ev)
+        require(math.isfinite(self.standstill_velocity) and self.standstill_velocity >= 0,
+                f"{path}.standstill_velocity", ">= 0 m/s", self.standstill_velocity)
+        require(math.isfinite(self.rearm_time) and self.rearm_time >= 0, f"{path}.rearm_time", ">= 0 s",
+                self.rearm_time)
+        require(math.isfinite(self.blend_time) and self.blend_time > 0, f"{path}.blend_time", "> 0 s",
+                self.blend_time)
+        return self
+
+
+@dataclass
 class EvaluateConfig:
-    checkpoint: str = ""  # checkpoint.pt of a region=all training run on a log
-    reverse_checkpoint: str = ""  # unsupported here (see docs/recorded-data.md)
+    checkpoint: str = ""  # checkpoint.pt of a region=all (or, with reverse_checkpoint, region=start) run on a log
+    reverse_checkpoint: str = ""  # a region=reverse run on the same log: adds 'mbnn_blend'
+    blend: LogBlend = field(default_factory=LogBlend)
     data: DataConfig = field(default_factory=lambda: DataConfig(kind="file"))
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
@@ -51,8 +80,7 @@ class EvaluateConfig:
     def validate(self) -> "EvaluateConfig":
         require(bool(self.checkpoint), "checkpoint", "the path of a checkpoint.pt trained on a recorded log",
                 self.checkpoint)
-        require(not self.reverse_checkpoint, "reverse_checkpoint",
-                "empty: the start/reversal blend is not implemented for recorded logs", self.reverse_checkpoint)
+        self.blend.validate()
         self.data.validate()
         require(self.data.is_file, "data", "a recorded log (e.g. data=emps)", self.data.kind)
         require(self.data.controller.kind != "none", "data.controller.kind",
@@ -70,14 +98,75 @@ def scored_span(log: Log, data: DataConfig) -> tuple[int, int]:
     return k0, log.n
 
 
-def _load(cfg: EvaluateConfig) -> tuple[dict, LuGreMBNN]:
-    ck = load_checkpoint(Path(cfg.checkpoint), "checkpoint")
+def _load_one(path: str, key: str, regions: tuple[str, ...]) -> tuple[dict, LuGreMBNN]:
+    ck = load_checkpoint(Path(path), key)
     data = ck.get("data", {"kind": "simulated"})
-    require(data.get("kind") == "file" and "log" in ck, "checkpoint",
-            f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", cfg.checkpoint)
-    require(ck["region"] == "all", "checkpoint", f"a region=all checkpoint (this one: region {ck['region']!r})",
-            cfg.checkpoint)
-    return ck, model_from_checkpoint(ck, "checkpoint")
+    require(data.get("kind") == "file" and "log" in ck, key,
+            f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", path)
+    require(ck["region"] in regions, key,
+            f"a region={' or '.join(regions)} checkpoint (this one: region {ck['region']!r})", path)
+    return ck, model_from_checkpoint(ck, key)
+
+
+def _load(cfg: EvaluateConfig) -> tuple[dict, LuGreMBNN]:
+    return _load_one(cfg.checkpoint, "checkpoint", ("all", "start") if cfg.reverse_checkpoint else ("all",))
+
+
+def _load_reverse(cfg: EvaluateConfig, ck: dict) -> tuple[dict, LuGreMBNN]:
+    rck, model = _load_one(cfg.reverse_checkpoint, "reverse_checkpoint", ("reverse",))
+    mine, theirs = rck["log"].get("sha256"), ck["log"].get("sha256")
+    require(mine == theirs and rck["dt"] == ck["dt"], "reverse_checkpoint",
+            f"a run on the same log as the checkpoint (data sha256 {str(theirs)[:12]}..., this one "
+            f"{str(mine)[:12]}...)", cfg.reverse_checkpoint)
+    return rck, model
+
+
+def exit_velocity(blend: LogBlend, ck: dict) -> float:
+    """blend.exit_velocity, or the checkpoint's Stribeck exit velocity vs ln(100)^(1/delta) (m/s)."""
+    if blend.exit_velocity is not None:
+        return float(blend.exit_velocity)
+    p = replace(LuGre(**ck["nominal_friction"]), **ck["history"].get("init_report", {}).get("identified", {}))
+    return float(p.vs * math.log(100.0) ** (1.0 / p.stribeck_exponent))
+
+
+def blend_weights(v: np.ndarray, dt: float, blend: LogBlend, v_exit: float) -> tuple[np.ndarray, list]:
+    """r[k] of ``LogBlend`` over a velocity record (m/s), and the blend's state (on, time on, standstill time)
+    after each sample (the state a simulation from sample k + 1 starts in)."""
+    on, t_on, still = False, 0.0, 0.0
+    r, states = np.zeros(v.size), []
+    for k, vk in enumerate(np.abs(v)):
+        on, t_on, still, r[k] = _blend_step(on, t_on, still, float(vk), dt, blend, v_exit)
+        states.append((on, t_on, still))
+    return r, states
+
+
+def _blend_step(on: bool, t_on: float, still: float, speed: float, dt: float, blend: LogBlend, v_exit: float):
+    """One sample of the state blend: (on, time on, standstill time, weight r) after a sample of |v| = speed."""
+    if not on:
+        if speed >= v_exit:
+            on, t_on, still = True, 0.0, 0.0
+    elif speed < blend.standstill_velocity:
+        still += dt
+        if still >= blend.rearm_time:
+            on, still = False, 0.0
+    else:
+        still = 0.0
+    r = min(1.0, t_on / blend.blend_time) if on else 0.0
+    return on, (t_on + dt if on else t_on), still, r
+
+
+def blended_friction(start, state_start, reverse, state_reverse, blend_state, dt: float, blend: LogBlend,
+                     v_exit: float):
+    """(friction callable, initial state) for ``run_record_loop`` (batch 1): both MBNNs stepped on the loop's
+    v and q, F = (1 - r) F_start + r F_reverse, r by ``_blend_step`` on the loop's |v|."""
+    def friction(v, v_prev, state, q):
+        s0, s1, (on, t_on, still) = state
+        F0, s0 = start(v, v_prev, s0, q)
+        F1, s1 = reverse(v, v_prev, s1, q)
+        on, t_on, still, r = _blend_step(on, t_on, still, float(v.abs().max()), dt, blend, v_exit)
+        return (1.0 - r) * F0 + r * F1, (s0, s1, (on, t_on, still))
+
+    return friction, (state_start, state_reverse, blend_state)
 
 
 def prior_model(ck: dict) -> LuGreMBNN:
@@ -122,17 +211,33 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
     vt, qt = (torch.as_tensor(x, dtype=torch.float64) for x in (log.v, log.q))
     out, sims, maps = {}, {}, {}
     models = {"coulomb_viscous": None, "lugre": prior_model(ck), "mbnn": mbnn}
+    if cfg.reverse_checkpoint:
+        models["mbnn_blend"] = (mbnn, _load_reverse(cfg, ck)[1])
+    W = min(int(round(WARMUP_S / log.dt)), k0)
+
+    def one(model):  # (friction over the record, sim friction callable, its state) of one MBNN
+        with torch.no_grad():
+            F = model(vt, x_meas=qt)[0].numpy()
+            fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0])
+        return F, fric, state
+
     for name, model in tqdm(models.items(), desc="evaluate", unit="model", disable=not progress):
         if model is None:
             plant = rp(ref.M, ref.Fv, ref.offset)
             inv = ref.friction(log.v[k0:k1])
             fric, state = (lambda v, vp, s, q: (ref.Fc * torch.sign(v), s)), None
+        elif isinstance(model, tuple):  # the state blend of the checkpoint and the reversal network
+            plant = rp(J, B, info["offset"])
+            (F0, f0, s0), (F1, f1, s1) = one(model[0]), one(model[1])
+            v_exit = exit_velocity(cfg.blend, ck)
+            r, states = blend_weights(log.v, log.dt, cfg.blend, v_exit)
+            inv = ((1.0 - r) * F0 + r * F1)[k0:k1]
+            start_state = states[k0 - 1] if k0 > 0 else (False, 0.0, 0.0)
+            fric, state = blended_friction(f0, s0, f1, s1, start_state, log.dt, cfg.blend, v_exit)
         else:
             plant = rp(J, B, info["offset"])
-            with torch.no_grad():
-                inv = model(vt, x_meas=qt)[0].numpy()[k0:k1]
-                W = min(int(round(WARMUP_S / log.dt)), k0)
-                fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0])
+            F, fric, state = one(model)
+            inv = F[k0:k1]
         out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state)
         maps[name] = inv
     return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"]}

@@ -62,6 +62,12 @@ def test_train_on_emps_writes_the_log_metrics(trained):
     assert len(scores) == m["epochs"] + 1
     assert log["selected_epoch"] == ck["history"]["selected_epoch"] == int(np.argmin(scores))
     assert log["validation_closed_loop_cost"] == pytest.approx(min(scores), rel=1e-10)
+    # data.model_candidates (configs/data/emps.yaml's two): the run's model is the lowest-cost candidate's
+    sel = log["model_selection"]
+    costs = [c["validation_closed_loop_cost"] for c in sel["candidates"]]
+    assert len(costs) == 2 and sel["chosen"] == int(np.argmin(costs))
+    assert log["validation_closed_loop_cost"] == pytest.approx(min(costs), rel=1e-10)
+    assert ck["model"]["inputs"] == sel["candidates"][sel["chosen"]]["model"].get("inputs", [])
 
 
 def _reference_rows(split: float = 0.8):
@@ -168,9 +174,16 @@ def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_p
     from lugre_torch.learning.data import DataConfig, load_log
     from omegaconf import OmegaConf
 
+    # a reversal network of the same log: the trained one's checkpoint as region=reverse with its prior's Fs and
+    # Fc 30 % higher (the blend's arithmetic does not depend on how it was trained; a training would cost ~20 s)
     rev = tmp_path / "rev"
-    proc = run("train.py", "data=emps", "region=reverse", "data.model_candidates=[]", *TINY, f"hydra.run.dir={rev}")
-    assert proc.returncode == 0, proc.stderr
+    rev.mkdir()
+    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    from lugre_torch.physics import _kernels as K
+
+    prior = ck["state_dict"]["prior"].clone()  # the kernel's prior layout (the MBNN's 'prior' buffer)
+    prior[[K.R_FS, K.R_FC]] *= 1.3
+    torch.save({**ck, "region": "reverse", "state_dict": {**ck["state_dict"], "prior": prior}}, rev / "checkpoint.pt")
     args = [f"checkpoint={trained / 'checkpoint.pt'}", f"reverse_checkpoint={rev / 'checkpoint.pt'}", "data=emps",
             "plots=false"]
     never = tmp_path / "never"

@@ -37,7 +37,7 @@ from ..learning.closed_loop import loop_windows, mbnn_friction
 from ..learning.data import DataConfig, Log, load_log, split_index
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
 from ..learning.reference import identify_coulomb_viscous
-from ..physics.params import LuGre
+from ..physics.params import LuGre, StribeckSwitch
 from ..physics.record_loop import RecordPlant, run_record_loop
 
 METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct", "sim_position_rmse_mm")
@@ -122,11 +122,12 @@ def _load_reverse(cfg: EvaluateConfig, ck: dict) -> tuple[dict, LuGreMBNN]:
 
 
 def exit_velocity(blend: LogBlend, ck: dict) -> float:
-    """blend.exit_velocity, or the checkpoint's Stribeck exit velocity vs ln(100)^(1/delta) (m/s)."""
+    """blend.exit_velocity, or the checkpoint's Stribeck exit velocity (``StribeckSwitch.exit_velocity`` of its
+    identified LuGre: vs ln(100)^(1/delta), m/s)."""
     if blend.exit_velocity is not None:
         return float(blend.exit_velocity)
     p = replace(LuGre(**ck["nominal_friction"]), **ck["history"].get("init_report", {}).get("identified", {}))
-    return float(p.vs * math.log(100.0) ** (1.0 / p.stribeck_exponent))
+    return float(StribeckSwitch().exit_velocity(p))
 
 
 def blend_weights(v: np.ndarray, dt: float, blend: LogBlend, v_exit: float) -> tuple[np.ndarray, list]:

@@ -11,7 +11,8 @@ The names below are what a script of one's own needs; SI units throughout
 (m, m/s, N, s), tracking errors in mm/s, costs in (mm/s)^2.
 """
 from .errors import ConfigError
-from .learning.checkpoint import load_checkpoint, load_model, model_from_checkpoint, save_checkpoint
+from .learning.checkpoint import (convert_checkpoint, load_checkpoint, load_model, model_from_checkpoint,
+                                  save_checkpoint, validate_checkpoint)
 from .learning.fit import FitResult, TrainConfig, build_model, fit
 from .learning.identify import identify_lugre
 from .learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
@@ -35,5 +36,6 @@ __all__ = [
     # learning
     "LuGreMBNN", "MBNNConfig", "pair_arrays", "RegionConfig", "Records", "record", "cost", "nominal_response",
     "identify_lugre", "OptimConfig", "LevenbergMarquardt", "TrainConfig", "FitResult", "build_model", "fit",
-    "save_checkpoint", "load_checkpoint", "load_model", "model_from_checkpoint",
+    "save_checkpoint", "load_checkpoint", "load_model", "model_from_checkpoint", "validate_checkpoint",
+    "convert_checkpoint",
 ]

@@ -32,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from ..errors import require
-from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
+from ..learning.checkpoint import load_checkpoint, model_from_checkpoint, require_keys
 from ..learning.closed_loop import loop_windows, mbnn_friction
 from ..learning.data import DataConfig, Log, load_log, split_index
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
@@ -105,6 +105,7 @@ def _load_one(path: str, key: str, regions: tuple[str, ...]) -> tuple[dict, LuGr
             f"a checkpoint trained on a recorded log (this one: data kind {data.get('kind')!r})", path)
     require(ck["region"] in regions, key,
             f"a region={' or '.join(regions)} checkpoint (this one: region {ck['region']!r})", path)
+    require_keys(ck, ("nominal_plant", "history"), key)  # the rest: validated by load_checkpoint
     return ck, model_from_checkpoint(ck, key)
 
 
@@ -200,6 +201,7 @@ def score(log: Log, k0: int, k1: int, plant: RecordPlant, inverse_friction: np.n
 def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, dict, Log, tuple[int, int], dict]:
     """(metrics by model, simulated signals by model, the log, the span, inverse friction by model)."""
     ck, mbnn = _load(cfg)
+    reverse = _load_reverse(cfg, ck)[1] if cfg.reverse_checkpoint else None  # both checked before the log is read
     log = load_log(cfg.data)
     require(abs(log.dt - ck["dt"]) <= 0.01 * ck["dt"], "data.time",
             f"sampled at the checkpoint's dt = {ck['dt']:g} s ({log.path}: {log.dt:g} s)", log.dt)
@@ -212,8 +214,8 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
     vt, qt = (torch.as_tensor(x, dtype=torch.float64) for x in (log.v, log.q))
     out, sims, maps = {}, {}, {}
     models = {"coulomb_viscous": None, "lugre": prior_model(ck), "mbnn": mbnn}
-    if cfg.reverse_checkpoint:
-        models["mbnn_blend"] = (mbnn, _load_reverse(cfg, ck)[1])
+    if reverse is not None:
+        models["mbnn_blend"] = (mbnn, reverse)
     W = min(int(round(WARMUP_S / log.dt)), k0)
 
     def one(model):  # (friction over the record, sim friction callable, its state) of one MBNN

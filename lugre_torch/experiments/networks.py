@@ -1,7 +1,8 @@
 """The trained networks a blend needs, from their checkpoints, as the kernel's arrays (``MBNNArrays``).
 
 Shared by ``scripts/export.py`` and ``scripts/simulate.py compensator=mbnn``: the same checks (file,
-region, sample time) and the same one weight layout as ``scripts/compensate.py``.
+region, sample time) and the same one weight layout as ``scripts/compensate.py``. The checkpoints are read
+safely and validated by ``learning.checkpoint.load_checkpoint`` (nothing in a file is run).
 """
 from __future__ import annotations
 
@@ -47,7 +48,7 @@ def load_networks(blend: str, start: str, reverse: str, dt: float) -> dict[int, 
         ck = load_checkpoint(Path(path), field)
         if ck.get("region") != name:
             raise ConfigError(f"{field}: {path!r} was trained on region '{ck.get('region')}', expected '{name}'")
-        if ck.get("dt") is not None and abs(float(ck["dt"]) - dt) > 1e-15 * dt:  # a missing dt: model_from_checkpoint
+        if abs(ck["dt"] - dt) > 1e-15 * dt:  # ck validated by load_checkpoint: a finite dt > 0 s
             raise ConfigError(f"{field}: {path!r} was trained at dt = {ck['dt']} s, must equal plant.dt = {dt} s")
         out[slot] = Network(model_from_checkpoint(ck, field), str(Path(path).resolve()), sha256(Path(path)),
                             ck.get("epoch"))

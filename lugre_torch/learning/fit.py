@@ -28,7 +28,7 @@ from ..physics.commands import check_sampling
 from ..physics.loop import Controller, Loop, PlantConfig
 from ..physics.params import Stage
 from ..physics.sensors import Sensors
-from .checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from .checkpoint import CHECKPOINT, load_checkpoint, model_from_checkpoint, require_keys, save_checkpoint
 from .closed_loop import LoopWindows, closed_loop_cost
 from .data import DataConfig
 from .identify import identify_lugre
@@ -201,6 +201,19 @@ def make_optimizer(cfg: OptimConfig, model: LuGreMBNN):
     return torch.optim.SGD(model.parameters(), lr=cfg.lr)
 
 
+def check_optimizer_state(cfg: OptimConfig, model: LuGreMBNN, state: dict, field_name: str) -> None:
+    """ConfigError ``<field_name>: optimizer...`` unless a checkpoint's optimizer state loads into the optimizer of
+    ``cfg`` over ``model``'s parameters (a probe: nothing is trained)."""
+    try:
+        make_optimizer(cfg, model).load_state_dict(state)
+    except ConfigError as exc:
+        raise ConfigError(f"{field_name}: {exc}") from None
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as exc:
+        why = str(exc).splitlines()[0] if str(exc) else ""
+        raise ConfigError(f"{field_name}: optimizer: the state does not fit optim.name={cfg.name!r} "
+                          f"({type(exc).__name__}{': ' + why if why else ''})") from None
+
+
 @dataclass
 class FitResult:
     """What ``fit`` produced. Costs in (mm/s)^2 (eq 25 over the window)."""
@@ -273,6 +286,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
             key, old, new = changed
             raise ConfigError(f"resume: {key} is {new!r} here but {old!r} in the checkpoint's run; resume continues "
                               "the same experiment (start a new run directory for another)")
+        require_keys(ck, ("epoch", "optimizer", "history.cost", "history.heldout_cost", "history.lr",
+                          "history.grad_norm"), "resume")
+        check_optimizer_state(cfg.optim, model_from_checkpoint(ck, "resume"), ck["optimizer"], "resume")
 
     say = print if progress else (lambda *a, **k: None)
     if records is None:

@@ -31,10 +31,15 @@ class LevenbergMarquardt:
         self.lam = lam
 
     def state_dict(self) -> dict:
-        return {"lam": self.lam}
+        """Plain data (a checkpoint holds nothing else): the damping as a Python float."""
+        return {"lam": float(self.lam)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.lam = float(state["lam"])
+        """The damping of ``state_dict``; ConfigError (``optimizer.lam: ...``) unless it is a finite number > 0."""
+        lam = state.get("lam") if isinstance(state, dict) else None
+        require(isinstance(lam, (int, float)) and not isinstance(lam, bool) and math.isfinite(lam) and lam > 0,
+                "optimizer.lam", "a finite number > 0 (the Levenberg-Marquardt damping)", lam)
+        self.lam = float(lam)
 
     def _flat(self) -> torch.Tensor:
         return torch.cat([p.detach().reshape(-1) for p in self.params])

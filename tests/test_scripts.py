@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 
 import scriptrun
 import torch
@@ -281,10 +282,10 @@ def test_reproduce_tiny(tmp_path):
     tiny = [a.replace("region.", "start_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a.replace("region.", "reverse_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a for a in TINY_TRAIN if not a.startswith("region.")] + ["reverse_region.frequency_hz=[3,5]"]
-    # one lead (no screening), one encoder phase, a round on compensated records (the new ones alone), a variant
+    # one lead (no screening), two encoder phases, a round on compensated records (the new ones alone), a variant
     # with a direction input beside the velocity-only pair
     run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
-        "selection.offsets_blu=[0]", "phase.offsets_blu=[0.5]", "training.rounds=1", "training.round_data=new",
+        "phase.count=2", "training.rounds=1", "training.round_data=new",
         "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", "mbnn_inputs=[direction]",
         f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
@@ -293,26 +294,39 @@ def test_reproduce_tiny(tmp_path):
         assert (out / name).exists(), name
     res = json.loads((out / "results.json").read_text())
     sel = res["selection"]
-    # each choice is the candidate with the lowest validation score among those scored
+    t975 = scipy.stats.t.ppf(0.975, 1)  # 2 phases: 1 degree of freedom
+
+    def rule_holds(rows, chosen, ref=0):
+        """The chosen row is the reference unless the lowest row is better by more than its paired interval, and
+        every row's recorded difference is the paired difference recomputed here."""
+        for r in rows:
+            d = np.subtract(r["score_phases"], rows[ref]["score_phases"])
+            assert r["diff_vs_reference"] == pytest.approx(d.mean(), abs=1e-12)
+            assert r["diff_ci95"] == pytest.approx(t975 * d.std(ddof=1) / np.sqrt(2), abs=1e-12)
+            assert r["score"] == pytest.approx(np.mean(r["score_phases"]), abs=1e-12)
+        low = min(rows, key=lambda r: r["score"])
+        expect = low if low["diff_vs_reference"] + low["diff_ci95"] < 0 else rows[ref]
+        assert chosen is expect or chosen == expect
+
     flags = sel["scores"]["identify_plant"]  # screened at the one lead: the configured flag, then the other
     assert [r["identify_plant"] for r in flags] == [True, False]
-    assert sel["chosen"]["identify_plant"] == min(flags, key=lambda r: r["score"])["identify_plant"]
+    rule_holds(flags, next(r for r in flags if r["identify_plant"] == sel["chosen"]["identify_plant"]))
     assert flags[0]["score"] == sel["scores"]["input_lead"][0]["score"]
     rounds = sel["scores"]["rounds"]
     assert sel["chosen"]["rounds"] in (r["round"] for r in rounds) and len(rounds) == 2
-    pairs = sel["scores"]["inputs"]  # 'mbnn': the pair (velocity only, with the inputs) of the lower score
+    rule_holds(rounds, rounds[sel["chosen"]["rounds"]] if sel["chosen"]["rounds"] in (0, 1) else None)
+    pairs = sel["scores"]["inputs"]  # 'mbnn': the variant only when better than the velocity-only pair by its interval
     assert [p["inputs"] for p in pairs] == [[], ["direction"]]
-    chosen_pair = min(pairs, key=lambda r: r["score"])
-    assert sel["chosen"]["inputs"] == chosen_pair["inputs"] and sel["chosen"]["rounds"] == chosen_pair["rounds"]
-    plain_rounds = sel["scores"]["rounds"]
-    assert pairs[0]["score"] == min(r["score"] for r in plain_rounds)
-    assert pairs[1]["score"] == min(r["score"] for r in sel["scores"]["inputs_rounds"])
-    if sel["chosen"]["rounds"] == 0 and not sel["chosen"]["inputs"]:
-        epochs, blend = min(sel["scores"]["epochs"], key=lambda r: r["score"]), min(sel["scores"]["blend"],
-                                                                                    key=lambda r: r["score"])
-        assert (sel["chosen"]["start_epochs"], sel["chosen"]["reverse_epochs"]) == (epochs["start_epochs"],
-                                                                                    epochs["reverse_epochs"])
-        assert (sel["chosen"]["blend_t1"], sel["chosen"]["blend_t2"]) == (blend["blend_t1"], blend["blend_t2"])
+    chosen_pair = next(p for p in pairs if p["inputs"] == sel["chosen"]["inputs"])
+    rule_holds(pairs, chosen_pair)
+    assert sel["chosen"]["rounds"] == chosen_pair["rounds"]
+    for case in res["cases"].values():  # every figure: the mean of its phases, the t-interval's half-width
+        for comp in case["regions"].values():
+            for cell in comp.values():
+                for k in ("emax", "erms"):
+                    vals = np.asarray(cell[f"{k}_phases"])
+                    assert len(vals) == 2 and cell[k] == pytest.approx(vals.mean(), abs=1e-12)
+                    assert cell[f"{k}_ci95"] == pytest.approx(t975 * vals.std(ddof=1) / np.sqrt(2), abs=1e-12)
     from lugre_torch.experiments.selection import SelectionConfig
 
     assert set(res["validation"]["cases"]) == set(SelectionConfig().cases)
@@ -321,9 +335,10 @@ def test_reproduce_tiny(tmp_path):
         assert case["plant"] == "table1"
         for comp in case["regions"].values():
             assert {"identified_lugre", "true_friction", "mbnn", "mbnn_inputs"} <= set(comp)
-    assert res["phase_sensitivity"]["offsets_blu"] == [0.5]
+    assert "phase_sensitivity" not in res and res["phases"]["count"] == 2
     md = (out / "results.md").read_text()
-    assert "Settings chosen on the validation set" in md and "Validation set" in md and "encoder phase" in md
+    assert "Settings chosen on the validation set" in md and "Validation set" in md and "encoder phases" in md
+    assert " ± " in md
     # Tables 2-5 come from the chosen networks and blend only: recomputed here from selected_*.pt
     from dataclasses import replace
 
@@ -335,7 +350,7 @@ def test_reproduce_tiny(tmp_path):
     blend = replace(BlendConfig(), default=ch["blend_default"], t1=ch["blend_t1"], t2=ch["blend_t2"])
     nets = networks_from_checkpoints(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), PlantConfig())
     again, _ = evaluate(CompensateConfig(blend=blend, robustness=replace(CompensateConfig().robustness, enabled=False),
-                                         phase=replace(CompensateConfig().phase, enabled=False)), nets, progress=False)
+                                         phase=replace(CompensateConfig().phase, count=2)), nets, progress=False)
     for key, case in again["cases"].items():
         for region, comps in case["regions"].items():
             assert comps == {k: v for k, v in res["cases"][key]["regions"][region].items() if k != "mbnn_inputs"}

@@ -14,9 +14,9 @@ import pytest
 import torch
 
 from lugre_torch.experiments.baselines import BlendConfig, identified_arrays, identified_prior
-from lugre_torch.experiments.compensate import (CaseConfig, CommandTerm, CompensateConfig, Networks, lineup,
-                                                phase_sensitivity, run_case, run_cases)
-from lugre_torch.experiments.selection import SelectionConfig, Validator
+from lugre_torch.experiments.compensate import (CaseConfig, CommandTerm, Networks, PhaseConfig, lineup, run_case,
+                                                run_cases)
+from lugre_torch.experiments.selection import SelectionConfig, Validator, choose
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
 from lugre_torch.physics import commands as C
 from lugre_torch.physics.loop import Compensator, Controller, PlantConfig, run_closed_loop
@@ -78,8 +78,9 @@ def test_identified_lugre_is_the_mbnns_prior_alone_in_its_discretization(inputs)
     assert comps["identified_lugre"][1] is not comps["mbnn"][1]
     loop = plant.loop(Sensors(), Controller())
     case = CaseConfig("sin_2pi", 1.0, 0.0, {"reversal": [0.4, 0.6]})  # a start, a reversal, the blend in between
-    cmd, names, res = run_case(loop, case, {k: comps[k] for k in ("mbnn", "identified_lugre")})
-    i = names.index("identified_lugre")
+    run = run_case(loop, case, {k: comps[k] for k in ("mbnn", "identified_lugre")})
+    res = run.res
+    i = run.row("identified_lugre")
     vm = res.v_meas[i]
     prev = np.r_[vm[0], vm[:-1]]
     prev2 = np.r_[vm[0], vm[0], vm[:-2]]
@@ -91,7 +92,7 @@ def test_identified_lugre_is_the_mbnns_prior_alone_in_its_discretization(inputs)
     ref = (1 - r) * f0 + r * f1
     assert np.abs(ref).max() > 15
     np.testing.assert_allclose(res.compensation[i], ref, rtol=0, atol=1e-8 * np.abs(ref).max())
-    j = names.index("mbnn")
+    j = run.row("mbnn")
     assert np.abs(res.compensation[j] - res.compensation[i]).max() > 0.1  # the nets' correction is removed
 
 
@@ -128,50 +129,109 @@ def test_a_mixed_case_is_the_sum_of_its_commands():
 
 
 def test_validation_score_is_the_mean_error_relative_to_none():
-    """Validator.scores: the mean over cases, regions and indices of E / E_none, recomputed from the signals; 'none'
-    scores exactly 1; with two encoder phases, the mean over both."""
+    """Validator.scores: at each encoder phase the mean over cases, regions and indices of E / E_none (that phase's),
+    recomputed from independent single runs at each phase's offset; 'none' scores exactly 1; the score is the mean
+    over the phases."""
     plant = PlantConfig()
     cases = {"a": CaseConfig("sine", 1.0, 0.0, {"start": [0.0, 0.25], "reversal": [0.4, 0.6]}, amplitude_mm_s=30.0,
                              frequency_hz=1.0),
              "b": CaseConfig("start", 0.5, 0.1, {"start": [0.1, 0.5]}, amplitude_mm_s=35.0, rate=5.0)}
-    sel = SelectionConfig(cases=cases, offsets_blu=[0.0, 0.5])
-    val = Validator(sel, plant, Sensors(), Controller())
+    sel = SelectionConfig(cases=cases)
+    phase = PhaseConfig(count=3, seed=4)
+    val = Validator(sel, plant, Sensors(), Controller(), phase)
     oracle = Compensator("observer", friction=plant.true.friction, switch=plant.stribeck)
-    got = val.scores({"none": (Compensator("none"), None), "oracle": (oracle, None)})
-    assert got["none"] == 1.0
-    ratios = []
-    for f in (0.0, 0.5):
+    got, by_phase = val.scores({"none": (Compensator("none"), None), "oracle": (oracle, None)}, by_phase=True)
+    assert got["none"] == 1.0 and by_phase["none"] == [1.0] * 3
+    per_phase = []
+    for f in phase.fractions():
         loop = plant.loop(dataclasses.replace(Sensors(), position_offset=f * Sensors().blu), Controller())
+        ratios = []
         for case in cases.values():
             cmd = case.make(DT)
             res = run_closed_loop(loop, [cmd.v] * 2, [cmd.a] * 2, [cmd.x] * 2, [Compensator("none"), oracle])
             for win in case.regions.values():
                 e0, e1 = (indices(res.t, res.v_ref[i], res.v[i], win) for i in (0, 1))
                 ratios += [e1["emax"] / e0["emax"], e1["erms"] / e0["erms"]]
-    assert got["oracle"] == pytest.approx(np.mean(ratios), rel=1e-12)
+        per_phase.append(np.mean(ratios))
+    np.testing.assert_allclose(by_phase["oracle"], per_phase, rtol=1e-12)
+    assert got["oracle"] == pytest.approx(np.mean(per_phase), rel=1e-12)
     assert 0 < got["oracle"] < 0.2
 
 
-def test_phase_sensitivity_is_the_largest_change_over_the_encoder_offsets():
+def test_phase_fractions_are_stratified_and_seeded():
+    """(i + u_i) / K: one fraction in each of the K strata of one count, reproducible from the seed; K = 1: 0."""
+    f = PhaseConfig(count=8, seed=3).fractions()
+    assert np.array_equal(np.floor(f * 8), np.arange(8)) and np.array_equal(f, PhaseConfig(count=8, seed=3).fractions())
+    assert not np.array_equal(f, PhaseConfig(count=8, seed=4).fractions())
+    assert PhaseConfig(count=1).fractions().tolist() == [0.0]
+    for bad in (0, 2.5, True, 5000):
+        with pytest.raises(Exception, match=r"^phase\.count"):
+            PhaseConfig(count=bad).validate()
+
+
+def test_case_table_holds_phase_means_and_t_intervals():
+    """Each cell of a case's table: the mean of the per-phase indices of independent single runs at each phase's
+    offset, and the t-interval's half-width t_{0.975, K-1} s / sqrt(K) (scipy's t quantile)."""
+    from scipy import stats
+
     plant = PlantConfig()
-    cases = {"t5": CaseConfig("sin_2pi", 1.2, 0.0, {"reversal": [0.4, 0.6]})}
-    cfg = CompensateConfig(cases=cases)
     loop = plant.loop(Sensors(), Controller())
+    case = CaseConfig("sin_2pi", 1.2, 0.0, {"reversal": [0.4, 0.6]})
     comps = {"none": (Compensator("none"), None),
              "oracle": (Compensator("observer", friction=plant.true.friction, switch=plant.stribeck), None)}
-    base, _ = run_cases(loop, cases, comps)
-    out = phase_sensitivity(cfg, loop, comps, base)
-    assert out["offsets_blu"] == [0.25, 0.5, 0.75] and set(out["max"]) == {"none", "oracle"}
-    cmd = cases["t5"].make(DT)
-    e0 = base["t5"]["regions"]["reversal"]["oracle"]
-    changes = []
-    for f in (0.25, 0.5, 0.75):
-        shifted = plant.loop(dataclasses.replace(Sensors(), position_offset=f * 0.0791e-6), Controller())
+    phase = PhaseConfig(count=4, seed=1)
+    tables, runs = run_cases(loop, {"t5": case}, comps, fractions=phase.fractions())
+    cell = tables["t5"]["regions"]["reversal"]["oracle"]
+    cmd = case.make(DT)
+    singles = []
+    for f in phase.fractions():
+        shifted = plant.loop(dataclasses.replace(Sensors(), position_offset=f * Sensors().blu), Controller())
         res = run_closed_loop(shifted, cmd.v, cmd.a, cmd.x, [comps["oracle"][0]])
-        e = indices(res.t, res.v_ref[0], res.v[0], [0.4, 0.6])
-        changes.append(abs(e["emax"] - e0["emax"]) / e0["emax"])
-    assert out["cases"]["t5"]["reversal"]["oracle"]["emax"] == pytest.approx(max(changes), rel=1e-12)
-    assert max(changes) > 0  # the phase moves the figure
+        singles.append(indices(res.t, res.v_ref[0], res.v[0], [0.4, 0.6]))
+    for k in ("emax", "erms"):
+        vals = np.array([e[k] for e in singles])
+        np.testing.assert_allclose(cell[f"{k}_phases"], vals, rtol=1e-12)
+        assert cell[k] == pytest.approx(vals.mean(), rel=1e-12)
+        assert cell[f"{k}_ci95"] == pytest.approx(stats.t.ppf(0.975, 3) * vals.std(ddof=1) / 2, rel=1e-12)
+    assert np.ptp(cell["emax_phases"]) > 0  # the phase moves the figure
+    assert runs["t5"].res.v.shape[0] == 2 * 4  # every compensator at every phase in one batch
+
+
+def test_mean_ci95_covers_a_known_mean_at_its_rate():
+    """A synthetic case of known variance: the 95 % t-interval of n = 5 normal draws covers the true mean in
+    95 % of 4000 repetitions (binomial sd 0.34 %), and its half-width is t_{0.975, 4} s / sqrt 5."""
+    from scipy import stats
+
+    from lugre_torch.physics.metrics import mean_ci95, paired
+
+    rng = np.random.default_rng(7)
+    draws = rng.normal(3.0, 0.5, (4000, 5))
+    covered = 0
+    for row in draws:
+        m, hw = mean_ci95(row)
+        covered += abs(m - 3.0) <= hw
+    assert abs(covered / 4000 - 0.95) < 0.015
+    m, hw = mean_ci95(draws[0])
+    assert hw == pytest.approx(stats.t.ppf(0.975, 4) * draws[0].std(ddof=1) / math.sqrt(5), rel=1e-14)
+    assert math.isnan(mean_ci95([1.0])[1])
+    a, b = np.array([1.0, 2.0, 4.0]), np.array([2.0, 2.0, 5.0])
+    assert paired(a, b, "ratio")[0] == pytest.approx(np.mean(a / b))
+    assert paired(a, b, "reduction")[0] == pytest.approx(np.mean(100 * (b - a) / b))
+
+
+def test_choose_keeps_the_reference_unless_better_beyond_the_interval():
+    """choose: the lowest row replaces the reference only when its paired difference's interval lies below 0."""
+    ref = {"setting": "ref", "score_phases": [1.0, 1.2, 0.9, 1.1]}
+    noisy = {"setting": "noisy", "score_phases": [0.5, 1.5, 0.6, 1.3]}  # lower mean, the difference straddles 0
+    clear = {"setting": "clear", "score_phases": [0.95, 1.15, 0.86, 1.04]}  # 4-6 % lower at every phase
+    for r in (ref, noisy, clear):
+        r["score"] = float(np.mean(r["score_phases"]))
+    assert choose([ref, noisy]) is ref
+    assert noisy["diff_vs_reference"] < 0 and not noisy["significant"]
+    assert choose([dict(ref), dict(clear)])["setting"] == "clear"
+    rows = [dict(ref), dict(noisy), dict(clear)]
+    assert choose(rows)["setting"] == "ref"  # the lowest (noisy) is not better beyond its interval: keep the reference
+    assert choose(rows, reference=2)["setting"] == "clear"
 
 
 TINY = dict(n_train=2, n_heldout=1, duration=0.3)
@@ -241,7 +301,6 @@ def _commands(region):
     ({"selection": {"input_lead": [0.5, 9.0]}}, "selection.input_lead.1"),
     ({"selection": {"start_epochs": []}}, "selection.start_epochs"),
     ({"selection": {"reverse_epochs": [1, -2]}}, "selection.reverse_epochs.1"),
-    ({"selection": {"offsets_blu": [1.0]}}, "selection.offsets_blu.0"),
     ({"selection": {"indices": ["emax", "e99"]}}, "selection.indices"),
     ({"selection": {"blend_default": ["time", "space"]}}, "selection.blend_default"),
     ({"selection": {"blend_ramp": [0.0]}}, "selection.blend_ramp.0"),
@@ -249,8 +308,7 @@ def _commands(region):
      "selection.cases.v.frequency_hz"),
     ({"selection": {"cases": {"v": {"command": "sine", "regions": {"r": [0.5, 9.0]}}}}}, "selection.cases.v.regions.r"),
     ({"selection": {"cases": {"v": {"command": "sine"}}}}, "selection.cases.v.regions"),
-    ({"phase": {"offsets_blu": [1.5]}}, "phase.offsets_blu.0"),
-    ({"phase": {"compensators": ["mbnn", "psychic"]}}, "phase.compensators.1"),
+    ({"phase": {"count": 0}}, "phase.count"),
     ({"mbnn_inputs": ["direction"]}, "mbnn_inputs"),
     ({"selection": {"identify_plant": []}}, "selection.identify_plant"),
     ({"plant": {"name": "realistic"}, "mbnn_inputs": None, "model": {"harmonics": 0}}, "mbnn_inputs"),

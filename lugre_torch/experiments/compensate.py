@@ -5,8 +5,11 @@ Both trained networks run step by step on the measured velocity inside the
 (eqs 39-40) or by the motion's state, and added to the control force. Every
 compensator of a case runs on the same loop, in one batch per set of
 networks (the MBNN, its identified analytic prior alone, an optional
-variant). Beside each table: how much each figure moves when the encoder's
-count grid is shifted by a fraction of one count (``phase``).
+variant). Every figure is a mean over ``phase.count`` encoder phases (the
+count grid shifted by stratified fractions of one count, all phases of all
+compensators of a network set in one batch of the compiled loop), with the
+95 % t-interval of that mean: the loop reacts to single encoder counts, so one
+trajectory is one draw.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ from ..physics.commands import (EVALUATION_COMMANDS, Command, check_sampling, co
                                 time_grid)
 from ..physics.loop import (CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Compensator, Controller, Loop, MBNNArrays,
                             PlantConfig, run_closed_loop)
-from ..physics.metrics import indices
+from ..physics.metrics import indices, phase_cell
 from ..physics.sensors import Sensors
 from .baselines import (SIMPLE_COMPENSATORS, BlendConfig, baseline_compensator, identified_arrays, identified_prior,
                         mbnn_compensator)
@@ -134,20 +137,26 @@ class RobustnessConfig:
 
 @dataclass
 class PhaseConfig:
-    """Encoder phase sensitivity: the cases re-run with the count grid shifted by these fractions of one count
-    (``sensors.position_offset`` = fraction x sensors.blu); per figure, the largest relative change against the
-    unshifted run."""
+    """The encoder phases every figure is averaged over: ``count`` stratified offsets (i + u_i) / count of one count
+    (``sensors.position_offset`` = that fraction x sensors.blu, i = 0 .. count - 1, u_i uniform in [0, 1) drawn
+    from ``seed``); count = 1: one run at offset 0."""
 
-    enabled: bool = True
-    offsets_blu: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
-    compensators: list[str] = field(default_factory=list)  # the compensators re-run; empty: every one
+    count: int = 8
+    seed: int = 0
 
     def validate(self, path: str = "phase") -> "PhaseConfig":
-        for i, f in enumerate(self.offsets_blu):
-            require(math.isfinite(f) and 0 < f < 1, f"{path}.offsets_blu.{i}", "in (0, 1) (a fraction of one count)", f)
-        require(not self.enabled or len(self.offsets_blu) >= 1, f"{path}.offsets_blu", "at least one offset, or "
-                "phase.enabled=false", list(self.offsets_blu))
+        require(isinstance(self.count, int) and not isinstance(self.count, bool) and 1 <= self.count <= 1024,
+                f"{path}.count", "an integer in [1, 1024]", self.count)
+        require(isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0, f"{path}.seed",
+                "an integer >= 0", self.seed)
         return self
+
+    def fractions(self) -> np.ndarray:
+        """The offsets as fractions of one count, (count,)."""
+        if self.count == 1:
+            return np.zeros(1)
+        u = np.random.default_rng(self.seed).uniform(size=self.count)
+        return (np.arange(self.count) + u) / self.count
 
 
 @dataclass
@@ -171,20 +180,19 @@ class CompensateConfig:
         self.blend.validate()
         self.robustness.validate()
         self.phase.validate()
-        known = set(BASELINES) | set(MBNN_KINDS) | {"mbnn", "identified_lugre", "mbnn_inputs"}
-        for i, name in enumerate(self.phase.compensators):
-            require(name in known, f"phase.compensators.{i}", f"one of {', '.join(sorted(known))}", name)
-        check_cases(self.cases, self.plant, "cases")
+        check_cases(self.cases, self.plant, "cases", phases=self.phase.count)
         self.plant.loop(self.sensors, self.controller)
         return self
 
 
-def check_cases(cases: dict[str, CaseConfig], plant: PlantConfig, path: str, rows: int | None = None) -> None:
-    """Every case valid (``CaseConfig.validate``) and their closed-loop signals within the memory budget."""
+def check_cases(cases: dict[str, CaseConfig], plant: PlantConfig, path: str, rows: int | None = None,
+                phases: int = 1) -> None:
+    """Every case valid (``CaseConfig.validate``) and their closed-loop signals (``rows`` compensators at ``phases``
+    encoder phases) within the memory budget."""
     for name, case in cases.items():
         case.validate(f"{path}.{name}", plant.dt)
-    rows = rows or len(BASELINES) + len(MBNN_KINDS) + 3
-    seconds = sum(case.duration for case in cases.values()) * rows
+    rows = (rows or len(BASELINES) + len(MBNN_KINDS) + 3) * phases
+    seconds = max((case.duration for case in cases.values()), default=0.0) * rows
     plant.check_memory(seconds, CLOSED_LOOP_BYTES_PER_SAMPLE, path)
 
 
@@ -251,12 +259,32 @@ def _stack(results: list[ClosedLoopResult], order: list[tuple[int, int]]) -> Clo
                                              for k in fields})
 
 
-def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Entry]):
-    """Run every compensator of ``comps`` on the case's command: one batch per set of networks, the compensators
-    without networks in the first set's batch (so that a batch's sensor-noise draws, row by row, stay those of a
-    single batch of every compensator when there is one set)."""
+@dataclass
+class CaseRun:
+    """One case's closed-loop runs: row ``row(name, j)`` is compensator ``name`` at encoder phase j of ``phases``."""
+
+    cmd: Command
+    names: list[str]
+    res: ClosedLoopResult
+    phases: int = 1
+
+    def row(self, name: str, phase: int = 0) -> int:
+        return self.names.index(name) * self.phases + phase
+
+    def rows(self, name: str) -> range:
+        start = self.names.index(name) * self.phases
+        return range(start, start + self.phases)
+
+
+def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Entry], fractions=None) -> CaseRun:
+    """Run every compensator of ``comps`` on the case's command at the encoder phases ``fractions`` (of one count;
+    default: one run at the loop's own offset): one batch per set of networks holding all its compensators at all
+    phases, the compensators without networks in the first set's batch."""
     cmd = case.make(loop.dt)
     names = list(comps)
+    offsets = (None if fractions is None
+               else np.asarray(fractions, dtype=np.float64) * loop.sensors.blu + loop.sensors.position_offset)
+    k = 1 if offsets is None else len(offsets)
     first = next((entry[1] for entry in comps.values() if entry[1] is not None), None)
     groups: dict[int, list[str]] = {}
     arrays_of: dict[int, Optional[MBNNArrays]] = {}
@@ -266,50 +294,58 @@ def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Entry]):
         arrays_of[id(arrays)] = arrays
     results, where = [], {}
     for g, (key, members) in enumerate(groups.items()):
-        n = len(members)
+        n = len(members) * k
+        rows = [comps[m][0] for m in members for _ in range(k)]
+        offs = None if offsets is None else np.tile(offsets, len(members))
         results.append(run_closed_loop(loop, np.repeat(cmd.v[None], n, 0), np.repeat(cmd.a[None], n, 0),
-                                       np.repeat(cmd.x[None], n, 0), [comps[k][0] for k in members], arrays_of[key]))
-        where.update({name: (g, i) for i, name in enumerate(members)})
-    res = results[0] if len(results) == 1 else _stack(results, [where[name] for name in names])
-    return cmd, names, res
+                                       np.repeat(cmd.x[None], n, 0), rows, arrays_of[key], offs))
+        where.update({(name, j): (g, i * k + j) for i, name in enumerate(members) for j in range(k)})
+    res = results[0] if len(results) == 1 else _stack(results, [where[(name, j)] for name in names for j in range(k)])
+    return CaseRun(cmd, names, res, k)
 
 
-def case_table(case: CaseConfig, cmd, names, res, plant: str = "") -> dict[str, Any]:
-    regions = {}
+def case_table(case: CaseConfig, run: CaseRun, plant: str = "") -> dict[str, Any]:
+    """results.json's entry of a case: per region and compensator the phase means of emax and erms (mm/s), their
+    95 % half-widths and the per-phase values (``metrics.phase_cell``)."""
+    res, regions = run.res, {}
     for region, win in case.regions.items():
-        regions[region] = {name: indices(res.t, res.v_ref[i], res.v[i], win) for i, name in enumerate(names)}
-    return {"command": cmd.label, "plant": plant, "regions": regions}
+        regions[region] = {name: phase_cell([indices(res.t, res.v_ref[r], res.v[r], win) for r in run.rows(name)])
+                           for name in run.names}
+    return {"command": run.cmd.label, "plant": plant, "phases": run.phases, "regions": regions}
 
 
-def run_cases(loop: Loop, cases: dict[str, CaseConfig], comps: dict[str, Entry], plant: str = ""):
-    """Every case: (results["cases"] entries, the runs for the figures)."""
+def run_cases(loop: Loop, cases: dict[str, CaseConfig], comps: dict[str, Entry], plant: str = "", fractions=None):
+    """Every case at the encoder phases ``fractions``: (results["cases"] entries, the runs for the figures)."""
     tables, runs = {}, {}
     for name, case in cases.items():
-        cmd, names, res = run_case(loop, case, comps)
-        tables[name] = case_table(case, cmd, names, res, plant)
-        runs[name] = (cmd, names, res)
+        run = run_case(loop, case, comps, fractions)
+        tables[name] = case_table(case, run, plant)
+        runs[name] = run
     return tables, runs
 
 
 def evaluate(cfg: CompensateConfig, nets: Networks, progress: bool = True) -> tuple[dict, dict]:
-    """The comparison on ``cfg.cases`` (Tables 2-5 by default): (results as results.json holds them, runs)."""
+    """The comparison on ``cfg.cases`` (Tables 2-5 by default) at ``cfg.phase`` 's encoder phases: (results as
+    results.json holds them, runs)."""
     say = print if progress else (lambda *a, **k: None)
     loop = cfg.plant.loop(cfg.sensors, cfg.controller)
     comps = lineup(cfg.blend, cfg.plant, nets)
-    results: dict[str, Any] = {"units": "emax, erms: mm/s (eqs 43-44 on the velocity tracking error)",
+    fractions = cfg.phase.fractions()
+    results: dict[str, Any] = {"units": "emax, erms: mm/s (eqs 43-44 on the velocity tracking error); each the mean "
+                                        "over the encoder phases, *_ci95 the half-width of its 95 % t-interval",
                                "plant": cfg.plant.name, "plant_simulated": cfg.plant.simulated,
-                               "compensators": list(comps), "cases": {}, "windows_s": {}}
+                               "compensators": list(comps), "cases": {}, "windows_s": {},
+                               "phases": {"count": cfg.phase.count, "seed": cfg.phase.seed,
+                                          "offsets_blu": [float(f) for f in fractions], "blu_m": loop.sensors.blu},
+                               "integrator": dataclasses.asdict(loop.integrator)}
     t0 = time.time()
-    results["cases"], runs = run_cases(loop, cfg.cases, comps, cfg.plant.name)
+    results["cases"], runs = run_cases(loop, cfg.cases, comps, cfg.plant.name, fractions)
     results["windows_s"] = {name: {k: list(v) for k, v in case.regions.items()} for name, case in cfg.cases.items()}
-    say(f"compensation: {len(cfg.cases)} cases x {len(comps)} compensators in {time.time() - t0:.1f} s")
-    if cfg.phase.enabled:
-        t0 = time.time()
-        results["phase_sensitivity"] = phase_sensitivity(cfg, loop, comps, results["cases"])
-        say(f"encoder phase sensitivity: {len(cfg.phase.offsets_blu)} offsets in "
-            f"{results['phase_sensitivity']['wall_time_s']:.1f} s")
+    results["wall_time_s"] = time.time() - t0
+    say(f"compensation: {len(cfg.cases)} cases x {len(comps)} compensators x {len(fractions)} encoder phases in "
+        f"{results['wall_time_s']:.1f} s")
     if cfg.robustness.enabled and "table2_3" in cfg.cases:
-        results["robustness"] = robustness(cfg, loop, comps)
+        results["robustness"] = robustness(cfg, loop, comps, fractions)
     return results, runs
 
 
@@ -336,38 +372,9 @@ def main(cfg: CompensateConfig, out: Path) -> dict:
     return results
 
 
-def phase_sensitivity(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry], base: dict) -> dict[str, Any]:
-    """The cases re-run with the encoder's count grid shifted by ``phase.offsets_blu`` x one count.
-
-    Per case, region, compensator and index: the largest |E(offset) - E(0)| / E(0) over the offsets (a fraction;
-    results.md shows %), and per compensator and index the largest over the cases' regions.
-    """
-    t0 = time.time()
-    pc = cfg.phase
-    names = [k for k in comps if not pc.compensators or k in pc.compensators]
-    sub = {k: comps[k] for k in names}
-    change: dict[str, Any] = {}
-    for f in pc.offsets_blu:
-        shifted = dataclasses.replace(loop, sensors=dataclasses.replace(loop.sensors,
-                                                                        position_offset=f * loop.sensors.blu))
-        tables, _ = run_cases(shifted, cfg.cases, sub)
-        for case, data in tables.items():
-            for region, comp in data["regions"].items():
-                for name, val in comp.items():
-                    ref = base[case]["regions"][region][name]
-                    cell = change.setdefault(case, {}).setdefault(region, {}).setdefault(name, {"emax": 0.0, "erms": 0.0})
-                    for k in ("emax", "erms"):
-                        rel = abs(val[k] - ref[k]) / ref[k] if ref[k] > 0 else 0.0
-                        cell[k] = max(cell[k], rel)
-    worst = {name: {k: max(change[c][r][name][k] for c in change for r in change[c]) for k in ("emax", "erms")}
-             for name in names}
-    return {"units": "relative change (fraction) of each figure, the largest over the offsets",
-            "offsets_blu": list(pc.offsets_blu), "blu_m": loop.sensors.blu, "compensators": names, "cases": change,
-            "max": worst, "wall_time_s": time.time() - t0}
-
-
-def robustness(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry]) -> dict[str, Any]:
-    """The Table 2-3 case under perturbations of the loop (not of the trained networks)."""
+def robustness(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry], fractions=None) -> dict[str, Any]:
+    """The Table 2-3 case under perturbations of the loop (not of the trained networks), at the encoder phases
+    ``fractions``."""
     rc, base = cfg.robustness, cfg.cases["table2_3"]
     keep = ["none", "oracle", "mbnn_time", "mbnn_state"]
     sub = {k: comps[k] for k in keep}
@@ -387,8 +394,7 @@ def robustness(cfg: CompensateConfig, loop: Loop, comps: dict[str, Entry]) -> di
     variants["late_start"] = (loop, late)
     out = {}
     for label, (lp, case) in variants.items():
-        cmd, names, res = run_case(lp, case, sub)
-        out[label] = case_table(case, cmd, names, res, cfg.plant.name)
+        out[label] = case_table(case, run_case(lp, case, sub, fractions), cfg.plant.name)
     out["description"] = {
         "nominal_JB_plus": f"the loop's nominal J and B (controller design, feedforward) +{rc.mass_damping_error:.0%}",
         "nominal_JB_minus": f"the loop's nominal J and B -{rc.mass_damping_error:.0%}",

@@ -274,6 +274,12 @@ def _overrides(argv: list[str]) -> list[str]:
     return [a for a in argv if "=" in a and not a.startswith(("-", "hydra.", "hydra/"))]
 
 
+# keys that moved: a command line that still uses one gets a line naming the new key
+RENAMED = {"plant.tolerance": "plant.integrator.tolerance", "plant.substeps": "plant.integrator.substeps",
+           "phase.offsets_blu": "phase.count", "phase.enabled": "phase.count", "phase.compensators": "phase.count",
+           "selection.offsets_blu": "phase.count"}
+
+
 def _one_line(exc: BaseException, script: str, known: list[str]) -> str:
     """Hydra's multi-line composition error as ``<key>: <what is wrong>``."""
     cause = exc.__cause__ or exc
@@ -282,6 +288,8 @@ def _one_line(exc: BaseException, script: str, known: list[str]) -> str:
     head = str(exc).splitlines()[0] if str(exc) else ""
     if head.startswith("Could not override '") or "not in struct" in text:
         key = head.split("'")[1] if head.startswith("Could not override '") else key
+        if key in RENAMED:
+            return f"{key}: no longer a setting; use {RENAMED[key]}"
         near = difflib.get_close_matches(key, known, n=3)
         hint = f" (did you mean {', '.join(near)}?)" if near else ""
         return f"{key}: not a setting of {script}{hint}"

@@ -14,8 +14,9 @@ from ..files import save_figure  # noqa: E402
 MM = 1e3  # mm per m
 
 
-def plot_trajectory(res, path: Path, title: str = "", row: int = 0) -> None:
-    """Reference and response, tracking error, and friction of one closed-loop run."""
+def plot_trajectory(res, path: Path, title: str = "", row: int = 0, phases: bool = False) -> None:
+    """Reference and response, tracking error, and friction of one closed-loop run; with ``phases`` the tracking
+    errors of every other row (the other encoder phases) faintly behind the row's."""
     t = res.t
     fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     ax[0].plot(t, res.v_ref[row] * MM, "k:", label="command")
@@ -23,7 +24,13 @@ def plot_trajectory(res, path: Path, title: str = "", row: int = 0) -> None:
     ax[0].plot(t, res.v_meas[row] * MM, lw=0.7, alpha=0.7, label="measured (alpha-beta)")
     ax[0].set_ylabel("velocity (mm/s)")
     ax[0].legend(loc="upper right", fontsize=8)
-    ax[1].plot(t, (res.v_ref[row] - res.v[row]) * MM)
+    line, = ax[1].plot(t, (res.v_ref[row] - res.v[row]) * MM, label="encoder phase 0")
+    if phases and res.v.shape[0] > 1:
+        for r in range(res.v.shape[0]):
+            if r != row:
+                ax[1].plot(t, (res.v_ref[r] - res.v[r]) * MM, lw=0.6, alpha=0.25, color=line.get_color())
+        ax[1].plot([], [], lw=0.6, alpha=0.4, color=line.get_color(), label=f"the other {res.v.shape[0] - 1} phases")
+        ax[1].legend(loc="upper right", fontsize=8)
     ax[1].set_ylabel("tracking error (mm/s)")
     ax[2].plot(t, res.friction[row], label="LuGre friction")
     if np.any(res.compensation[row]):
@@ -82,11 +89,17 @@ def plot_friction_estimate(rec, f_hat, dt: float, path: Path, row: int = 0):
     return fig
 
 
-def _zoom(ax, t, res, rows, labels, window, styles):
+def _zoom(ax, t, run, names, labels, window, styles):
+    """Velocity against the command in ``window``: each compensator's first encoder phase drawn, its other phases
+    faintly in the same colour (the spread the phase means average over)."""
+    res = run.res
     m = (t >= window[0]) & (t < window[1])
-    ax.plot(t[m], res.v_ref[rows[0]][m] * MM, "k:", label="command")
-    for r, lab, st in zip(rows, labels, styles):
-        ax.plot(t[m], res.v[r][m] * MM, ls=st, label=lab)
+    ax.plot(t[m], res.v_ref[run.row(names[0])][m] * MM, "k:", label="command")
+    for name, lab, st in zip(names, labels, styles):
+        rows = list(run.rows(name))
+        line, = ax.plot(t[m], res.v[rows[0]][m] * MM, ls=st, label=lab)
+        for r in rows[1:]:
+            ax.plot(t[m], res.v[r][m] * MM, ls="-", lw=0.6, alpha=0.25, color=line.get_color())
     ax.set_xlabel("time (s)")
     ax.set_ylabel("velocity (mm/s)")
     ax.grid(alpha=0.3)
@@ -98,29 +111,30 @@ def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
             ("identified_lugre", "identified LuGre (the MBNN's prior)", ":"),
             ("true_friction", "true friction fed forward", (0, (1, 3)))]
     if runs:
-        present = set(next(iter(runs.values()))[1])
+        present = set(next(iter(runs.values())).names)
         show = [s for s in show if s[0] in present]
+    names = [s[0] for s in show]
     if "table2_3" in runs:
-        cmd, names, res = runs["table2_3"]
-        rows = [names.index(k) for k, _, _ in show]
+        run = runs["table2_3"]
+        cmd, res = run.cmd, run.res
         labels, styles = [s[1] for s in show], [s[2] for s in show]
         regions = list(cases["table2_3"].regions.items())
         fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
         axes = axes.ravel()
-        _zoom(axes[0], res.t, res, rows, labels, (0, res.t[-1] + 1), styles)
+        _zoom(axes[0], res.t, run, names, labels, (0, res.t[-1] + 1), styles)
         axes[0].set_title("(a) " + cmd.label)
         axes[0].legend(fontsize=8)
         for ax, (region, win), tag in zip(axes[1:], regions, "bcd"):
-            _zoom(ax, res.t, res, rows, labels, win, styles)
+            _zoom(ax, res.t, run, names, labels, win, styles)
             ax.set_title(f"({tag}) {region}")
         fig.tight_layout()
         save_figure(fig, out / "fig11.png", dpi=120)
         plt.close(fig)
-        i = names.index("mbnn")
+        i = run.row("mbnn")
         fig, ax = plt.subplots(figsize=(8, 4))
         ax.plot(res.t, res.friction[i], label="true friction (plant)")
         ax.plot(res.t, res.compensation[i], "--", label="MBNN estimate T_fn")
-        ax.plot(res.t, res.compensation[names.index("oracle")], ":", label="oracle estimate")
+        ax.plot(res.t, res.compensation[run.row("oracle")], ":", label="oracle estimate")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("force (N)")
         ax.grid(alpha=0.3)
@@ -132,11 +146,11 @@ def compensation_figures(runs: dict, cases: dict, out: Path) -> None:
     for case, fname, title in (("table4", "fig13.png", "Fig. 13"), ("table5", "fig14.png", "Fig. 14")):
         if case not in runs:
             continue
-        cmd, names, res = runs[case]
-        rows = [names.index(k) for k, _, _ in show]
+        run = runs[case]
+        cmd, res = run.cmd, run.res
         win = list(cases[case].regions.values())[0]
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        _zoom(ax, res.t, res, rows, [s[1] for s in show], win, [s[2] for s in show])
+        _zoom(ax, res.t, run, names, [s[1] for s in show], win, [s[2] for s in show])
         ax.set_title(f"{title}: {cmd.label}")
         ax.legend(fontsize=8)
         fig.tight_layout()

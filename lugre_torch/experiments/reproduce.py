@@ -32,12 +32,12 @@ from ..learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from ..learning.optim import OptimConfig
 from ..learning.records import Records, RegionConfig, record
 from ..physics.loop import Controller, PlantConfig
-from ..physics.metrics import reduction
 from ..physics.sensors import Sensors
 from .baselines import BlendConfig, identified_prior, mbnn_compensator
+from .report import cell_reduction
 from .compensate import (CaseConfig, CompensateConfig, Networks, PhaseConfig, RobustnessConfig, _default_cases,
                          evaluate, lineup, write_outputs)
-from .selection import RoundsConfig, SelectionConfig, Validator, best, rule_text
+from .selection import RoundsConfig, SelectionConfig, Validator, best, choose, rule_text
 from .train import run as train_run
 
 REGIONS = ("start", "reverse")
@@ -207,7 +207,7 @@ class Selection:
 
     def __init__(self, cfg: ReproduceConfig):
         self.cfg, self.sel = cfg, cfg.selection
-        self.validator = Validator(self.sel, cfg.plant, cfg.sensors, cfg.controller)
+        self.validator = Validator(self.sel, cfg.plant, cfg.sensors, cfg.controller, cfg.phase)
         self.scores: dict[str, list[dict[str, Any]]] = {}
         self.blend = cfg.blend
 
@@ -221,9 +221,10 @@ class Selection:
         models_s = {e: start.model(e) for e in {p[0] for p in pairs}}
         models_r = {e: reverse.model(e) for e in {p[1] for p in pairs}}
         comps = {(es, er): (comp, pair_arrays(models_s[es], models_r[er])) for es, er in pairs}
-        scores = self.validator.scores(comps)
+        scores, phases = self.validator.scores(comps, by_phase=True)
         return [{"setting": f"{label}start {es}, reverse {er}", "start_epochs": es, "reverse_epochs": er,
-                 "blend": self._blend_label(), "score": scores[(es, er)]} for es, er in comps]
+                 "blend": self._blend_label(), "score": scores[(es, er)], "score_phases": phases[(es, er)]}
+                for es, er in comps]
 
     def _blend_label(self, blend: BlendConfig | None = None) -> str:
         b = blend or self.blend
@@ -244,15 +245,21 @@ class Selection:
                     t2 = round(float(t1 + ramp), 9)
                     blend = dataclasses.replace(self.blend, default="time", t1=float(t1), t2=t2)
                     comps[("time", float(t1), t2)] = (mbnn_compensator("mbnn_time", blend, self.cfg.plant), arrays)
-        scores = self.validator.scores(comps)
-        return [{"setting": f"time, t1 {t1:g}, t2 {t2:g}" if d == "time" else "state", "blend_default": d,
-                 "blend_t1": t1, "blend_t2": t2, "score": scores[(d, t1, t2)]} for d, t1, t2 in comps]
+        scores, phases = self.validator.scores(comps, by_phase=True)
+        rows = [{"setting": f"time, t1 {t1:g}, t2 {t2:g}" if d == "time" else "state", "blend_default": d,
+                 "blend_t1": t1, "blend_t2": t2, "score": scores[(d, t1, t2)], "score_phases": phases[(d, t1, t2)]}
+                for d, t1, t2 in comps]
+        current = (self.blend.default, float(self.blend.t1), round(float(self.blend.t2), 9))
+        keys = [(r["blend_default"], r["blend_t1"], r["blend_t2"]) for r in rows]
+        ref = next((i for i, k in enumerate(keys) if k == current or (k[0] == "state" and current[0] == "state")), 0)
+        return [rows[ref]] + rows[:ref] + rows[ref + 1:]  # the current blend first: the reference of ``choose``
 
     def joint(self, start: Trained, reverse: Trained, start_epochs: list[int], reverse_epochs: list[int],
               label: str = "", passes: int = 4, tune_blend: bool = True) -> tuple[dict[str, Any], list, list]:
         """Stages 2 and 3 by coordinate descent: the start network's epoch (the others held), the reversal
-        network's epoch, the blend, in turns, from the largest epochs and ``self.blend``, until a whole pass changes
-        nothing (at most ``passes``). Returns (the chosen row, every epoch row scored, the last blend rows) and
+        network's epoch, the blend, in turns, from the largest epochs and ``self.blend``, each move only when
+        ``choose`` finds a candidate better than the current one by more than the paired interval, until a whole
+        pass changes nothing (at most ``passes``). Returns (the chosen row, every epoch row scored, the last blend rows) and
         leaves the chosen blend in ``self.blend``."""
         es, er = max(start_epochs), max(reverse_epochs)
         seen: dict[tuple, dict[str, Any]] = {}  # (es, er, blend) -> row
@@ -269,11 +276,13 @@ class Selection:
 
         for _ in range(passes):
             before = (es, er, self._blend_label())
-            es = best(scored([(e, er) for e in start_epochs]))["start_epochs"]
-            er = best(scored([(es, e) for e in reverse_epochs]))["reverse_epochs"]
+            rows = scored([(e, er) for e in start_epochs])
+            es = choose(rows, [r["start_epochs"] for r in rows].index(es))["start_epochs"]
+            rows = scored([(es, e) for e in reverse_epochs])
+            er = choose(rows, [r["reverse_epochs"] for r in rows].index(er))["reverse_epochs"]
             if tune_blend:
                 blends = self.blend_scores(start.model(es), reverse.model(er))
-                chosen = best(blends)
+                chosen = choose(blends, 0)
                 self.blend = dataclasses.replace(self.blend, default=chosen["blend_default"], t1=chosen["blend_t1"],
                                                  t2=chosen["blend_t2"])
             if (es, er, self._blend_label()) == before:
@@ -367,7 +376,8 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                 print(f"   {label}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
                       f"{top['reverse_epochs']}, blend {top['blend']})")
                 return runs, {"setting": label, "input_lead": lead, "identify_plant": c.model.identify_plant,
-                              "score": top["score"], "start_epochs": top["start_epochs"],
+                              "score": top["score"], "score_phases": top["score_phases"],
+                              "start_epochs": top["start_epochs"],
                               "reverse_epochs": top["reverse_epochs"], "blend": top["blend"],
                               "blend_default": top["blend_default"], "blend_t1": top["blend_t1"],
                               "blend_t2": top["blend_t2"]}
@@ -379,15 +389,17 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                 candidates[row["setting"]] = (runs, row, sub)
             rows = [c[1] for c in candidates.values()]
             chooser.scores["input_lead"] = rows
-            lead = best(rows)["input_lead"]
-            flag_rows = [{**best(rows), "setting": f"identify_plant {str(flags[0]).lower()}"}]
+            configured = float(cfg.model.input_lead)
+            lead_row = choose(rows, leads.index(configured) if configured in leads else 0)
+            lead = lead_row["input_lead"]
+            flag_rows = [{**lead_row, "setting": f"identify_plant {str(flags[0]).lower()}"}]
             for flag in flags[1:]:
                 sub = out / f"identify_plant_{str(flag).lower()}"
                 runs, row = screening(_with_flag(cfg, flag), lead, sub, f"identify_plant {str(flag).lower()}")
                 candidates[row["setting"]] = (runs, row, sub)
                 flag_rows.append(row)
             chooser.scores["identify_plant"] = flag_rows
-            chosen_row = best(flag_rows)
+            chosen_row = choose(flag_rows, 0)
             cfg = _with_flag(cfg, chosen_row["identify_plant"])
             key = chosen_row["setting"] if chosen_row["setting"] in candidates else f"lead {lead:g}"
             runs, _, sub = candidates[key]
@@ -424,7 +436,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
               f"({len(pairs)} pairs), blend {top['blend']} ({len(rows)} candidates): score {top['score']:.4f} "
               f"({time.time() - t1:.0f} s)")
         times["selection_s"] = time.time() - t1
-        score = top["score"]
+        score = {"score": top["score"], "score_phases": top["score_phases"]}
         # stage 4: rounds of learning from compensated records
         kept_round = 0
         if cfg.training.rounds:
@@ -445,15 +457,18 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                 {"setting": "velocity only", "inputs": [], "score": score, "rounds": kept_round},
                 {"setting": f"inputs {cfg.inputs_variant()}", "inputs": cfg.inputs_variant(),
                  "score": variant["score"], "rounds": variant["rounds"]}]
-            print(f"== mbnn: velocity only {score:.4f}, with inputs {cfg.inputs_variant()} {variant['score']:.4f} "
-                  f"on the validation set")
-            if variant["score"] < score:
+            pair_rows = chooser.scores["inputs"]
+            pair_rows[0]["score_phases"], pair_rows[1]["score_phases"] = score["score_phases"], variant["score_phases"]
+            pair_rows[0]["score"] = score["score"]
+            print(f"== mbnn: velocity only {score['score']:.4f}, with inputs {cfg.inputs_variant()} "
+                  f"{variant['score']:.4f} on the validation set")
+            if choose(pair_rows, 0) is pair_rows[1]:
                 chosen_inputs = cfg.inputs_variant()
                 trained, epochs, blend, kept_round = (variant["trained"], variant["epochs"], variant["blend"],
                                                       variant["rounds"])
             times["inputs_variant_s"] = time.time() - t1
         selection = {
-            "rule": rule_text(sel, cfg.training, cfg.inputs_variant()),
+            "rule": rule_text(sel, cfg.training, cfg.inputs_variant(), cfg.phase.count),
             "chosen": {"input_lead": lead, "identify_plant": cfg.model.identify_plant, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
                        "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
                        "rounds": kept_round, "inputs": chosen_inputs},
@@ -489,11 +504,11 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     if selection:
         results["selection"] = selection
         results["validation"] = {"cases": val_tables, "scores": val_scores, "scores_by_phase": val_by_phase,
-                                 "offsets_blu": list(cfg.selection.offsets_blu),
+                                 "phases": cfg.phase.count, "offsets_blu": [float(f) for f in chooser.validator.fractions],
                                  "windows_s": {k: {r: list(w) for r, w in c.regions.items()}
                                                for k, c in cfg.selection.cases.items()},
-                                 "score_rule": f"mean over the regions, {list(cfg.selection.indices)} and the encoder "
-                                               f"phases {list(cfg.selection.offsets_blu)} of E / E_none",
+                                 "score_rule": f"mean over the regions, {list(cfg.selection.indices)} and "
+                                               f"{cfg.phase.count} encoder phases of E / E_none",
                                  "plant": cfg.plant.name}
     write_outputs(ccfg, out, results, case_runs, progress=False)
     summary: dict[str, Any] = {
@@ -505,7 +520,8 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     for case, data in results["cases"].items():
         for region, comp in data["regions"].items():
             summary["reductions_percent"][f"{case}/{region}"] = {
-                k: {name: reduction(comp["none"][k], comp[name][k]) for name in shown} for k in ("emax", "erms")}
+                k: {name: dict(zip(("mean", "ci95"), cell_reduction(comp, name, k))) for name in shown}
+                for k in ("emax", "erms")}
     summary["wall_time_s"] = time.time() - t0
     write_text(out / "summary.json", json.dumps(summary, indent=2))
     _print_summary(summary, results)
@@ -513,14 +529,16 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     return 0
 
 
-def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, score: float, sub: str = ""):
-    """Stage 4 (``RoundsConfig``) from networks of validation score ``score``: returns the kept networks' runs,
-    their epochs, the number of rounds kept and its score (``chooser.blend``: the kept round's blend). The rounds'
-    runs go to ``out/<sub>round_<r>/``."""
+def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, score: dict, sub: str = ""):
+    """Stage 4 (``RoundsConfig``) from networks of validation score ``score`` ({"score", "score_phases"}): a round
+    is kept when ``choose`` prefers it to the last kept one (better by more than the paired interval), and the
+    rounds stop at the first that is not. Returns the kept networks' runs, their epochs, the number of rounds kept
+    and its score ({"score", "score_phases"}; ``chooser.blend``: the kept round's blend). The rounds' runs go to
+    ``out/<sub>round_<r>/``."""
     rc = cfg.training
     cands = {name: _capped(rc.round_epochs, cfg.max_epochs) for name in REGIONS}  # each round's epoch candidates
     current = {"trained": trained, "epochs": epochs, "blend": chooser.blend}
-    rows = [{"setting": "0 rounds", "round": 0, "score": score,
+    rows = [{"setting": "0 rounds", "round": 0, "score": score["score"], "score_phases": score["score_phases"],
              "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"]}]
     data = {name: records[name] for name in REGIONS}
     kept = 0
@@ -548,20 +566,23 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, 
         top, pairs, _ = chooser.joint(runs["start"], runs["reverse"], cands["start"], cands["reverse"],
                                       label=f"round {r}: ")
         chooser.scores.setdefault(f"{sub}round_epochs", []).extend(pairs)
-        rows.append({"setting": f"{r} rounds", "round": r, "score": top["score"], "start_epochs": top["start_epochs"],
-                     "reverse_epochs": top["reverse_epochs"], "blend": top["blend"]})
+        rows.append({"setting": f"{r} rounds", "round": r, "score": top["score"], "score_phases": top["score_phases"],
+                     "start_epochs": top["start_epochs"], "reverse_epochs": top["reverse_epochs"],
+                     "blend": top["blend"]})
         print(f"   round {r}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
-              f"{top['reverse_epochs']}, blend {top['blend']}; before {best(rows[:-1])['score']:.4f}; "
+              f"{top['reverse_epochs']}, blend {top['blend']}; before {rows[kept]['score']:.4f}; "
               f"{time.time() - t0:.0f} s)")
-        if not top["score"] < best(rows[:-1])["score"]:
-            break  # the validation error stopped falling
+        pair = [rows[kept], rows[-1]]
+        if choose(pair, 0) is not rows[-1]:
+            break  # the validation error did not fall by more than its interval
         kept = r
         current = {"trained": runs, "epochs": {"start": top["start_epochs"], "reverse": top["reverse_epochs"]},
                    "blend": chooser.blend}
     chooser.scores[f"{sub}rounds"] = rows
     chooser.blend = current["blend"]
     print(f"== rounds kept: {kept} of {len(rows) - 1} run")
-    return current["trained"], current["epochs"], kept, rows[kept]["score"]
+    return current["trained"], current["epochs"], kept, {"score": rows[kept]["score"],
+                                                         "score_phases": rows[kept]["score_phases"]}
 
 
 def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConfig, loop, out: Path,
@@ -588,7 +609,7 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
                                                             for k, v in runs[name].result.model.state_dict().items()}
     if not sel.enabled:
         return {"trained": runs, "epochs": {name: runs[name].result.epochs for name in REGIONS}, "blend": blend,
-                "rounds": 0, "score": None}
+                "rounds": 0, "score": None, "score_phases": None}
     chooser = Selection(variant)
     if validator is not None:
         chooser.validator = validator  # the same set (and its count of evaluations)
@@ -597,12 +618,12 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
                                      sorted(runs["reverse"].states), label="inputs: ")
     chooser.scores["inputs_epochs"], chooser.scores["inputs_blend"] = pairs, rows
     epochs = {"start": top["start_epochs"], "reverse": top["reverse_epochs"]}
-    score, kept = top["score"], 0
+    score, kept = {"score": top["score"], "score_phases": top["score_phases"]}, 0
     if cfg.training.rounds:
         runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
                                             sub="inputs_")
-    return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score,
-            "scores": chooser.scores}
+    return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score["score"],
+            "score_phases": score["score_phases"], "scores": chooser.scores}
 
 
 def _print_summary(summary: dict, results: dict) -> None:
@@ -623,7 +644,7 @@ def _print_summary(summary: dict, results: dict) -> None:
     for key, red in summary["reductions_percent"].items():
         cells = []
         for k in ("emax", "erms"):
-            r = red[k]
-            cells.append(f"{r['mbnn']:6.1f} ({r.get('identified_lugre', float('nan')):5.1f}, {r['oracle']:5.1f}, "
-                         f"{r['true_friction']:5.1f})")
+            r = {name: v["mean"] for name, v in red[k].items()}
+            cells.append(f"{r['mbnn']:6.1f}±{red[k]['mbnn']['ci95']:.1f} ({r.get('identified_lugre', float('nan')):5.1f}, "
+                         f"{r['oracle']:5.1f}, {r['true_friction']:5.1f})")
         print(f"{key:22s} {cells[0]:>40s} {cells[1]:>40s}")

@@ -7,10 +7,14 @@ made here, by code, on other commands (``SelectionConfig.cases``: other
 amplitudes, frequencies and start times, a motion start of eq 42 outside the
 training range, a mixed profile), with region windows like the tables'.
 
-The score of a compensator is the mean, over the validation cases' regions,
-the indices in ``indices`` (E_max, E_rms) and the encoder phases in
-``offsets_blu``, of its error relative to no compensation (E / E_none): 1 is
-no better than nothing, 0 is perfect; lower is better.
+The score of a compensator at one encoder phase is the mean, over the validation
+cases' regions and the indices in ``indices`` (E_max, E_rms), of its error
+relative to no compensation at that phase (E / E_none): 1 is no better than
+nothing, 0 is perfect; lower is better. Its score is the mean over the encoder
+phases (``phase.count``, as the tables'), and two candidates are compared by the
+paired difference of their per-phase scores: a stage keeps its reference (the
+simpler or the configured candidate) unless another is better by more than the
+95 % interval of that difference (``choose``).
 """
 from __future__ import annotations
 
@@ -23,8 +27,9 @@ import numpy as np
 
 from ..errors import require
 from ..physics.loop import Compensator, Controller, PlantConfig
+from ..physics.metrics import paired
 from ..physics.sensors import Sensors
-from .compensate import CaseConfig, CommandTerm, Entry, check_cases, run_cases
+from .compensate import CaseConfig, CommandTerm, Entry, PhaseConfig, check_cases, run_cases
 
 INDICES = ("emax", "erms")
 
@@ -65,8 +70,9 @@ def _validation_cases() -> dict[str, CaseConfig]:
 class SelectionConfig:
     """What reproduce.py chooses on the validation set, among which candidates, and how it scores them.
 
-    The rule (``reproduce.main``), stage by stage, each on the validation score (lower is better; ties: the
-    first candidate):
+    The rule (``reproduce.main``), stage by stage, each on the validation score (lower is better), each keeping
+    its reference candidate unless another is better by more than the paired interval (``choose``): the configured
+    lead, identify_plant flag and blend, the largest epochs (the whole training), 0 rounds, the velocity-only pair:
     1. ``input_lead``: each lead's two networks train ``lead_epochs`` epochs on the same records; a lead scores the
        best pair of its snapshots at the epoch candidates up to ``lead_epochs`` (a lead needs a training each:
        keep the list short); then, at the chosen lead, ``identify_plant`` the same way (model.identify_plant:
@@ -83,8 +89,6 @@ class SelectionConfig:
     enabled: bool = True  # false: the configured model.input_lead, blend.t1/t2 and region budgets, as before
     cases: dict[str, CaseConfig] = field(default_factory=_validation_cases)
     indices: list[str] = field(default_factory=lambda: list(INDICES))  # the indices the score averages
-    # encoder phases (fractions of one count) the score averages over: a figure moves ~10 % with the phase
-    offsets_blu: list[float] = field(default_factory=lambda: [0.0, 0.5])
     input_lead: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])  # samples (model.input_lead)
     lead_epochs: int = 2  # the epochs each lead's networks train before the leads are compared
     # model.identify_plant candidates (screened like the leads, at the chosen lead): with effects the prior lacks
@@ -105,9 +109,6 @@ class SelectionConfig:
         check_cases(self.cases, plant, f"{path}.cases")
         require(len(self.indices) >= 1 and all(k in INDICES for k in self.indices), f"{path}.indices",
                 f"a non-empty list of {', '.join(INDICES)}", list(self.indices))
-        require(len(self.offsets_blu) >= 1, f"{path}.offsets_blu", "a non-empty list")
-        for i, f in enumerate(self.offsets_blu):
-            require(math.isfinite(f) and 0 <= f < 1, f"{path}.offsets_blu.{i}", "in [0, 1) (a fraction of one count)", f)
         require(len(self.input_lead) >= 1, f"{path}.input_lead", "a non-empty list")
         for i, lead in enumerate(self.input_lead):
             require(math.isfinite(lead) and 0 <= lead <= 4, f"{path}.input_lead.{i}", "in [0, 4] samples", lead)
@@ -160,41 +161,46 @@ class RoundsConfig:
         return self
 
 
-def score_of(tables: dict, names: list[str], indices: list[str], none_tables: dict) -> dict[str, float]:
-    """Mean over cases, regions and ``indices`` of E / E_none for each compensator of ``names``."""
+def score_of(tables: dict, names: list[str], indices: list[str], none_tables: dict) -> dict[str, list[float]]:
+    """Each compensator's score at every encoder phase: the mean over cases, regions and ``indices`` of E / E_none,
+    the phase's E against the phase's E_none ({name: [score at phase j]})."""
     out = {}
     for name in names:
-        ratios = [data["regions"][region][name][k] / none_tables[case]["regions"][region]["none"][k]
+        ratios = [np.asarray(data["regions"][region][name][f"{k}_phases"])
+                  / np.asarray(none_tables[case]["regions"][region]["none"][f"{k}_phases"])
                   for case, data in tables.items() for region in data["regions"] for k in indices]
-        out[name] = float(np.mean(ratios))
+        out[name] = [float(v) for v in np.mean(ratios, axis=0)]
     return out
 
 
 class Validator:
-    """Scores compensators on the validation set: one loop per encoder phase, 'none' run once for each."""
+    """Scores compensators on the validation set at the encoder phases of ``phase`` ('none' run once)."""
 
-    def __init__(self, sel: SelectionConfig, plant: PlantConfig, sensors: Sensors, controller: Controller):
+    def __init__(self, sel: SelectionConfig, plant: PlantConfig, sensors: Sensors, controller: Controller,
+                 phase: PhaseConfig | None = None):
         self.sel = sel
-        self.loops = [plant.loop(dataclasses.replace(sensors, position_offset=f * sensors.blu), controller)
-                      for f in sel.offsets_blu]
+        self.phase = phase or PhaseConfig()
+        self.fractions = self.phase.fractions()
+        self.loop = plant.loop(sensors, controller)
         none = {"none": (Compensator("none"), None)}
-        self.none = [run_cases(loop, sel.cases, none)[0] for loop in self.loops]
-        self.evaluations = 0  # compensator runs scored (for the report of what the selection cost)
+        self.none = run_cases(self.loop, sel.cases, none, fractions=self.fractions)[0]
+        self.evaluations = 0  # compensator runs scored, each at every phase (what the selection cost)
 
     def scores(self, comps: dict[str, Entry], by_phase: bool = False):
-        """Each compensator's validation score (the mean over the encoder phases too); with ``by_phase`` also
-        each phase's own score ({name: [score at each of offsets_blu]})."""
+        """Each compensator's validation score (the mean over the encoder phases); with ``by_phase`` also each
+        phase's own score ({name: [score at each phase]})."""
         names = list(comps)
-        per_phase = [score_of(run_cases(loop, self.sel.cases, comps)[0], names, self.sel.indices, none)
-                     for loop, none in zip(self.loops, self.none)]
-        self.evaluations += len(names) * len(self.loops)
-        mean = {name: float(np.mean([s[name] for s in per_phase])) for name in names}
-        return (mean, {name: [s[name] for s in per_phase] for name in names}) if by_phase else mean
+        per_phase = score_of(run_cases(self.loop, self.sel.cases, comps, fractions=self.fractions)[0], names,
+                             self.sel.indices, self.none)
+        self.evaluations += len(names)
+        mean = {name: float(np.mean(per_phase[name])) for name in names}
+        return (mean, per_phase) if by_phase else mean
 
     def tables(self, comps: dict[str, Entry], plant_name: str = "") -> tuple[dict, dict, dict]:
-        """The validation table at the first encoder phase: (results-style cases, scores, scores by phase)."""
-        tables, _ = run_cases(self.loops[0], self.sel.cases, comps, plant_name)
-        return (tables, *self.scores(comps, by_phase=True))
+        """The validation table: (results-style cases at every phase, scores, scores by phase)."""
+        tables, _ = run_cases(self.loop, self.sel.cases, comps, plant_name, self.fractions)
+        per_phase = score_of(tables, list(comps), self.sel.indices, self.none)
+        return tables, {k: float(np.mean(v)) for k, v in per_phase.items()}, per_phase
 
 
 def best(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -203,8 +209,31 @@ def best(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return min(finite or rows, key=lambda r: r["score"])
 
 
-RULE = ("each stage takes the candidate with the lowest validation score (mean over the validation cases' regions, "
-        "the indices {indices} and the encoder phases {offsets} of one count, of E / E_none; ties: the first): "
+def choose(rows: list[dict[str, Any]], reference: int = 0) -> dict[str, Any]:
+    """The selection rule: ``rows[reference]`` (the simpler or configured candidate) unless the lowest-scoring row is
+    better than it by more than the 95 % t-interval of the paired per-phase difference (``score_phases``).
+
+    Every row gets ``diff_vs_reference`` and ``diff_ci95`` (its mean score minus the reference's, paired over the
+    phases; negative: better) and ``significant`` (its interval lies wholly below 0). Returns the chosen row.
+    """
+    ref = rows[reference]
+    for r in rows:
+        if "score_phases" in r and "score_phases" in ref:
+            d, hw = paired(r["score_phases"], ref["score_phases"])
+        else:
+            d, hw = r["score"] - ref["score"], float("nan")
+        r["diff_vs_reference"], r["diff_ci95"] = d, hw
+        r["significant"] = bool(math.isfinite(d) and math.isfinite(hw) and d + hw < 0)
+    top = best(rows)
+    if top is ref or not math.isfinite(ref["score"]):
+        return top
+    return top if top["significant"] else ref
+
+
+RULE = ("each stage keeps its reference candidate (the configured or simpler one, listed first) unless the candidate "
+        "with the lowest validation score (mean over the validation cases' regions, the indices {indices} and "
+        "{phases} encoder phases of E / E_none) is lower by more than the 95 % t-interval of the paired per-phase "
+        "difference: "
         "1. model.input_lead among {leads} after {lead_epochs} epochs of both networks (the best pair of snapshots), "
         "then model.identify_plant among {flags} at the chosen lead, the same way; "
         "2. the epochs of the chosen lead's networks, every pair of start {start} x reversal {reverse} (snapshots of "
@@ -214,10 +243,10 @@ RULE = ("each stage takes the candidate with the lowest validation score (mean o
         "in each), stopping when the score stops falling{inputs}")
 
 
-def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None) -> str:
+def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None, phases: int = 8) -> str:
     more = (f"; 5. the inputs: a pair with model.inputs = {list(inputs)} through stages 2-4 from the chosen lead and "
             "blend; 'mbnn' is the lower-scoring of the velocity-only and that pair") if inputs else ""
-    return RULE.format(inputs=more, indices=list(sel.indices), offsets=list(sel.offsets_blu), leads=list(sel.input_lead),
+    return RULE.format(inputs=more, indices=list(sel.indices), phases=phases, leads=list(sel.input_lead),
                        lead_epochs=sel.lead_epochs, flags=[bool(f) for f in sel.identify_plant], start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
                        t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,
                        round_epochs=list(rounds.round_epochs))

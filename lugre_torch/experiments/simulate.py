@@ -10,9 +10,11 @@ import numpy as np
 from ..files import atomic, write_text
 from ..errors import require
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
+from ..physics.metrics import emax, erms, phase_cell
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.plant import ripple_force
 from ..physics.sensors import Sensors
+from .compensate import PhaseConfig
 from .baselines import SIMPLE_COMPENSATORS, BlendParams, baseline_compensator, mbnn_compensator
 
 
@@ -27,15 +29,17 @@ class SimulateConfig:
     reverse_checkpoint: str = ""  # compensator=mbnn: checkpoint.pt of a region=reverse training run
     blend: str = "time"  # compensator=mbnn: time (eqs 39-40) | state | start | reverse (that network alone)
     blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
+    phase: PhaseConfig = field(default_factory=PhaseConfig)  # the encoder phases the figures are averaged over
     plot: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
     def validate(self) -> "SimulateConfig":
         self.command.validate()
+        self.phase.validate()
         c = self.command
         check_sampling(command_frequency_hz(c.name, c.frequency_hz), self.plant.dt,
                        "command.frequency_hz" if c.name == "sine" else "plant.dt")
-        self.plant.check_memory(c.duration, CLOSED_LOOP_BYTES_PER_SAMPLE, "command.duration")
+        self.plant.check_memory(c.duration * self.phase.count, CLOSED_LOOP_BYTES_PER_SAMPLE, "command.duration")
         names = SIMPLE_COMPENSATORS + ("mbnn",)
         require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
         if self.compensator == "mbnn":
@@ -50,19 +54,23 @@ class SimulateConfig:
         return self.plant.loop(self.sensors, self.controller)
 
 
-def save_trajectory(path: Path, res: ClosedLoopResult, loop: Loop, row: int = 0) -> None:
+def save_trajectory(path: Path, res: ClosedLoopResult, loop: Loop, row: int = 0, offsets=None) -> None:
     """trajectory.npz: signals of one experiment and the simulated plant's scalars, SI units (written atomically).
 
     ``friction`` is the LuGre force at the levels of the sample's (x, v, t), ``ripple`` the force ripple at x
-    (both act against u); the effects' parameters are stored under their ``params.Effects`` names."""
+    (both act against u); the effects' parameters are stored under their ``params.Effects`` names. ``v_phases``
+    (K, N): the velocity at every encoder phase of ``phase_offsets`` (m), whose first is the row saved."""
     p, e = loop.plant.friction, loop.plant.effects
+    ig = loop.integrator
+    offsets = np.zeros(1) if offsets is None else np.asarray(offsets, dtype=float)
     with atomic(path) as tmp, open(tmp, "wb") as handle:
         np.savez(
             handle, t=res.t, v_ref=res.v_ref[row], v=res.v[row], v_meas=res.v_meas[row], x=res.x[row], u=res.u[row],
             friction=res.friction[row], ripple=ripple_force(res.x[row], e), z=res.z[row], stribeck=res.stribeck[row],
             compensation=res.compensation[row],
             dt=loop.dt, J=loop.plant.J, B=loop.plant.B, Fs=p.Fs, Fc=p.Fc, vs=p.vs, sigma0=p.sigma0, sigma1=p.sigma1,
-            sigma2=p.sigma2, stribeck_exponent=p.stribeck_exponent, substeps=loop.substeps, tolerance=loop.tolerance,
+            sigma2=p.sigma2, stribeck_exponent=p.stribeck_exponent, integrator_method=ig.method,
+            substeps=ig.substeps, tolerance=ig.tolerance, v_phases=res.v, phase_offsets=offsets,
             ripple_amplitude=np.asarray(e.ripple_amplitude, dtype=float),
             ripple_phase=np.asarray(e.ripple_phase, dtype=float), pitch=e.pitch,
             coulomb_variation=e.coulomb_variation, coulomb_wavelength=e.coulomb_wavelength,
@@ -85,18 +93,25 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
         comp, label = mbnn_compensator(kind, cfg.blending, cfg.plant), f"mbnn (blend={cfg.blend})"
     else:
         comp = baseline_compensator(cfg.compensator, cfg.plant)
-    res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [comp], arrays)
-    e = (res.v_ref[0] - res.v[0]) * 1e3
+    offsets = cfg.phase.fractions() * loop.sensors.blu + loop.sensors.position_offset
+    k = len(offsets)
+    res = run_closed_loop(loop, np.repeat(cmd.v[None], k, 0), np.repeat(cmd.a[None], k, 0), np.repeat(cmd.x[None], k, 0),
+                          [comp] * k, arrays, offsets)
+    cell = phase_cell([{"emax": emax(res.v_ref[j], res.v[j]), "erms": erms(res.v_ref[j], res.v[j])} for j in range(k)])
     summary = {
         "command": cmd.label, "compensator": label, "plant": cfg.plant.name, "plant_simulated": cfg.plant.simulated,
-        "emax_mm_s": float(np.abs(e).max()), "erms_mm_s": float(np.sqrt(np.mean(e ** 2))),
+        "emax_mm_s": cell["emax"], "erms_mm_s": cell["erms"], "emax_ci95_mm_s": cell["emax_ci95"],
+        "erms_ci95_mm_s": cell["erms_ci95"], "emax_phases_mm_s": cell["emax_phases"],
+        "erms_phases_mm_s": cell["erms_phases"], "phases": k, "phase_offsets_m": [float(o) for o in offsets],
     }
-    save_trajectory(out / "trajectory.npz", res, loop)
+    save_trajectory(out / "trajectory.npz", res, loop, offsets=offsets)
     if cfg.plot:
         from .plots import plot_trajectory
 
-        plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {label}")
+        plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {label}", phases=True)
     write_text(out / "summary.json", json.dumps(summary, indent=2))
-    print(f"{cmd.label}: compensator {label}, plant '{cfg.plant.simulated}': "
-          f"Emax {summary['emax_mm_s']:.3f} mm/s, Erms {summary['erms_mm_s']:.3f} mm/s -> {out}")
+    hw = lambda x: "" if x != x else f" ± {x:.3f}"  # noqa: E731 - NaN: one phase, no interval
+    print(f"{cmd.label}: compensator {label}, plant '{cfg.plant.simulated}', {k} encoder phases: "
+          f"Emax {summary['emax_mm_s']:.3f}{hw(cell['emax_ci95'])} mm/s, "
+          f"Erms {summary['erms_mm_s']:.3f}{hw(cell['erms_ci95'])} mm/s -> {out}")
     return summary

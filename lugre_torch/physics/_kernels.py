@@ -18,20 +18,17 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .integrate import (I_DFACMAX, I_ERRV, I_ERRX, I_ERRZ, I_FACMAX, I_FACMIN, I_FLOOR, I_HALVINGS, I_KI, I_KP, I_MAXSTEPS,
+                        I_METHOD, I_ORDER, I_SAFETY, I_SUBSTEPS, I_TOL)
+
 P_J, P_B, P_FS, P_FC, P_VS, P_S0, P_S1, P_S2, P_DELTA, P_MODE, P_VEXIT, P_VSTILL, P_REARM = range(13)
-# params.Effects (all neutral by default: the plant is then plain LuGre, bit for bit) and the
-# integration tolerance (PlantConfig.tolerance; 0: fixed sub-steps)
-P_CVAR, P_CWAVE, P_NEGC, P_NEGS, P_DRIFT, P_PITCH, P_TOL = range(13, 20)
+# params.Effects (all neutral by default: the plant is then plain LuGre, bit for bit)
+P_CVAR, P_CWAVE, P_NEGC, P_NEGS, P_DRIFT, P_PITCH = range(13, 19)
 N_RIPPLE = 4  # harmonics of the force ripple: amplitudes at P_RIPPLE.., phases at P_RIPPLE + N_RIPPLE..
-P_RIPPLE = 20
+P_RIPPLE = 19
 N_PLANT = P_RIPPLE + 2 * N_RIPPLE
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
 TWO_PI = 2.0 * math.pi
-# error scales of the adaptive sub-steps (stage_substeps): position, velocity; the bristle's is Fc / sigma0
-# x's is the tightest: near a velocity zero crossing the stage creeps ~1 count per sample, and an error
-# in x moves the instant a count flips by error / v (docs/design.md, the convergence measurements)
-ERR_X, ERR_V = 1e-8, 1e-3  # m, m/s
-MAX_HALVINGS = 20  # the smallest sub-step is dt / substeps / 2^20
 
 
 @njit(cache=True, inline="always")
@@ -123,43 +120,79 @@ def ros2_step(x, v, z, u, p, stribeck, h, t):
 
 
 @njit(cache=True, inline="always")
-def stage_substeps(x, v, z, u, p, stribeck, dt, substeps, t):
-    """Integrate eq 1 over one sample [t, t + dt), force u held, by ROS2 steps (``ros2_step``).
+def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
+    """Integrate eq 1 over one sample [t, t + dt), force u held, by ROS2 steps (``ros2_step``) under the rule of
+    ``ig`` (``integrate.IntegratorConfig.vector``; the rule: ``integrate``'s docstring).
 
-    p[P_TOL] = 0: ``substeps`` equal steps. p[P_TOL] = tol > 0: steps of at most dt / substeps under
-    error control by step doubling: a step h is taken once and as two halves; their difference / 3
-    estimates the halves' local error (ROS2 is second order, so the error is O(h^3)). The halves are
-    accepted when that estimate is within tol x (ERR_X, ERR_V, Fc / sigma0) in every component
-    of (x, v, z); the next step is h min(2, 0.9 err^(-1/3)), a rejected one is retried at
-    h max(0.2, 0.9 err^(-1/3)), and the last step lands on t + dt exactly. So the steps shrink
-    where the stage breaks away and where its velocity crosses zero (the |v| kink), and stay at
-    dt / substeps elsewhere. See plant.stage_step for the torch twin.
+    (h, errp): the step controller's state (the proposed step in s, the last accepted scaled error; h <= 0: start
+    at dt / substeps), carried from sample to sample by ``ros2``. Returns (x, v, z, h, errp, steps), steps the
+    ROS2 steps taken, or -1 when the sample needed more than ig[I_MAXSTEPS] (the state is then not advanced).
+    See plant.stage_step for the torch twin.
     """
-    hmax = dt / substeps
-    tol = p[P_TOL]
-    if tol <= 0.0:
-        for i in range(substeps):
+    n = int(ig[I_SUBSTEPS])
+    hmax = dt / n
+    method = int(ig[I_METHOD])
+    if method == 2:  # fixed
+        for i in range(n):
             x, v, z, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, hmax, t + i * hmax)
-        return x, v, z
-    sx, sv, sz = 3.0 * ERR_X * tol, 3.0 * ERR_V * tol, 3.0 * tol * p[P_FC] / p[P_S0]
-    hmin = hmax * 0.5 ** MAX_HALVINGS
-    done, h = 0.0, hmax
+        return x, v, z, h, errp, n
+    tol = ig[I_TOL]
+    budget = int(ig[I_MAXSTEPS])
+    sx, sv, sz = ig[I_ERRX] * tol, ig[I_ERRV] * tol, tol * ig[I_ERRZ] * p[P_FC] / p[P_S0]
+    safety, fmin = ig[I_SAFETY], ig[I_FACMIN]
+    done, steps = 0.0, 0
+    if method == 1:  # ros2_doubling: the halves' error is O(h^3), their difference / 3 estimates it
+        sx, sv, sz = 3.0 * sx, 3.0 * sv, 3.0 * sz
+        hmin = hmax * 0.5 ** ig[I_HALVINGS]
+        h = hmax
+        while True:
+            last = done + h >= dt * (1.0 - 1e-12)
+            if last:
+                h = dt - done
+            x1, v1, z1, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, h, t + done)
+            xh, vh, zh, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, 0.5 * h, t + done)
+            xh, vh, zh, _ex, _ev, _ez = ros2_step(xh, vh, zh, u, p, stribeck, 0.5 * h, t + done + 0.5 * h)
+            steps += 3
+            if steps > budget:
+                return x, v, z, h, errp, -1
+            err = max(abs(xh - x1) / sx, max(abs(vh - v1) / sv, abs(zh - z1) / sz))
+            if err <= 1.0 or h <= hmin:
+                x, v, z = xh, vh, zh
+                if last:
+                    return x, v, z, hmax, errp, steps
+                done += h
+                h = min(hmax, h * min(ig[I_DFACMAX], safety * max(err, 1e-12) ** (-1.0 / 3.0)))
+            else:
+                h *= max(fmin, safety * err ** (-1.0 / 3.0))
+    # ros2: the embedded estimate and the PI controller, fac = safety exp(KP ln err_prev - KI ln err)
+    if not h > 0.0 or h > hmax:
+        h, errp = hmax, 1.0
+    lp = math.log(errp)
+    ki, kp, lfloor, fmax = ig[I_KI], ig[I_KP], math.log(ig[I_FLOOR]), ig[I_FACMAX]
+    isx, isv, isz = 1.0 / sx, 1.0 / sv, 1.0 / sz
     while True:
+        hs = h
         last = done + h >= dt * (1.0 - 1e-12)
         if last:
-            h = dt - done
-        x1, v1, z1, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, h, t + done)
-        xh, vh, zh, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, 0.5 * h, t + done)
-        xh, vh, zh, _ex, _ev, _ez = ros2_step(xh, vh, zh, u, p, stribeck, 0.5 * h, t + done + 0.5 * h)
-        err = max(abs(xh - x1) / sx, max(abs(vh - v1) / sv, abs(zh - z1) / sz))
-        if err <= 1.0 or h <= hmin:
-            x, v, z = xh, vh, zh
-            if last:
-                return x, v, z
-            done += h
-            h = min(hmax, h * min(2.0, 0.9 * max(err, 1e-12) ** (-1.0 / 3.0)))
+            hs = dt - done
+        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, p, stribeck, hs, t + done)
+        steps += 1
+        if steps > budget:
+            return x, v, z, h, math.exp(lp), -1
+        err = max(abs(ex) * isx, max(abs(ev) * isv, abs(ez) * isz))
+        if err <= 1.0:
+            x, v, z = x1, v1, z1
+            le = max(math.log(err), lfloor) if err > 0.0 else lfloor
+            fac = min(fmax, max(fmin, safety * math.exp(kp * lp - ki * le)))
+            lp = le
+            if last:  # the next sample goes on from the controller's step, not from the truncated one
+                return x, v, z, min(hmax, max(hs * fac, h if hs < h else 0.0)), math.exp(lp), steps
+            done += hs
+            h = min(hmax, hs * fac)
+        elif err != err:  # NaN: no finer step helps
+            return x, v, z, h, math.exp(lp), -1
         else:
-            h *= max(0.2, 0.9 * err ** (-1.0 / 3.0))
+            h = hs * max(fmin, safety * err ** (-1.0 / ig[I_ORDER]))
 
 
 @njit(cache=True, inline="always")
@@ -183,15 +216,18 @@ def update_switch(v, latched, still_time, p, dt):
 
 
 @njit(cache=True)
-def open_loop(u, p, dt, substeps, x0, v0, z0, out_x, out_v, out_z, out_f, out_s):
-    """Drive the stage with a held force sequence u (batch, N).
+def open_loop(u, p, dt, ig, x0, v0, z0, out_x, out_v, out_z, out_f, out_s, status):
+    """Drive the stage with a held force sequence u (batch, N), integrated by the rule of ``ig``.
 
-    Outputs (batch, N) at the sample instants t_k, before u[:, k] acts.
+    Outputs (batch, N) at the sample instants t_k, before u[:, k] acts. status[b]: the ROS2 steps row b took,
+    or -(k + 1) when sample k exceeded the step budget (the row's later outputs are NaN).
     """
     nb, n = u.shape
     for b in range(nb):
         x, v, z = x0[b], v0[b], z0[b]
         latched, still = False, 0.0
+        h, errp = 0.0, 1.0
+        status[b] = 0
         for k in range(n):
             latched, still = update_switch(v, latched, still, p, dt)
             s = not latched
@@ -200,15 +236,19 @@ def open_loop(u, p, dt, substeps, x0, v0, z0, out_x, out_v, out_z, out_f, out_s)
             out_z[b, k] = z
             out_f[b, k] = friction_at(v, z, p, s, x, k * dt)
             out_s[b, k] = s
-            x, v, z = stage_substeps(x, v, z, u[b, k], p, s, dt, substeps, k * dt)
+            if status[b] < 0:
+                out_x[b, k] = out_v[b, k] = out_z[b, k] = out_f[b, k] = math.nan
+                continue
+            x, v, z, h, errp, steps = stage_sample(x, v, z, u[b, k], p, s, dt, ig, k * dt, h, errp)
+            status[b] = status[b] + steps if steps >= 0 else -(k + 1)
 
 
 # ----------------------------------------------------------------------------
 # The sampled closed loop
 # ----------------------------------------------------------------------------
 # controller vector
-C_KP, C_KI, C_KX, C_FFJ, C_FFB, C_UMAX, C_ALPHA, C_BETA, C_ESTIMATOR, C_BLU, C_OFFSET = range(11)
-N_CTRL = 11  # C_OFFSET: the encoder grid's phase (sensors.position_offset)
+C_KP, C_KI, C_KX, C_FFJ, C_FFB, C_UMAX, C_ALPHA, C_BETA, C_ESTIMATOR, C_BLU = range(10)
+N_CTRL = 10  # the encoder grid's phase (sensors.position_offset) is a row's own: closed_loop's ``offsets``
 # compensator kinds (per batch row)
 COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
 COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
@@ -379,9 +419,9 @@ def true_disturbance(x, v, z, t, p, stribeck):
 
 
 @njit(cache=True, parallel=True)
-def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
+def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
                 lead, extra, aW1, ab1, aw2, ab2, alin, ascale, pos_noise, vel_noise,
-                o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r, o_xm):
+                o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r, o_xm, status):
     """The 2 kHz loop of Fig. 6 for a batch of experiments (rows).
 
     At each t_k: encoder (quantization, noise) -> alpha-beta filter -> v_meas;
@@ -392,6 +432,9 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
     v_meas advanced by its lead (samples): v + lead (v - v_prev). A model with extra inputs
     (extra[m, X_COUNT] > 0, model.inputs) also sees their features of that velocity and of the
     encoder reading xm (quantized, noisy: what o_xm records), and adds its a_nn (aW1 .. ascale).
+    Row b's encoder grid is shifted by offsets[b] (m; sensors.position_offset: the encoder's phase). The plant is
+    integrated by the rule of ``ig`` (``stage_sample``); status[b] counts row b's ROS2 steps, or is -(k + 1) when
+    sample k exceeded the step budget (the row stops there; its later outputs are NaN).
     """
     nb, n = v_ref.shape
     umax = ctrl[C_UMAX]
@@ -405,14 +448,22 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
         zn0, zn1, vprev, vprev2 = 0.0, 0.0, 0.0, 0.0  # MBNN states (start, reverse nets), v_meas(k-1), (k-2)
         blend_on, blend_t0, bstill = False, 0.0, 0.0  # state-scheduled blend
         fx0, fx1 = np.zeros(W1.shape[3] - 4), np.zeros(W1.shape[3] - 4)  # the MBNNs' extra features (model.inputs)
+        h, errp = 0.0, 1.0  # the step controller's state
+        off = offsets[b]
+        status[b] = 0
         for k in range(n):
+            if status[b] < 0:
+                o_x[b, k] = o_v[b, k] = o_z[b, k] = o_f[b, k] = o_vm[b, k] = o_u[b, k] = math.nan
+                o_comp[b, k] = o_r[b, k] = o_xm[b, k] = math.nan
+                o_s[b, k] = False
+                continue
             t = k * dt
             latched, still = update_switch(v, latched, still, p, dt)
             s = not latched
             # sensing
             xm = x + pos_noise[b, k]
             if ctrl[C_BLU] > 0.0:
-                xm = ctrl[C_BLU] * math.floor((xm + ctrl[C_OFFSET]) / ctrl[C_BLU]) - ctrl[C_OFFSET]
+                xm = ctrl[C_BLU] * math.floor((xm + off) / ctrl[C_BLU]) - off
             if ctrl[C_ESTIMATOR] > 0.5:
                 if k == 0:
                     xh, vh = xm, 0.0
@@ -502,4 +553,5 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, substeps, ctrl, kinds, q, W1, b1, w2
             o_s[b, k] = s
             o_vm[b, k], o_u[b, k], o_comp[b, k], o_r[b, k] = vm, u, comp, r
             o_xm[b, k] = xm
-            x, v, z = stage_substeps(x, v, z, u, p, s, dt, substeps, t)
+            x, v, z, h, errp, steps = stage_sample(x, v, z, u, p, s, dt, ig, t, h, errp)
+            status[b] = status[b] + steps if steps >= 0 else -(k + 1)

@@ -16,7 +16,8 @@ import numpy as np
 from . import _kernels as K
 from ..errors import ConfigError, require
 from .params import Effects, LuGre, Stage, StribeckSwitch, _finite, drifted_table1, realistic
-from .plant import plant_vector
+from .integrate import IntegratorConfig
+from .plant import check_steps, plant_vector
 from .sensors import Sensors, alpha_beta_gains
 
 
@@ -179,6 +180,8 @@ class ClosedLoopResult:
     # the encoder reading x_meas = BLU floor((x + noise + offset) / BLU) - offset the controller and the
     # MBNN's position inputs (model.inputs) saw, m; the training records' x_meas (learning.records)
     x_meas: Optional[np.ndarray] = None
+    # (batch,) the ROS2 steps each row's plant integration took (plant.integrator)
+    steps: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -191,18 +194,13 @@ class Loop:
     sensors: Sensors = field(default_factory=Sensors)
     controller: Controller = field(default_factory=Controller)
     dt: float = 5e-4
-    substeps: int = 20
-    tolerance: float = 0.0  # error control of the plant's sub-steps (PlantConfig.tolerance); 0: fixed sub-steps
+    integrator: IntegratorConfig = field(default_factory=IntegratorConfig)  # the plant's integration over a sample
     # a run stops as diverged once |v| exceeds this many times the command's peak velocity (at least 1 mm/s)
     divergence_factor: float = 100.0
 
     def validate(self) -> "Loop":
         require(math.isfinite(self.dt) and self.dt > 0, "plant.dt", "> 0", self.dt)
-        require(isinstance(self.substeps, int) or (math.isfinite(self.substeps) and int(self.substeps) == self.substeps),
-                "plant.substeps", "an integer >= 1", self.substeps)
-        require(self.substeps >= 1, "plant.substeps", "an integer >= 1", self.substeps)
-        require(isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance >= 0,
-                "plant.tolerance", ">= 0 (0: fixed sub-steps)", self.tolerance)
+        self.integrator.validate("plant.integrator")
         self.plant.validate("plant.true")
         self.nominal.validate("plant.nominal")
         self.switch.validate("plant.stribeck")
@@ -219,8 +217,8 @@ class Loop:
         return self
 
     def plant_vector(self) -> np.ndarray:
-        """The real plant, its switch and the integration tolerance as the kernels' vector."""
-        return plant_vector(self.plant, self.switch, self.tolerance)
+        """The real plant and its switch as the kernels' vector."""
+        return plant_vector(self.plant, self.switch)
 
     def sampled_loop_radius(self) -> float:
         """The largest |pole| of the sampled loop (``sampled_loop_matrix``); < 1 is stable.
@@ -273,16 +271,16 @@ class Loop:
         c[K.C_ALPHA], c[K.C_BETA] = alpha, beta
         c[K.C_ESTIMATOR] = 1.0 if self.sensors.estimator == "alpha_beta" else 0.0
         c[K.C_BLU] = self.sensors.blu if self.sensors.quantization else 0.0
-        c[K.C_OFFSET] = self.sensors.position_offset
         return c
 
 
 def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: list[Compensator] | None = None,
-                    mbnn: MBNNArrays | None = None) -> ClosedLoopResult:
+                    mbnn: MBNNArrays | None = None, offsets=None) -> ClosedLoopResult:
     """Run a batch of experiments; row b uses compensators[b] (default: none for all).
 
     v_ref, a_ref, x_ref: (batch, N) or (N,) reference velocity, acceleration
-    (for the feedforward) and position (for the position loop), SI units.
+    (for the feedforward) and position (for the position loop), SI units. offsets: (batch,) encoder phases in m,
+    row b's count grid shifted by offsets[b] (default: every row at sensors.position_offset).
     """
     v_ref = np.atleast_2d(np.asarray(v_ref, dtype=np.float64))
     nb, n = v_ref.shape
@@ -300,12 +298,18 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     rng = np.random.default_rng(loop.sensors.seed)
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (nb, n)) if loop.sensors.position_noise_std else np.zeros((nb, n))
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (nb, n)) if loop.sensors.velocity_noise_std else np.zeros((nb, n))
+    if offsets is None:
+        offsets = np.full(nb, float(loop.sensors.position_offset))
+    offsets = np.ascontiguousarray(np.broadcast_to(np.asarray(offsets, dtype=np.float64), (nb,)))
+    require(bool(np.isfinite(offsets).all()), "sensors.position_offset", "finite (m)", None)
     outs = ([np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)]
             + [np.empty((nb, n)) for _ in range(5)])
-    K.closed_loop(v_ref, a_ref, x_ref, loop.plant_vector(), loop.dt, int(loop.substeps),
-                  loop.controller_vector(), kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
+    status = np.zeros(nb, dtype=np.int64)
+    K.closed_loop(v_ref, a_ref, x_ref, loop.plant_vector(), loop.dt, loop.integrator.vector(),
+                  loop.controller_vector(), offsets, kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, mbnn.extra, mbnn.aW1, mbnn.ab1, mbnn.aw2, mbnn.ab2, mbnn.alin,
-                  mbnn.ascale, pos_noise, vel_noise, *outs)
+                  mbnn.ascale, pos_noise, vel_noise, *outs, status)
+    check_steps(status, loop.dt)
     x, v, z, f, s, vm, u, comp, r, xm = outs
     bound = loop.divergence_factor * max(float(np.abs(v_ref).max()), 1e-3)
     beyond = ~(np.abs(v) <= bound)  # NaN counts as beyond
@@ -315,7 +319,9 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
         raise ConfigError(f"closed_loop: diverged at t = {k * loop.dt:.6g} s (|v| = {abs(v[row, k]):.3g} m/s exceeds "
                           f"plant.divergence_factor = {loop.divergence_factor:g} x the command's peak velocity); "
                           "check controller.*, plant.dt and the compensator")
-    return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r, xm)
+    return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r, xm, status)
+
+
 def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callable[..., float],
                              with_position: bool = False) -> ClosedLoopResult:
     """``run_closed_loop`` for one experiment with a compensator outside the kernel, sample by sample.
@@ -332,7 +338,8 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
     n = v_ref.shape[-1]
     a_ref = np.broadcast_to(np.asarray(a_ref, dtype=np.float64), (n,))
     x_ref = np.broadcast_to(np.asarray(x_ref, dtype=np.float64), (n,))
-    p, ctrl, dt, substeps = loop.plant_vector(), loop.controller_vector(), loop.dt, int(loop.substeps)
+    p, ctrl, dt, ig = loop.plant_vector(), loop.controller_vector(), loop.dt, loop.integrator.vector()
+    off = float(loop.sensors.position_offset)
     rng = np.random.default_rng(loop.sensors.seed)  # the draws run_closed_loop makes for one experiment
     pos_noise = rng.normal(0.0, loop.sensors.position_noise_std, (1, n))[0] if loop.sensors.position_noise_std else np.zeros(n)
     vel_noise = rng.normal(0.0, loop.sensors.velocity_noise_std, (1, n))[0] if loop.sensors.velocity_noise_std else np.zeros(n)
@@ -343,13 +350,14 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
     xh = vh = 0.0
     integ = 0.0
     umax = ctrl[K.C_UMAX]
+    h, errp, steps = 0.0, 1.0, 0
     for k in range(n):
         t = k * dt
         latched, still = K.update_switch(v, latched, still, p, dt)
         s = not latched
         xm = x + pos_noise[k]
         if ctrl[K.C_BLU] > 0.0:
-            xm = ctrl[K.C_BLU] * math.floor((xm + ctrl[K.C_OFFSET]) / ctrl[K.C_BLU]) - ctrl[K.C_OFFSET]
+            xm = ctrl[K.C_BLU] * math.floor((xm + off) / ctrl[K.C_BLU]) - off
         if ctrl[K.C_ESTIMATOR] > 0.5:
             if k == 0:
                 xh, vh = xm, 0.0
@@ -375,11 +383,14 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
         out["f"][k] = K.friction_at(v, z, p, s, x, t)
         stribeck[k] = s
         out["vm"][k], out["u"][k], out["comp"][k], out["xm"][k] = vm, u, comp, xm
-        x, v, z = K.stage_substeps(x, v, z, u, p, s, dt, substeps, t)
+        x, v, z, h, errp, taken = K.stage_sample(x, v, z, u, p, s, dt, ig, t, h, errp)
+        steps = steps + taken if taken >= 0 and steps >= 0 else -(k + 1)
+        if steps < 0:
+            check_steps(np.array([steps]), dt)
     row = lambda a: a[None]  # noqa: E731 - (1, N) as run_closed_loop returns
     return ClosedLoopResult(np.arange(n) * dt, row(v_ref), row(out["x"]), row(out["v"]), row(out["z"]), row(out["f"]),
                             row(stribeck), row(out["vm"]), row(out["u"]), row(out["comp"]), np.full((1, n), np.nan),
-                            row(out["xm"]))
+                            row(out["xm"]), np.array([steps]))
 
 
 PLANT_PRESETS = ("table1", "realistic")  # the plant group's options (PlantConfig.name)
@@ -399,12 +410,8 @@ class PlantConfig:
     stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
     simulated: str = "true"
     dt: float = 5e-4  # s, the servo sample time T
-    substeps: int = 10  # integration sub-steps of the real plant per sample (the most, with error control)
-    # error control of the real plant's sub-steps: a sub-step's local error estimate must be within
-    # tolerance x (10 nm, 1 mm/s, Fc / sigma0) in (x, v, z), else it is split (_kernels.stage_substeps);
-    # 0: plain equal sub-steps. Why: the figures move with the integration where the stage breaks away
-    # and where the velocity crosses zero (docs/design.md: the convergence measurements)
-    tolerance: float = 1e-5
+    # the real plant's integration over a sample (physics.integrate: method, tolerance, substeps, max_steps)
+    integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
     divergence_factor: float = 100.0  # a run whose |v| exceeds this x the command's peak stops as diverged
     # GiB a run may allocate for its signals before it starts (null: half of this machine's memory)
     max_memory_gb: Optional[float] = None
@@ -432,7 +439,7 @@ class PlantConfig:
         require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
         real = self.true if self.simulated == "true" else self.nominal
         return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
-                    controller=controller, dt=self.dt, substeps=self.substeps, tolerance=self.tolerance,
+                    controller=controller, dt=self.dt, integrator=self.integrator,
                     divergence_factor=self.divergence_factor).validate()
 
     @staticmethod

@@ -16,8 +16,10 @@ import numpy as np
 import torch
 
 from . import _kernels as K
-from ..errors import require
+from . import integrate as I
+from ..errors import ConfigError, require
 from .friction import friction_force, stribeck_g
+from .integrate import IntegratorConfig
 from .params import MAX_RIPPLE_HARMONICS, Effects, LuGre, Stage, StribeckSwitch
 
 Tensor = torch.Tensor
@@ -92,40 +94,68 @@ def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, st
             0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
 
 
-def stage_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, dt: float, substeps: int,
-               stribeck: Tensor | bool = True, t: float = 0.0, tolerance: float = 0.0):
-    """One sample [t, t + dt) of the real plant with force u held; returns (x, v, z).
+def stage_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, dt: float, integrator: IntegratorConfig,
+               stribeck: Tensor | bool = True, t: float = 0.0, state: tuple[Tensor, Tensor] | None = None):
+    """One sample [t, t + dt) of the real plant with force u held; returns (x, v, z, state).
 
-    tolerance 0: ``substeps`` equal ROS2 steps (``ros2_step``). tolerance > 0: steps of at most
-    dt / substeps under error control, each element of the batch with its own step size, by the rule
-    of ``_kernels.stage_substeps`` (its compiled twin, which documents it).
+    The rule of ``integrator`` (``physics.integrate``), each element of the batch with its own step size;
+    ``state`` = (h, err_prev), the step controller's (None: a first sample), is returned for the next sample.
+    ``_kernels.stage_sample`` is the compiled twin (without its step budget).
     """
-    hmax = dt / substeps
-    if tolerance <= 0:
-        for i in range(substeps):
+    n = int(integrator.substeps)
+    hmax = dt / n
+    if state is None:
+        state = (torch.zeros_like(x), torch.ones_like(x))
+    if integrator.method == "fixed":
+        for i in range(n):
             x, v, z, *_ = ros2_step(x, v, z, u, stage, hmax, t + i * hmax, stribeck)
-        return x, v, z
-    p = stage.friction
-    sx, sv, sz = 3.0 * K.ERR_X * tolerance, 3.0 * K.ERR_V * tolerance, 3.0 * tolerance * p.Fc / p.sigma0
-    hmin = hmax * 0.5 ** K.MAX_HALVINGS
+        return x, v, z, state
+    p, tol = stage.friction, integrator.tolerance
+    sx, sv, sz = I.ERR_X * tol, I.ERR_V * tol, tol * I.ERR_Z * p.Fc / p.sigma0
     done = torch.zeros_like(x)
-    h = torch.full_like(x, hmax)
     active = torch.ones_like(x, dtype=torch.bool)
+    if integrator.method == "ros2_doubling":
+        sx, sv, sz = 3.0 * sx, 3.0 * sv, 3.0 * sz
+        hmin = hmax * 0.5 ** I.MAX_HALVINGS
+        h = torch.full_like(x, hmax)
+        while bool(active.any()):
+            last = done + h >= dt * (1.0 - 1e-12)
+            h = torch.where(last, dt - done, h)
+            x1, v1, z1, *_ = ros2_step(x, v, z, u, stage, h, t + done, stribeck)
+            xh, vh, zh, *_ = ros2_step(x, v, z, u, stage, 0.5 * h, t + done, stribeck)
+            xh, vh, zh, *_ = ros2_step(xh, vh, zh, u, stage, 0.5 * h, t + done + 0.5 * h, stribeck)
+            err = torch.maximum((xh - x1).abs() / sx, torch.maximum((vh - v1).abs() / sv, (zh - z1).abs() / sz))
+            ok = active & ((err <= 1.0) | (h <= hmin))
+            x, v, z = torch.where(ok, xh, x), torch.where(ok, vh, v), torch.where(ok, zh, z)
+            grow = h * torch.clamp(I.SAFETY * torch.clamp(err, min=1e-12) ** (-1.0 / 3.0), max=I.DOUBLING_FAC_MAX)
+            shrink = h * torch.clamp(I.SAFETY * torch.clamp(err, min=1e-300) ** (-1.0 / 3.0), min=I.FAC_MIN)
+            done = torch.where(ok, done + h, done)
+            active = active & ~(ok & last)
+            h = torch.where(ok, torch.clamp(grow, max=hmax), torch.where(active, shrink, h))
+        return x, v, z, (torch.full_like(x, hmax), state[1])
+    h, errp = state
+    fresh = ~(h > 0) | (h > hmax)
+    h, errp = torch.where(fresh, torch.full_like(h, hmax), h), torch.where(fresh, torch.ones_like(errp), errp)
+    h_next = h
     while bool(active.any()):
         last = done + h >= dt * (1.0 - 1e-12)
-        h = torch.where(last, dt - done, h)
-        x1, v1, z1, *_ = ros2_step(x, v, z, u, stage, h, t + done, stribeck)
-        xh, vh, zh, *_ = ros2_step(x, v, z, u, stage, 0.5 * h, t + done, stribeck)
-        xh, vh, zh, *_ = ros2_step(xh, vh, zh, u, stage, 0.5 * h, t + done + 0.5 * h, stribeck)
-        err = torch.maximum((xh - x1).abs() / sx, torch.maximum((vh - v1).abs() / sv, (zh - z1).abs() / sz))
-        ok = active & ((err <= 1.0) | (h <= hmin))
-        x, v, z = torch.where(ok, xh, x), torch.where(ok, vh, v), torch.where(ok, zh, z)
-        grow = h * torch.clamp(0.9 * torch.clamp(err, min=1e-12) ** (-1.0 / 3.0), max=2.0)
-        shrink = h * torch.clamp(0.9 * torch.clamp(err, min=1e-300) ** (-1.0 / 3.0), min=0.2)
-        done = torch.where(ok, done + h, done)
-        active = active & ~(ok & last)
-        h = torch.where(ok, torch.clamp(grow, max=hmax), torch.where(active, shrink, h))
-    return x, v, z
+        hs = torch.where(last, dt - done, h)
+        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, stage, hs, t + done, stribeck)
+        err = torch.maximum(ex.abs() / sx, torch.maximum(ev.abs() / sv, ez.abs() / sz))
+        ok = active & (err <= 1.0)
+        active = active & ~torch.isnan(err)  # NaN: no finer step helps (the kernel stops the row)
+        x, v, z = torch.where(ok, x1, x), torch.where(ok, v1, v), torch.where(ok, z1, z)
+        e = torch.clamp(err, min=I.ERR_FLOOR)
+        fac = torch.clamp(I.SAFETY * e ** (-I.PI_KI) * errp ** I.PI_KP, min=I.FAC_MIN, max=I.FAC_MAX)
+        shrink = hs * torch.clamp(I.SAFETY * torch.clamp(err, min=1e-300) ** (-1.0 / I.ORDER), min=I.FAC_MIN)
+        errp = torch.where(ok, e, errp)
+        finished = ok & last
+        h_next = torch.where(finished, torch.clamp(torch.maximum(hs * fac, torch.where(hs < h, h, 0.0 * h)), max=hmax),
+                             h_next)
+        done = torch.where(ok, done + hs, done)
+        h = torch.where(ok, torch.clamp(hs * fac, max=hmax), torch.where(active, shrink, h))
+        active = active & ~finished
+    return x, v, z, (h_next, errp)
 
 
 def stage_rhs(v: float, z: float, u: float, stage: Stage, stribeck: bool = True, x: float = 0.0, t: float = 0.0):
@@ -140,8 +170,8 @@ def stage_rhs(v: float, z: float, u: float, stage: Stage, stribeck: bool = True,
     return v, (u - float(ripple_force(np.float64(x), e)) - stage.B * v - F) / stage.J, zdot
 
 
-def plant_vector(stage: Stage, switch: StribeckSwitch, tolerance: float = 0.0) -> np.ndarray:
-    """Pack a plant (its effects too) and the integration tolerance into the kernels' parameter vector."""
+def plant_vector(stage: Stage, switch: StribeckSwitch) -> np.ndarray:
+    """Pack a plant (its effects too) and its Stribeck switch into the kernels' parameter vector."""
     f, e = stage.friction, stage.effects
     assert K.N_RIPPLE == MAX_RIPPLE_HARMONICS
     vec = np.zeros(K.N_PLANT)
@@ -149,7 +179,6 @@ def plant_vector(stage: Stage, switch: StribeckSwitch, tolerance: float = 0.0) -
     vec[K.P_NEGC], vec[K.P_NEGS], vec[K.P_PITCH] = e.negative_coulomb, e.negative_static, e.pitch
     vec[K.P_RIPPLE:K.P_RIPPLE + len(e.ripple_amplitude)] = e.ripple_amplitude
     vec[K.P_RIPPLE + K.N_RIPPLE:K.P_RIPPLE + K.N_RIPPLE + len(e.ripple_phase)] = e.ripple_phase
-    vec[K.P_TOL] = tolerance
     vec[K.P_J], vec[K.P_B] = stage.J, stage.B
     vec[K.P_FS], vec[K.P_FC], vec[K.P_VS] = f.Fs, f.Fc, f.vs
     vec[K.P_S0], vec[K.P_S1], vec[K.P_S2], vec[K.P_DELTA] = f.sigma0, f.sigma1, f.sigma2, f.stribeck_exponent
@@ -172,35 +201,47 @@ class OpenLoopResult:
 
 
 def simulate_open_loop(u, stage: Stage, switch: StribeckSwitch | None = None, dt: float = 5e-4,
-                       substeps: int = 20, x0=0.0, v0=0.0, z0=0.0, tolerance: float = 0.0) -> OpenLoopResult:
-    """Drive the real plant with force sequences u (batch, N) or (N,), held per sample."""
+                       integrator: IntegratorConfig | None = None, x0=0.0, v0=0.0, z0=0.0) -> OpenLoopResult:
+    """Drive the real plant with force sequences u (batch, N) or (N,), held per sample (``integrator``: the
+    default ``IntegratorConfig()``)."""
     require(math.isfinite(dt) and dt > 0, "dt", "> 0 and finite", dt)
-    require(isinstance(substeps, (int, float, np.integer, np.floating)) and math.isfinite(substeps)
-            and int(substeps) == substeps and substeps >= 1, "substeps", "an integer >= 1", substeps)
+    integrator = (integrator or IntegratorConfig()).validate("integrator")
     u = np.atleast_2d(np.asarray(u, dtype=np.float64))
     require(bool(np.isfinite(u).all()), "u", "finite everywhere")
     nb, n = u.shape
     switch = switch or StribeckSwitch(mode="always")
     out = [np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)]
     init = [np.broadcast_to(np.asarray(s, dtype=np.float64), (nb,)).copy() for s in (x0, v0, z0)]
-    require(math.isfinite(tolerance) and tolerance >= 0, "tolerance", ">= 0", tolerance)
-    K.open_loop(u, plant_vector(stage, switch, tolerance), dt, int(substeps), *init, *out)
+    status = np.zeros(nb, dtype=np.int64)
+    K.open_loop(u, plant_vector(stage, switch), dt, integrator.vector(), *init, *out, status)
+    check_steps(status, dt, "integrator")
     return OpenLoopResult(*out)
 
 
-def simulate_open_loop_torch(u: Tensor, stage: Stage, dt: float = 5e-4, substeps: int = 20,
-                             stribeck: bool = True, tolerance: float = 0.0):
+def check_steps(status: np.ndarray, dt: float, path: str = "plant.integrator") -> None:
+    """A kernel's status (ROS2 steps per row, or -(k + 1): sample k ran past the step budget) as a ConfigError."""
+    bad = status < 0
+    if bad.any():
+        k = int(-status[bad].max() - 1)
+        raise ConfigError(f"{path}.tolerance: too tight to integrate: sample {k} (t = {k * dt:.6g} s) needed more than "
+                          f"{path}.max_steps ROS2 steps; raise the tolerance (or max_steps)")
+
+
+def simulate_open_loop_torch(u: Tensor, stage: Stage, dt: float = 5e-4, integrator: IntegratorConfig | None = None,
+                             stribeck: bool = True):
     """Differentiable reference of the open-loop plant (no switch), a Python loop over samples.
 
     Returns (x, v, z, friction) of shape u.shape at the sample instants.
     """
+    integrator = integrator or IntegratorConfig()
     zeros = torch.zeros(u.shape[:-1], dtype=u.dtype, device=u.device)
     x, v, z = zeros, zeros, zeros
     xs, vs, zs, fs = [], [], [], []
+    state = None
     for k in range(u.shape[-1]):
         xs.append(x), vs.append(v), zs.append(z)
         fs.append(friction_force(v, z, local_friction(stage, x, v, k * dt), stribeck))
-        x, v, z = stage_step(x, v, z, u[..., k], stage, dt, substeps, stribeck, k * dt, tolerance)
+        x, v, z, state = stage_step(x, v, z, u[..., k], stage, dt, integrator, stribeck, k * dt, state)
     return tuple(torch.stack(s, dim=-1) for s in (xs, vs, zs, fs))
 
 

@@ -1,0 +1,88 @@
+"""How the real plant is integrated over one servo sample: the solver settings and the step controller.
+
+The stage (eq 1 with LuGre bristles, sigma0 |v| / g ~ 1e4 1/s) is integrated over each sample [t_k, t_k + dt),
+force held, by the L-stable Rosenbrock method ROS2 (``_kernels.ros2_step``, its torch twin ``plant.ros2_step``).
+Three methods (``plant.integrator.method``):
+
+- ``ros2``: ROS2 with its embedded first-order solution y + h k1; the difference of the two,
+  e = h (k1 + k2) / 2, estimates the local error (O(h^2)). The scaled error
+  err = max(|e_x| / (tol ERR_X), |e_v| / (tol ERR_V), |e_z| / (tol Fc / sigma0)); a step is accepted when
+  err <= 1 and the second-order solution is kept (local extrapolation). The next step is the PI controller's
+  (Gustafsson 1991) h_new = h min(FAC_MAX, max(FAC_MIN, SAFETY err^-PI_KI err_prev^PI_KP)), a rejected step is
+  retried at h max(FAC_MIN, SAFETY err^-(1/ORDER)); steps are at most dt / substeps, the controller's h and
+  err_prev carry over from sample to sample, and the last step of a sample lands on t_k + dt.
+- ``ros2_doubling``: each step taken once and as two halves, their difference / 3 the halves' error (three
+  solves per accepted step), steps restart at dt / substeps every sample (a reference for ``ros2``).
+- ``fixed``: ``substeps`` equal ROS2 steps, no error control.
+
+The error scales: ERR_X is the tightest because near a velocity zero crossing the stage creeps ~1 encoder
+count per sample, and an error in x moves the instant a count flips by error / v.
+These constants are the only copies: the compiled kernels and the torch twin both read them from here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import require
+
+METHODS = {"ros2": 0, "ros2_doubling": 1, "fixed": 2}  # the kernels' method codes (I_METHOD)
+ERR_X, ERR_V = 1e-7, 1e-6  # m, m/s: error scales of x and v
+ERR_Z = 1.0  # z's error scale in units of Fc / sigma0 (the Coulomb deflection)
+ORDER = 2  # the error estimate is O(h^ORDER): exponent 1 / ORDER of an elementary controller
+SAFETY = 0.9  # the factor on the step the error model predicts
+FAC_MIN, FAC_MAX = 0.2, 4.0  # a new step is at least FAC_MIN and at most FAC_MAX x the last one
+PI_KI, PI_KP = 0.7 / ORDER, 0.4 / ORDER  # the PI controller's exponents on err and on err_prev
+ERR_FLOOR = 1e-6  # the smallest scaled error the controller uses (an exact step would otherwise grow h by FAC_MAX)
+MAX_HALVINGS = 20  # ros2_doubling: the smallest step is dt / substeps / 2^20
+DOUBLING_FAC_MAX = 2.0  # ros2_doubling: the largest growth of a step
+# the integrator vector of the kernels: method code, tolerance, the most sub-steps per sample, the step budget, then
+# the constants above (passed at run time: a compiled kernel's cache does not see another module's globals change)
+(I_METHOD, I_TOL, I_SUBSTEPS, I_MAXSTEPS, I_ERRX, I_ERRV, I_SAFETY, I_FACMIN, I_FACMAX, I_KI, I_KP, I_FLOOR,
+ I_ORDER, I_HALVINGS, I_DFACMAX, I_ERRZ) = range(16)
+N_INTEG = 16
+
+
+@dataclass
+class IntegratorConfig:
+    """The real plant's integration over a servo sample (the module docstring has the rule).
+
+    tolerance: the scaled local error bound (ros2, ros2_doubling); substeps: the most sub-steps per sample under
+    error control (steps of at most dt / substeps) and the count of ``fixed``; max_steps: the budget of ROS2 steps
+    in one sample, beyond which a run stops with an error that names the tolerance.
+    """
+
+    method: str = "ros2"
+    tolerance: float = 1.0
+    substeps: int = 1
+    max_steps: int = 20000
+
+    def validate(self, path: str = "plant.integrator") -> "IntegratorConfig":
+        require(self.method in METHODS, f"{path}.method", f"one of {', '.join(METHODS)}", self.method)
+        require(isinstance(self.tolerance, (int, float)) and not isinstance(self.tolerance, bool)
+                and math.isfinite(self.tolerance) and self.tolerance > 0, f"{path}.tolerance", "> 0 and finite",
+                self.tolerance)
+        for key in ("substeps", "max_steps"):
+            value = getattr(self, key)
+            require(isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+                    and math.isfinite(value) and int(value) == value and value >= 1, f"{path}.{key}",
+                    "an integer >= 1", value)
+        return self
+
+    @staticmethod
+    def fixed(substeps: int) -> "IntegratorConfig":
+        """``substeps`` equal ROS2 steps per sample, no error control."""
+        return IntegratorConfig(method="fixed", substeps=substeps)
+
+    def vector(self) -> np.ndarray:
+        """The kernels' integrator vector (I_METHOD, I_TOL, I_SUBSTEPS, I_MAXSTEPS)."""
+        self.validate()
+        vec = np.zeros(N_INTEG)
+        vec[I_METHOD], vec[I_TOL] = METHODS[self.method], self.tolerance
+        vec[I_SUBSTEPS], vec[I_MAXSTEPS] = int(self.substeps), int(self.max_steps)
+        vec[I_ERRX], vec[I_ERRV], vec[I_SAFETY], vec[I_FACMIN], vec[I_FACMAX] = ERR_X, ERR_V, SAFETY, FAC_MIN, FAC_MAX
+        vec[I_KI], vec[I_KP], vec[I_FLOOR], vec[I_ORDER] = PI_KI, PI_KP, ERR_FLOOR, ORDER
+        vec[I_HALVINGS], vec[I_DFACMAX], vec[I_ERRZ] = MAX_HALVINGS, DOUBLING_FAC_MAX, ERR_Z
+        return vec

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import scriptrun
+from lugre_torch.experiments import bench_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"
@@ -22,11 +23,11 @@ TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64"
         "scan_repeats=3", "step_repeats=2", "export.c_calls=1000", "export.onnx_calls=5", "export.torch_calls=3",
         f"export.enabled={str(EXPORT).lower()}", "recorded_samples=64",
         "evaluate_samples=20", "recorded_repeats=2"]
-HAVE_JOBLIB = importlib.util.find_spec("hydra_plugins.hydra_joblib_launcher") is not None
-# the sweep figure: two tiny one-epoch trainings per launcher (skipped without the sweep extra)
+HAVE_JOBLIB = bench_sweep.plugin_installed(bench_sweep.JOBLIB)
+# the sweep figure: two tiny one-epoch trainings per launcher; without the sweep extra the sweep stays enabled
+# and the benchmark notes it skipped
 SWEEP = (["sweep.jobs=2", 'sweep.overrides=["region.n_train=2","region.n_heldout=1","region.duration=0.3",'
-          '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB
-         else ["sweep.enabled=false"])
+          '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB else [])
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
            "train_step_speedup_best", "train_samples_per_s", "recorded_train_samples_per_s", "recorded_train_linearity",
            "evaluate_realtime_factor")
@@ -113,6 +114,10 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
         assert d["checks"]["sweep_cost_max_rel_diff"] < 1e-9
         # one worker per core (n_jobs = -1), and loky gives each cores / workers = 1 torch thread
         assert s["sweep_torch_threads"]["joblib"] == [1]
+    else:
+        assert d["sweep_skipped"] == bench_sweep.SKIPPED and "sweep_parallel_speedup" not in d
+        assert not any(k.startswith("sweep_") for k in [*t, *s, *d["checks"]])
+    assert ("sweep_skipped" in d) is not HAVE_JOBLIB
     assert d["issue_sizes"] is False
     # the two training methods compute the same cost and gradient
     assert d["checks"]["cost_rel_diff"] < 1e-10 and d["checks"]["grad_max_rel_diff"] < 1e-8
@@ -120,6 +125,17 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert isinstance(env["torch_version"], str) and env["torch_num_threads"] >= 1 and env["cpu_count"] >= 1
     assert env["torch_num_threads"] == 1 and d["config"]["threads"] == 1
     assert d["config"]["repeats"] == 2 and d["config"]["device"] == "cpu"
+
+
+def test_sweep_benchmark_without_the_joblib_launcher_returns_the_note(tmp_path, monkeypatch):
+    """No joblib launcher: the enabled sweep validates, runs no sweep, writes nothing and returns the note."""
+    assert bench_sweep.plugin_installed("no_such_plugin_package.no_such_launcher") is False  # no parent: no raise
+    monkeypatch.setattr(bench_sweep, "plugin_installed", lambda module: False)
+    monkeypatch.setattr(bench_sweep, "_sweep", lambda *args: pytest.fail("a sweep ran"))
+    cfg = bench_sweep.SweepBenchConfig().validate()
+    assert cfg.enabled
+    assert bench_sweep.sweep_benchmark(cfg, tmp_path) == {"skipped": bench_sweep.SKIPPED}
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("arg, field", [("repeats=0", "repeats"), ("train_steps=1", "train_steps"),

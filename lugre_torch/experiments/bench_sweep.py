@@ -12,7 +12,8 @@ imports included, as a user waits for them. Both sweeps must compute the same co
 (``threads`` = cores; ``sweep_parallel_speedup_oversubscribed`` = basic / that) and the basic launcher with one
 torch thread (``sweep_parallel_speedup_vs_basic_threads1`` = that / joblib: the gain of the processes alone).
 
-The sweeps write their job directories under ``sweep_parallel/`` of the benchmark's run directory.
+The sweeps write their job directories under ``sweep_parallel/`` of the benchmark's run directory. Without the
+joblib launcher (the ``sweep`` extra) the sweep is skipped: ``sweep_benchmark`` returns ``{"skipped": SKIPPED}``.
 """
 from __future__ import annotations
 
@@ -32,6 +33,19 @@ from ..errors import ConfigError, require
 TARGET = 1.6  # the issue: joblib at most 0.6x the basic launcher's wall time, 4 jobs on 2 cores
 ISSUE_SIZES = dict(jobs=4, cpus=2)
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "train.py"
+JOBLIB = "hydra_plugins.hydra_joblib_launcher"
+SKIPPED = "hydra-joblib-launcher not installed (pip install -e '.[sweep]')"  # benchmark.json's sweep_skipped
+
+
+def plugin_installed(module: str) -> bool:
+    """Whether the Hydra plugin module (e.g. ``hydra_plugins.hydra_joblib_launcher``) is importable.
+
+    False, never ModuleNotFoundError, when its parent package is missing too (no Hydra plugin installed).
+    """
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
 
 
 def _default_overrides() -> list[str]:
@@ -59,9 +73,6 @@ class SweepBenchConfig:
         for o in self.overrides:
             require("=" in o and not o.split("=", 1)[0].startswith(("hydra", "seed", "-")), "sweep.overrides",
                     "train.py overrides key=value (not hydra.*, not seed: the sweep sets them)", o)
-        if importlib.util.find_spec("hydra_plugins.hydra_joblib_launcher") is None:
-            raise ConfigError('sweep.enabled: the joblib launcher is not installed (pip install -e ".[sweep]"), '
-                              "or set sweep.enabled=false")
         return self
 
 
@@ -83,7 +94,13 @@ def _job_metrics(sweep_dir: Path, jobs: int) -> list[dict]:
 
 
 def sweep_benchmark(cfg: SweepBenchConfig, out: Path) -> dict:
-    """Timings (s), sizes, checks and the figures of the basic and the joblib sweep."""
+    """Timings (s), sizes, checks and the figures of the basic and the joblib sweep.
+
+    Without the joblib launcher: ``{"skipped": SKIPPED}``, having run and written nothing.
+    """
+    if not plugin_installed(JOBLIB):
+        print(f"sweep: skipped, {SKIPPED}", flush=True)
+        return {"skipped": SKIPPED}
     from tqdm import tqdm
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()

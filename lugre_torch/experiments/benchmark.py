@@ -20,7 +20,8 @@
 - train_samples_per_s: commands x steps per wall s of the 'scan' step;
 - sweep_parallel_speedup: wall time of a training sweep under Hydra's basic
   launcher over the same sweep under the joblib launcher (``bench_sweep``;
-  ``sweep.enabled=false`` skips it).
+  ``sweep.enabled=false`` skips it; without the joblib launcher it is
+  skipped and benchmark.json's ``sweep_skipped`` says why).
 
 Every figure is a ratio of the raw timings that benchmark.json records
 (``timings_s``), so it can be recomputed from the file. The files written are
@@ -294,6 +295,9 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
     figures = figures_from(timings, sizes)
     sweep = sweep_benchmark(cfg.sweep, out) if cfg.sweep.enabled else None
+    sweep_note = {}
+    if sweep is not None and "skipped" in sweep:  # no joblib launcher: the note instead of the sweep's figures
+        sweep_note, sweep = {"sweep_skipped": sweep["skipped"]}, None
     if sweep is not None:
         figures.update(sweep["figures"]), timings.update(sweep["timings_s"]), sizes.update(sweep["sizes"])
         checks.update(sweep["checks"])
@@ -321,8 +325,8 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     if sweep is not None:
         targets["sweep_parallel_speedup"] = sweep["target"]
     targets.update(export_targets)  # these are upper bounds ("at_most")
-    result = {**figures, "issue_sizes": issue_sizes, "targets": targets, "timings_s": timings, "sizes": sizes,
-              "checks": checks, "environment": env, "config": asdict(cfg)}
+    result = {**figures, **sweep_note, "issue_sizes": issue_sizes, "targets": targets, "timings_s": timings,
+              "sizes": sizes, "checks": checks, "environment": env, "config": asdict(cfg)}
     width = max(map(len, figures))
     print(f"\nbenchmark ({'the issue sizes' if issue_sizes else 'NOT the issue sizes'}):")
     by_figure = {t["figure"]: t for t in targets.values()}

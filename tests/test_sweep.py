@@ -9,16 +9,16 @@ checked against the paper's published reductions (lugre_torch.experiments.paper 
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from lugre_torch.experiments.bench_sweep import plugin_installed
 from test_scripts import TINY_TRAIN, assert_one_line_error, run
 
-HAVE_LAUNCHERS = all(importlib.util.find_spec(m) is not None
+HAVE_LAUNCHERS = all(plugin_installed(m)
                      for m in ("hydra_plugins.hydra_joblib_launcher", "hydra_plugins.hydra_submitit_launcher"))
 needs_launchers = pytest.mark.skipif(not HAVE_LAUNCHERS, reason='needs the sweep extra: pip install -e ".[sweep]"')
 # TensorBoard on: each job must log into its own directory
@@ -226,10 +226,11 @@ def test_failed_jobs_reads_only_this_sweeps_markers(tmp_path):
                                         "job 2 (a=3 b=x): a: must be > 0 (got 3)")
 
 
-@pytest.mark.parametrize("args, field", [(["hydra/launcher=nope"], "hydra/launcher"),
-                                         (["hydra/launcher=joblib", "hydra.launcher.n_jobs=0"], "hydra.launcher.n_jobs"),
-                                         (["hydra/launcher=joblib", "hydra.launcher.n_jobs=-1"], "hydra.launcher.n_jobs"),
-                                         (["threads=0"], "threads")])
+@pytest.mark.parametrize("args, field", [
+    (["hydra/launcher=nope"], "hydra/launcher"),
+    pytest.param(["hydra/launcher=joblib", "hydra.launcher.n_jobs=0"], "hydra.launcher.n_jobs", marks=needs_launchers),
+    pytest.param(["hydra/launcher=joblib", "hydra.launcher.n_jobs=-1"], "hydra.launcher.n_jobs", marks=needs_launchers),
+    (["threads=0"], "threads")])
 def test_sweep_bad_input(tmp_path, args, field):
     out = tmp_path / "sweep"
     proc = run("train.py", "-m", *args, *TINY_TRAIN, "region.max_epochs=1", f"hydra.sweep.dir={out}", check=False)
@@ -243,3 +244,13 @@ def test_sweep_bad_input(tmp_path, args, field):
     assert not list(out.rglob("metrics.json"))
     if field == "hydra/launcher" and HAVE_LAUNCHERS:
         assert "basic, joblib, submitit_local, submitit_slurm" in proc.stderr
+
+
+@pytest.mark.skipif(HAVE_LAUNCHERS, reason="the sweep extra is installed")
+def test_a_launcher_of_the_sweep_extra_without_it_is_one_line_naming_the_extra(tmp_path):
+    out = tmp_path / "sweep"
+    proc = run("train.py", "-m", "hydra/launcher=joblib", *TINY_TRAIN, "region.max_epochs=1",
+               f"hydra.sweep.dir={out}", check=False)
+    assert_one_line_error(proc, "hydra/launcher")
+    assert 'pip install -e ".[sweep]"' in proc.stderr
+    assert not list(out.rglob("metrics.json"))

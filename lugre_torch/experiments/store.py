@@ -4,7 +4,7 @@ The YAML files in ``configs/`` only choose group options, name variants
 (``configs/experiment/``) and set Hydra's run directories; the values are the
 dataclasses' own defaults, registered here:
 - primary schemas ``<script>_schema`` (TrainConfig, SimulateConfig, CompensateConfig, ReproduceConfig,
-  BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig), each the first entry of its script's defaults list;
+  BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig, ConvergenceConfig), each the first entry of its script's defaults list;
 - groups ``plant`` (table1, realistic), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
   ``region`` (start, reverse, all), ``optim`` (lm, adam, sgd), ``data`` (simulated; a log's file
   config is a YAML file in ``configs/data/``).
@@ -22,6 +22,7 @@ from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
 from .benchmark import BenchmarkConfig
 from .compensate import CompensateConfig
+from .convergence import ConvergenceConfig
 from .evaluate import EvaluateConfig
 from .export import ExportConfig
 from .reproduce import ReproduceConfig
@@ -30,7 +31,7 @@ from .summarize import SummarizeConfig
 
 SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": CompensateConfig,
            "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,
-           "summarize": SummarizeConfig, "evaluate": EvaluateConfig}
+           "summarize": SummarizeConfig, "evaluate": EvaluateConfig, "convergence": ConvergenceConfig}
 GROUPS = {
     # realistic: the true stage with effects the learner's LuGre prior lacks (physics.params.realistic)
     "plant": {"table1": PlantConfig(), "realistic": PlantConfig.realistic()},

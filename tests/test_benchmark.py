@@ -30,7 +30,7 @@ SWEEP = (["sweep.jobs=2", 'sweep.overrides=["region.n_train=2","region.n_heldout
           '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB else [])
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
            "train_step_speedup_best", "train_samples_per_s", "recorded_train_samples_per_s", "recorded_train_linearity",
-           "evaluate_realtime_factor")
+           "evaluate_realtime_factor", "closed_loop_speedup_vs_fixed20", "phase_tables_s")
 EXPORT_FIGURES = ("export_c_step_ns_median", "export_c_step_ns_p99", "export_c_step_ns_mean",
                   "export_c_timer_ns_median", "export_onnx_step_us", "torch_step_us")
 
@@ -69,6 +69,13 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
         3 * s["simulated_s"] / t["closed_loop_batch"]["median"], rel=rel)
     assert d["train_step_speedup"] == pytest.approx(t["train_step_step"]["median"] / t["train_step_scan"]["median"],
                                                     rel=rel)
+    fixed = t["closed_loop_batch_fixed20"]
+    assert len(fixed["runs"]) == len(t["closed_loop_batch"]["runs"]) and all(positive_finite(r) for r in fixed["runs"])
+    assert d["closed_loop_speedup_vs_fixed20"] == pytest.approx(fixed["median"] / t["closed_loop_batch"]["median"],
+                                                                rel=rel)
+    assert d["phase_tables_s"] == t["phase_tables"] and positive_finite(d["phase_tables_s"])
+    assert s["phase_tables_phases"] == 8 and s["phase_tables_compensators"] >= 13
+    assert s["integrator"]["method"] == "ros2" and s["ros2_steps_per_sample"] >= 1
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)
     assert d["train_samples_per_s"] == pytest.approx(128 / t["train_step_scan"]["median"], rel=rel)
@@ -79,7 +86,8 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
         (t["recorded_train_step"]["median"] / 64) / (t["recorded_train_step_quarter"]["median"] / 16), rel=rel)
     assert d["evaluate_realtime_factor"] == pytest.approx(20 * 1e-3 / t["evaluate_rerun"]["median"], rel=rel)
     # targets: the issue's three lower bounds (and the export's three upper bounds), each with a verdict
-    speed = {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256", "train_step_speedup"}
+    speed = {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256", "train_step_speedup",
+             "closed_loop_speedup_vs_fixed20"}
     export = {"export_c_step_ns_median", "export_c_step_ns_p99", "export_onnx_step_us"}
     assert set(d["targets"]) == (speed | export if EXPORT else speed) | ({"sweep_parallel_speedup"} if HAVE_JOBLIB else set())
     for name, goal in d["targets"].items():

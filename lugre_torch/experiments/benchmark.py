@@ -6,6 +6,11 @@
 - closed_loop_realtime_factor_batch<batch>: the same for ``batch`` copies of
   the command in one call (aggregate simulated s per wall s), median of
   ``batch_repeats``;
+- closed_loop_speedup_vs_fixed20: the batched call's wall time at 20 equal ROS2 sub-steps without error
+  control (``plant.integrator`` method fixed) over that at the configured integration, the two timed in
+  interleaved runs of one benchmark;
+- phase_tables_s: the wall time of Tables 2-5 (compensate.py's every compensator, no robustness variants) at
+  the default ``phase.count``;
 - train_step_speedup: wall time of one training step (forward and backward of
   ``objective.cost``) with method 'step' (networks called sample by sample)
   over method 'scan' (the fast path), both on the same records and model,
@@ -30,6 +35,7 @@ timed sweeps' job directories under sweep_parallel/.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -45,6 +51,7 @@ import numpy as np
 
 from ..files import write_text
 from ..errors import ConfigError, require
+from ..physics.integrate import IntegratorConfig
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
@@ -55,8 +62,9 @@ DEVICES = ("cpu", "cuda")
 
 # the issue's targets, at its sizes (2.5 s command, batch 256, 16 commands x 4000 steps)
 TARGETS = {
-    "closed_loop_realtime_factor": 10.0,
+    "closed_loop_realtime_factor": 300.0,
     "closed_loop_realtime_factor_batch256": 1000.0,
+    "closed_loop_speedup_vs_fixed20": 1.0,
     "train_step_speedup": 100.0,
 }
 ISSUE_SIZES = dict(command_duration_s=2.5, batch=256, train_commands=16, train_steps=4000)
@@ -151,7 +159,7 @@ def closed_loop_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict]:
     c = cfg.command
     t = time_grid(c.duration, loop.dt)
     cmd = make_command(c.name, t, c.amplitude_mm_s, c.rate, c.frequency_hz, c.start_time)
-    print(f"closed loop: {cmd.label}, {len(t)} samples at dt = {loop.dt:g} s, {loop.substeps} substeps; "
+    print(f"closed loop: {cmd.label}, {len(t)} samples at dt = {loop.dt:g} s, integrator {loop.integrator}; "
           "warming the numba kernel (untimed)", flush=True)
     t0 = time.perf_counter()
     res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x)
@@ -163,12 +171,48 @@ def closed_loop_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict]:
     # memory (measured 0.79, 0.67, 0.69 s against 0.51-0.56 s after)
     for _ in range(2):
         run_closed_loop(loop, V, A, X)
-    batched = _timed(lambda: run_closed_loop(loop, V, A, X), cfg.batch_repeats,
-                     desc=f"closed loop, batch {cfg.batch}")
-    timings = {"closed_loop_warmup": warmup, "closed_loop": _summary(single), "closed_loop_batch": _summary(batched)}
-    sizes = {"command": cmd.label, "closed_loop_samples": len(t), "dt_s": loop.dt, "substeps": loop.substeps,
+    fixed = dataclasses.replace(loop, integrator=IntegratorConfig.fixed(20))
+    run_closed_loop(fixed, V, A, X)  # untimed: its first call
+    batched, batched_fixed = [], []
+    for _ in range(cfg.batch_repeats):  # interleaved, so both see the same load
+        batched += _timed(lambda: run_closed_loop(loop, V, A, X), 1)
+        batched_fixed += _timed(lambda: run_closed_loop(fixed, V, A, X), 1)
+    steps = run_closed_loop(loop, V[:1], A[:1], X[:1]).steps[0] / len(t)
+    timings = {"closed_loop_warmup": warmup, "closed_loop": _summary(single), "closed_loop_batch": _summary(batched),
+               "closed_loop_batch_fixed20": _summary(batched_fixed)}
+    sizes = {"command": cmd.label, "closed_loop_samples": len(t), "dt_s": loop.dt,
+             "integrator": dataclasses.asdict(loop.integrator), "ros2_steps_per_sample": float(steps),
              "simulated_s": len(t) * loop.dt, "batch": cfg.batch}
     return timings, sizes
+
+
+def phase_tables_timing(cfg: BenchmarkConfig) -> tuple[dict, dict]:
+    """Wall time (s) of Tables 2-5 at the default phase count with every compensator of compensate.py, on an MBNN
+    pair that is its identified-free analytic prior (the networks' weights do not change the loop's cost)."""
+    import torch
+
+    from ..learning.mbnn import LuGreMBNN, MBNNConfig
+    from .baselines import identified_prior
+    from .compensate import CompensateConfig, Networks, evaluate
+
+    ccfg = CompensateConfig(plant=cfg.plant, sensors=cfg.sensors, controller=cfg.controller)
+    ccfg = dataclasses.replace(ccfg, robustness=dataclasses.replace(ccfg.robustness, enabled=False), plots=False)
+    nets = []
+    for seed in (0, 1):
+        m = LuGreMBNN(MBNNConfig(), cfg.plant.nominal.friction, cfg.plant.dt, stribeck=seed == 0)
+        m.reset_random(seed)
+        with torch.no_grad():
+            for p in m.parameters():
+                p.mul_(0.01)
+        nets.append(m)
+    priors = tuple(identified_prior(m, None, cfg.plant.nominal.friction) for m in nets)
+    networks = Networks(nets[0], nets[1], priors if all(p is not None for p in priors) else None)
+    evaluate(ccfg, networks, progress=False)  # untimed: compiles the compensators' paths
+    t0 = time.perf_counter()
+    results, _ = evaluate(ccfg, networks, progress=False)
+    wall = time.perf_counter() - t0
+    return {"phase_tables": wall}, {"phase_tables_phases": ccfg.phase.count,
+                                    "phase_tables_compensators": len(results["compensators"])}
 
 
 def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict]:
@@ -272,6 +316,9 @@ def figures_from(timings: dict, sizes: dict) -> dict:
     return {
         "closed_loop_realtime_factor": sim / timings["closed_loop"]["median"],
         f"closed_loop_realtime_factor_batch{sizes['batch']}": sizes["batch"] * sim / timings["closed_loop_batch"]["median"],
+        "closed_loop_speedup_vs_fixed20": (timings["closed_loop_batch_fixed20"]["median"]
+                                           / timings["closed_loop_batch"]["median"]),
+        "phase_tables_s": timings["phase_tables"],
         "train_step_speedup": timings["train_step_step"]["median"] / timings["train_step_scan"]["median"],
         # the same from the fastest runs: what the code does on a quiet machine (a neighbour's load slows
         # the fast path's two-thread ops far more than the reference's one-thread small ops)
@@ -291,8 +338,9 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
           f"{', load %.2f' % env['load_average_1m'] if 'load_average_1m' in env else ''}; "
           f"training step on {cfg.device}", flush=True)
     t_cl, s_cl = closed_loop_timings(cfg, loop)
+    t_ph, s_ph = phase_tables_timing(cfg)
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
-    timings, sizes = {**t_cl, **t_tr}, {**s_cl, **s_tr}
+    timings, sizes = {**t_cl, **t_ph, **t_tr}, {**s_cl, **s_ph, **s_tr}
     figures = figures_from(timings, sizes)
     sweep = sweep_benchmark(cfg.sweep, out) if cfg.sweep.enabled else None
     sweep_note = {}

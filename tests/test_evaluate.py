@@ -53,7 +53,7 @@ def test_train_on_emps_writes_the_log_metrics(trained):
     assert log["sha256"] == hashlib.sha256(EMPS.read_bytes()).hexdigest()
     assert log["dt"] == pytest.approx(1e-3, rel=1e-6)
     assert 85 < log["J"] < 105 and 150 < log["B"] < 250 and -5 < log["offset"] < -1  # near the published M, Fv, offset
-    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    ck = torch.load(trained / "checkpoint.pt", weights_only=True)  # plain data, the log's values too (issue 23)
     assert ck["data"]["kind"] == "file" and ck["dt"] == pytest.approx(1e-3, rel=1e-6)
     assert ck["log"]["offset"] == log["offset"]
     # the selection rule: the epoch of the lowest closed-loop validation cost is the result, and the cost the
@@ -178,7 +178,7 @@ def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_p
     # Fc 30 % higher (the blend's arithmetic does not depend on how it was trained; a training would cost ~20 s)
     rev = tmp_path / "rev"
     rev.mkdir()
-    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    ck = torch.load(trained / "checkpoint.pt", weights_only=True)
     from lugre_torch.physics import _kernels as K
 
     prior = ck["state_dict"]["prior"].clone()  # the kernel's prior layout (the MBNN's 'prior' buffer)
@@ -198,7 +198,7 @@ def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_p
     cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(DataConfig),
                                               OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml")))
     log = load_log(cfg)
-    ck = torch.load(trained / "checkpoint.pt", weights_only=False)
+    ck = torch.load(trained / "checkpoint.pt", weights_only=True)
     J, B, offset = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"], ck["log"]["offset"]
     v, q = (torch.as_tensor(x, dtype=torch.float64) for x in (log.v, log.q))
     with torch.no_grad():

@@ -1,7 +1,7 @@
 """Checkpoints that never run code (issue 23): tensors and plain data only, loaded with weights_only=True.
 
 A crafted ``.pt`` whose pickle would create a marker file when unpickled goes through every script that reads a
-checkpoint: each refuses it in one ``error: <argument>: ...`` line, exit 2, no traceback, and the marker is never
+checkpoint (compensate, export, simulate, evaluate, convergence, train resume=true): each refuses it in one ``error: <argument>: ...`` line, exit 2, no traceback, and the marker is never
 created (a control test shows that an unsafe load does create it). A checkpoint of the previous format (numpy
 values pickled in it) is refused with the conversion command, which round-trips it. Every value read is
 validated with the field named. The valid checkpoints are written by ``save_checkpoint`` from untrained networks
@@ -155,6 +155,8 @@ def test_plain_converts_numpy_tuples_dataclasses_and_refuses_the_rest():
     ("evaluate.py", ["checkpoint={base}/log.pt", "reverse_checkpoint={crafted}", "data=emps",
                      "data.path={tmp}/none.mat"], "reverse_checkpoint"),
     ("train.py", ["resume=true", "hydra.run.dir={crafted_dir}"], "resume"),
+    ("convergence.py", ["start_checkpoint={crafted}", "reverse_checkpoint={base}/reverse.pt"], "start_checkpoint"),
+    ("convergence.py", ["start_checkpoint={base}/start.pt", "reverse_checkpoint={crafted}"], "reverse_checkpoint"),
 ])
 def test_every_script_refuses_a_file_that_would_run_code(base, crafted, tmp_path, script, args, field):
     path, marker = crafted

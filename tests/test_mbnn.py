@@ -872,17 +872,22 @@ def test_reset_random_is_deterministic(nominal):
 
 @pytest.mark.parametrize("stribeck", (True, False))
 def test_joint_refinement_matches_analytic_friction(stribeck, fitted, nominal):
-    """The joint stage of fit_analytic brings the MBNN's friction close to the analytic bilinear model.
+    """The joint stage of fit_analytic, at its default 30 iterations, brings the MBNN's friction close to the
+    analytic bilinear model.
 
     Reference: eqs 15 and 13 stepped by hand with friction.z_update_bilinear / bilinear_friction on
-    a velocity record outside the teacher set (35 mm/s at 1.5 Hz, and 8 mm/s at 3 Hz).
+    a velocity record outside the teacher set (35 mm/s at 1.5 Hz, and 8 mm/s at 3 Hz), inside its range
+    (0.9 v_max = 90 mm/s, 1 to 5 Hz). Guaranteed: Levenberg-Marquardt accepts only steps that lower the
+    teacher set's cost. Expected: the held-out record's error is of the teacher set's size, and lower
+    than the separate fits'. The bound of 1 N depends on where the per-net fits (LBFGS, sensitive to
+    rounding) leave the nets, so it is checked where the pipeline stops, 30 iterations.
     """
     import copy
 
     p = nominal.friction
     separate, _ = fitted[stribeck]
     joint = copy.deepcopy(separate)
-    report = joint.refine_friction(p, iters=15)  # half of fit_analytic's 30: the test's time (~6 s a case)
+    report = joint.refine_friction(p)
     t = np.arange(1600) * T
     v = torch.from_numpy(np.stack([0.035 * np.sin(2 * np.pi * 1.5 * t), 0.008 * np.sin(2 * np.pi * 3.0 * t)]))
     z = torch.zeros(2, dtype=torch.float64)
@@ -897,10 +902,11 @@ def test_joint_refinement_matches_analytic_friction(stribeck, fitted, nominal):
         err_joint = float((joint(v)[0] - ref).pow(2).mean().sqrt())
     assert report["friction_rms_N"] < report["friction_rms_N_before_joint"]
     assert err_joint < err_sep, (err_joint, err_sep)
-    # N; measured (15 iterations) 0.37 without and 0.68 with Stribeck, against 0.46 and 4.4 N from the
-    # separate fits; 30 iterations: 0.37 and 0.58 (with the |v| input; nets of v alone: ~8 N, the sigma1
-    # cancellation)
-    assert err_joint < 1.0, err_joint
+    # measured held-out / teacher RMS: 0.60 and 0.92; 0.9 to 1.3 with Stribeck from the per-net fits of seeds 1-5
+    assert err_joint < 2.0 * report["friction_rms_N"], (err_joint, report)
+    # N; measured 0.37 without and 0.66 with Stribeck (the separate fits: 0.57 and 4.4 N); with Stribeck from
+    # the per-net fits of seeds 1-5: 0.30 to 0.37 N, and 0.41 to 1.25 N after 15 iterations
+    assert err_joint < 1.0, (err_joint, err_sep)
 
 
 def test_abs_input_fits_the_coefficient_functions_better(fitted, nominal):

@@ -81,18 +81,24 @@ def _number(x: Any) -> float:
 
 
 def table_cells(results: dict) -> dict[str, Any]:
-    """The Table 2-5 cells of a results.json: reduction %, the MBNN's error (mm/s), beats the paper."""
+    """The Table 2-5 cells of a results.json: reduction % (paired over the encoder phases) and its 95 % half-width,
+    the MBNN's error (mm/s, the phase mean) and its half-width, beats the paper (at the interval's worse end)."""
+    from .report import cell_reduction
+
     out: dict[str, Any] = {}
     cases = results["cases"]
     for cell, case, region, index in CELLS:
         if case not in cases:
             continue
         comp = cases[case]["regions"][region]
-        without, with_ = _number(comp["none"][index]), _number(comp["mbnn"][index])
-        red = 100.0 * (without - with_) / without if without > 0 else float("nan")
+        _number(comp["none"][index])
+        with_ = _number(comp["mbnn"][index])
+        red, hw = cell_reduction(comp, "mbnn", index)
         out[f"{cell}.reduction_pct"] = red
+        out[f"{cell}.reduction_pct_ci95"] = hw
         out[f"{cell}.mbnn_mm_s"] = with_
-        out[f"{cell}.beats_paper"] = bool(red >= PAPER[case][region][index][2])
+        out[f"{cell}.mbnn_mm_s_ci95"] = comp["mbnn"].get(f"{index}_ci95", float("nan"))
+        out[f"{cell}.beats_paper"] = bool(red - (hw if math.isfinite(hw) else 0.0) >= PAPER[case][region][index][2])
     if not out:
         raise ValueError("results.json holds none of Tables 2-5")
     return out
@@ -211,6 +217,9 @@ def groups(rows: list[dict], keys: list[str]) -> dict[tuple, list[dict]]:
 def spread(values: list[float]) -> dict[str, float]:
     """n, mean, sample std (n - 1; nan for one value), min and max."""
     n = len(values)
+    if not all(math.isfinite(v) for v in values):  # a half-width of a one-phase run is NaN: so is its spread
+        nan = float("nan")
+        return {"n": n, "mean": nan, "std": nan, "min": nan, "max": nan}
     return {"n": n, "mean": statistics.fmean(values), "std": statistics.stdev(values) if n > 1 else float("nan"),
             "min": min(values), "max": max(values)}
 

@@ -16,11 +16,11 @@ from test_scripts import ROOT, assert_one_line_error, run
 @pytest.mark.parametrize("override, field", [
     ("plant.true.J=0", "plant.true.J"), ("plant.nominal.B=-1", "plant.nominal.B"),
     ("plant.true.friction.sigma0=0", "plant.true.friction.sigma0"), ("plant.true.friction.Fc=-2", "plant.true.friction.Fc"),
-    ("plant.dt=0", "plant.dt"), ("plant.substeps=0", "plant.substeps"), ("plant.true.friction.Fs=1", "plant.true.friction.Fs"),
+    ("plant.dt=0", "plant.dt"), ("plant.integrator.substeps=0", "plant.integrator.substeps"), ("plant.true.friction.Fs=1", "plant.true.friction.Fs"),
     ("plant.true.J=nan", "plant.true.J"), ("plant.nominal.friction.vs=inf", "plant.nominal.friction.vs"),
     ("command.name=bogus", "command.name"), ("plant=bogus", "plant"),
     # a sampled loop that is unstable on the nominal plant, whether by its gains or by its sample time
-    ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("plant.dt=0.1 plant.substeps=1", "controller.bandwidth_hz"),
+    ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("plant.dt=0.1 plant.integrator.substeps=1", "controller.bandwidth_hz"),
     ("plant.dt=1", "plant.dt"), ("command.name=sine command.frequency_hz=5000", "command.frequency_hz"),
     ("foo=1", "foo: not a setting of simulate.py"), ("model.hidden=3", "model.hidden: not a setting of simulate.py"),
     ("+foo=1", "foo: not a setting of simulate.py"),  # '+' adds a key Hydra would pass on and the run ignore
@@ -83,7 +83,11 @@ def test_bad_input_leaves_no_empty_output_parents(tmp_path):
     ("plant=realistic plant.true.effects.pitch=0", "plant.true.effects.pitch"),
     # the negative direction's static level 0.5 x 27.9 N below its Coulomb level 0.88 x 16.3 N
     ("plant=realistic plant.true.effects.negative_static=0.5", "plant.true.effects.negative_static"),
-    ("plant.tolerance=-1", "plant.tolerance"),
+    ("plant.integrator.tolerance=-1", "plant.integrator.tolerance"),
+    ("plant.integrator.method=euler", "plant.integrator.method"), ("plant.integrator.max_steps=0", "plant.integrator.max_steps"),
+    # the settings that moved into plant.integrator: a line naming the new key
+    ("plant.tolerance=1e-5", "plant.tolerance: no longer a setting; use plant.integrator.tolerance"),
+    ("plant.substeps=4", "plant.substeps: no longer a setting; use plant.integrator.substeps"),
 ])
 def test_realistic_plant_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"

@@ -17,6 +17,7 @@ from lugre_torch.physics import _kernels as K
 from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
 from lugre_torch.physics import sensors as S
+from lugre_torch.physics.integrate import IntegratorConfig
 from lugre_torch.physics.loop import Compensator, Controller, Loop, run_closed_loop
 from lugre_torch.learning.sensor_model import alpha_beta_response
 from lugre_torch.errors import ConfigError
@@ -74,7 +75,8 @@ def closed_loop_reference(loop: Loop, v_ref, a_ref, estimator: str):
       true:   V = gv (nc R + dc FF) / (dc (z - p) + nc gv)
     (leaving them in costs ~1e-10 m/s of rounding in the direct-form filter).
     """
-    phi, gam = ros2_sample_map(loop.plant.J, loop.plant.B, loop.dt, loop.substeps)
+    assert loop.integrator.method == "fixed"  # the reference is the map of equal steps
+    phi, gam = ros2_sample_map(loop.plant.J, loop.plant.B, loop.dt, loop.integrator.substeps)
     p, f12, gx, gv = phi[1, 1], phi[0, 1], gam[0], gam[1]
     n_x = np.array([gx, f12 * gv - p * gx])
     # the hand-derived P_x and P_v are the state-space transfer functions (ss2tf itself is good to ~1e-8)
@@ -119,14 +121,15 @@ def test_frictionless_closed_loop_equals_transfer_functions(estimator):
     is off by 0.5e-9 (true velocity) to 2.5e-9 m/s (alpha-beta). So the
     reference plant is ROS2's own one-sample map, derived in
     ``ros2_sample_map`` from the method's definition (Verwer et al. 1999),
-    20 sub-steps; with it the loop matches to rounding, and the test holds
+    20 equal sub-steps (plant.integrator fixed(20)); with it the loop matches to rounding, and the test holds
     1e-11 m/s (measured ~5e-14). Commands: the paper's 40 sin(pi t) mm/s and
     an eq 42 motion start (40 mm/s, m = 4 1/s), 2 s each, feedforward on,
     alpha-beta filter (500 Hz) or the true velocity, no quantization/noise.
     The applied force u must match too (1e-8 N).
     """
     loop = Loop(plant=Stage(friction=NO_FRICTION), nominal=Stage(),
-                sensors=S.Sensors(quantization=False, estimator=estimator), controller=Controller(position_loop=False)).validate()
+                sensors=S.Sensors(quantization=False, estimator=estimator), controller=Controller(position_loop=False),
+                integrator=IntegratorConfig.fixed(20)).validate()
     t = C.time_grid(2.0, DT)
     cmds = [C.make_command("sin_pi", t), C.motion_start(t, 40.0, 4.0)]
     v_ref, a_ref, _ = C.stack(cmds)
@@ -330,8 +333,12 @@ def _loop(**kw) -> Loop:
 @pytest.mark.parametrize("loop,field", [
     (_loop(dt=0.0), "plant.dt"), (_loop(dt=-5e-4), "plant.dt"), (_loop(dt=float("nan")), "plant.dt"),
     (_loop(dt=float("inf")), "plant.dt"),
-    (_loop(substeps=0), "plant.substeps"), (_loop(substeps=-1), "plant.substeps"),
-    (_loop(substeps=1.5), "plant.substeps"),
+    (_loop(integrator=IntegratorConfig.fixed(0)), "plant.integrator.substeps"),
+    (_loop(integrator=IntegratorConfig.fixed(-1)), "plant.integrator.substeps"),
+    (_loop(integrator=IntegratorConfig.fixed(1.5)), "plant.integrator.substeps"),
+    (_loop(integrator=IntegratorConfig("ros2", -1.0)), "plant.integrator.tolerance"),
+    (_loop(integrator=IntegratorConfig("ros2", 1.0, 1, 0)), "plant.integrator.max_steps"),
+    (_loop(integrator=IntegratorConfig("adams")), "plant.integrator.method"),
     (_loop(plant=Stage(J=0.0)), "plant.true.J"), (_loop(plant=Stage(J=-1.0)), "plant.true.J"),
     (_loop(plant=Stage(B=0.0)), "plant.true.B"), (_loop(plant=Stage(B=float("nan"))), "plant.true.B"),
     (_loop(nominal=Stage(J=-5.37)), "plant.nominal.J"), (_loop(nominal=Stage(B=-1.0)), "plant.nominal.B"),
@@ -358,8 +365,10 @@ def test_loop_validate_rejects(loop, field):
 
 @pytest.mark.parametrize("substeps", [float("inf"), float("nan")])
 def test_loop_validate_rejects_nonfinite_substeps(substeps):
-    with pytest.raises(ConfigError, match=r"^plant\.substeps:"):
-        _loop(substeps=substeps).validate()
+    with pytest.raises(ConfigError, match=r"^plant\.integrator\.substeps:"):
+        _loop(integrator=IntegratorConfig.fixed(substeps)).validate()
+    with pytest.raises(ConfigError, match=r"^plant\.integrator\.tolerance:"):
+        _loop(integrator=IntegratorConfig("ros2", substeps)).validate()
 
 
 def test_run_closed_loop_rejects_bad_commands():
@@ -490,10 +499,11 @@ def test_sampled_loop_matrix_is_the_frictionless_loop(estimator):
     for bandwidth in (5.0, 150.0, 250.0):
         loop = Loop(plant=Stage(friction=NO_FRICTION), nominal=Stage(),
                     sensors=S.Sensors(quantization=False, estimator=estimator),
-                    controller=Controller(bandwidth_hz=bandwidth, feedforward=False), divergence_factor=1e300)
+                    controller=Controller(bandwidth_hz=bandwidth, feedforward=False), divergence_factor=1e300,
+                    integrator=IntegratorConfig.fixed(20))
         A = loop.sampled_loop_matrix()
         # the plant rows by ROS2's sample map (what the kernel integrates): y+ = Phi y + Gamma u, u = row 4 of A
-        phi, gam = ros2_sample_map(5.37, 111.65, DT, loop.substeps)
+        phi, gam = ros2_sample_map(5.37, 111.65, DT, loop.integrator.substeps)
         kp, ki = loop.controller_vector()[K.C_KP], loop.controller_vector()[K.C_KI]
         e_row = (A[4] - np.eye(5)[4]) / (ki * DT)  # I_k = I_{k-1} + Ki dt e_k
         u_row = kp * e_row + A[4]  # u_k = Kp e_k + I_k
@@ -531,39 +541,44 @@ def test_a_diverging_closed_loop_stops_with_one_line():
 
 
 @pytest.mark.parametrize("plant_name", ("table1", "realistic"))
-def test_compensated_figures_are_converged_in_the_plant_integration(plant_name):
-    """Issue 13 item 0: with the default error control (plant.tolerance 1e-5, at most 10 sub-steps), the
-    Table 2-3 figures (its start and first reversal: the command's first 1.4 s) of the uncompensated loop
-    and of the oracle change by < 1 % (measured: < 0.1 %) against a run refined x16 (320 equal sub-steps,
-    no error control) and against the default with the tolerance / 10; 20 equal sub-steps without error control are ~2 % off (the reversals), so the
-    comparison can fail. The encoder is off here: with it, a sub-nanometre change of x can flip a count
-    and move a figure by a few % (the phase-shift spread that reproduce.py reports beside each table).
+def test_default_integration_figures_agree_with_a_much_finer_integration(plant_name):
+    """The plant integration's convergence, apart from the encoder: the Table 2-3 figures (Emax, Erms of the start
+    and the first reversal: the command's first 1.4 s) of the uncompensated loop at the default integration (ros2,
+    tolerance 1, at most one step per sample) agree to 0.5 % with a much finer one (ros2, tolerance 0.01, at
+    most 20 sub-steps per sample; measured: 0.08 % table1, 0.09 % realistic). The encoder is off
+    (sensors.quantization=False), so one trajectory is deterministic in the integration: with it a sub-nanometre
+    change of x can flip a count and move a single trajectory's figure by a few %, which is why the project
+    reports figures as means over encoder phases. The comparison can fail: ros2 at tolerance 10 is 0.8 % off,
+    two equal sub-steps 7 %.
     """
     from lugre_torch.experiments.baselines import baseline_compensator
     from lugre_torch.experiments.compensate import _default_cases
     from lugre_torch.physics.loop import PlantConfig
 
     plant = PlantConfig() if plant_name == "table1" else PlantConfig.realistic()
+    assert plant.integrator == IntegratorConfig()
     sensors = S.Sensors(quantization=False)
     case = _default_cases()["table2_3"]
     case.regions.pop("reversal_2")
     t = C.time_grid(1.4, plant.dt)
     cmd = C.make_command(case.command, t)
-    comps = [baseline_compensator(name, plant) for name in ("none", "oracle")]
+    comps = [baseline_compensator("none", plant)]
 
-    def figures(**change):
+    def figures(integrator):
         import dataclasses
 
-        loop = dataclasses.replace(plant, **change).loop(sensors, Controller())
-        res = run_closed_loop(loop, np.stack([cmd.v] * 2), np.stack([cmd.a] * 2), np.stack([cmd.x] * 2), comps)
+        loop = dataclasses.replace(plant, integrator=integrator).loop(sensors, Controller())
+        res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, comps)
         out = []
         for t0, t1 in case.regions.values():
             w = (res.t >= t0) & (res.t < t1)
-            e = res.v_ref[:, w] - res.v[:, w]
-            out += [np.abs(e).max(axis=1), np.sqrt((e ** 2).mean(axis=1))]
-        return np.concatenate(out)
+            e = res.v_ref[0, w] - res.v[0, w]
+            out += [np.abs(e).max(), np.sqrt((e ** 2).mean())]
+        return np.array(out)
 
-    default = figures()
-    for refined in (figures(substeps=320, tolerance=0.0), figures(tolerance=1e-6)):
-        assert np.abs(default / refined - 1).max() < 0.01, np.abs(default / refined - 1).max()
-    assert np.abs(figures(tolerance=0.0) / figures(substeps=320, tolerance=0.0) - 1).max() > 0.005
+    default = figures(plant.integrator)
+    fine = figures(IntegratorConfig("ros2", plant.integrator.tolerance / 100, 20))
+    assert default.min() > 1e-3  # m/s: the uncompensated stage sticks (figures of mm/s)
+    assert np.abs(default / fine - 1).max() < 0.005, np.abs(default / fine - 1).max()
+    assert np.abs(figures(IntegratorConfig("ros2", 10.0)) / fine - 1).max() > 0.005
+    assert np.abs(figures(IntegratorConfig.fixed(2)) / fine - 1).max() > 0.02

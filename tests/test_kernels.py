@@ -20,6 +20,7 @@ from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
 from lugre_torch.physics import plant as P
 from lugre_torch.physics import sensors as S
+from lugre_torch.physics.integrate import IntegratorConfig
 from lugre_torch.physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
 from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1, realistic
 from lugre_torch.physics.plant import plant_vector
@@ -47,9 +48,9 @@ def loop(nominal) -> Loop:
     return Loop(plant=drifted_table1(), nominal=nominal).validate()
 
 
-def _vec(p: LuGre, J: float = 5.37, B: float = 111.65, effects=None, tolerance: float = 0.0) -> np.ndarray:
+def _vec(p: LuGre, J: float = 5.37, B: float = 111.65, effects=None) -> np.ndarray:
     stage = Stage(J=J, B=B, friction=p) if effects is None else Stage(J=J, B=B, friction=p, effects=effects)
-    return plant_vector(stage, StribeckSwitch(), tolerance)
+    return plant_vector(stage, StribeckSwitch())
 
 
 X = RNG.uniform(-0.06, 0.06, V.size)  # m, positions along the guide
@@ -158,24 +159,93 @@ def test_ros2_step_equals_plant_ros2_step(name):
                 assert got[i] == pytest.approx(ref[i][k], rel=0, abs=scale[i])
 
 
-@pytest.mark.parametrize("name, substeps, tolerance", (("table1", 1, 0.0), ("table1", 20, 0.0),
-                                                       ("realistic", 20, 0.0), ("realistic", 20, 1e-6)))
-def test_stage_substeps_equals_stage_step(name, substeps, tolerance):
-    """One held-force sample from many states, fixed or error-controlled: the kernel equals ``plant.stage_step``."""
-    stage = STAGES[name]
+# every method of physics.integrate: the default, a tighter ros2 with several sub-steps, the step-doubling rule, and
+# equal sub-steps
+INTEGRATORS = {"ros2": IntegratorConfig(), "ros2_tight": IntegratorConfig("ros2", 1e-2, 4),
+               "ros2_doubling": IntegratorConfig("ros2_doubling", 1e-4, 10), "fixed1": IntegratorConfig.fixed(1),
+               "fixed20": IntegratorConfig.fixed(20)}
+
+
+def _carry_rows(stage: Stage):
+    """Initial states and held forces of rows that, within a few samples, stick, break away and reverse.
+
+    Row 0 at rest under 2 Fs (the bristles deflect, then it breaks away), row 1 at rest under 0.5 Fc (it sticks),
+    rows 2 and 3 sliding at +4 / -6 mm/s (bristles at the Coulomb deflection) pushed the other way by 1.4 Fs
+    (v crosses zero within 1-2 samples, the stage reverses), row 4 creeping at 1 mm/s under Fc (it stops).
+    """
     p = stage.friction
+    v0 = np.array([0.0, 0.0, 4e-3, -6e-3, 1e-3])
+    z0 = np.sign(v0) * p.Fc / p.sigma0
+    u = np.array([2.0 * p.Fs, 0.5 * p.Fc, -1.4 * p.Fs, 1.4 * p.Fs, p.Fc])
+    x0 = np.array([0.0, 1e-3, -2e-3, 4e-3, 0.01])
+    return x0, v0, z0, u
+
+
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+@pytest.mark.parametrize("name", STAGES)
+def test_stage_sample_equals_stage_step(name, integrator):
+    """The kernel's sample (``stage_sample``) equals ``plant.stage_step`` for every method of physics.integrate.
+
+    (a) One held-force sample from 60 random states (a fresh controller, h = 0): x, v, z to 1e-15 m, 1e-13 m/s,
+    1e-12 Fs / sigma0, the proposed next step to 1e-12. (b) 8 consecutive samples of the rows of ``_carry_rows``
+    (a break-away, a stick, two velocity zero crossings within 3 samples, a stop), each side carrying its own
+    controller state (h, err_prev) from sample to sample: x, v, z to 1e-12 relative (of each signal's largest
+    magnitude; measured <= 3e-15). The carried state is compared looser: err_prev is the scaled estimate
+    h (k1 + k2) / 2, whose terms cancel (most where v is near 0), and the PI controller feeds its rounding into
+    the next steps, which grows ~x3 a sample (measured over 8 samples: h 4e-10, err_prev 2e-7 relative; over 30
+    samples the two step sequences part and the states differ at the tolerance's level, ~1e-9).
+    The rows really break away, reverse and stick; under ros2 the carried step is below dt / substeps at some
+    sample start (the state matters).
+    """
+    stage = STAGES[name]
+    cfg = INTEGRATORS[integrator]
+    ig = cfg.vector()
+    p = stage.friction
+    pv = plant_vector(stage, StribeckSwitch())
+    tensor = torch.tensor
+    # (a) one sample from many states
     n = 60
     v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
     x0, u = X[:n], RNG.uniform(-40.0, 40.0, n)
-    pv = plant_vector(stage, StribeckSwitch(), tolerance)
     with torch.no_grad():
-        x, v, z = (t.numpy() for t in P.stage_step(torch.tensor(x0), torch.tensor(v0), torch.tensor(z0),
-                                                   torch.tensor(u), stage, DT, substeps, True, 0.3, tolerance))
+        x, v, z, (h, _errp) = P.stage_step(tensor(x0), tensor(v0), tensor(z0), tensor(u), stage, DT, cfg, True, 0.3)
     for k in range(n):
-        kx, kv, kz = K.stage_substeps(x0[k], v0[k], z0[k], u[k], pv, True, DT, substeps, 0.3)
-        assert kx == pytest.approx(x[k], rel=0, abs=1e-15)
-        assert kv == pytest.approx(v[k], rel=0, abs=1e-13)
-        assert kz == pytest.approx(z[k], rel=0, abs=1e-12 * p.Fs / p.sigma0)
+        kx, kv, kz, kh, _ke, steps = K.stage_sample(x0[k], v0[k], z0[k], u[k], pv, True, DT, ig, 0.3, 0.0, 1.0)
+        assert steps >= 1
+        assert kx == pytest.approx(float(x[k]), rel=0, abs=1e-15)
+        assert kv == pytest.approx(float(v[k]), rel=0, abs=1e-13)
+        assert kz == pytest.approx(float(z[k]), rel=0, abs=1e-12 * p.Fs / p.sigma0)
+        if cfg.method != "fixed":
+            assert kh == pytest.approx(float(h[k]), rel=1e-12)
+    # (b) consecutive samples, the controller state carried on both sides
+    x0, v0, z0, u = _carry_rows(stage)
+    m, nb = 8, len(x0)
+    traj_k, traj_t = np.zeros((m + 1, 5, nb)), np.zeros((m + 1, 5, nb))
+    ks = [list(r) for r in zip(x0, v0, z0, np.zeros(nb), np.ones(nb))]  # the kernel's (x, v, z, h, errp) per row
+    xt, vt, zt, state = tensor(x0), tensor(v0), tensor(z0), None
+    traj_k[0, :3], traj_t[0, :3] = (x0, v0, z0), (x0, v0, z0)
+    for j in range(m):
+        t = 0.3 + j * DT
+        for b in range(nb):
+            *ks[b], steps = K.stage_sample(*ks[b][:3], u[b], pv, True, DT, ig, t, *ks[b][3:])
+            assert steps >= 1
+        with torch.no_grad():
+            xt, vt, zt, state = P.stage_step(xt, vt, zt, tensor(u), stage, DT, cfg, True, t, state)
+        traj_k[j + 1] = np.array(ks).T
+        traj_t[j + 1] = np.stack([xt.numpy(), vt.numpy(), zt.numpy(), state[0].numpy(), state[1].numpy()])
+    for i, what in enumerate(("x", "v", "z")):
+        np.testing.assert_allclose(traj_k[:, i], traj_t[:, i], rtol=1e-12, atol=1e-12 * np.abs(traj_t[:, i]).max(),
+                                   err_msg=what)
+    if cfg.method != "fixed":
+        np.testing.assert_allclose(traj_k[1:, 3], traj_t[1:, 3], rtol=1e-9, atol=0, err_msg="h")
+        np.testing.assert_allclose(traj_k[1:, 4], traj_t[1:, 4], rtol=1e-6, atol=0, err_msg="err_prev")
+    xk, vk = traj_k[:, 0], traj_k[:, 1]
+    assert vk[-1, 0] > 5e-3  # row 0 broke away (pre-sliding stays below 1 mm/s)
+    assert abs(xk[-1, 1] - x0[1]) < 2 * u[1] / p.sigma0  # row 1 sticks: a bristle deflection, no sliding
+    # rows 2 and 3 reverse within the first 3 samples (their later samples start from the far side of the kink)
+    assert vk[3, 2] < 0 < vk[3, 3] and vk[-1, 2] < -1e-3 and vk[-1, 3] > 1e-3
+    if cfg.method == "ros2":
+        assert (traj_k[1:-1, 3] < DT / cfg.substeps * (1 - 1e-9)).any()  # a carried step below the largest
 
 
 def _switch_reference(v, mode_paper, v_exit, v_still, rearm, dt):
@@ -219,7 +289,7 @@ def test_update_switch_equals_the_stribeck_switch_rule(mode):
 def test_open_loop_equals_simulate_open_loop_torch():
     """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
 
-    A batch of three force sequences (sticking, breaking away, reversing) on
+    Both at the default integration (ros2, its step controller's state carried over 1000 samples). A batch of three force sequences (sticking, breaking away, reversing) on
     Table 1, Stribeck always on (switch None and mode 'always' alike).
     """
     stage = Stage()

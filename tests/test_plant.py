@@ -6,6 +6,7 @@ float64 throughout.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,11 +15,27 @@ import torch
 from scipy.integrate import solve_ivp
 
 from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import commands as C
 from lugre_torch.physics import plant
 from lugre_torch.errors import ConfigError
-from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch
+from lugre_torch.physics.integrate import METHODS, IntegratorConfig
+from lugre_torch.physics.loop import Compensator, Loop, run_closed_loop, run_closed_loop_external
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
+from lugre_torch.physics.sensors import Sensors
+
+from conftest import lugre_force_ref, radau_held_force
 
 DT = 5e-4  # the paper's sample time
+
+
+@pytest.fixture(scope="module")
+def sine_radau():
+    """u = 30 sin(2 pi t) N held per 0.5 ms sample for 1.2 s on the Table 1 stage, and Radau's states at the
+    sample instants (conftest.radau_held_force, rtol 1e-10): (t, u, states (N, 3)); shared by the tests below."""
+    n = 2400
+    t = np.arange(n) * DT
+    u = 30.0 * np.sin(2 * np.pi * t)
+    return t, u, radau_held_force(Stage(), u, DT, atol=[1e-13, 1e-12, 1e-16])
 
 
 def _first_peak(f: np.ndarray, t: np.ndarray) -> tuple[float, float]:
@@ -34,8 +51,10 @@ def _first_peak(f: np.ndarray, t: np.ndarray) -> tuple[float, float]:
 # ---------------------------------------------------------------------------
 # 1. The Table 1 stage against a stiff reference solver
 # ---------------------------------------------------------------------------
-def test_table1_stage_matches_radau_through_start_and_reversals(ref):
-    """simulate_open_loop (ROS2, 20 sub-steps) vs Radau (rtol 1e-10) under the same held force.
+@pytest.mark.parametrize("integrator", ("fixed20", "default"))
+def test_table1_stage_matches_radau_through_start_and_reversals(sine_radau, integrator):
+    """simulate_open_loop (ROS2: 20 equal sub-steps, or the default ros2 error control) vs Radau (rtol 1e-10)
+    under the same held force.
 
     u = 30 sin(2 pi t) N held per sample of 0.5 ms for 1.2 s on the Table 1
     stage: the stage sticks (pre-sliding, |v| < 1 mm/s) while |u| < ~Fs,
@@ -43,16 +62,16 @@ def test_table1_stage_matches_radau_through_start_and_reversals(ref):
     Radau solve of eqs 1-4 (conftest.stage_ode) from the previous state.
     The velocity RMS error must be at most 0.1 % of the peak velocity over
     the whole record and within each region (start, each reversal).
-    Measured: 0.024 % overall (max 0.13 %), 0.028 % over the start, 0.010 %
+    Measured (20 sub-steps): 0.024 % overall (max 0.13 %), 0.028 % over the start, 0.010 %
     around each reversal; position 0.02 % of its peak; friction RMS 0.10 N
-    (bound 1 % of Fc = 0.13 N; the error sits in the sharp break-away).
+    (bound 1 % of Fc = 0.13 N; the error sits in the sharp break-away). The default
+    (ros2, tolerance 1, one step at most per sample): 0.031 % overall (max 0.17 %),
+    position 0.03 %, friction RMS 0.056 N.
     """
     stage = Stage()
-    n = 2400
-    t = np.arange(n) * DT
-    u = 30.0 * np.sin(2 * np.pi * t)
-    sim = plant.simulate_open_loop(u, stage)
-    y_ref = ref.radau_held_force(stage, u, DT, atol=[1e-13, 1e-12, 1e-16])
+    t, u, y_ref = sine_radau
+    cfg = IntegratorConfig.fixed(20) if integrator == "fixed20" else IntegratorConfig()
+    sim = plant.simulate_open_loop(u, stage, integrator=cfg)
     v, v_ref = sim.v[0], y_ref[:, 1]
     peak = np.abs(v_ref).max()
     err = v - v_ref
@@ -70,8 +89,37 @@ def test_table1_stage_matches_radau_through_start_and_reversals(ref):
         assert rms(err[m]) <= 1e-3 * peak, rms(err[m]) / peak
     # position and friction force follow too
     assert np.abs(sim.x[0] - y_ref[:, 0]).max() <= 1e-3 * np.abs(y_ref[:, 0]).max()
-    F_ref = ref.lugre_force_ref(v_ref, y_ref[:, 2], stage.friction)
+    F_ref = lugre_force_ref(v_ref, y_ref[:, 2], stage.friction)
     assert rms(sim.friction[0] - F_ref) <= 1e-2 * stage.friction.Fc
+
+
+def test_ros2_error_at_the_samples_shrinks_with_the_tolerance(sine_radau):
+    """The ``ros2`` method (embedded error estimate, PI step control carried from sample to sample) against Radau
+    on the sine force of ``sine_radau`` (a break-away at ~0.12 s, two velocity reversals): the largest error at the
+    sample instants in x, v, z and the friction force, at tolerance 1 (the default) and 0.01.
+
+    The controlled estimate is the first-order solution's local error, O(h^2), while the kept second-order solution's
+    is O(h^3): h ~ tol^(1/2), steps ~ tol^(-1/2), so the global error goes ~ tol. Required: every error at 0.01 at
+    least 5x smaller than at 1 (measured 85-86x), and |v - v_Radau| at 0.01 within a tenth of the velocity one
+    encoder count per sample stands for, BLU / dt / 10 = 1.6e-5 m/s (measured 2.8e-6; at tolerance 1: 2.4e-4),
+    so that the integration does not move what the loop measures; friction within 1 % of Fc (measured 0.004 N).
+    """
+    stage = Stage()
+    t, u, y_ref = sine_radau
+    v_ref = y_ref[:, 1]
+    moving = t > 0.01
+    assert np.abs(v_ref[t < 0.1]).max() < 1e-3 < 0.03 < np.abs(v_ref[(t > 0.15) & (t < 0.45)]).max()
+    assert np.count_nonzero(moving[1:] & (np.diff(np.sign(v_ref)) != 0)) == 2
+    F_ref = lugre_force_ref(v_ref, y_ref[:, 2], stage.friction)
+    errors = {}
+    for tol in (1.0, 0.01):
+        sim = plant.simulate_open_loop(u, stage, integrator=IntegratorConfig("ros2", tol))
+        errors[tol] = np.array([np.abs(sim.x[0] - y_ref[:, 0]).max(), np.abs(sim.v[0] - v_ref).max(),
+                                np.abs(sim.z[0] - y_ref[:, 2]).max(), np.abs(sim.friction[0] - F_ref).max()])
+    assert np.all(errors[0.01] * 5 <= errors[1.0]), errors
+    blu = Sensors().blu
+    assert errors[0.01][1] <= blu / DT / 10, errors[0.01]
+    assert errors[0.01][3] <= 1e-2 * stage.friction.Fc, errors[0.01]
 
 
 # ---------------------------------------------------------------------------
@@ -96,7 +144,7 @@ def test_stage_bounded_at_any_step_size(dt):
     t = np.arange(n) * dt
     U = np.stack([30 * np.sin(2 * np.pi * t), 100 * np.sin(2 * np.pi * 0.7 * t), np.where(t < 10, 200.0, -200.0),
                   15 * np.sign(np.sin(2 * np.pi * t))])
-    sim = plant.simulate_open_loop(U, stage, dt=dt, substeps=1)
+    sim = plant.simulate_open_loop(U, stage, dt=dt, integrator=IntegratorConfig.fixed(1))
     assert np.isfinite(sim.x).all() and np.isfinite(sim.v).all() and np.isfinite(sim.z).all()
     v_bound = (np.abs(U).max(axis=1) + p.Fs) / stage.B
     assert np.all(np.abs(sim.v).max(axis=1) <= v_bound)
@@ -111,7 +159,7 @@ def test_stage_bounded_at_any_step_size(dt):
         Ut = torch.tensor(U[:, :m])
         for k in range(m):
             np.testing.assert_allclose(v.numpy(), sim.v[:, k], rtol=1e-11, atol=1e-14)
-            x, v, z = plant.stage_step(x, v, z, Ut[:, k], stage, dt, 1)
+            x, v, z, _ = plant.stage_step(x, v, z, Ut[:, k], stage, dt, IntegratorConfig.fixed(1))
 
 
 def test_explicit_euler_diverges_where_ros2_does_not():
@@ -135,7 +183,7 @@ def test_explicit_euler_diverges_where_ros2_does_not():
                 k_blow = k
                 break
     assert k_blow is not None and k_blow * DT < 0.2
-    sim = plant.simulate_open_loop(u, stage, dt=DT, substeps=1)
+    sim = plant.simulate_open_loop(u, stage, dt=DT, integrator=IntegratorConfig.fixed(1))
     assert np.isfinite(sim.v).all() and 0.1 < np.abs(sim.v).max() < 0.15
 
 
@@ -164,7 +212,7 @@ def test_presliding_spring_like_displacement(ref):
 
     dt, n = 1e-3, 4000
     t = np.arange(n) * dt
-    sim = plant.simulate_open_loop(force(t + dt / 2), stage, dt=dt, substeps=20)
+    sim = plant.simulate_open_loop(force(t + dt / 2), stage, dt=dt, integrator=IntegratorConfig.fixed(20))
     sol = solve_ivp(ref.stage_ode(stage, lambda tt, x: float(force(tt))), (0.0, t[-1]), np.zeros(3),
                     atol=[1e-14, 1e-13, 1e-15], t_eval=t, max_step=0.01, **ref.RADAU)
     assert sol.success
@@ -209,7 +257,7 @@ def test_break_away_force_falls_with_force_rate(ref):
     for r in rates:
         n = int(round(2.0 / r / dt))
         t = np.arange(n) * dt
-        sim = plant.simulate_open_loop(r * (t + dt / 2), stage, dt=dt, substeps=10)
+        sim = plant.simulate_open_loop(r * (t + dt / 2), stage, dt=dt, integrator=IntegratorConfig.fixed(10))
         sol = solve_ivp(ref.stage_ode(stage, lambda tt, x, r=r: r * tt), (0.0, t[-1]), np.zeros(3),
                         atol=[1e-14, 1e-12, 1e-15], dense_output=True, **ref.RADAU)
         assert sol.success
@@ -231,7 +279,7 @@ def test_break_away_force_falls_with_force_rate(ref):
 def test_stick_slip_limit_cycle(ref):
     """Unit mass pulled by a spring k = 2 N/m whose end moves at 0.1 m/s: u = k (0.1 t - x).
 
-    Plant: one compiled ROS2 sample (``_kernels.stage_substeps``, 20 sub-steps)
+    Plant: one compiled ROS2 sample (``_kernels.stage_sample``, 20 equal sub-steps)
     per 1 ms, the spring force recomputed each sample from the sampled x and
     held. Reference: Radau with the spring inside the ODE. The motion is a
     stick-slip limit cycle: slips (v > 0.05 m/s) recur with a period of
@@ -251,10 +299,12 @@ def test_stick_slip_limit_cycle(ref):
     xr, vr, zr = sol.y
     pv = plant.plant_vector(stage, StribeckSwitch(mode="always"))
     X, V, Z = (np.zeros_like(t) for _ in range(3))
+    ig = IntegratorConfig.fixed(20).vector()
     x = v = z = 0.0
     for i in range(len(t)):
         X[i], V[i], Z[i] = x, v, z
-        x, v, z = K.stage_substeps(x, v, z, k_s * (v_d * t[i] - x), pv, True, dt, 20, t[i])
+        x, v, z, _h, _errp, steps = K.stage_sample(x, v, z, k_s * (v_d * t[i] - x), pv, True, dt, ig, t[i], 0.0, 1.0)
+        assert steps == 20
     F, Fr = ref.lugre_force_ref(V, Z, p), ref.lugre_force_ref(vr, zr, p)
 
     def slip_onsets(vel):
@@ -291,7 +341,7 @@ def test_gradcheck_stage_step():
     u = torch.tensor([20.0, -18.0], **f64)
 
     def fn(x, v, zs, u):
-        x1, v1, z1 = plant.stage_step(x, v, 1e-6 * zs, u, stage, DT, 4)
+        x1, v1, z1, _ = plant.stage_step(x, v, 1e-6 * zs, u, stage, DT, IntegratorConfig.fixed(4))
         assert torch.all(torch.sign(v1) == torch.sign(v))
         return torch.cat([x1 * 1e3, v1 * 1e2, z1 * 1e6])
 
@@ -325,9 +375,10 @@ def test_stage_defaults_are_table1_and_valid():
 
 @pytest.mark.parametrize("kwargs,field", [
     (dict(dt=0.0), "dt"), (dict(dt=-5e-4), "dt"), (dict(dt=float("nan")), "dt"), (dict(dt=float("inf")), "dt"),
-    (dict(substeps=0), "substeps"), (dict(substeps=-3), "substeps"), (dict(substeps=2.5), "substeps"),
-    (dict(substeps=float("inf")), "substeps"), (dict(substeps=float("nan")), "substeps"),
-    (dict(substeps="3"), "substeps"),
+    *((dict(integrator=IntegratorConfig.fixed(n)), "integrator.substeps") for n in (0, -3, 2.5, float("inf"),
+                                                                                    float("nan"), "3")),
+    (dict(integrator=IntegratorConfig("ros2", 0.0)), "integrator.tolerance"),
+    (dict(integrator=IntegratorConfig("rk4")), "integrator.method"),
 ])
 def test_simulate_open_loop_rejects(kwargs, field):
     with pytest.raises(ConfigError, match=rf"^{field}: must be"):
@@ -379,3 +430,112 @@ def test_drifted_table1_is_table1_times_the_documented_drift():
         ref = getattr(table1, name) if name in ("J", "B") else getattr(table1.friction, name)
         assert got == pytest.approx(ref * factor, rel=1e-12), name
     assert true.friction.sigma2 == table1.friction.sigma2 == 0.0
+
+
+# ---------------------------------------------------------------------------
+# 10. The integrator's settings, its step budget, the per-row encoder phases
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("change, field", [
+    (dict(method="euler"), "method"), (dict(method=""), "method"),
+    *((dict(tolerance=x), "tolerance") for x in (0.0, -1.0, float("nan"), float("inf"), "1", True, None)),
+    *((dict(substeps=x), "substeps") for x in (0, -1, 1.5, float("inf"), float("nan"), "3", True)),
+    *((dict(max_steps=x), "max_steps") for x in (0, -5, 2.5, float("nan"), "100")),
+])
+def test_integrator_config_validate_names_the_field(change, field):
+    """IntegratorConfig.validate refuses a bad method, tolerance, substeps or max_steps with its dotted path: the
+    loop's (plant.integrator.<field>), simulate_open_loop's (integrator.<field>), and vector() validates too."""
+    bad = IntegratorConfig(**change)
+    with pytest.raises(ConfigError, match=rf"^plant\.integrator\.{field}: must be"):
+        bad.validate()
+    with pytest.raises(ConfigError, match=rf"^plant\.integrator\.{field}: must be"):
+        Loop(plant=Stage(), nominal=Stage(), integrator=bad).validate()
+    with pytest.raises(ConfigError, match=rf"^integrator\.{field}: must be"):
+        plant.simulate_open_loop(np.zeros(4), Stage(), integrator=bad)
+    with pytest.raises(ConfigError, match=rf"^plant\.integrator\.{field}:"):
+        bad.vector()
+
+
+def test_integrator_config_defaults_and_vector():
+    """The default is ros2 at tolerance 1, one step at most per sample; fixed(n) is n equal steps; vector() packs
+    the method code, the settings and the controller constants the kernels read (at integrate's I_* slots)."""
+    from lugre_torch.physics import integrate as I
+
+    cfg = IntegratorConfig().validate()
+    assert (cfg.method, cfg.tolerance, cfg.substeps, cfg.max_steps) == ("ros2", 1.0, 1, 20000)
+    assert dataclasses.asdict(IntegratorConfig.fixed(7)) == dict(method="fixed", tolerance=1.0, substeps=7,
+                                                                 max_steps=20000)
+    for method, code in METHODS.items():
+        vec = IntegratorConfig(method, 0.25, 3, 99).vector()
+        assert vec.shape == (I.N_INTEG,)
+        assert (vec[I.I_METHOD], vec[I.I_TOL], vec[I.I_SUBSTEPS], vec[I.I_MAXSTEPS]) == (code, 0.25, 3, 99)
+        assert (vec[I.I_ERRX], vec[I.I_ERRV], vec[I.I_ERRZ]) == (I.ERR_X, I.ERR_V, I.ERR_Z)
+        assert (vec[I.I_KI], vec[I.I_KP], vec[I.I_SAFETY], vec[I.I_FACMIN], vec[I.I_FACMAX]) == (
+            I.PI_KI, I.PI_KP, I.SAFETY, I.FAC_MIN, I.FAC_MAX)
+
+
+def test_a_run_past_the_step_budget_stops_naming_the_tolerance():
+    """IntegratorConfig('ros2', 1e-12, 1, max_steps=50): a sample of the moving stage needs far more than 50 ROS2
+    steps at that tolerance, so the run stops at the first such sample with a ConfigError that starts with the
+    tolerance's path: plant.integrator.tolerance for the closed loop (the kernel's and the external loop),
+    integrator.tolerance for simulate_open_loop. The kernel stops the row there (status -(k + 1), NaN after), so
+    the refusal costs a few samples' work, not the run's. Within the budget, a run reports its ROS2 steps
+    (ClosedLoopResult.steps): n per sample under fixed(n), >= 1 per sample under ros2.
+    """
+    tight = IntegratorConfig("ros2", 1e-12, 1, max_steps=50)
+    loop = Loop(plant=Stage(), nominal=Stage(), integrator=tight).validate()
+    cmd = C.make_command("sin_pi", C.time_grid(2.0, DT))
+    with pytest.raises(ConfigError, match=r"^plant\.integrator\.tolerance: too tight to integrate"):
+        run_closed_loop(loop, np.stack([cmd.v] * 2), np.stack([cmd.a] * 2), np.stack([cmd.x] * 2))
+    with pytest.raises(ConfigError, match=r"^plant\.integrator\.tolerance: too tight to integrate"):
+        run_closed_loop_external(loop, cmd.v, cmd.a, cmd.x, lambda v, t: 0.0)
+    u = np.full(4000, 30.0)
+    with pytest.raises(ConfigError, match=r"^integrator\.tolerance: too tight to integrate"):
+        plant.simulate_open_loop(u, Stage(), integrator=tight)
+    # the kernel's record of it: the row stops at the first sample past the budget
+    out = [np.empty((1, u.size)) for _ in range(4)] + [np.empty((1, u.size), dtype=np.bool_)]
+    status = np.zeros(1, dtype=np.int64)
+    K.open_loop(u[None], plant.plant_vector(Stage(), StribeckSwitch(mode="always")), DT, tight.vector(),
+                np.zeros(1), np.zeros(1), np.zeros(1), *out, status)
+    k = -int(status[0]) - 1
+    assert 0 <= k < 5  # 30 N from rest: the first samples already need the budget
+    assert np.isnan(out[1][0, k + 1:]).all() and np.isfinite(out[1][0, :k + 1]).all()
+    # within the budget: the steps it took
+    short = C.make_command("sin_pi", C.time_grid(0.3, DT))
+    res = run_closed_loop(dataclasses.replace(loop, integrator=IntegratorConfig.fixed(3)), short.v, short.a, short.x)
+    assert res.steps.tolist() == [3 * short.v.size]
+    res = run_closed_loop(dataclasses.replace(loop, integrator=IntegratorConfig()), short.v, short.a, short.x)
+    assert res.steps[0] >= short.v.size and res.steps.dtype == np.int64
+
+
+def test_per_row_offsets_equal_separate_runs_at_each_position_offset():
+    """run_closed_loop(..., offsets=[0, 0.3, 0.7] BLU): row b equals, sample for sample and bit for bit, a run of
+    that row alone with sensors.position_offset = offsets[b] (and the external loop's at that offset); the
+    default offsets are sensors.position_offset for every row. The encoder is on (the offsets shift its count
+    grid) and noise off (a batch draws other noise than a single run); the rows differ (the phase acts).
+    """
+    blu = Sensors().blu
+    offsets = np.array([0.0, 0.3, 0.7]) * blu
+    loop = Loop(plant=drifted_table1(), nominal=Stage()).validate()
+    cmd = C.make_command("sin_2pi", C.time_grid(0.6, DT))
+    rows = [np.stack([a] * 3) for a in (cmd.v, cmd.a, cmd.x)]
+    comps = [Compensator("none"), Compensator("none"), Compensator("observer", friction=drifted_table1().friction)]
+    batch = run_closed_loop(loop, *rows, comps, offsets=offsets)
+    names = ("x", "v", "z", "friction", "stribeck", "v_meas", "u", "compensation", "x_meas", "steps")
+    for b, off in enumerate(offsets):
+        alone = dataclasses.replace(loop, sensors=dataclasses.replace(loop.sensors, position_offset=float(off)))
+        one = run_closed_loop(alone, cmd.v, cmd.a, cmd.x, [comps[b]])
+        for name in names:
+            np.testing.assert_array_equal(getattr(batch, name)[b], getattr(one, name)[0], err_msg=f"{name}, row {b}")
+        if comps[b].kind == "none":
+            ext = run_closed_loop_external(alone, cmd.v, cmd.a, cmd.x, lambda v, t: 0.0)
+            for name in ("x", "v", "v_meas", "u", "x_meas", "steps"):
+                np.testing.assert_array_equal(getattr(ext, name)[0], getattr(one, name)[0], err_msg=f"external {name}")
+    assert np.abs(batch.x_meas[0] - batch.x_meas[1]).max() > 0.5 * blu  # another count grid
+    assert np.abs(batch.v[0] - batch.v[1]).max() > 1e-6  # and so another trajectory
+    # the default: every row at sensors.position_offset
+    shifted = dataclasses.replace(loop, sensors=dataclasses.replace(loop.sensors, position_offset=float(offsets[1])))
+    same = run_closed_loop(shifted, *rows, [Compensator("none")] * 3)
+    explicit = run_closed_loop(shifted, *rows, [Compensator("none")] * 3, offsets=np.full(3, offsets[1]))
+    for name in names:
+        np.testing.assert_array_equal(getattr(same, name), getattr(explicit, name), err_msg=name)
+    np.testing.assert_array_equal(same.v[0], batch.v[1])

@@ -285,7 +285,7 @@ def test_reproduce_tiny(tmp_path):
     # one lead (no screening), two encoder phases, a round on compensated records (the new ones alone), a variant
     # with a direction input beside the velocity-only pair
     run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
-        "phase.count=2", "training.rounds=1", "training.round_data=new",
+        "phase.count=2", "selection.phase_count=2", "training.rounds=1", "training.round_data=new",
         "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", "mbnn_inputs=[direction]",
         f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",

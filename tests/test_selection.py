@@ -136,7 +136,7 @@ def test_validation_score_is_the_mean_error_relative_to_none():
     cases = {"a": CaseConfig("sine", 1.0, 0.0, {"start": [0.0, 0.25], "reversal": [0.4, 0.6]}, amplitude_mm_s=30.0,
                              frequency_hz=1.0),
              "b": CaseConfig("start", 0.5, 0.1, {"start": [0.1, 0.5]}, amplitude_mm_s=35.0, rate=5.0)}
-    sel = SelectionConfig(cases=cases)
+    sel = SelectionConfig(cases=cases, phase_count=None)  # null: the phase config's count
     phase = PhaseConfig(count=3, seed=4)
     val = Validator(sel, plant, Sensors(), Controller(), phase)
     oracle = Compensator("observer", friction=plant.true.friction, switch=plant.stribeck)

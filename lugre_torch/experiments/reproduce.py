@@ -468,7 +468,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                                                       variant["rounds"])
             times["inputs_variant_s"] = time.time() - t1
         selection = {
-            "rule": rule_text(sel, cfg.training, cfg.inputs_variant(), cfg.phase.count),
+            "rule": rule_text(sel, cfg.training, cfg.inputs_variant(), chooser.validator.phase.count),
             "chosen": {"input_lead": lead, "identify_plant": cfg.model.identify_plant, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
                        "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
                        "rounds": kept_round, "inputs": chosen_inputs},
@@ -504,11 +504,12 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     if selection:
         results["selection"] = selection
         results["validation"] = {"cases": val_tables, "scores": val_scores, "scores_by_phase": val_by_phase,
-                                 "phases": cfg.phase.count, "offsets_blu": [float(f) for f in chooser.validator.fractions],
+                                 "phases": chooser.validator.phase.count,
+                                 "offsets_blu": [float(f) for f in chooser.validator.fractions],
                                  "windows_s": {k: {r: list(w) for r, w in c.regions.items()}
                                                for k, c in cfg.selection.cases.items()},
                                  "score_rule": f"mean over the regions, {list(cfg.selection.indices)} and "
-                                               f"{cfg.phase.count} encoder phases of E / E_none",
+                                               f"{chooser.validator.phase.count} encoder phases of E / E_none",
                                  "plant": cfg.plant.name}
     write_outputs(ccfg, out, results, case_runs, progress=False)
     summary: dict[str, Any] = {

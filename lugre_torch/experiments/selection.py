@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -89,6 +89,9 @@ class SelectionConfig:
     enabled: bool = True  # false: the configured model.input_lead, blend.t1/t2 and region budgets, as before
     cases: dict[str, CaseConfig] = field(default_factory=_validation_cases)
     indices: list[str] = field(default_factory=lambda: list(INDICES))  # the indices the score averages
+    # encoder phases of every validation score (phase.seed's stratified offsets); null: phase.count. 8 resolve the
+    # candidates' paired differences (their per-phase scores move together); the tables need more for 2 % figures
+    phase_count: Optional[int] = 8
     input_lead: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])  # samples (model.input_lead)
     lead_epochs: int = 2  # the epochs each lead's networks train before the leads are compared
     # model.identify_plant candidates (screened like the leads, at the chosen lead): with effects the prior lacks
@@ -109,6 +112,8 @@ class SelectionConfig:
         check_cases(self.cases, plant, f"{path}.cases")
         require(len(self.indices) >= 1 and all(k in INDICES for k in self.indices), f"{path}.indices",
                 f"a non-empty list of {', '.join(INDICES)}", list(self.indices))
+        if self.phase_count is not None:
+            PhaseConfig(count=self.phase_count).validate(f"{path}.phase_count")
         require(len(self.input_lead) >= 1, f"{path}.input_lead", "a non-empty list")
         for i, lead in enumerate(self.input_lead):
             require(math.isfinite(lead) and 0 <= lead <= 4, f"{path}.input_lead.{i}", "in [0, 4] samples", lead)
@@ -179,7 +184,8 @@ class Validator:
     def __init__(self, sel: SelectionConfig, plant: PlantConfig, sensors: Sensors, controller: Controller,
                  phase: PhaseConfig | None = None):
         self.sel = sel
-        self.phase = phase or PhaseConfig()
+        phase = phase or PhaseConfig()
+        self.phase = dataclasses.replace(phase, count=sel.phase_count or phase.count)
         self.fractions = self.phase.fractions()
         self.loop = plant.loop(sensors, controller)
         none = {"none": (Compensator("none"), None)}

@@ -368,7 +368,7 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
     # Table 5 in the closed loop with the exported C step as the compensator, against compensate.py
     comp_dir = tmp_path / "compensate"
     proc = run_script("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "~cases.table2_3",
-                      "~cases.table4", "plots=false", f"hydra.run.dir={comp_dir}")
+                      "~cases.table4", "plots=false", "phase.count=1", f"hydra.run.dir={comp_dir}")
     assert proc.returncode == 0, proc.stderr
     table5 = json.loads((comp_dir / "results.json").read_text())["cases"]["table5"]["regions"]["reversal"]
     step = CStep((out / "lugre_mbnn.h").read_text(), (out / "lugre_mbnn.c").read_text(), tmp_path / "cc")
@@ -383,7 +383,8 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
     # simulate.py compensator=mbnn: compensation[k] is the networks' force from v_meas[k] at t[k]
     sim = tmp_path / "sim"
     proc = run_script("simulate.py", "compensator=mbnn", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}",
-                      "command.name=sin_2pi", "command.duration=1.5", "plot=false", f"hydra.run.dir={sim}")
+                      "command.name=sin_2pi", "command.duration=1.5", "plot=false", "phase.count=1",
+                      f"hydra.run.dir={sim}")
     assert proc.returncode == 0, proc.stderr
     d = np.load(sim / "trajectory.npz")
     np.testing.assert_allclose(step.run(d["v_meas"], d["t"]), d["compensation"], rtol=0,

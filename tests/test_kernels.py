@@ -286,27 +286,43 @@ def test_update_switch_equals_the_stribeck_switch_rule(mode):
 
 
 @pytest.mark.slow
-def test_open_loop_equals_simulate_open_loop_torch():
+@pytest.mark.parametrize("integrator", ("fixed20", "ros2_doubling_1", "ros2"))
+def test_open_loop_equals_simulate_open_loop_torch(integrator):
     """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
 
-    Both at the default integration (ros2, its step controller's state carried over 1000 samples). A batch of three force sequences (sticking, breaking away, reversing) on
-    Table 1, Stribeck always on (switch None and mode 'always' alike).
+    A batch of three force sequences (sticking, breaking away, reversing) on
+    Table 1, Stribeck always on (switch None and mode 'always' alike), 1000 samples, under 20 equal
+    sub-steps, ros2_doubling (tolerance 1) and the default ros2. Under ros2 each side carries its own step
+    controller's state, whose rounding grows sample by sample (test_stage_sample_equals_stage_step): the
+    two agree to 1e-12 over the first 20 samples (the stuck row's z parts at sample 21, the moving rows' x
+    at their break-away, samples 113 and 242; measured at tolerance 1), and from then on they are two integrations
+    that agree to within their accuracy: |dx| <= 1e-6 m, |dv| <= 1e-5 m/s, |dz| <= 1e-3 Fs / sigma0
+    (measured 5.8e-8, 1.9e-6, 6.1e-5; each is 8.8e-6 m, 2.4e-4 m/s from Radau: test_plant).
     """
     stage = Stage()
+    cfg = INTEGRATORS.get(integrator) or IntegratorConfig("ros2_doubling", 1.0)
     n = 1000
     t = np.arange(n) * DT
     U = np.stack([30.0 * np.sin(2 * np.pi * t), -40.0 * np.sin(3 * np.pi * t), np.full(n, 12.0)])
-    sim = P.simulate_open_loop(U, stage)
-    sim2 = P.simulate_open_loop(U, stage, StribeckSwitch(mode="always"))
+    sim = P.simulate_open_loop(U, stage, integrator=cfg)
+    sim2 = P.simulate_open_loop(U, stage, StribeckSwitch(mode="always"), integrator=cfg)
     for a, b in ((sim.x, sim2.x), (sim.v, sim2.v), (sim.z, sim2.z)):
         np.testing.assert_array_equal(a, b)
     assert sim.stribeck.all()
     with torch.no_grad():
-        x, v, z, f = (s.numpy() for s in P.simulate_open_loop_torch(torch.tensor(U), stage))
-    np.testing.assert_allclose(x, sim.x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(v, sim.v, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(z, sim.z, rtol=0, atol=1e-12 * stage.friction.Fs / stage.friction.sigma0)
-    np.testing.assert_allclose(f, sim.friction, rtol=0, atol=1e-12 * np.abs(sim.friction).max())
+        x, v, z, f = (s.numpy() for s in P.simulate_open_loop_torch(torch.tensor(U), stage, integrator=cfg))
+    m = 20 if cfg.method == "ros2" else n
+    np.testing.assert_allclose(x[:, :m], sim.x[:, :m], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v[:, :m], sim.v[:, :m], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(z[:, :m], sim.z[:, :m], rtol=0, atol=1e-12 * stage.friction.Fs / stage.friction.sigma0)
+    # F is a sum of terms of up to sigma1 |v| ~ 1e3 N that cancel: the tolerance is relative to them
+    q = stage.friction
+    terms = q.sigma0 * np.abs(sim.z) + q.sigma1 * (np.abs(sim.v) + q.sigma0 * np.abs(sim.v * sim.z) / q.Fc)
+    np.testing.assert_allclose(f[:, :m], sim.friction[:, :m], rtol=0, atol=1e-12 * terms.max())
+    if m < n:
+        np.testing.assert_allclose(x, sim.x, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(v, sim.v, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(z, sim.z, rtol=0, atol=1e-3 * stage.friction.Fs / stage.friction.sigma0)
     assert np.abs(sim.v[0]).max() > 0.1 and np.abs(sim.v[2]).max() < 1e-3  # moved / stuck (12 N < Fc)
 
 
@@ -564,7 +580,9 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
     x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
     comps = [Compensator("mbnn_start"), Compensator("mbnn_reverse")]
     # the nets' small random corrections need not make a stable loop: this compares arithmetic, so no divergence stop
-    res = run_closed_loop(dataclasses.replace(loop, divergence_factor=1e300), np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
+    # (and equal sub-steps: a diverging loop would need an ever finer error-controlled integration)
+    arith = dataclasses.replace(loop, divergence_factor=1e300, integrator=IntegratorConfig.fixed(20))
+    res = run_closed_loop(arith, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
                                   comps, arr)
     for row, model in enumerate((start, reverse)):
         vm, xm = res.v_meas[row], torch.from_numpy(res.x_meas[row])

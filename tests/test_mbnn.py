@@ -950,14 +950,16 @@ def test_identify_lugre_recovers_the_drifted_plant(region, records, nominal):
 def test_identify_lugre_with_the_plant_recovers_the_drifted_mass_and_damping(records, nominal):
     """identify_plant: J and B of the nominal plant come out near the real plant's (J +1 %, B +3 % from Table 1),
     and the cost falls far below what the friction parameters alone reach. Measured on the 1-1.5 Hz sliding
-    records: J +0.7 %, B +0.3 %, the cost 0.0312 -> 0.0023 (mm/s)^2."""
+    records: J +0.7 %, B +0.3 %, the cost 0.0312 -> 0.0023 (mm/s)^2. J is bounded at 4 %: the records are one draw of
+    the encoder's phase, and across integrations that move single encoder counts (fixed 20 and 80 sub-steps, ros2 at
+    tolerances 1 to 0.01) J came out 5.44-5.59 kg (B 114.2-115.6, Fc 16.25-16.30 N) with no trend."""
     rec = records["sliding"]
     real = params.drifted_table1()
     friction_only, r0 = identify.identify_lugre(nominal, rec, T, False)
     identified, report = identify.identify_lugre(nominal, rec, T, False, identify_plant=True)
     assert sorted(report["identified"]) == ["Fc", "sigma0", "sigma1"]  # the LuGre parameters; J, B apart
     assert report["identified_plant"] == {"J": identified.J, "B": identified.B}
-    assert identified.J == pytest.approx(real.J, rel=0.01)
+    assert identified.J == pytest.approx(real.J, rel=0.04)
     assert identified.B == pytest.approx(real.B, rel=0.01)
     assert abs(identified.B - real.B) < 0.5 * abs(nominal.B - real.B)  # closer than Table 1's
     assert report["cost_identified_params"] < 0.2 * r0["cost_identified_params"]

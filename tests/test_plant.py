@@ -65,8 +65,8 @@ def test_table1_stage_matches_radau_through_start_and_reversals(sine_radau, inte
     Measured (20 sub-steps): 0.024 % overall (max 0.13 %), 0.028 % over the start, 0.010 %
     around each reversal; position 0.02 % of its peak; friction RMS 0.10 N
     (bound 1 % of Fc = 0.13 N; the error sits in the sharp break-away). The default
-    (ros2, tolerance 1, one step at most per sample): 0.031 % overall (max 0.17 %),
-    position 0.03 %, friction RMS 0.056 N.
+    integration (ros2, one step at most per sample; measured at tolerance 1, ten times the default's 0.1:
+    0.031 % overall (max 0.17 %), position 0.03 %, friction RMS 0.056 N).
     """
     stage = Stage()
     t, u, y_ref = sine_radau
@@ -96,7 +96,7 @@ def test_table1_stage_matches_radau_through_start_and_reversals(sine_radau, inte
 def test_ros2_error_at_the_samples_shrinks_with_the_tolerance(sine_radau):
     """The ``ros2`` method (embedded error estimate, PI step control carried from sample to sample) against Radau
     on the sine force of ``sine_radau`` (a break-away at ~0.12 s, two velocity reversals): the largest error at the
-    sample instants in x, v, z and the friction force, at tolerance 1 (the default) and 0.01.
+    sample instants in x, v, z and the friction force, at tolerance 1 and 0.01 (the default is 0.1).
 
     The controlled estimate is the first-order solution's local error, O(h^2), while the kept second-order solution's
     is O(h^3): h ~ tol^(1/2), steps ~ tol^(-1/2), so the global error goes ~ tol. Required: every error at 0.01 at
@@ -456,13 +456,13 @@ def test_integrator_config_validate_names_the_field(change, field):
 
 
 def test_integrator_config_defaults_and_vector():
-    """The default is ros2 at tolerance 1, one step at most per sample; fixed(n) is n equal steps; vector() packs
+    """The default is ros2 at tolerance 0.1, one step at most per sample; fixed(n) is n equal steps; vector() packs
     the method code, the settings and the controller constants the kernels read (at integrate's I_* slots)."""
     from lugre_torch.physics import integrate as I
 
     cfg = IntegratorConfig().validate()
-    assert (cfg.method, cfg.tolerance, cfg.substeps, cfg.max_steps) == ("ros2", 1.0, 1, 20000)
-    assert dataclasses.asdict(IntegratorConfig.fixed(7)) == dict(method="fixed", tolerance=1.0, substeps=7,
+    assert (cfg.method, cfg.tolerance, cfg.substeps, cfg.max_steps) == ("ros2", 0.1, 1, 20000)
+    assert dataclasses.asdict(IntegratorConfig.fixed(7)) == dict(method="fixed", tolerance=0.1, substeps=7,
                                                                  max_steps=20000)
     for method, code in METHODS.items():
         vec = IntegratorConfig(method, 0.25, 3, 99).vector()

@@ -32,7 +32,7 @@ CHECKED = ["mbnn", "oracle", "identified_lugre"]  # the columns whose convergenc
 
 @dataclass
 class ConvergenceConfig(CompensateConfig):
-    reference: IntegratorConfig = field(default_factory=lambda: IntegratorConfig("ros2", 0.01, 20, 200000))
+    reference: IntegratorConfig = field(default_factory=lambda: IntegratorConfig("ros2", 0.001, 20, 200000))
     checked: list[str] = field(default_factory=lambda: list(CHECKED))  # the compensators whose cells must converge
     max_change: float = 0.02  # the largest relative change of a checked phase mean
     negligible: float = 0.005  # a relative change below this counts as converged, intervals or not

@@ -164,11 +164,13 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
                 h = min(hmax, h * min(ig[I_DFACMAX], safety * max(err, 1e-12) ** (-1.0 / 3.0)))
             else:
                 h *= max(fmin, safety * err ** (-1.0 / 3.0))
-    # ros2: the embedded estimate and the PI controller, fac = safety exp(KP ln err_prev - KI ln err)
+    # ros2: the embedded estimate and the PI controller, fac = safety err^-KI err_prev^KP
     if not h > 0.0 or h > hmax:
         h, errp = hmax, 1.0
+    ki, kp, floor, fmax, order = ig[I_KI], ig[I_KP], ig[I_FLOOR], ig[I_FACMAX], ig[I_ORDER]
+    roots = ki == 0.5 and kp == 0.25 and order == 2.0  # e^-1/2 errp^1/4 and err^-1/2 by square roots (cheap)
     lp = math.log(errp)
-    ki, kp, lfloor, fmax = ig[I_KI], ig[I_KP], math.log(ig[I_FLOOR]), ig[I_FACMAX]
+    lfloor = math.log(floor)
     isx, isv, isz = 1.0 / sx, 1.0 / sv, 1.0 / sz
     while True:
         hs = h
@@ -178,21 +180,27 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
         x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, p, stribeck, hs, t + done)
         steps += 1
         if steps > budget:
-            return x, v, z, h, math.exp(lp), -1
+            return x, v, z, h, errp, -1
         err = max(abs(ex) * isx, max(abs(ev) * isv, abs(ez) * isz))
         if err <= 1.0:
             x, v, z = x1, v1, z1
-            le = max(math.log(err), lfloor) if err > 0.0 else lfloor
-            fac = min(fmax, max(fmin, safety * math.exp(kp * lp - ki * le)))
-            lp = le
+            if roots:
+                e = max(err, floor)
+                fac = min(fmax, max(fmin, safety * math.sqrt(math.sqrt(errp) / e)))
+                errp = e
+            else:
+                le = max(math.log(err), lfloor) if err > 0.0 else lfloor
+                fac = min(fmax, max(fmin, safety * math.exp(kp * lp - ki * le)))
+                lp = le
+                errp = math.exp(lp)
             if last:  # the next sample goes on from the controller's step, not from the truncated one
-                return x, v, z, min(hmax, max(hs * fac, h if hs < h else 0.0)), math.exp(lp), steps
+                return x, v, z, min(hmax, max(hs * fac, h if hs < h else 0.0)), errp, steps
             done += hs
             h = min(hmax, hs * fac)
         elif err != err:  # NaN: no finer step helps
-            return x, v, z, h, math.exp(lp), -1
+            return x, v, z, h, errp, -1
         else:
-            h = hs * max(fmin, safety * err ** (-1.0 / ig[I_ORDER]))
+            h = hs * max(fmin, safety / math.sqrt(err) if roots else safety * err ** (-1.0 / order))
 
 
 @njit(cache=True, inline="always")

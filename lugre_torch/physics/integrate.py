@@ -34,7 +34,10 @@ ERR_Z = 1.0  # z's error scale in units of Fc / sigma0 (the Coulomb deflection)
 ORDER = 2  # the error estimate is O(h^ORDER): exponent 1 / ORDER of an elementary controller
 SAFETY = 0.9  # the factor on the step the error model predicts
 FAC_MIN, FAC_MAX = 0.2, 4.0  # a new step is at least FAC_MIN and at most FAC_MAX x the last one
-PI_KI, PI_KP = 0.7 / ORDER, 0.4 / ORDER  # the PI controller's exponents on err and on err_prev
+# the PI controller's exponents on err and on err_prev: in log h_{n+1} = log h_n - KI log e_n + KP log e_{n-1}
+# the integral gain KI - KP = 0.25 and the proportional gain KP = 0.25 (ORDER x each 0.5, inside the stable
+# range of PI step control); these values let the kernel use square roots instead of a log and an exp per step
+PI_KI, PI_KP = 0.5, 0.25
 ERR_FLOOR = 1e-6  # the smallest scaled error the controller uses (an exact step would otherwise grow h by FAC_MAX)
 MAX_HALVINGS = 20  # ros2_doubling: the smallest step is dt / substeps / 2^20
 DOUBLING_FAC_MAX = 2.0  # ros2_doubling: the largest growth of a step
@@ -55,7 +58,8 @@ class IntegratorConfig:
     """
 
     method: str = "ros2"
-    tolerance: float = 1.0
+    # the fastest tolerance of 1, 0.3, 0.1 at which the Table 2-5 phase means of the MBNN converge (docs/benchmarks.md)
+    tolerance: float = 0.1
     substeps: int = 1
     max_steps: int = 20000
 

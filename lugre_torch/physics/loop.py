@@ -309,10 +309,13 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
                   loop.controller_vector(), offsets, kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, mbnn.extra, mbnn.aW1, mbnn.ab1, mbnn.aw2, mbnn.ab2, mbnn.alin,
                   mbnn.ascale, pos_noise, vel_noise, *outs, status)
-    check_steps(status, loop.dt)
     x, v, z, f, s, vm, u, comp, r, xm = outs
     bound = loop.divergence_factor * max(float(np.abs(v_ref).max()), 1e-3)
-    beyond = ~(np.abs(v) <= bound)  # NaN counts as beyond
+    # the samples each row integrated: a row stopped at sample k by the step budget holds NaN after k
+    last = np.where(status < 0, -status - 1, n - 1)
+    beyond = ~(np.abs(v) <= bound) & (np.arange(n)[None, :] <= last[:, None])  # NaN counts as beyond
+    if not beyond.any():
+        check_steps(status, loop.dt)  # a diverged run that then ran out of steps is reported as diverged
     if beyond.any():
         k = int(np.argmax(beyond.any(axis=0)))
         row = int(np.argmax(beyond[:, k]))

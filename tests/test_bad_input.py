@@ -151,3 +151,16 @@ def test_a_finished_run_is_left_as_it_was(tmp_path):
     mine.mkdir()
     assert_one_line_error(run("simulate.py", "plant.true.J=0", f"hydra.run.dir={mine}", check=False), "plant.true.J")
     assert mine.is_dir() and list(mine.iterdir()) == []
+
+
+def test_reproduce_without_selection_runs(tmp_path):
+    """selection.enabled=false with no mbnn_inputs variant: a small run exits 0 (it ended in UnboundLocalError)."""
+    from test_scripts import TINY_TRAIN
+    out = tmp_path / "rep"
+    tiny = [a.replace("region.", f"{r}_region.") for r in ("start", "reverse") for a in TINY_TRAIN
+            if a.startswith("region.")]
+    tiny += [a for a in TINY_TRAIN if not a.startswith("region.")] + ["reverse_region.frequency_hz=[3,5]"]
+    proc = run("reproduce.py", "max_epochs=1", "selection.enabled=false", "plots=false", "robustness.enabled=false",
+               "phase.count=2", *tiny, f"hydra.run.dir={out}", check=False)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert (out / "summary.json").exists() and (out / "results.json").exists()

@@ -334,6 +334,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     selection: dict[str, Any] = {}
     val_tables, val_scores = None, None
     blend = cfg.blend
+    inputs = None  # the 'mbnn_inputs' pair, when cfg.inputs_variant() names one
     if not cfg.selection.enabled:
         if cfg.training.rounds:
             print(f"(training.rounds = {cfg.training.rounds} not run: rounds are kept on the validation score, and "

@@ -29,6 +29,10 @@ from test_scripts import ROOT, assert_one_line_error, run
     ("sensors.seed=-1", "sensors.seed"), ("sensors.quantization=-1", "sensors.quantization"), ("plot=2", "plot"),
     # too large to allocate: refused before anything is (a 2.5 s command at 1 ns is 2.5e9 samples, 260 GiB)
     ("plant.dt=1e-9", "plant.dt"), ("command.duration=9000 plant.max_memory_gb=1", "command.duration"),
+    # the blend's times and velocities, and its name, whatever the compensator
+    ("blending.t1=-1", "blending.t1"), ("blending.exit_velocity=-0.01", "blending.exit_velocity"),
+    ("blending.standstill_velocity=-1", "blending.standstill_velocity"), ("blending.rearm_time=-1", "blending.rearm_time"),
+    ("blending.blend_time=0", "blending.blend_time"), ("blending.t2=inf", "blending.t2"), ("blend=foo", "blend"),
 ])
 def test_simulate_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -63,6 +67,9 @@ def test_train_bad_input(tmp_path, override, field):
     ("start_region.duration=1e6", "start_region.duration"),
     ("reverse_region.frequency_hz=[1,2000]", "reverse_region.frequency_hz"),
     ("training.rounds=-1", "training.rounds: must be >= 0"),  # the selection's other fields: test_selection.py
+    ("blend.t1=-1", "blend.t1"), ("blend.exit_velocity=-0.01", "blend.exit_velocity"),
+    ("blend.standstill_velocity=-1", "blend.standstill_velocity"), ("blend.rearm_time=-1", "blend.rearm_time"),
+    ("blend.blend_time=0", "blend.blend_time"), ("blend.default=foo", "blend.default"),
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -113,6 +120,8 @@ def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
     ("benchmark.py", "command.name=sine command.frequency_hz=5000", "command.frequency_hz"),  # not a diverged loop
     ("benchmark.py", "seed=-1", "seed"),  # before the timings, not after the first of them
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt plant.max_memory_gb=-1", "plant.max_memory_gb"),
+    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blending.rearm_time=-1", "blending.rearm_time"),
+    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend=foo", "blend"),
 ])
 def test_other_scripts_bad_input(tmp_path, script, override, field):
     if script == "export.py" and importlib.util.find_spec("onnx") is None:

@@ -14,6 +14,7 @@ MBNN's input.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -42,7 +43,18 @@ class BlendParams:
     estimate_limit_fs: float = 3.0  # clip MBNN estimates to +- this many nominal Fs (a diverged net); 0: off
 
     def validate(self, path: str = "blend") -> "BlendParams":
-        require(0 <= self.t1 < self.t2, f"{path}.t2", f"> t1 = {self.t1} >= 0", self.t2)
+        fin = math.isfinite
+        require(fin(self.t1) and self.t1 >= 0, f"{path}.t1", "finite and >= 0 (s)", self.t1)
+        require(fin(self.t2) and self.t2 > self.t1, f"{path}.t2", f"finite and > t1 = {self.t1}", self.t2)
+        require(self.exit_velocity is None or (fin(self.exit_velocity) and self.exit_velocity > 0),
+                f"{path}.exit_velocity", "null (the nominal Stribeck exit velocity) or finite and > 0 (m/s)",
+                self.exit_velocity)
+        require(fin(self.standstill_velocity) and self.standstill_velocity > 0, f"{path}.standstill_velocity",
+                "finite and > 0 (m/s)", self.standstill_velocity)
+        require(fin(self.rearm_time) and self.rearm_time >= 0, f"{path}.rearm_time", "finite and >= 0 (s)",
+                self.rearm_time)
+        require(self.blend_time is None or (fin(self.blend_time) and self.blend_time > 0), f"{path}.blend_time",
+                "null (t2 - t1) or finite and > 0 (s)", self.blend_time)
         require(self.estimate_limit_fs >= 0, f"{path}.estimate_limit_fs", ">= 0 (0: off)", self.estimate_limit_fs)
         return self
 

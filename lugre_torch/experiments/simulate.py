@@ -42,9 +42,11 @@ class SimulateConfig:
         self.plant.check_memory(c.duration * self.phase.count, CLOSED_LOOP_BYTES_PER_SAMPLE, "command.duration")
         names = SIMPLE_COMPENSATORS + ("mbnn",)
         require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
-        if self.compensator == "mbnn":
-            from .networks import require_checkpoints
+        from .networks import BLENDS, require_checkpoints
 
+        # whatever the compensator, as blending.*: a bad value is never silently ignored
+        require(self.blend in BLENDS, "blend", f"one of {', '.join(BLENDS)}", self.blend)
+        if self.compensator == "mbnn":
             require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
         self.blending.validate("blending")  # whatever the compensator: a bad value is never silently ignored
         self.loop()

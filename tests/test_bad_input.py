@@ -33,6 +33,7 @@ from test_scripts import ROOT, assert_one_line_error, run
     ("blending.t1=-1", "blending.t1"), ("blending.exit_velocity=-0.01", "blending.exit_velocity"),
     ("blending.standstill_velocity=-1", "blending.standstill_velocity"), ("blending.rearm_time=-1", "blending.rearm_time"),
     ("blending.blend_time=0", "blending.blend_time"), ("blending.t2=inf", "blending.t2"), ("blend=foo", "blend"),
+    ("command.duration=1e-5", "command.duration: must be >= one sample, plant.dt = 0.0005 s"),  # not one sample
 ])
 def test_simulate_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -119,6 +120,7 @@ def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
 @pytest.mark.parametrize("script, override, field", [
     ("benchmark.py", "command.name=sine command.frequency_hz=5000", "command.frequency_hz"),  # not a diverged loop
     ("benchmark.py", "seed=-1", "seed"),  # before the timings, not after the first of them
+    ("benchmark.py", "command.duration=1e-5", "command.duration"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt plant.max_memory_gb=-1", "plant.max_memory_gb"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blending.rearm_time=-1", "blending.rearm_time"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend=foo", "blend"),

@@ -119,6 +119,7 @@ class BenchmarkConfig:
                        "command.frequency_hz" if c.name == "sine" else "plant.dt")
         self.plant.check_memory(max(self.batch, 1) * self.command.duration, CLOSED_LOOP_BYTES_PER_SAMPLE,
                                 "command.duration")
+        self.command.check_samples(self.plant.dt)
         self.export.validate()
         self.loop()
         self.sweep.validate()

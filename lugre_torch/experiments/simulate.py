@@ -40,6 +40,7 @@ class SimulateConfig:
         check_sampling(command_frequency_hz(c.name, c.frequency_hz), self.plant.dt,
                        "command.frequency_hz" if c.name == "sine" else "plant.dt")
         self.plant.check_memory(c.duration * self.phase.count, CLOSED_LOOP_BYTES_PER_SAMPLE, "command.duration")
+        self.command.check_samples(self.plant.dt)
         names = SIMPLE_COMPENSATORS + ("mbnn",)
         require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
         from .networks import BLENDS, require_checkpoints

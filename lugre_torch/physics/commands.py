@@ -129,3 +129,8 @@ class CommandConfig:
         require(0 <= self.start_time < self.duration, f"{path}.start_time", f"in [0, duration = {self.duration})",
                 self.start_time)
         return self
+
+    def check_samples(self, dt: float, path: str = "command") -> "CommandConfig":
+        """ConfigError unless the command lasts at least one sample time ``dt`` (``plant.dt``)."""
+        require(self.duration >= dt, f"{path}.duration", f">= one sample, plant.dt = {dt:g} s", self.duration)
+        return self

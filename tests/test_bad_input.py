@@ -55,6 +55,9 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("optim=adam optim.lm_lambda=1", "optim.lm_lambda"), ("tensorboard=2", "tensorboard"),
     ("region.duration=1e6", "region.duration"), ("plant.dt=1e-9", "plant.dt"),
     ("model.inputs=[direction,foo]", "model.inputs: unknown input 'foo' (allowed: direction, ripple, position)"),
+    # a recorded log's controller and drive gains: a number must be finite (checked before the log is read)
+    ("data=emps data.controller.kv=inf", "data.controller.kv"), ("data=emps data.controller.kp=nan", "data.controller.kp"),
+    ("data=emps data.drive_gain=-inf", "data.drive_gain"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -121,6 +124,7 @@ def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
     ("benchmark.py", "command.name=sine command.frequency_hz=5000", "command.frequency_hz"),  # not a diverged loop
     ("benchmark.py", "seed=-1", "seed"),  # before the timings, not after the first of them
     ("benchmark.py", "command.duration=1e-5", "command.duration"),
+    ("evaluate.py", "checkpoint=a.pt data.controller.kv=inf", "data.controller.kv"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt plant.max_memory_gb=-1", "plant.max_memory_gb"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blending.rearm_time=-1", "blending.rearm_time"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend=foo", "blend"),
@@ -175,3 +179,25 @@ def test_reproduce_without_selection_runs(tmp_path):
                "phase.count=2", *tiny, f"hydra.run.dir={out}", check=False)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert (out / "summary.json").exists() and (out / "results.json").exists()
+
+
+@pytest.mark.parametrize("key", ["controller.kp", "controller.kv", "drive_gain"])
+@pytest.mark.parametrize("value", ["inf", "nan"])
+def test_data_config_refuses_non_finite_gains(key, value):
+    """The schema's own validation of a log's gains (what train.py and evaluate.py run before reading the log):
+    configs/data/emps.yaml's names, or finite numbers, are accepted; inf and NaN are refused with the key named."""
+    from omegaconf import OmegaConf
+
+    from lugre_torch.errors import ConfigError
+    from lugre_torch.experiments.config import to_schema
+    from lugre_torch.learning.fit import TrainConfig
+
+    data = OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml"))
+    to_schema(OmegaConf.create({"data": data}), TrainConfig)
+    sub = data["controller"] if key.startswith("controller.") else data
+    sub[key.split(".")[-1]] = "35.15"
+    to_schema(OmegaConf.create({"data": data}), TrainConfig)
+    sub[key.split(".")[-1]] = value
+    with pytest.raises(ConfigError) as err:
+        to_schema(OmegaConf.create({"data": data}), TrainConfig)
+    assert str(err.value).startswith(f"data.{key}: "), str(err.value)

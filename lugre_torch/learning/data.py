@@ -126,6 +126,10 @@ class DataConfig:
         require(self.controller.kind in CONTROLLERS, f"{path}.controller.kind", "one of " + ", ".join(CONTROLLERS),
                 self.controller.kind)
         require(self.controller.saturation > 0, f"{path}.controller.saturation", "> 0", self.controller.saturation)
+        for key, value in (("drive_gain", self.drive_gain), ("controller.kp", self.controller.kp),
+                           ("controller.kv", self.controller.kv)):
+            require(_finite_or_name(value), f"{path}.{key}", "a finite number or the name of the file's variable",
+                    value)
         require(self.velocity_estimate in ("zero_phase", "controller", "recorded"), f"{path}.velocity_estimate",
                 "one of 'zero_phase', 'controller', 'recorded'", self.velocity_estimate)
         require(self.velocity_estimate != "recorded" or bool(self.velocity), f"{path}.velocity",
@@ -216,14 +220,24 @@ def _variable(raw: dict, name: str, field_name: str, path: Path) -> np.ndarray:
     return raw[name]
 
 
+def _finite_or_name(value) -> bool:
+    """Whether ``value`` is a finite number, or not a number at all (a variable's name): never inf or NaN."""
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return True
+
+
 def _scalar(raw: dict, value: str, field_name: str, path: Path) -> float:
     """A number, or the value of the file's scalar variable of that name."""
     try:
-        return float(value)
+        x = float(value)
     except ValueError:
         x = _variable(raw, value, field_name, path)
         require(x.size == 1 and math.isfinite(float(x[0])), field_name, f"a finite scalar in {path.name}", value)
         return float(x[0])
+    require(math.isfinite(x), field_name, "a finite number or the name of the file's variable", value)
+    return x
 
 
 def zero_phase_velocity(q: np.ndarray, dt: float, cutoff_hz: float, order: int = 4) -> tuple[np.ndarray, np.ndarray]:

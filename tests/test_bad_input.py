@@ -56,6 +56,7 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region.duration=1e6", "region.duration"), ("plant.dt=1e-9", "plant.dt"),
     ("model.inputs=[direction,foo]", "model.inputs: unknown input 'foo' (allowed: direction, ripple, position)"),
     # a recorded log's controller and drive gains: a number must be finite (checked before the log is read)
+    ("region=reverse region.frequency_hz=3", "region.frequency_hz: must be a list, written [a, b, ...] (got 3)"),
     ("data=emps data.controller.kv=inf", "data.controller.kv"), ("data=emps data.controller.kp=nan", "data.controller.kp"),
     ("data=emps data.drive_gain=-inf", "data.drive_gain"),
 ])
@@ -71,6 +72,7 @@ def test_train_bad_input(tmp_path, override, field):
     ("start_region.duration=1e6", "start_region.duration"),
     ("reverse_region.frequency_hz=[1,2000]", "reverse_region.frequency_hz"),
     ("training.rounds=-1", "training.rounds: must be >= 0"),  # the selection's other fields: test_selection.py
+    ("selection.input_lead=0.5", "selection.input_lead: must be a list, written [a, b, ...] (got 0.5)"),  # a scalar
     ("blend.t1=-1", "blend.t1"), ("blend.exit_velocity=-0.01", "blend.exit_velocity"),
     ("blend.standstill_velocity=-1", "blend.standstill_velocity"), ("blend.rearm_time=-1", "blend.rearm_time"),
     ("blend.blend_time=0", "blend.blend_time"), ("blend.default=foo", "blend.default"),

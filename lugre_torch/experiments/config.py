@@ -293,6 +293,8 @@ def _one_line(exc: BaseException, script: str, known: list[str]) -> str:
         near = difflib.get_close_matches(key, known, n=3)
         hint = f" (did you mean {', '.join(near)}?)" if near else ""
         return f"{key}: not a setting of {script}{hint}"
+    if key and "is not a ListConfig, list or tuple" in text:  # a scalar where the schema has a list
+        return f"{key}: must be a list, written [a, b, ...] (got {getattr(cause, 'value', None)!r})"
     return f"{key or 'config'}: {text}"
 
 

@@ -454,13 +454,12 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             inputs = (variant["trained"]["start"].model(variant["epochs"]["start"]),
                       variant["trained"]["reverse"].model(variant["epochs"]["reverse"]))
             chooser.scores.update(variant["scores"])
-            chooser.scores["inputs"] = [
-                {"setting": "velocity only", "inputs": [], "score": score, "rounds": kept_round},
+            pair_rows = [
+                {"setting": "velocity only", "inputs": [], "score": score["score"],
+                 "score_phases": score["score_phases"], "rounds": kept_round},
                 {"setting": f"inputs {cfg.inputs_variant()}", "inputs": cfg.inputs_variant(),
-                 "score": variant["score"], "rounds": variant["rounds"]}]
-            pair_rows = chooser.scores["inputs"]
-            pair_rows[0]["score_phases"], pair_rows[1]["score_phases"] = score["score_phases"], variant["score_phases"]
-            pair_rows[0]["score"] = score["score"]
+                 "score": variant["score"], "score_phases": variant["score_phases"], "rounds": variant["rounds"]}]
+            chooser.scores["inputs"] = pair_rows
             print(f"== mbnn: velocity only {score['score']:.4f}, with inputs {cfg.inputs_variant()} "
                   f"{variant['score']:.4f} on the validation set")
             if choose(pair_rows, 0) is pair_rows[1]:

@@ -387,9 +387,9 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
         stribeck[k] = s
         out["vm"][k], out["u"][k], out["comp"][k], out["xm"][k] = vm, u, comp, xm
         x, v, z, h, errp, taken = K.stage_sample(x, v, z, u, p, s, dt, ig, t, h, errp)
-        steps = steps + taken if taken >= 0 and steps >= 0 else -(k + 1)
-        if steps < 0:
-            check_steps(np.array([steps]), dt)
+        if taken < 0:
+            check_steps(np.array([-(k + 1)]), dt)
+        steps += taken
     row = lambda a: a[None]  # noqa: E731 - (1, N) as run_closed_loop returns
     return ClosedLoopResult(np.arange(n) * dt, row(v_ref), row(out["x"]), row(out["v"]), row(out["z"]), row(out["f"]),
                             row(stribeck), row(out["vm"]), row(out["u"]), row(out["comp"]), np.full((1, n), np.nan),

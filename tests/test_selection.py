@@ -309,6 +309,7 @@ def _commands(region):
     ({"selection": {"cases": {"v": {"command": "sine", "regions": {"r": [0.5, 9.0]}}}}}, "selection.cases.v.regions.r"),
     ({"selection": {"cases": {"v": {"command": "sine"}}}}, "selection.cases.v.regions"),
     ({"phase": {"count": 0}}, "phase.count"),
+    ({"selection": {"phase_count": 0}}, "selection.phase_count: "),
     ({"mbnn_inputs": ["direction"]}, "mbnn_inputs"),
     ({"selection": {"identify_plant": []}}, "selection.identify_plant"),
     ({"plant": {"name": "realistic"}, "mbnn_inputs": None, "model": {"harmonics": 0}}, "mbnn_inputs"),

@@ -113,7 +113,9 @@ class SelectionConfig:
         require(len(self.indices) >= 1 and all(k in INDICES for k in self.indices), f"{path}.indices",
                 f"a non-empty list of {', '.join(INDICES)}", list(self.indices))
         if self.phase_count is not None:
-            PhaseConfig(count=self.phase_count).validate(f"{path}.phase_count")
+            n = self.phase_count
+            require(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 1024, f"{path}.phase_count",
+                    "an integer in [1, 1024], or null (phase.count)", n)
         require(len(self.input_lead) >= 1, f"{path}.input_lead", "a non-empty list")
         for i, lead in enumerate(self.input_lead):
             require(math.isfinite(lead) and 0 <= lead <= 4, f"{path}.input_lead.{i}", "in [0, 4] samples", lead)

@@ -337,7 +337,9 @@ def test_train_on_a_log_bad_input(tmp_path):
 def test_data_config_rejects_bad_values():
     for kw, field in ((dict(heldout_fraction=0.0), "data.heldout_fraction"), (dict(segment_s=-1.0), "data.segment_s"),
                       (dict(velocity_estimate="kalman"), "data.velocity_estimate"), (dict(split="half"), "data.split"),
-                      (dict(position_unit="inch"), "data.position_unit"), (dict(path="log.txt"), "data.path")):
+                      (dict(position_unit="inch"), "data.position_unit"), (dict(path="log.txt"), "data.path"),
+                      (dict(max_memory_gb=0.0), "data.max_memory_gb"),
+                      (dict(drive="", force="F", disturbance="d", disturbance_in_drive=True), "data.disturbance_in_drive")):
         with pytest.raises(ConfigError, match=rf"^{field}:"):
             emps_config(**kw).validate()
     assert math.isclose(emps_config().heldout_fraction, 0.2)

@@ -10,6 +10,13 @@ position: qm               # motor encoder, load side, m
 drive: vir                 # controller output, V; the force is drive * drive_gain
 drive_gain: gtau           # N/V, the file's variable (35.15)
 reference: qg              # the position controller's reference, m
+# A known disturbance (none in DATA_EMPS): data.disturbance=NAME data.disturbance_scale=N_PER_UNIT. Is it already
+# in the recorded drive? disturbance_in_drive: false (the default) means the drive is the controller's output and
+# the applied force is gtau * vir + scale * d; true means vir already holds it (the benchmark's test record: vir
+# jumps by the pulse at every edge), so the force is gtau * vir alone. Either way the re-run adds scale * d to its
+# own controller's output. To tell: learning.data.drive_disturbance_share(log) is ~1 for true, ~0 for false
+# (the recorded vir minus the controller's formula, regressed on d; docs/recorded-data.md).
+disturbance_in_drive: false
 controller:                # vir = kv (kp (qg - qm) - dq), dq the backward difference of the 2-tap average of qm
   kind: emps_cascade
   kp: kp                   # 1/s, the file's variable

@@ -9,9 +9,16 @@ the held-out span (the last data.heldout_fraction) or the whole file (data.split
 
 Relative error = 100 ||y - y_hat|| / ||y|| over the span.
 - inverse_force_error_pct: the force J a + B v + offset + F(v) from the measured motion (the
-  zero-phase v, a) against the applied force; each model's friction driven by the measured velocity
-  (and, for an MBNN with position inputs, model.inputs, the encoder position; the bristle state from
-  the record's start).
+  learner's v, a: data.velocity_estimate) against the applied force, at the full rate; each model's
+  friction driven by the measured velocity (and, for an MBNN with position inputs, model.inputs, the
+  encoder position; the bristle state from the record's start).
+- idim_force_error_pct: the same inverse model formed as the benchmark's IDIM scripts form it
+  (``IdimConfig``): the position low-passed by an order-``idim.order`` Butterworth at ``idim.cutoff_hz``
+  forward and back, v and a by central differences, each model's friction driven by that v; then the
+  model's force and the applied force both decimated by ``idim.decimation`` over the whole record
+  (``scipy.signal.decimate``: an order-8 Chebyshev type I low-pass at 0.8 x the new Nyquist frequency,
+  forward and back, then every decimation-th sample), and the relative 2-norm over the decimated samples
+  in the span, the record's first and last ``idim.edge`` decimated samples left out (the filters' start-up).
 - sim_*: the identified plant with the model's friction re-run from the span's first measured state
   by the record's reference through the record's controller, the known disturbance added to the
   controller's output (``physics.record_loop``; a position-input MBNN reads the loop's position); its force, velocity (against the zero-phase
@@ -34,13 +41,16 @@ from tqdm import tqdm
 from ..errors import require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint, require_keys
 from ..learning.closed_loop import loop_windows, mbnn_friction
-from ..learning.data import DataConfig, Log, load_log, split_index
+from ..learning.data import DataConfig, Log, describe_span, load_log, split_index, zero_phase_velocity
+from ..learning.log_training import identify_reference
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
-from ..learning.reference import identify_coulomb_viscous
 from ..physics.params import LuGre, StribeckSwitch
 from ..physics.record_loop import RecordPlant, run_record_loop
 
-METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct", "sim_position_rmse_mm")
+METRICS = ("inverse_force_error_pct", "idim_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct",
+           "sim_position_rmse_mm")
+DECIMATE_ORDER = 8  # the order of scipy.signal.decimate's (and MATLAB decimate's) default Chebyshev I filter
+MIN_DECIMATED = 3  # decimated samples the IDIM error needs in a scored span
 WARMUP_S = 0.2  # s of measured velocity before the span that set the MBNN's bristle state in the simulation
 
 
@@ -69,10 +79,38 @@ class LogBlend:
 
 
 @dataclass
+class IdimConfig:
+    """The benchmark's IDIM recipe for ``idim_force_error_pct`` (EMPS: 4th-order Butterworth at 100 Hz,
+    forward and back; central differences; decimation by 10)."""
+
+    order: int = 4  # Butterworth order of the position's zero-phase low-pass
+    cutoff_hz: float = 100.0  # its cut-off, Hz (below the log's Nyquist frequency)
+    decimation: int = 10  # keep every decimation-th sample after scipy.signal.decimate's anti-alias filter
+    # decimated samples left out at each end of the record: the start-up of the position filter (its
+    # odd-extension padding, the one-sided differences) and of the anti-alias filter (10: 0.1 s at 1 kHz)
+    edge: int = 10
+
+    def validate(self, path: str = "idim") -> "IdimConfig":
+        require(isinstance(self.order, int) and 1 <= self.order <= 12, f"{path}.order", "an integer in [1, 12]",
+                self.order)
+        require(math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0, f"{path}.cutoff_hz", "> 0 Hz", self.cutoff_hz)
+        require(isinstance(self.decimation, int) and self.decimation >= 2, f"{path}.decimation", "an integer >= 2",
+                self.decimation)
+        require(isinstance(self.edge, int) and self.edge >= 0, f"{path}.edge", "an integer >= 0", self.edge)
+        return self
+
+    def min_record(self) -> int:
+        """Samples the record needs: its first and last ``edge`` decimated samples, at least ``MIN_DECIMATED``
+        between them, and more than scipy's padding of the anti-alias filter (3 (2 x 4 sections + 1))."""
+        return max(self.decimation * (2 * self.edge + MIN_DECIMATED), 3 * (DECIMATE_ORDER + 1) + 1)
+
+
+@dataclass
 class EvaluateConfig:
     checkpoint: str = ""  # checkpoint.pt of a region=all (or, with reverse_checkpoint, region=start) run on a log
     reverse_checkpoint: str = ""  # a region=reverse run on the same log: adds 'mbnn_blend'
     blend: LogBlend = field(default_factory=LogBlend)
+    idim: IdimConfig = field(default_factory=IdimConfig)
     data: DataConfig = field(default_factory=lambda: DataConfig(kind="file"))
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
@@ -81,6 +119,7 @@ class EvaluateConfig:
         require(bool(self.checkpoint), "checkpoint", "the path of a checkpoint.pt trained on a recorded log",
                 self.checkpoint)
         self.blend.validate()
+        self.idim.validate()
         self.data.validate()
         require(self.data.is_file, "data", "a recorded log (e.g. data=emps)", self.data.kind)
         require(self.data.controller.kind != "none", "data.controller.kind",
@@ -89,12 +128,47 @@ class EvaluateConfig:
 
 
 def rel_error(y_hat: np.ndarray, y: np.ndarray) -> float:
+    """100 ||y - y_hat|| / ||y|| (%)."""
     return float(100.0 * np.linalg.norm(y - y_hat) / np.linalg.norm(y))
 
 
-def scored_span(log: Log, data: DataConfig) -> tuple[int, int]:
-    k0 = 2 if data.split == "all" else split_index(log, data)  # two past samples for the controller
-    require(log.n - k0 >= 10, "data.heldout_fraction", f"a span of >= 10 samples of {log.path}", data.heldout_fraction)
+def idim_samples(n: int, k0: int, k1: int, idim: IdimConfig) -> np.ndarray:
+    """Indices into the decimated record (``scipy.signal.decimate`` keeps full-rate samples 0, d, 2d, ...) whose
+    full-rate sample lies in [k0, k1), the first and last ``idim.edge`` decimated samples of the record left out."""
+    j = np.arange(0, n, idim.decimation)
+    i = np.arange(j.size)
+    return i[(j >= k0) & (j < k1) & (i >= idim.edge) & (i < j.size - idim.edge)]
+
+
+def idim_force_error_pct(force: np.ndarray, f_hat: np.ndarray, k0: int, k1: int, idim: IdimConfig) -> float:
+    """100 ||D force - D f_hat|| / ||D force|| (%) over ``idim_samples``: the IDIM force error of a model's
+    inverse-model force ``f_hat`` (N, over the whole record, from the IDIM's v and a) against the applied
+    ``force`` (N). D = ``scipy.signal.decimate(., idim.decimation)`` over the whole record (its default: an order-8
+    Chebyshev type I low-pass at 0.8 x the new Nyquist frequency, forward and back, then every decimation-th
+    sample), so a span inside the record has no filter start-up at its ends."""
+    from scipy.signal import decimate
+
+    keep = idim_samples(force.shape[0], k0, k1, idim)
+    return rel_error(decimate(f_hat, idim.decimation)[keep], decimate(force, idim.decimation)[keep])
+
+
+def scored_span(log: Log, data: DataConfig, idim: IdimConfig | None = None) -> tuple[int, int]:
+    """[k0, n): the held-out span, or with data.split=all the whole record from sample 2 (the controller's two
+    past positions); ConfigError unless it is long enough for the IDIM error's filters."""
+    idim = idim or IdimConfig()
+    k0 = 2 if data.split == "all" else split_index(log, data)
+    name = Path(log.path).name
+    need = idim.min_record()
+    require(log.n >= need, "data.time", f"at least {need} samples in {name} for the IDIM error (idim.edge = "
+            f"{idim.edge} decimated samples left out at each end, {MIN_DECIMATED} scored, decimation by "
+            f"{idim.decimation}): it records {describe_span(log, 0, log.n)}", log.n)
+    kept = idim_samples(log.n, k0, log.n, idim).size
+    field_name = "data.heldout_fraction" if data.split == "heldout" else "data.time"
+    require(log.n - k0 >= 10 and kept >= MIN_DECIMATED, field_name, f"a scored span that holds >= {MIN_DECIMATED} "
+            f"decimated samples of the IDIM error (every {idim.decimation}th, not the record's last {idim.edge}) and "
+            f">= 10 samples: {name} records {describe_span(log, 0, log.n)}, the span is "
+            f"{describe_span(log, k0, log.n)} ({kept} decimated samples)",
+            data.heldout_fraction if data.split == "heldout" else log.n)
     return k0, log.n
 
 
@@ -182,8 +256,12 @@ def prior_model(ck: dict) -> LuGreMBNN:
     return model
 
 
-def score(log: Log, k0: int, k1: int, plant: RecordPlant, inverse_friction: np.ndarray, friction, state) -> tuple[dict, dict]:
-    """The four metrics and the simulated signals of one model."""
+def score(log: Log, k0: int, k1: int, plant: RecordPlant, inverse_friction: np.ndarray, friction, state,
+          idim: tuple[IdimConfig, np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[dict, dict]:
+    """The metrics (``METRICS``) and the simulated signals of one model.
+
+    idim: (its config, the IDIM velocity and acceleration over the whole record, the model's friction driven by
+    that velocity over the whole record); None: no idim_force_error_pct."""
     s = slice(k0, k1)
     f_hat = plant.J * log.a[s] + plant.B * log.v[s] + plant.offset + inverse_friction
     w = loop_windows(log, np.array([k0]), k1 - k0, 0.0)
@@ -191,8 +269,12 @@ def score(log: Log, k0: int, k1: int, plant: RecordPlant, inverse_friction: np.n
         res = run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
     sim = {"force": res.force[0].numpy(), "velocity": res.v[0].numpy(), "position": res.q[0].numpy(),
            "friction": res.friction[0].numpy()}
-    m = {"inverse_force_error_pct": rel_error(f_hat, log.force[s]),
-         "sim_force_error_pct": rel_error(sim["force"], log.force[s]),
+    m = {"inverse_force_error_pct": rel_error(f_hat, log.force[s])}
+    if idim is not None:
+        cfg, v_i, a_i, F_i = idim
+        m["idim_force_error_pct"] = idim_force_error_pct(log.force, plant.J * a_i + plant.B * v_i + plant.offset + F_i,
+                                                         k0, k1, cfg)
+    m |= {"sim_force_error_pct": rel_error(sim["force"], log.force[s]),
          "sim_velocity_error_pct": rel_error(sim["velocity"], log.v[s]),
          "sim_position_rmse_mm": float(1e3 * np.sqrt(np.mean((sim["position"] - log.q[s]) ** 2)))}
     return m, sim
@@ -205,9 +287,13 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
     log = load_log(cfg.data)
     require(abs(log.dt - ck["dt"]) <= 0.01 * ck["dt"], "data.time",
             f"sampled at the checkpoint's dt = {ck['dt']:g} s ({log.path}: {log.dt:g} s)", log.dt)
-    k0, k1 = scored_span(log, cfg.data)
+    require(cfg.idim.cutoff_hz < 0.5 / log.dt, "idim.cutoff_hz", f"< the Nyquist frequency {0.5 / log.dt:g} Hz of "
+            f"{Path(log.path).name}", cfg.idim.cutoff_hz)
+    k0, k1 = scored_span(log, cfg.data, cfg.idim)
     train_k1 = split_index(log, cfg.data) if cfg.data.split == "heldout" else log.n
-    ref, _ = identify_coulomb_viscous(log.q[:train_k1], log.force[:train_k1], log.dt)
+    ref, _ = identify_reference(log, cfg.data, 0, train_k1)
+    v_i, a_i = zero_phase_velocity(log.q, log.dt, cfg.idim.cutoff_hz, cfg.idim.order)  # the IDIM's v, a
+    vi_t = torch.as_tensor(v_i, dtype=torch.float64)
     g, info = log.gains, ck["log"]
     J, B = ck["nominal_plant"]["J"], ck["nominal_plant"]["B"]
     rp = lambda J_, B_, off: RecordPlant(J_, B_, off, g["kp"], g["kv"], log.drive_gain, g["saturation"], log.dt)  # noqa: E731
@@ -218,32 +304,36 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
         models["mbnn_blend"] = (mbnn, reverse)
     W = min(int(round(WARMUP_S / log.dt)), k0)
 
-    def one(model):  # (friction over the record, sim friction callable, its state) of one MBNN
+    def one(model):  # (friction over the record, sim friction callable, its state, IDIM friction) of one MBNN
         with torch.no_grad():
             F = model(vt, x_meas=qt)[0].numpy()
             fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0])
-        return F, fric, state
+            F_i = model(vi_t, x_meas=qt)[0].numpy()
+        return F, fric, state, F_i
 
     for name, model in tqdm(models.items(), desc="evaluate", unit="model", disable=not progress):
         if model is None:
             plant = rp(ref.M, ref.Fv, ref.offset)
-            inv = ref.friction(log.v[k0:k1])
+            inv, F_i = ref.friction(log.v[k0:k1]), ref.friction(v_i)
             fric, state = (lambda v, vp, s, q: (ref.Fc * torch.sign(v), s)), None
         elif isinstance(model, tuple):  # the state blend of the checkpoint and the reversal network
             plant = rp(J, B, info["offset"])
-            (F0, f0, s0), (F1, f1, s1) = one(model[0]), one(model[1])
+            (F0, f0, s0, F0_i), (F1, f1, s1, F1_i) = one(model[0]), one(model[1])
             v_exit = exit_velocity(cfg.blend, ck)
             r, states = blend_weights(log.v, log.dt, cfg.blend, v_exit)
             inv = ((1.0 - r) * F0 + r * F1)[k0:k1]
+            r_i = blend_weights(v_i, log.dt, cfg.blend, v_exit)[0]
+            F_i = (1.0 - r_i) * F0_i + r_i * F1_i
             start_state = states[k0 - 1] if k0 > 0 else (False, 0.0, 0.0)
             fric, state = blended_friction(f0, s0, f1, s1, start_state, log.dt, cfg.blend, v_exit)
         else:
             plant = rp(J, B, info["offset"])
-            F, fric, state = one(model)
+            F, fric, state, F_i = one(model)
             inv = F[k0:k1]
-        out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state)
+        out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state, (cfg.idim, v_i, a_i, F_i))
         maps[name] = inv
-    return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"]}
+    return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"],
+                                      "idim_samples": idim_samples(log.n, k0, k1, cfg.idim) * cfg.idim.decimation}
 
 
 def main(cfg: EvaluateConfig, out: Path) -> dict:
@@ -252,7 +342,11 @@ def main(cfg: EvaluateConfig, out: Path) -> dict:
     result = {"record": log.path, "sha256": log.sha256, "span_s": [float(log.t[k0]), float(log.t[k1 - 1])],
               "checkpoint": str(Path(cfg.checkpoint).resolve()), "models": metrics,
               "coulomb_viscous_params": vars(extra["reference"]),
-              "units": "errors in % (100 ||y - y_hat|| / ||y|| over the span), position RMSE in mm"}
+              "idim": {"order": cfg.idim.order, "cutoff_hz": cfg.idim.cutoff_hz, "decimation": cfg.idim.decimation,
+                       "edge": cfg.idim.edge, "samples": int(extra["idim_samples"].size),
+                       "span_s": [float(log.t[i]) for i in extra["idim_samples"][[0, -1]]]},
+              "units": "errors in % (100 ||y - y_hat|| / ||y|| over the span; idim_force_error_pct over its decimated "
+                       "samples), position RMSE in mm"}
     (out / "evaluation.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Evaluation on {Path(log.path).name} ({result['span_s'][0]:.3f} s to {result['span_s'][1]:.3f} s)", "",
              "| model | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]

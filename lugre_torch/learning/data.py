@@ -12,18 +12,31 @@ at ``velocity_cutoff_hz``, then central differences; the acceleration is the cen
 that velocity. ``velocity_estimate: controller`` uses what the EMPS controller saw instead (the
 backward difference of the 2-tap average), ``recorded`` the log's own velocity variable (data.velocity).
 
+The applied force is ``force`` (the log's force variable), or drive_gain x drive plus
+disturbance_scale x disturbance; with ``disturbance_in_drive`` the recorded drive already holds the
+disturbance (the drive then is what the axis got: controller output + disturbance / drive_gain), so
+the force is drive_gain x drive alone. Either way ``Log.disturbance`` is the known disturbance in N,
+which a re-run adds to its own controller's output (``physics.record_loop``).
+``drive_disturbance_share`` tells the two kinds of log apart.
+
 Split: the last ``heldout_fraction`` of the record is held out (never in a fit); the training span is
 cut into windows of ``segment_s`` (the batch); the last ``validation_fraction`` of the training span's
 windows is the validation part on which selection rules run.
+
+A log is checked before it is used, each failure a ConfigError naming the field: its size against
+``max_memory_gb`` before it is read (``log_samples``), then lengths, finiteness, a uniform increasing
+time, enough samples for the zero-phase filter (``min_filter_samples``), a position that moves.
 """
 from __future__ import annotations
 
 import csv
 import hashlib
 import math
+import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 import torch
@@ -41,6 +54,11 @@ UNITS = {
     "force": {"N": 1.0, "kN": 1e3},
 }
 CONTROLLERS = ("emps_cascade", "none")
+FILTER_ORDER = 4  # the zero-phase velocity's Butterworth order (the EMPS benchmark's)
+# bytes a loaded log costs per sample beyond its file's columns (8 B each as float64): the derived signals
+# (t, q, v, a, force, drive, reference, disturbance), the filters' work arrays, the windows and the training
+# step's activations over them (fit.py's figure for simulated records)
+LOG_BYTES_PER_SAMPLE = 1024
 
 
 @dataclass
@@ -80,6 +98,10 @@ class DataConfig:
     reference_kind: str = "position"  # position | velocity
     disturbance: str = ""  # a known disturbance added to the controller's output ("" none)
     disturbance_scale: float = 1.0  # N per disturbance unit
+    # true: the recorded drive already contains the disturbance (the drive is what the axis got), so the
+    # applied force is drive_gain x drive and the disturbance is not added again; it is still the known
+    # disturbance a re-run adds to its controller's output. false: force = drive_gain x drive + scale x d
+    disturbance_in_drive: bool = False
     controller: RecordController = field(default_factory=RecordController)
     velocity_estimate: str = "zero_phase"  # zero_phase | controller | recorded (data.velocity)
     velocity_cutoff_hz: float = 100.0  # Butterworth cut-off of the zero-phase estimate
@@ -95,14 +117,22 @@ class DataConfig:
     # closed-loop cost on the validation part (experiments/train.py, ``train_candidates``); []: the model
     # config alone
     model_candidates: list[dict[str, Any]] = field(default_factory=list)
+    # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE)), checked
+    # from the file's header or size before it is read; null: half of this machine's memory
+    max_memory_gb: Optional[float] = None
 
     @property
     def is_file(self) -> bool:
         return self.kind == "file"
 
     def resolved_path(self) -> Path:
-        p = Path(self.path)
-        return p if p.is_absolute() else (ROOT / p).resolve()
+        """An absolute path as it is; a relative one against the working directory where the file is there,
+        else against the project root (so configs/data/emps.yaml's ../shared/... holds from anywhere)."""
+        p = Path(self.path).expanduser()
+        if p.is_absolute():
+            return p
+        here = Path.cwd() / p
+        return here.resolve() if here.is_file() else (ROOT / p).resolve()
 
     def validate(self, path: str = "data") -> "DataConfig":
         require(self.kind in ("simulated", "file"), f"{path}.kind", "one of 'simulated', 'file'", self.kind)
@@ -123,6 +153,13 @@ class DataConfig:
                 "one of 'position', 'velocity'", self.reference_kind)
         require(math.isfinite(self.disturbance_scale), f"{path}.disturbance_scale", "a finite number",
                 self.disturbance_scale)
+        if self.disturbance_in_drive:
+            require(bool(self.drive), f"{path}.disturbance_in_drive",
+                    "false for a log without data.drive (a force variable is the applied force as it is)", True)
+            require(bool(self.disturbance), f"{path}.disturbance",
+                    "the name of the disturbance variable with data.disturbance_in_drive=true", self.disturbance)
+        require(self.max_memory_gb is None or (math.isfinite(self.max_memory_gb) and self.max_memory_gb > 0),
+                f"{path}.max_memory_gb", "> 0 GiB or null", self.max_memory_gb)
         require(self.controller.kind in CONTROLLERS, f"{path}.controller.kind", "one of " + ", ".join(CONTROLLERS),
                 self.controller.kind)
         require(self.controller.saturation > 0, f"{path}.controller.saturation", "> 0", self.controller.saturation)
@@ -182,10 +219,66 @@ class Log:
                    self.disturbance[k0:k1], self.gains, self.controller, self.reference_kind)
 
 
-def _read(path: Path, field_name: str) -> dict:
-    """The file's variables as float arrays (or scalars), by name."""
+def log_samples(path: Path) -> tuple[int, int]:
+    """(samples, columns) of a log file, read from its headers without loading its data.
+
+    samples: the longest variable's length (.mat: ``scipy.io.whosmat``; .npz: each member's .npy header);
+    .csv: the rows, estimated from the file's size over the mean length of its first 100 data lines.
+    """
+    suffix = path.suffix.lower()
+    if suffix == ".mat":
+        from scipy.io import whosmat
+
+        shapes = [shape for _, shape, _ in whosmat(str(path))]
+    elif suffix == ".npz":
+        shapes = []
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                if not name.endswith(".npy"):
+                    continue
+                with zf.open(name) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                            else np.lib.format.read_array_header_2_0)
+                    shapes.append(read(fh)[0])
+    else:
+        with path.open("rb") as fh:
+            header = fh.readline()
+            lines = [fh.readline() for _ in range(100)]
+        lines = [x for x in lines if x.strip()]
+        columns = len(next(csv.reader([header.decode("utf-8", "replace")]), [])) or 1
+        if not lines:
+            return 0, columns
+        mean = sum(map(len, lines)) / len(lines)
+        return int(math.ceil((path.stat().st_size - len(header)) / mean)), columns
+    sizes = [int(np.prod(shape)) for shape in shapes]
+    return max(sizes, default=0), max(1, sum(1 for n in sizes if n > 1))
+
+
+def memory_budget_gb(max_memory_gb: float | None) -> float:
+    """max_memory_gb, or half of this machine's physical memory (GiB)."""
+    return max_memory_gb or 0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
+
+
+def check_log_size(path: Path, max_memory_gb: float | None, field_name: str = "data.path") -> None:
+    """Refuse, before it is read, a log whose samples x (8 B per column + LOG_BYTES_PER_SAMPLE) exceed the budget."""
+    try:
+        samples, columns = log_samples(path)
+    except Exception as exc:  # noqa: BLE001 - a header that cannot be parsed is an unreadable file
+        raise ConfigError(f"{field_name}: {str(path)!r} could not be read as {path.suffix.lower()} "
+                          f"({type(exc).__name__})") from None
+    need = samples * (8 * columns + LOG_BYTES_PER_SAMPLE) / 2 ** 30
+    budget = memory_budget_gb(max_memory_gb)
+    require(need <= budget, field_name, f"a log that fits the memory budget: {path.name} holds {samples:.3g} samples "
+            f"x {columns} variables, ~{need:.3g} GiB once loaded, more than data.max_memory_gb = {budget:.3g} GiB "
+            "(cut the log, or raise data.max_memory_gb)", str(path))
+
+
+def _read(path: Path, field_name: str, max_memory_gb: float | None = None) -> dict:
+    """The file's variables as float arrays (or scalars), by name; its size checked first (``check_log_size``)."""
     if not path.is_file():
         raise ConfigError(f"{field_name}: no such file {str(path)!r}")
+    check_log_size(path, max_memory_gb, field_name)
     suffix = path.suffix.lower()
     try:
         if suffix == ".mat":
@@ -197,9 +290,9 @@ def _read(path: Path, field_name: str) -> dict:
                 raw = {k: z[k] for k in z.files}
         else:
             with path.open(newline="") as fh:
-                rows = list(csv.reader(fh))
-            header, body = [h.strip() for h in rows[0]], rows[1:]
-            cols = np.array(body, dtype=float).reshape(len(body), len(header))
+                header = [h.strip() for h in next(csv.reader([fh.readline()]))]
+                cols = np.loadtxt(fh, delimiter=",", dtype=np.float64, ndmin=2)
+            cols = cols.reshape(-1, len(header)) if cols.size else np.zeros((0, len(header)))
             raw = {h: cols[:, i] for i, h in enumerate(header)}
     except ConfigError:
         raise
@@ -240,6 +333,12 @@ def _scalar(raw: dict, value: str, field_name: str, path: Path) -> float:
     return x
 
 
+def min_filter_samples(order: int = FILTER_ORDER) -> int:
+    """Samples a forward-and-back Butterworth of ``order`` needs: more than its padding, 3 (order + 1)
+    (``scipy.signal.filtfilt``'s default ``padlen``)."""
+    return 3 * (order + 1) + 1
+
+
 def zero_phase_velocity(q: np.ndarray, dt: float, cutoff_hz: float, order: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """(v, a): q low-passed by a Butterworth of ``order`` forward and back (zero phase), central differences."""
     from scipy.signal import butter, filtfilt
@@ -269,7 +368,7 @@ def load_log(cfg: DataConfig) -> Log:
     cfg.validate()
     require(cfg.is_file, "data.kind", "'file' to load a log", cfg.kind)
     path = cfg.resolved_path()
-    raw = _read(path, "data.path")
+    raw = _read(path, "data.path", cfg.max_memory_gb)
     U = UNITS
     signals = {"time": _variable(raw, cfg.time, "data.time", path) * U["time"][cfg.time_unit]}
     if cfg.position:
@@ -293,7 +392,9 @@ def load_log(cfg: DataConfig) -> Log:
         bad = int(np.count_nonzero(~np.isfinite(x)))
         require(bad == 0, f"data.{key}", f"finite in {path.name} (NaN or inf samples)", f"{bad} non-finite")
     t = signals["time"]
-    require(n >= 3, "data.time", f"at least 3 samples in {path.name}", n)
+    need = min_filter_samples()
+    require(n >= need, "data.time", f"at least {need} samples in {path.name} (the zero-phase velocity's order-"
+            f"{FILTER_ORDER} Butterworth, run forward and back, pads {need - 1} samples at each end)", n)
     steps = np.diff(t)
     require(bool(np.all(steps > 0)), "data.time", f"increasing in {path.name}", f"{int(np.sum(steps <= 0))} steps <= 0")
     dt = float(np.median(steps))
@@ -306,9 +407,13 @@ def load_log(cfg: DataConfig) -> Log:
     else:  # integrate the recorded velocity (trapezoid) for a position
         vel = signals["velocity"]
         q = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt)])
+    moving = "data.position" if "position" in signals else "data.velocity"
+    require(bool(np.ptp(q) > 0), moving, f"a log that moves: the position in {path.name} is constant "
+            f"({q[0]:g} m over all {n} samples)", cfg.position or cfg.velocity)
+    # the reference model (learning.reference) filters the position at this cut-off whatever the estimate
+    require(cfg.velocity_cutoff_hz < 0.5 / dt, "data.velocity_cutoff_hz",
+            f"< the Nyquist frequency {0.5 / dt:g} Hz of {path.name}", cfg.velocity_cutoff_hz)
     if cfg.velocity_estimate == "zero_phase":
-        require(cfg.velocity_cutoff_hz < 0.5 / dt, "data.velocity_cutoff_hz", f"< the Nyquist frequency {0.5 / dt:g} Hz",
-                cfg.velocity_cutoff_hz)
         v, a = zero_phase_velocity(q, dt, cfg.velocity_cutoff_hz)
     elif cfg.velocity_estimate == "controller":
         v = controller_velocity(q, dt)
@@ -318,7 +423,12 @@ def load_log(cfg: DataConfig) -> Log:
         a = np.gradient(v, dt)
     disturbance = signals.get("disturbance", np.zeros(n))
     drive = signals.get("drive")
-    force = signals["force"] if "force" in signals else gain * drive + disturbance
+    if "force" in signals:
+        force = signals["force"]
+    else:
+        force = gain * drive if cfg.disturbance_in_drive else gain * drive + disturbance
+    require(bool(np.any(force != 0)), "data.force" if cfg.force else "data.drive",
+            f"a force that is not zero throughout {path.name}", cfg.force or cfg.drive)
     gains = {}
     if cfg.controller.kind == "emps_cascade":
         require(drive is not None and "reference" in signals and "position" in signals, "data.controller.kind",
@@ -331,6 +441,35 @@ def load_log(cfg: DataConfig) -> Log:
                gains, cfg.controller.kind, cfg.reference_kind)
 
 
+def controller_output(log: Log) -> np.ndarray:
+    """The record's controller (``emps_cascade``) recomputed on the log's own positions, drive units:
+    c[k] = clip(kv (kp (r[k] - q[k]) - (q[k] - q[k-2]) / (2 dt)), +-saturation) for k >= 2 (NaN before)."""
+    require(log.controller == "emps_cascade" and log.drive is not None and log.reference is not None,
+            "data.controller.kind", "emps_cascade on a log with data.drive and data.reference (the controller is "
+            "recomputed)", log.controller)
+    g, q = log.gains, log.q
+    c = np.full(log.n, np.nan)
+    dq = (q[2:] - q[:-2]) / (2 * log.dt)
+    c[2:] = np.clip(g["kv"] * (g["kp"] * (log.reference[2:] - q[2:]) - dq), -g["saturation"], g["saturation"])
+    return c
+
+
+def drive_disturbance_share(log: Log) -> float:
+    """How much of the known disturbance the recorded drive holds: the least-squares slope s of
+    drive[k] - c[k] (``controller_output``) on disturbance[k] / drive_gain, over k >= 2 (dimensionless).
+
+    s ~ 1: the drive already contains the disturbance (the benchmark's test record: its vir jumps by the
+    pulse at every edge), so ``data.disturbance_in_drive=true``; s ~ 0: the drive is the controller's
+    output alone and the disturbance acted beside it (``false``, the default). The controller's formula
+    must fit the record (EMPS: 0.004 V rms) for s to mean anything.
+    """
+    require(bool(np.any(log.disturbance != 0)), "data.disturbance", "a disturbance that is not zero throughout "
+            f"{Path(log.path).name}", None)
+    x = log.disturbance[2:] / log.drive_gain
+    r = log.drive[2:] - controller_output(log)[2:]
+    return float(np.dot(r, x) / np.dot(x, x))
+
+
 # ---------------------------------------------------------------------------------------------------
 # split and windows
 # ---------------------------------------------------------------------------------------------------
@@ -339,10 +478,20 @@ def split_index(log: Log, cfg: DataConfig) -> int:
     return int(round(log.n * (1.0 - cfg.heldout_fraction)))
 
 
-def window_length(log: Log, cfg: DataConfig, n_span: int, field_name: str = "data.segment_s") -> int:
+def describe_span(log: Log, k0: int, k1: int) -> str:
+    """Samples [k0, k1) of the log as 't0-t1 s (duration s, samples)'."""
+    if k1 <= k0:
+        return f"empty (0 samples at {log.t[min(k0, log.n - 1)]:.4g} s)"
+    return f"{log.t[k0]:.4g}-{log.t[k1 - 1]:.4g} s ({(k1 - k0) * log.dt:.4g} s, {k1 - k0} samples)"
+
+
+def window_length(log: Log, cfg: DataConfig, n_span: int, field_name: str = "data.segment_s", k0: int = 0) -> int:
+    """Samples per window, round(segment_s / dt); ConfigError unless 2 <= L <= the span [k0, k0 + n_span)."""
     L = int(round(cfg.segment_s / log.dt))
     require(L >= 2 and L <= n_span, field_name,
-            f"<= the span ({n_span * log.dt:g} s of {Path(log.path).name}) and >= 2 samples", cfg.segment_s)
+            f"<= the span and >= 2 samples ({2 * log.dt:g} s): {Path(log.path).name} records "
+            f"{describe_span(log, 0, log.n)}, the span is {describe_span(log, k0, k0 + n_span)}, asked for windows "
+            f"of segment_s = {cfg.segment_s:g} s ({L} samples)", cfg.segment_s)
     return L
 
 
@@ -395,11 +544,13 @@ def window_starts(log: Log, region: str, lo: int, hi: int, L: int, rule: WindowR
 
     Each window's warm-up (``warmup`` samples before it) lies inside [0, hi) too.
     """
+    span = describe_span(log, lo, hi)
     lo = max(lo, warmup)
     if region == "all":
         starts = np.arange(lo, hi - L + 1, L)
-        require(starts.size > 0, "data.segment_s", f"short enough for one window in the span of {Path(log.path).name}",
-                L * log.dt)
+        require(starts.size > 0, "data.segment_s", f"short enough for one window after its warm-up in "
+                f"{span} of {Path(log.path).name}: asked for {L * log.dt:g} s "
+                f"(data.segment_s) after {warmup * log.dt:g} s (data.warmup_s)", L * log.dt)
         return starts
     v = log.v[lo:hi]
     if region == "start":

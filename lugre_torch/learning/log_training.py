@@ -15,17 +15,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
+import numpy as np
 
 from ..errors import require
 from ..physics.params import LuGre, Stage
 from ..physics.record_loop import RecordPlant
 from .closed_loop import LoopWindows, loop_windows
-from .data import DataConfig, Log, WindowRule, load_log, split_index, to_records, window_length, window_starts
+from .data import (DataConfig, Log, WindowRule, describe_span, load_log, min_filter_samples, split_index, to_records,
+                   window_length, window_starts)
 from .records import Records
 from .reference import CoulombViscous, identify_coulomb_viscous
 
 PRESLIDING_M = 1e-5  # m, the nominal bristle deflection at the Coulomb force (Fc / sigma0)
+# a training span must move each way beyond this fraction of its peak speed in this fraction of its samples
+# (identify_reference); the zero-phase velocity of an abrupt one-way start undershoots by ~6 % for a few samples
+REVERSAL_FRACTION = 0.01
 
 
 @dataclass
@@ -51,21 +57,53 @@ def training_span(log: Log, data: DataConfig) -> tuple[int, int]:
     return (0, log.n) if data.split == "all" else (0, split_index(log, data))
 
 
+def identify_reference(log: Log, data: DataConfig, k0: int, k1: int) -> tuple[CoulombViscous, float]:
+    """The reference model (``reference.identify_coulomb_viscous``, the position filtered at
+    data.velocity_cutoff_hz) on samples [k0, k1), checked to be a body the nominal plant and the LuGre prior
+    can start from (M > 0, Fv > 0, Fc > 0); ConfigError naming the log's signals otherwise."""
+    name = Path(log.path).name
+    span = describe_span(log, k0, k1)
+    field = "data.heldout_fraction" if data.split == "heldout" else "data.time"
+    need = min_filter_samples()
+    require(k1 - k0 >= need, field, f"a training span of >= {need} samples (the zero-phase filter's): {name}'s is {span}",
+            data.heldout_fraction if data.split == "heldout" else log.n)
+    v = log.v[k0:k1]
+    v_min = REVERSAL_FRACTION * float(np.max(np.abs(v)))
+    up, down = float(np.mean(v > v_min)), float(np.mean(v < -v_min))
+    require(min(up, down) >= REVERSAL_FRACTION, "data.position",
+            f"a log that moves both ways: in {name}'s training span {span} the velocity is beyond "
+            f"{'-' if up >= down else '+'}{v_min:.3g} m/s ({100 * REVERSAL_FRACTION:g} % of its peak speed) in "
+            f"{100 * min(up, down):.2g} % of the samples (needed: {100 * REVERSAL_FRACTION:g} %), so the reference "
+            "model's Coulomb force Fc sign(v) cannot be told from its constant offset", data.position or data.velocity)
+    ref, err = identify_coulomb_viscous(log.q[k0:k1], log.force[k0:k1], log.dt, cutoff_hz=data.velocity_cutoff_hz)
+    force = "data.force" if data.force else "data.drive"
+    for key, ok, allowed, unit in (("M", ref.M > 0, "> 0", "kg"), ("Fv", ref.Fv > 0, "> 0", "N s/m"),
+                                   ("Fc", ref.Fc > 0, "> 0", "N")):
+        require(bool(ok), force, f"a force that a rigid body with friction explains: the reference model identified on "
+                f"{name}'s training span {span} has {key} = {getattr(ref, key):.4g} {unit} ({key} must be {allowed}; "
+                "check the force's sign, unit and gain against the position)", data.force or data.drive)
+    return ref, err
+
+
 def prepare(data: DataConfig, region: str, rule: WindowRule | None = None) -> LogTraining:
     """Load the log and build everything the fit needs on its training span."""
     rule = rule or WindowRule()
     log = load_log(data)
+    require(log.controller != "none", "data.controller.kind", "the record's controller (emps_cascade) to train on a "
+            "log: the fit's validation rules re-run the record in closed loop", log.controller)
     k0, k1 = training_span(log, data)
-    L = window_length(log, data, k1 - k0)
-    ref, err = identify_coulomb_viscous(log.q[k0:k1], log.force[k0:k1], log.dt)
+    L = window_length(log, data, k1 - k0, k0=k0)
+    ref, err = identify_reference(log, data, k0, k1)
     sigma0 = ref.Fc / PRESLIDING_M
     friction = LuGre(Fs=ref.Fc, Fc=ref.Fc, vs=1e-3, sigma0=sigma0, sigma1=2 * math.sqrt(sigma0 * ref.M), sigma2=0.0)
     nominal = Stage(J=ref.M, B=ref.Fv, friction=friction).validate("data (identified nominal plant)")
     kv = k1 - int(round((k1 - k0) * data.validation_fraction)) if data.validation_fraction > 0 else k1
-    require(kv - k0 >= L and (kv == k1 or k1 - kv >= L), "data.segment_s",
-            f"short enough for a window in the training part and in the validation part of {log.path}",
-            data.segment_s)
     W = max(int(round(data.warmup_s / log.dt)), 2)  # >= 2: the controller's two past positions
+    require(kv - max(k0, W) >= L and (kv == k1 or k1 - kv >= L), "data.segment_s",
+            f"short enough for a window in the training part and in the validation part: {Path(log.path).name} "
+            f"records {describe_span(log, 0, log.n)}, its training part is {describe_span(log, k0, kv)} and its "
+            f"validation part {describe_span(log, kv, k1)}; asked for windows of {L * log.dt:g} s (data.segment_s) "
+            f"after {W * log.dt:g} s of warm-up (data.warmup_s) in each", data.segment_s)
     starts_t = window_starts(log, region, k0, kv, L, rule, W)
     starts_v = window_starts(log, region, kv, k1, L, rule, W) if kv < k1 else starts_t
     rec = lambda s: to_records(log, s, L, ref.offset, ref.M, ref.Fv, W)  # noqa: E731

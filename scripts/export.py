@@ -1,14 +1,16 @@
 """Real-time deployment: the trained compensator as C99 and as ONNX.
 
-``python scripts/export.py start_checkpoint=PATH reverse_checkpoint=PATH [blend=time|state|start|reverse]``
+``python scripts/export.py start_checkpoint=PATH reverse_checkpoint=PATH [blend.default=time|state|start|reverse]``
+(or ``checkpoint=PATH``: one network alone, e.g. one trained on a log)
 writes lugre_mbnn.h, lugre_mbnn.c, lugre_mbnn.onnx and export.json into its Hydra run directory.
 """
+import sys
 from pathlib import Path
 
 import hydra
 
 from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
-from lugre_torch.experiments.export import ExportConfig, main
+from lugre_torch.experiments.export import ExportConfig, main, refuse_blend_name
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -19,6 +21,7 @@ def app(cfg) -> None:
 
 
 if __name__ == "__main__":
+    refuse_blend_name(sys.argv[1:])
     check_overrides(CONFIGS, "export")
     app()
     exit_if_jobs_failed()

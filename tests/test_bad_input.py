@@ -24,15 +24,17 @@ from test_scripts import ROOT, assert_one_line_error, run
     ("plant.dt=1", "plant.dt"), ("command.name=sine command.frequency_hz=5000", "command.frequency_hz"),
     ("foo=1", "foo: not a setting of simulate.py"), ("model.hidden=3", "model.hidden: not a setting of simulate.py"),
     ("+foo=1", "foo: not a setting of simulate.py"),  # '+' adds a key Hydra would pass on and the run ignore
-    ("blending.estimate_limit_fs=-1", "blending.estimate_limit_fs"),  # checked whatever the compensator
+    ("blend.estimate_limit_fs=-1", "blend.estimate_limit_fs"),  # checked whatever the compensator
     ("region=start", "region: not a setting of simulate.py"), ("plant.true.J=abc", "plant.true.J"),
     ("sensors.seed=-1", "sensors.seed"), ("sensors.quantization=-1", "sensors.quantization"), ("plot=2", "plot"),
     # too large to allocate: refused before anything is (a 2.5 s command at 1 ns is 2.5e9 samples, 260 GiB)
     ("plant.dt=1e-9", "plant.dt"), ("command.duration=9000 plant.max_memory_gb=1", "command.duration"),
     # the blend's times and velocities, and its name, whatever the compensator
-    ("blending.t1=-1", "blending.t1"), ("blending.exit_velocity=-0.01", "blending.exit_velocity"),
-    ("blending.standstill_velocity=-1", "blending.standstill_velocity"), ("blending.rearm_time=-1", "blending.rearm_time"),
-    ("blending.blend_time=0", "blending.blend_time"), ("blending.t2=inf", "blending.t2"), ("blend=foo", "blend"),
+    ("blend.t1=-1", "blend.t1"), ("blend.exit_velocity=-0.01", "blend.exit_velocity"),
+    ("blend.standstill_velocity=-1", "blend.standstill_velocity"), ("blend.rearm_time=-1", "blend.rearm_time"),
+    ("blend.blend_time=0", "blend.blend_time"), ("blend.t2=inf", "blend.t2"), ("blend.default=foo", "blend.default"),
+    ("blend=state", "blend: no longer the blend's name; use blend.default=state"),
+    ("blending.t1=0.3", "blending.t1: no longer a setting; use blend.t1"),
     ("command.duration=1e-5", "command.duration: must be >= one sample, plant.dt = 0.0005 s"),  # not one sample
 ])
 def test_simulate_bad_input(tmp_path, override, field):
@@ -128,8 +130,8 @@ def test_unwritable_output_directory_is_one_line(tmp_path, script, args, field):
     ("benchmark.py", "command.duration=1e-5", "command.duration"),
     ("evaluate.py", "checkpoint=a.pt data.controller.kv=inf", "data.controller.kv"),
     ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt plant.max_memory_gb=-1", "plant.max_memory_gb"),
-    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blending.rearm_time=-1", "blending.rearm_time"),
-    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend=foo", "blend"),
+    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend.rearm_time=-1", "blend.rearm_time"),
+    ("export.py", "start_checkpoint=a.pt reverse_checkpoint=b.pt blend.default=foo", "blend.default"),
 ])
 def test_other_scripts_bad_input(tmp_path, script, override, field):
     if script == "export.py" and importlib.util.find_spec("onnx") is None:

@@ -25,7 +25,7 @@ import torch
 
 from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
 from lugre_torch.learning.checkpoint import load_model, save_checkpoint
-from lugre_torch.learning.export import BLENDS, StepSpec, c_header, c_source, onnx_model, single_arrays
+from lugre_torch.learning.export import BLENDS, STEPS, StepSpec, c_header, c_source, onnx_model, single_arrays
 from lugre_torch.learning.fit import TrainConfig
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from lugre_torch.learning.records import RegionConfig
@@ -48,9 +48,15 @@ needs_onnx = pytest.mark.skipif(ort is None, reason="onnx / onnxruntime not inst
 PLANT = PlantConfig()
 
 
-def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
-    """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it."""
-    cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig(name=region))
+def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None, log: dict | None = None,
+                    **model) -> Path:
+    """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it
+    (at sample time ``dt``, default plant.dt; ``log``: as a run on a recorded log saves it, data kind 'file')."""
+    from lugre_torch.learning.data import DataConfig
+
+    cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig(name=region),
+                      plant=PlantConfig() if dt is None else PlantConfig(dt=dt),
+                      data=DataConfig() if log is None else DataConfig(kind="file", name="emps", path=log["path"]))
     torch.manual_seed(seed)  # the hidden layers' initialization
     net = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
     n = cfg.plant.nominal.friction
@@ -68,7 +74,7 @@ def make_checkpoint(path: Path, region: str, seed: int, **model) -> Path:
             for p in (net.a_nn.linear.weight, net.a_nn.output_layer.weight):
                 p.copy_(0.05 * torch.randn(p.shape, generator=g, dtype=p.dtype))
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(path, net, torch.optim.SGD(net.parameters(), lr=0.1), {}, cfg, cfg.plant.nominal, 1, {})
+    save_checkpoint(path, net, torch.optim.SGD(net.parameters(), lr=0.1), {}, cfg, cfg.plant.nominal, 1, {}, log)
     return path
 
 
@@ -179,7 +185,7 @@ def onnx_run(model_bytes: bytes, blend: str, vm, t, xm=None) -> np.ndarray:
     so.intra_op_num_threads = so.inter_op_num_threads = 1
     sess = ort.InferenceSession(model_bytes, so, providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
-    M = len(BLENDS[blend][1])
+    M = len(STEPS[blend][1])
     v_prev, z, bs, out = np.array([vm[0], vm[0]]), np.zeros(M), np.zeros(3), []
     for k, (v, tk) in enumerate(zip(vm, t)):
         feeds = {"v_meas": np.array([v]), "t": np.array([tk]), "v_prev": v_prev, "z": z}
@@ -395,7 +401,7 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
 @needs_onnx
 @pytest.mark.parametrize("case, field", [
     ("missing", "start_checkpoint"), ("corrupt", "reverse_checkpoint"), ("wrong_region", "reverse_checkpoint"),
-    ("blend_needs_reverse", "reverse_checkpoint"), ("bad_blend", "blend"), ("dt", "start_checkpoint"),
+    ("blend_needs_reverse", "reverse_checkpoint"), ("bad_blend", "blend.default"), ("dt", "start_checkpoint"),
     ("unwritable", "hydra.run.dir"),
 ])
 def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, case, field):
@@ -409,8 +415,8 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, 
         "missing": [f"start_checkpoint={tmp_path / 'nope.pt'}", f"reverse_checkpoint={reverse}"],
         "corrupt": [f"start_checkpoint={start}", f"reverse_checkpoint={corrupt}"],
         "wrong_region": [f"start_checkpoint={start}", f"reverse_checkpoint={start}"],
-        "blend_needs_reverse": [f"start_checkpoint={start}", "blend=state"],
-        "bad_blend": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "blend=sometimes"],
+        "blend_needs_reverse": [f"start_checkpoint={start}", "blend.default=state"],
+        "bad_blend": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "blend.default=sometimes"],
         "dt": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "plant.dt=0.001"],
         "unwritable": [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}"],
     }[case]
@@ -426,9 +432,9 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, 
 
 @needs_onnx
 def test_export_single_network_needs_only_its_checkpoint(tmp_path, checkpoints, models, recorded, torch_friction):
-    """blend=reverse from the reversal checkpoint alone: the reversal network's force, unblended."""
+    """blend.default=reverse from the reversal checkpoint alone: the reversal network's force, unblended."""
     out = tmp_path / "run"
-    proc = run_script("export.py", f"reverse_checkpoint={checkpoints[1]}", "blend=reverse", f"hydra.run.dir={out}")
+    proc = run_script("export.py", f"reverse_checkpoint={checkpoints[1]}", "blend.default=reverse", f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr
     info = json.loads((out / "export.json").read_text())
     assert list(info["checkpoints"]) == ["reverse"] and info["onnx"]["inputs"]["z"] == [1]
@@ -437,8 +443,10 @@ def test_export_single_network_needs_only_its_checkpoint(tmp_path, checkpoints, 
     assert rel_err(f, ref) < 1e-9
 
 
-def test_blending_defaults_are_compensate_s():
-    """simulate.py's and export.py's blending.* compose to compensate.py's blend.* (one schema, BlendParams)."""
+def test_blend_keys_are_compensate_s():
+    """simulate.py's and export.py's blend.* compose to compensate.py's blend.* (one family, BlendParams): the
+    same keys and defaults, except that export.py leaves the three a reproduce run chooses (default, t1, t2)
+    null until it has looked for that choice."""
     from dataclasses import asdict
 
     from hydra import compose, initialize_config_dir
@@ -447,9 +455,27 @@ def test_blending_defaults_are_compensate_s():
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         blend = dict(compose(config_name="compensate").blend)
-        blend.pop("default")
-        for name in ("export", "simulate"):
-            assert dict(compose(config_name=name).blending) == blend == asdict(BlendParams()), name
+        assert blend == {**asdict(BlendParams()), "default": "time"}
+        assert dict(compose(config_name="simulate").blend) == blend
+        assert dict(compose(config_name="export").blend) == {**blend, "default": None, "t1": None, "t2": None}
+
+
+@pytest.mark.parametrize("script, args", [
+    ("export.py", ["start_checkpoint=a.pt", "reverse_checkpoint=b.pt"]),
+    ("simulate.py", ["compensator=mbnn", "start_checkpoint=a.pt", "reverse_checkpoint=b.pt"]),
+])
+@pytest.mark.parametrize("old, new", [("blend=state", "blend.default=state"), ("blending.t1=0.3", "blend.t1"),
+                                      ("blending.estimate_limit_fs=0", "blend.estimate_limit_fs"),
+                                      ("blending.rearm_time=1", "blend.rearm_time")])
+def test_old_blend_keys_name_the_new_one(tmp_path, script, args, old, new):
+    """blend=<name> and blending.* are gone from export.py and simulate.py: one line naming the blend.* key."""
+    out = tmp_path / "run"
+    proc = run_script(script, *args, old, f"hydra.run.dir={out}")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    key = old.split("=")[0]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {key}: no longer") and new in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout and not out.exists()
 
 
 def test_a_failed_write_leaves_no_file(tmp_path):
@@ -461,3 +487,263 @@ def test_a_failed_write_leaves_no_file(tmp_path):
     with pytest.raises(ConfigError, match=r"^hydra\.run\.dir: cannot write"):
         write_atomically(tmp_path, {name: b"x" for name in FILES})
     assert sorted(p.name for p in tmp_path.iterdir()) == [f".{FILES[2]}.tmp"]
+
+
+# --- what is written into the C: nothing a user typed ends a comment ------------------------------------------
+
+NASTY = "we*/ird ??/ /* end \\ \"q\" ünï\ncode(); // ?\t%41"  # ends a comment, trigraph, splice, break, %
+
+
+@needs_cc
+def test_outside_text_cannot_break_the_generated_c(tmp_path, models):
+    """A checkpoint or record path holding */, /*, ??/, a backslash, a line break, quotes and non-ASCII: the C
+    (strict C99, -Werror) compiles, none of it stands in the comment as typed, and it decodes back exactly."""
+    from urllib.parse import unquote
+
+    from lugre_torch.learning import export as E
+    from lugre_torch.learning.export import NETWORK, comment_text
+
+    assert unquote(comment_text(NASTY)) == NASTY
+    assert not set(comment_text(NASTY)) & set("*?\\\n\t\"")
+    paths = {"start": {"path": f"/runs/{NASTY}/selected_start.pt", "sha256": NASTY},
+             "reverse": {"path": f"/runs/{NASTY}/selected_reverse.pt", "sha256": "0" * 64}}
+    spec = StepSpec(pair_arrays(*models), "time", mbnn_compensator("mbnn_time", BlendParams(), PLANT), PLANT.dt, paths)
+    header, source = c_header(spec), c_source(spec)
+    assert "we*/ird" not in header + source and comment_text(paths["start"]["path"]) in header
+    step = CStep(header, source, tmp_path / "pair")  # -std=c99 -pedantic -Wall -Wextra -Werror
+    vm, t = np.full(50, 0.01), np.arange(50) * PLANT.dt
+    ref = CStep(c_header(spec_for(models, "time")), c_source(spec_for(models, "time")), tmp_path / "plain")
+    np.testing.assert_array_equal(step.run(vm, t), ref.run(vm, t))  # the comment changed nothing else
+    one = StepSpec(single_arrays(models[0].export(), 0), NETWORK, Compensator("mbnn_start"), PLANT.dt,
+                   {NETWORK: {"path": NASTY, "sha256": "x", "record": {"name": NASTY, "path": NASTY, "sha256": NASTY}}})
+    CStep(c_header(one), c_source(one), tmp_path / "one")
+    with pytest.raises(ValueError, match="not safe in C"):  # the guard: raw text in a comment line is refused
+        E._comment(one, "title */ x")
+
+
+@needs_onnx
+@needs_cc
+def test_export_script_from_a_directory_whose_name_ends_a_comment(tmp_path, checkpoints):
+    """Checkpoints under '.../run*/x/': export.py writes C that compiles strictly, and export.json keeps the path."""
+    from urllib.parse import unquote
+
+    where = tmp_path / "run*" / "x /*y"
+    where.mkdir(parents=True)
+    start, reverse = where / "selected_start.pt", where / "selected_reverse.pt"
+    shutil.copy(checkpoints[0], start)
+    shutil.copy(checkpoints[1], reverse)
+    out = tmp_path / "export"
+    proc = run_script("export.py", f"start_checkpoint='{start}'", f"reverse_checkpoint='{reverse}'",
+                      f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads((out / "export.json").read_text())
+    assert info["checkpoints"]["start"]["path"] == str(start)
+    src = (out / "lugre_mbnn.c").read_text()
+    found = re.search(r"start network: (.+)$", src, re.M).group(1)
+    assert unquote(found) == str(start) and "*/x" not in src
+    subprocess.run([CC, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-c", "-o", str(tmp_path / "a.o"),
+                    str(out / "lugre_mbnn.c")], check=True)
+
+
+# --- the blend a reproduce run chose ---------------------------------------------------------------------------
+
+def reproduce_dir(base: Path, checkpoints, chosen: dict | None, name: str = "rep") -> Path:
+    """A reproduce run directory as reproduce.py leaves it: selected_start.pt, selected_reverse.pt and results.json
+    whose selection.chosen holds ``chosen`` (None: a results.json without selection, selection.enabled=false)."""
+    d = base / name
+    d.mkdir()
+    shutil.copy(checkpoints[0], d / "selected_start.pt")
+    shutil.copy(checkpoints[1], d / "selected_reverse.pt")
+    results = {"cases": {}} if chosen is None else {"cases": {}, "selection": {"chosen": {
+        "input_lead": 0.5, "start_epochs": 1, "reverse_epochs": 1, "rounds": 0, "inputs": [], **chosen}}}
+    (d / "results.json").write_text(json.dumps(results))
+    return d
+
+
+@needs_onnx
+@pytest.mark.parametrize("case", ["beside", "override", "results_key", "state", "no_selection"])
+def test_export_takes_the_blend_the_run_chose(tmp_path, checkpoints, models, recorded, torch_friction, case):
+    """Beside the checkpoints (or named by results=) a reproduce run's selection.chosen sets blend.default, t1 and
+    t2; a blend.* given on the command line wins; without a selection the defaults (0.4 s, 0.6 s). The exported
+    step's force is the reference blend of those values (and not of the defaults)."""
+    chosen = {"blend_default": "state" if case == "state" else "time", "blend_t1": 0.3, "blend_t2": 0.4}
+    run = reproduce_dir(tmp_path, checkpoints, None if case == "no_selection" else chosen)
+    start, reverse = run / "selected_start.pt", run / "selected_reverse.pt"
+    args = [f"start_checkpoint={start}", f"reverse_checkpoint={reverse}"]
+    if case == "override":
+        args.append("blend.t1=0.35")
+    if case == "results_key":  # the checkpoints elsewhere: results= names the run (its directory)
+        args = [f"start_checkpoint={checkpoints[0]}", f"reverse_checkpoint={checkpoints[1]}", f"results={run}"]
+    out = tmp_path / "export"
+    proc = run_script("export.py", *args, f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads((out / "export.json").read_text())
+    b = info["blend_parameters"]
+    want = {"beside": ("time", 0.3, 0.4), "override": ("time", 0.35, 0.4), "results_key": ("time", 0.3, 0.4),
+            "state": ("state", 0.3, 0.4), "no_selection": ("time", 0.4, 0.6)}[case]
+    assert (info["blend"], b["t1_s"], b["t2_s"]) == want
+    assert b["chosen_from"] == (None if case == "no_selection" else str((run / "results.json").absolute()))
+    assert b["taken_from_results"] == {"no_selection": [], "override": ["blend.default", "blend.t2"]}.get(
+        case, ["blend.default", "blend.t1", "blend.t2"])
+    f = onnx_run((out / "lugre_mbnn.onnx").read_bytes(), want[0], *recorded)
+    ref = torch_force(want[0], torch_friction, recorded, spec_for(models, want[0], BlendParams(t1=want[1], t2=want[2])))
+    assert rel_err(f, ref) < 1e-9, rel_err(f, ref)
+    if case != "no_selection":  # the defaults' blend is another force: the choice acts
+        other = torch_force(want[0], torch_friction, recorded, spec_for(models, want[0]))
+        assert rel_err(f, other) > 1e-3
+
+
+@needs_onnx
+@pytest.mark.parametrize("case, field", [
+    ("results_missing", "results"), ("results_no_selection", "results"), ("results_not_json", "results"),
+    ("beside_not_json", "results"), ("chosen_bad", "results"), ("epoch_mismatch", "results"),
+    ("chosen_t2_vs_given_t1", "blend.t2"), ("one_and_pair", "start_checkpoint"), ("one_and_blend", "blend.default"),
+    ("one_and_results", "results"), ("one_missing", "checkpoint"), ("one_corrupt", "checkpoint"),
+])
+def test_export_bad_choice_or_network_is_one_line(tmp_path, checkpoints, case, field):
+    chosen = {"blend_default": "time", "blend_t1": 0.3, "blend_t2": 0.4}
+    run = reproduce_dir(tmp_path, checkpoints, {**chosen, "start_epochs": 7} if case == "epoch_mismatch" else
+                        {**chosen, "blend_t2": 0.2} if case == "chosen_bad" else
+                        None if case == "results_no_selection" else chosen)
+    if case == "beside_not_json":
+        (run / "results.json").write_text("{not json")
+    pair = [f"start_checkpoint={run / 'selected_start.pt'}", f"reverse_checkpoint={run / 'selected_reverse.pt'}"]
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(checkpoints[0].read_bytes()[:200])
+    (tmp_path / "plain.json").write_text("[1, 2")
+    args = {
+        "results_missing": [*pair, f"results={tmp_path / 'none.json'}"],
+        "results_no_selection": [*pair, f"results={run / 'results.json'}"],
+        "results_not_json": [*pair, f"results={tmp_path / 'plain.json'}"],
+        "beside_not_json": pair, "chosen_bad": pair, "epoch_mismatch": pair,
+        "chosen_t2_vs_given_t1": [*pair, "blend.t1=0.5"],
+        "one_and_pair": [f"checkpoint={checkpoints[0]}", f"start_checkpoint={checkpoints[0]}"],
+        "one_and_blend": [f"checkpoint={checkpoints[0]}", "blend.default=time"],
+        "one_and_results": [f"checkpoint={checkpoints[0]}", f"results={run}"],
+        "one_missing": [f"checkpoint={tmp_path / 'nope.pt'}"],
+        "one_corrupt": [f"checkpoint={corrupt}"],
+    }[case]
+    out = tmp_path / "out"
+    proc = run_script("export.py", *args, f"hydra.run.dir={out}")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {field}:"), proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert not out.exists()
+
+
+@needs_onnx
+@needs_cc
+@pytest.mark.slow
+def test_export_of_a_reproduce_run_gives_its_tables(tmp_path):
+    """A tiny reproduce run whose selection can only choose t1 / t2 = 0.3 / 0.4 s: export.py of its selected_*.pt
+    exports that blend, and the exported C step in the closed loop of Tables 2-3's command gives results.json's
+    motion-start 'mbnn' Emax and Erms to 1e-9 (the default 0.4 / 0.6 s blend does not)."""
+    rep = tmp_path / "rep"
+    tiny = [f"{r}_region.{k}" for r in ("start", "reverse") for k in ("n_train=2", "n_heldout=1", "duration=0.3")]
+    proc = run_script("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny,
+                      "model.hidden=3", "model.v_max=0.06", "tensorboard=false", "patience=0",
+                      "reverse_region.frequency_hz=[3,5]", "selection.input_lead=[0.5]", "phase.count=1",
+                      "selection.phase_count=2", "training.rounds=0", "selection.blend_default=[time]",
+                      "selection.blend_t1=[0.3]", "selection.blend_ramp=[0.1]", f"hydra.run.dir={rep}")
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((rep / "results.json").read_text())
+    chosen = res["selection"]["chosen"]
+    assert (chosen["blend_default"], chosen["blend_t1"], chosen["blend_t2"]) == ("time", 0.3, 0.4)
+    out = tmp_path / "export"
+    proc = run_script("export.py", f"start_checkpoint={rep / 'selected_start.pt'}",
+                      f"reverse_checkpoint={rep / 'selected_reverse.pt'}", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    b = json.loads((out / "export.json").read_text())["blend_parameters"]
+    assert (b["t1_s"], b["t2_s"]) == (0.3, 0.4)
+    case = res["cases"]["table2_3"]
+    cell = case["regions"]["start"]["mbnn"]
+    t = time_grid(2.5, PLANT.dt)
+    cmd = make_command("sin_pi", t)
+    step = CStep((out / "lugre_mbnn.h").read_text(), (out / "lugre_mbnn.c").read_text(), tmp_path / "cc")
+    ours = indices(t, cmd.v, run_closed_loop_external(loop(), cmd.v, cmd.a, cmd.x, step).v[0], (0.0, 0.5))
+    for key in ("emax", "erms"):
+        assert ours[key] == pytest.approx(cell[key], rel=1e-9), (key, ours[key], cell[key])
+    default = spec_for(tuple(load_model(rep / f"selected_{n}.pt") for n in ("start", "reverse")), "time")
+    old = CStep(c_header(default), c_source(default), tmp_path / "cc_default")
+    theirs = indices(t, cmd.v, run_closed_loop_external(loop(), cmd.v, cmd.a, cmd.x, old).v[0], (0.0, 0.5))
+    assert theirs["erms"] != pytest.approx(cell["erms"], rel=1e-6)
+
+
+# --- one network trained on a log ------------------------------------------------------------------------------
+
+EMPS = ROOT.parent / "shared" / "data" / "emps" / "DATA_EMPS.mat"
+needs_emps = pytest.mark.skipif(not EMPS.is_file(), reason="the EMPS record is not in ../shared/data/emps")
+
+
+def emps_record():
+    """The EMPS log as data=emps loads it (SI): the learner's velocity v (m/s), the encoder position q (m), t (s)."""
+    from omegaconf import OmegaConf
+
+    from lugre_torch.learning.data import DataConfig, load_log
+
+    cfg = OmegaConf.merge(OmegaConf.structured(DataConfig), OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml"))
+    return load_log(OmegaConf.to_object(cfg))
+
+
+def check_network_export(out: Path, checkpoint: Path, tmp_path: Path) -> None:
+    """export.py checkpoint=: the C (strict C99) and the ONNX step equal the torch model on the whole record to
+    1e-9; the timing harness of the pair's benchmark runs it (its force sums are the step's)."""
+    from lugre_torch.experiments.bench_export import c_step_timings
+    from lugre_torch.learning.export import NETWORK
+
+    log = emps_record()
+    info = json.loads((out / "export.json").read_text())
+    assert info["blend"] == NETWORK and info["dt_s"] == log.dt == 1e-3 and info["sample_rate_hz"] == 1000.0
+    assert list(info["checkpoints"]) == ["network"] and info["networks"]["network"]["inputs"] == ["direction", "position"]
+    assert info["record"]["sha256"] == hashlib.sha256(EMPS.read_bytes()).hexdigest()
+    assert info["c"]["functions"][-1] == "double lugre_mbnn_step(lugre_mbnn_state *s, double v_meas, double x_meas, double t)"
+    model = load_model(checkpoint)
+    with torch.no_grad():
+        ref = model(torch.tensor(log.v), x_meas=torch.tensor(log.q))[0].numpy()
+    assert np.abs(ref).max() > 10.0  # N: the EMPS friction (Coulomb about 20 N)
+    assert np.abs(ref).max() < info["blend_parameters"]["estimate_limit_N"]  # the clip does not act on the record
+    step = CStep((out / "lugre_mbnn.h").read_text(), (out / "lugre_mbnn.c").read_text(), tmp_path / "cc", position=True)
+    t = log.t - log.t[0]
+    f = step.run(log.v, t, log.q)
+    assert rel_err(f, ref) < 1e-9, rel_err(f, ref)
+    o = onnx_run((out / "lugre_mbnn.onnx").read_bytes(), NETWORK, log.v, t, log.q)
+    assert rel_err(o, ref) < 1e-9, rel_err(o, ref)
+    from lugre_torch.experiments.export import ExportConfig, build
+
+    spec, _ = build(ExportConfig(checkpoint=str(checkpoint)))
+    timed = c_step_timings(spec, log.v, log.q, len(log.v), tmp_path / "bench")
+    assert timed["step_ns"].size == len(log.v) and (timed["step_ns"] > 0).all()
+    np.testing.assert_allclose(timed["force_sums"], [f.sum()] * 2, rtol=0, atol=1e-12 * np.abs(f).sum())
+
+
+@needs_onnx
+@needs_cc
+@needs_emps
+def test_export_one_network_of_a_log(tmp_path):
+    """A region=all network at the record's 1 kHz with the inputs direction and position, as a run on EMPS saves it."""
+    log = {"path": str(EMPS), "sha256": hashlib.sha256(EMPS.read_bytes()).hexdigest(), "dt": 1e-3, "offset": -3.0}
+    ck = make_checkpoint(tmp_path / "log" / "checkpoint.pt", "all", 5, dt=1e-3, log=log,
+                         inputs=["direction", "position"], x_scale=0.25, hidden_additive=20)
+    out = tmp_path / "export"
+    proc = run_script("export.py", f"checkpoint={ck}", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    check_network_export(out, ck, tmp_path)
+
+
+@needs_onnx
+@needs_cc
+@needs_emps
+@pytest.mark.slow
+def test_export_one_network_trained_on_emps(tmp_path):
+    """scripts/train.py data=emps region=all (one epoch, the direction and position inputs), then export.py
+    checkpoint=: C and ONNX equal the trained torch model on the record."""
+    train = tmp_path / "train"
+    proc = run_script("train.py", "data=emps", "region=all", "region.max_epochs=1", "data.model_candidates=[]",
+                      "model.inputs=[direction,position]", "model.x_scale=0.25", "model.hidden_additive=20",
+                      "tensorboard=false", f"hydra.run.dir={train}")
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "export"
+    proc = run_script("export.py", f"checkpoint={train / 'checkpoint.pt'}", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr
+    check_network_export(out, train / "checkpoint.pt", tmp_path)

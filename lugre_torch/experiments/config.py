@@ -277,7 +277,12 @@ def _overrides(argv: list[str]) -> list[str]:
 # keys that moved: a command line that still uses one gets a line naming the new key
 RENAMED = {"plant.tolerance": "plant.integrator.tolerance", "plant.substeps": "plant.integrator.substeps",
            "phase.offsets_blu": "phase.count", "phase.enabled": "phase.count", "phase.compensators": "phase.count",
-           "selection.offsets_blu": "phase.count"}
+           "selection.offsets_blu": "phase.count",
+           # export.py and simulate.py: the blend's name and parameters are one family, blend.* (as compensate.py's)
+           "blending": "blend", "blending.t1": "blend.t1", "blending.t2": "blend.t2",
+           "blending.exit_velocity": "blend.exit_velocity", "blending.standstill_velocity": "blend.standstill_velocity",
+           "blending.rearm_time": "blend.rearm_time", "blending.blend_time": "blend.blend_time",
+           "blending.estimate_limit_fs": "blend.estimate_limit_fs"}
 
 
 def _one_line(exc: BaseException, script: str, known: list[str]) -> str:

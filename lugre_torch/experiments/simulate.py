@@ -15,7 +15,8 @@ from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Contr
 from ..physics.plant import ripple_force
 from ..physics.sensors import Sensors
 from .compensate import PhaseConfig
-from .baselines import SIMPLE_COMPENSATORS, BlendParams, baseline_compensator, mbnn_compensator
+from .baselines import SIMPLE_COMPENSATORS, baseline_compensator, mbnn_compensator
+from .export import NetworkBlend
 
 
 @dataclass
@@ -24,11 +25,12 @@ class SimulateConfig:
     sensors: Sensors = field(default_factory=Sensors)
     controller: Controller = field(default_factory=Controller)
     command: CommandConfig = field(default_factory=CommandConfig)
-    compensator: str = "none"  # a baseline, or mbnn: the trained networks of the checkpoints, blended by ``blend``
+    compensator: str = "none"  # a baseline, or mbnn: the trained networks of the checkpoints, blended by blend.*
     start_checkpoint: str = ""  # compensator=mbnn: checkpoint.pt of a region=start training run
     reverse_checkpoint: str = ""  # compensator=mbnn: checkpoint.pt of a region=reverse training run
-    blend: str = "time"  # compensator=mbnn: time (eqs 39-40) | state | start | reverse (that network alone)
-    blending: BlendParams = field(default_factory=BlendParams)  # as compensate.py's blend.*
+    # compensator=mbnn: blend.default time (eqs 39-40) | state | start | reverse (that network alone), and the
+    # blend's parameters as compensate.py's blend.*
+    blend: NetworkBlend = field(default_factory=NetworkBlend)
     phase: PhaseConfig = field(default_factory=PhaseConfig)  # the encoder phases the figures are averaged over
     plot: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
@@ -43,13 +45,11 @@ class SimulateConfig:
         self.command.check_samples(self.plant.dt)
         names = SIMPLE_COMPENSATORS + ("mbnn",)
         require(self.compensator in names, "compensator", f"one of {', '.join(names)}", self.compensator)
-        from .networks import BLENDS, require_checkpoints
+        from .networks import require_checkpoints
 
-        # whatever the compensator, as blending.*: a bad value is never silently ignored
-        require(self.blend in BLENDS, "blend", f"one of {', '.join(BLENDS)}", self.blend)
+        self.blend.validate("blend")  # whatever the compensator: a bad value is never silently ignored
         if self.compensator == "mbnn":
-            require_checkpoints(self.blend, self.start_checkpoint, self.reverse_checkpoint)
-        self.blending.validate("blending")  # whatever the compensator: a bad value is never silently ignored
+            require_checkpoints(self.blend.default, self.start_checkpoint, self.reverse_checkpoint)
         self.loop()
         return self
 
@@ -91,9 +91,10 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
         from ..learning.export import BLENDS
         from .networks import load_networks, network_arrays
 
-        kind = BLENDS[cfg.blend][0]
-        arrays = network_arrays(load_networks(cfg.blend, cfg.start_checkpoint, cfg.reverse_checkpoint, cfg.plant.dt))
-        comp, label = mbnn_compensator(kind, cfg.blending, cfg.plant), f"mbnn (blend={cfg.blend})"
+        kind = BLENDS[cfg.blend.default][0]
+        arrays = network_arrays(load_networks(cfg.blend.default, cfg.start_checkpoint, cfg.reverse_checkpoint,
+                                              cfg.plant.dt))
+        comp, label = mbnn_compensator(kind, cfg.blend, cfg.plant), f"mbnn (blend {cfg.blend.default})"
     else:
         comp = baseline_compensator(cfg.compensator, cfg.plant)
     offsets = cfg.phase.fractions() * loop.sensors.blu + loop.sensors.position_offset

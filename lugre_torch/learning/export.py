@@ -13,17 +13,23 @@ compensator kinds mbnn_start, mbnn_reverse, mbnn_time and mbnn_state:
     F(k) = (1 - r) T_f,start + r T_f,reverse                     eqs 39-40 (time) or the state blend
     F(k) clipped to +-estimate_limit (when > 0)
 
+One network alone (``NETWORK``: a network of any region, e.g. trained on a recorded log with region=all, at its
+own sample time) is the same step with F(k) = T_f(k) of that network (clipped likewise).
+
 A network with extra inputs (model.inputs) also computes their features f(k) of v_i(k) and the encoder
 reading x_meas(k) (``mbnn.input_features``), which every net's hidden layer reads beside the velocities,
 and adds its additive net: T_f(k) = phi z(k) + sigma1 v_i(k) + a_nn(f(k)). With 'ripple' or 'position'
 the C step and the ONNX graph take x_meas (m) as an input; without extra inputs both are as before.
 
 SI units: v in m/s, t in s, forces in N. The C file has no dependency beyond <math.h>, no
-allocation and no mutable globals: all state is in ``lugre_mbnn_state``, owned by the caller.
+allocation and no mutable globals: all state is in ``lugre_mbnn_state``, owned by the caller. Text that
+comes from outside (checkpoint and record paths, a record's name) enters the C comments only through
+``comment_text`` (percent-encoded), so no input can end a comment or splice a line.
 """
 from __future__ import annotations
 
 import math
+import urllib.parse
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +42,8 @@ from ..physics.loop import Compensator, MBNNArrays
 BLENDS = {"time": ("mbnn_time", (0, 1)), "state": ("mbnn_state", (0, 1)),
           "start": ("mbnn_start", (0,)), "reverse": ("mbnn_reverse", (1,))}
 SLOT_NAMES = ("start", "reverse")
+NETWORK = "network"  # one network alone, whatever its region (a log's: region=all), in slot 0: F = its T_f
+STEPS = {**BLENDS, NETWORK: ("mbnn_start", (0,))}  # what a StepSpec may compute
 ONNX_OPSET = 17  # ONNX operator set of the graph (onnxruntime >= 1.13 runs it)
 ONNX_IR_VERSION = 8
 
@@ -45,24 +53,31 @@ class StepSpec:
     """What one exported step computes: the networks, the blend law and its parameters, the sample time."""
 
     arrays: MBNNArrays  # both slots; a slot a blend does not use may hold zeros (``single_arrays``)
-    blend: str  # time | state | start | reverse
+    blend: str  # time | state | start | reverse | network (STEPS)
     compensator: Compensator  # t1, t2, exit/standstill velocity, rearm and blend time, estimate_limit
     dt: float  # s, the sample time (the state blend's standstill timer counts it)
-    provenance: dict = field(default_factory=dict)  # slot name -> {"path", "sha256"}
+    # slot name (``name``) -> {"path", "sha256"} of its checkpoint, and optionally "record": {"name", "path",
+    # "sha256"} of the log it was trained on
+    provenance: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.blend not in BLENDS:
-            raise ConfigError(f"blend: must be one of {', '.join(BLENDS)} (got {self.blend!r})")
-        if self.compensator.kind != BLENDS[self.blend][0]:
-            raise ConfigError(f"blend: compensator kind {self.compensator.kind!r} is not {BLENDS[self.blend][0]!r}")
+        if self.blend not in STEPS:
+            raise ConfigError(f"blend: must be one of {', '.join(STEPS)} (got {self.blend!r})")
+        if self.compensator.kind != STEPS[self.blend][0]:
+            raise ConfigError(f"blend: compensator kind {self.compensator.kind!r} is not {STEPS[self.blend][0]!r}")
         for name in ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "lead", "extra", "aW1", "ab1", "aw2",
                      "ab2", "alin", "ascale"):
             if not np.isfinite(getattr(self.arrays, name)[list(self.slots)]).all():
-                raise ConfigError(f"{SLOT_NAMES[self.slots[0]]}_checkpoint: non-finite network weights ({name})")
+                field_name = "checkpoint" if self.blend == NETWORK else f"{SLOT_NAMES[self.slots[0]]}_checkpoint"
+                raise ConfigError(f"{field_name}: non-finite network weights ({name})")
 
     @property
     def slots(self) -> tuple[int, ...]:
-        return BLENDS[self.blend][1]
+        return STEPS[self.blend][1]
+
+    def name(self, slot: int) -> str:
+        """The network in ``slot`` as the C identifiers, comments and export.json name it."""
+        return NETWORK if self.blend == NETWORK else SLOT_NAMES[slot]
 
     @property
     def q(self) -> np.ndarray:
@@ -122,12 +137,28 @@ def _array(values: np.ndarray, indent: str = "    ") -> str:
     return "{\n" + indent + inner + "}"
 
 
+COMMENT_SAFE = "/:@+=,() "  # beside A-Z a-z 0-9 _ . - ~, the characters comment_text leaves as they are
+
+
+def comment_text(text) -> str:
+    """``text`` as it may stand inside a C block comment: percent-encoded (RFC 3986, of its UTF-8 bytes) outside
+    A-Z a-z 0-9 _ . - ~ and ``COMMENT_SAFE``. With no '*' there is no ``*/`` or ``/*``, with no '?' no trigraph,
+    with no backslash or control character no line splice or break, and every byte is printable ASCII;
+    ``urllib.parse.unquote`` gives the text back."""
+    return urllib.parse.quote(str(text), safe=COMMENT_SAFE)
+
+
 def _provenance_lines(spec: StepSpec) -> list[str]:
-    lines = []
+    lines = ["  (paths percent-encoded outside A-Z a-z 0-9 _ . - ~ / : @ + = , ( ) and space)"]
     for slot in spec.slots:
-        p = spec.provenance.get(SLOT_NAMES[slot], {})
-        lines.append(f"  {SLOT_NAMES[slot]} network: {p.get('path', '(not from a file)')}")
-        lines.append(f"    sha256 {p.get('sha256', '-')}")
+        p = spec.provenance.get(spec.name(slot), {})
+        where = comment_text(p["path"]) if "path" in p else "(not from a file)"
+        lines.append(f"  {spec.name(slot)} network: {where}")
+        lines.append(f"    sha256 {comment_text(p.get('sha256', '-'))}")
+        rec = p.get("record")
+        if rec:
+            lines.append(f"    trained on the record {comment_text(rec.get('name', '-'))}: {comment_text(rec.get('path', '-'))}")
+            lines.append(f"    record sha256 {comment_text(rec.get('sha256', '-'))}")
     return lines
 
 
@@ -142,6 +173,8 @@ def _blend_lines(spec: StepSpec) -> list[str]:
                 f"    for rearm_time (counted in steps of dt): exit_velocity = {_lit(q[K.Q_VEXIT])} m/s, "
                 f"standstill_velocity = {_lit(q[K.Q_VSTILL])} m/s,",
                 f"    rearm_time = {_lit(q[K.Q_REARM])} s, blend_time = {_lit(q[K.Q_BLEND])} s"]
+    if spec.blend == NETWORK:
+        return ["  one network, no blend: F = T_f (r = 0; t is not used)"]
     return [f"  blend: {spec.blend}: the {spec.blend} network alone (r = {0 if spec.blend == 'start' else 1})"]
 
 
@@ -163,7 +196,7 @@ def _extra_lines(spec: StepSpec) -> list[str]:
     if not spec.n_extra:
         return []
     lines = ["Extra inputs (model.inputs), x_meas(k) the encoder position (m):",
-             "  features f(k): " + "; ".join(f"{SLOT_NAMES[s]} [{', '.join(_feature_terms(spec, s)) or 'none'}]"
+             "  features f(k): " + "; ".join(f"{spec.name(s)} [{', '.join(_feature_terms(spec, s)) or 'none'}]"
                                             for s in spec.slots),
              "  every net also reads them: pre_j += FW_j . f(k) (W1 columns 4, 5, ...)",
              "  a_nn(f) = a_scale (sum_j aw2_j tanh(a_c (aW1_j . f + ab1_j)) / a_c + ab2 + alin . f)",
@@ -173,16 +206,20 @@ def _extra_lines(spec: StepSpec) -> list[str]:
 
 
 def _comment(spec: StepSpec, title: str) -> str:
+    """The comment block of both files. Every line is fixed text, numbers or ``comment_text`` of outside text;
+    a line that could still end the comment, splice a line or form a trigraph is a bug (ValueError)."""
     q, nets = spec.q, spec.slots
+    which = ("the network" if spec.blend == NETWORK else
+             "Per network (0 motion start, 1 velocity reversal)" if len(nets) == 2 else f"The {spec.name(nets[0])} network")
     body = [
         f"{title}",
         "Generated by lugre_torch (lugre_torch.learning.export) from trained LuGre MBNN checkpoints; do not edit.",
         "",
-        "One sample of the LuGre MBNN friction compensator of the 2 kHz closed loop, as",
-        "lugre_torch's compiled loop (_kernels.closed_loop) runs it. SI units: v in m/s, t in s, force in N.",
+        "One sample of the LuGre MBNN friction compensator, as lugre_torch's compiled loop",
+        "(_kernels.closed_loop) runs it. SI units: v in m/s, t in s, force in N.",
         f"Sample time dt = {_lit(spec.dt)} s ({1.0 / spec.dt:g} Hz); call lugre_mbnn_step once per sample, in order.",
         "",
-        "Per network (0 motion start, 1 velocity reversal), with its input lead L (samples):",
+        f"{which[0].upper() + which[1:]}, with its input lead L (samples):",
         "  v_i(k)   = v_meas(k) + L (v_meas(k) - v_meas(k-1)),  v_meas(-1) = v_meas(-2) = v_meas(0)",
         "  v_i(k-1) = v_meas(k-1) + L (v_meas(k-1) - v_meas(k-2))",
         "  net(u0, u1) = out_scale (sum_j w2_j tanh(c pre_j) / c + b2)                    eqs 18-20, 41",
@@ -196,16 +233,19 @@ def _comment(spec: StepSpec, title: str) -> str:
         "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
         "  a non-finite z(k) or T_f(k) restarts that network: z = 0, T_f = 0",
         *_extra_lines(spec),
-        "The force: F = (1 - r) T_f,start + r T_f,reverse",
+        *(["The force: F = T_f"] if spec.blend == NETWORK else ["The force: F = (1 - r) T_f,start + r T_f,reverse"]),
         *_blend_lines(spec),
     ]
     if q[K.Q_CLIP] > 0:
         body.append(f"  F is clipped to +-{_lit(q[K.Q_CLIP])} N (an estimate beyond that is a diverged network)")
     body += ["", "Networks (hidden rows per net: theta, varphi, phi; input lead in samples):"]
     for slot in nets:
-        body.append(f"  {SLOT_NAMES[slot]}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
+        body.append(f"  {spec.name(slot)}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
                     f"residual {'yes' if spec.arrays.prior[slot, K.R_ON] > 0.5 else 'no'}")
     body += ["", "Checkpoints:", *_provenance_lines(spec)]
+    for line in body:
+        if any(bad in line for bad in ("*/", "/*", "??", "\\")) or not all(" " <= ch <= "~" for ch in line):
+            raise ValueError(f"export comment line not safe in C: {line!r}")
     return "/*\n" + "\n".join((" * " + line).rstrip() for line in body) + "\n */\n"
 
 
@@ -239,7 +279,7 @@ def c_header(spec: StepSpec) -> str:
 
 /* Everything the step remembers between samples; the caller owns it (no globals, no allocation). */
 typedef struct {{
-    double z[LUGRE_MBNN_NETWORKS];  /* m, bristle states z(k-1): {', '.join(SLOT_NAMES[s] for s in spec.slots)} */
+    double z[LUGRE_MBNN_NETWORKS];  /* m, bristle states z(k-1): {', '.join(spec.name(s) for s in spec.slots)} */
     double v_prev;       /* m/s, v_meas(k-1) */
     double v_prev2;      /* m/s, v_meas(k-2) */
     int started;         /* 0 before the first sample (which sets v_prev = v_prev2 = v_meas) */
@@ -261,7 +301,7 @@ def _extra_arrays(spec: StepSpec, slot: int) -> str:
     E = spec.n_extra
     if not E:
         return ""
-    a, P, name = spec.arrays, SLOT_NAMES[slot].upper(), SLOT_NAMES[slot]
+    a, P, name = spec.arrays, spec.name(slot).upper(), spec.name(slot)
     Ha = a.aW1.shape[1]
     e = a.extra[slot]
     lines, i = [], 0
@@ -299,10 +339,10 @@ static void lm_{name}_features(double v, double x, double *f)
 
 
 def _model_arrays(spec: StepSpec, slot: int) -> str:
-    a, P = spec.arrays, SLOT_NAMES[slot].upper()
+    a, P = spec.arrays, spec.name(slot).upper()
     H, NC = a.W1.shape[2], a.W1.shape[3]
     hidden = spec.hidden(slot)
-    return f"""/* {SLOT_NAMES[slot]} network */
+    return f"""/* {spec.name(slot)} network */
 static const double {P}_W1[3][{H}][{NC}] = {_array(a.W1[slot])};
 static const double {P}_B1[3][{H}] = {_array(a.b1[slot])};
 static const double {P}_W2[3][{H}] = {_array(a.w2[slot])};
@@ -340,7 +380,7 @@ def _blend_code(spec: StepSpec) -> str:
     r = s->blend_on ? LM_MIN(1.0, (t - s->blend_t0) / {_lit(q[K.Q_BLEND])}) : 0.0;
     force = (1.0 - r) * f[0] + r * f[1];
 """
-    fixed = "0.0" if spec.blend == "start" else "1.0"
+    fixed = "1.0" if spec.blend == "reverse" else "0.0"
     return f"    (void)t;  /* one network: no blend */\n    r = {fixed};\n    force = f[0];\n"
 
 
@@ -358,13 +398,13 @@ def c_source(spec: StepSpec) -> str:
     x_arg = "x_meas" if spec.needs_position else "0.0"
 
     def call(i: int, slot: int) -> str:
-        P = SLOT_NAMES[slot].upper()
+        P = spec.name(slot).upper()
         lines = (f"    vi = v_meas + {P}_LEAD * (v_meas - s->v_prev);\n"
                  f"    vp = s->v_prev + {P}_LEAD * (s->v_prev - s->v_prev2);\n")
         if not E:
             return lines + (f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, "
                             f"{P}_PRIOR, {P}_SIGMA1,\n                  vi, vp, &s->z[{i}]);\n")
-        feats = f"    lm_{SLOT_NAMES[slot]}_features(vi, {x_arg}, feat);\n" if spec.extra_count(slot) else ""
+        feats = f"    lm_{spec.name(slot)}_features(vi, {x_arg}, feat);\n" if spec.extra_count(slot) else ""
         return lines + feats + (
             f"    f[{i}] = lm_mbnn({P}_W1, {P}_B1, {P}_W2, {P}_B2, {P}_SCALE, {P}_C, {P}_HIDDEN, {P}_PRIOR, {P}_SIGMA1,\n"
             f"                  vi, vp, &s->z[{i}], feat, {P}_EXTRA, {P}_AW1, {P}_AB1, {P}_AW2, {P}_AB2, {P}_ALIN,\n"
@@ -660,7 +700,7 @@ def onnx_model(spec: StepSpec):
         extra_in = [helper.make_tensor_value_info("blend_state", D, [3])]
         extra_out = [helper.make_tensor_value_info("blend_state_next", D, [3])]
     else:
-        r = op("Identity", const("r_fixed", [0.0 if spec.blend == "start" else 1.0]), out="blend_weight")
+        r = op("Identity", const("r_fixed", [1.0 if spec.blend == "reverse" else 0.0]), out="blend_weight")
     if M == 2:
         f0, f1 = split(f, 2, axis=0)
         force = op("Add", op("Mul", op("Sub", one, r), f0), op("Mul", r, f1))

@@ -20,14 +20,15 @@ import pytest
 import scriptrun
 import torch
 from scipy.io import loadmat
-from scipy.signal import butter, filtfilt
+from scipy.signal import butter, decimate, filtfilt
 
 ROOT = Path(__file__).resolve().parents[1]
 EMPS = ROOT.parent / "shared" / "data" / "emps" / "DATA_EMPS.mat"
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not EMPS.is_file(), reason="../shared/data/emps/DATA_EMPS.mat is not beside the clone")]
 TINY = ["region.max_epochs=1", "model.hidden=2", "tensorboard=false", "patience=0"]
-METRICS = ("inverse_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct", "sim_position_rmse_mm")
+METRICS = ("inverse_force_error_pct", "idim_force_error_pct", "sim_force_error_pct", "sim_velocity_error_pct",
+           "sim_position_rmse_mm")
 
 
 def run(script: str, *args: str) -> subprocess.CompletedProcess:
@@ -91,6 +92,11 @@ def _reference_rows(split: float = 0.8):
     rel = lambda y_hat, y: 100 * np.linalg.norm(y - y_hat) / np.linalg.norm(y)  # noqa: E731
     s = slice(k1, n)
     inv = rel(M * acc[s] + Fv * v[s] + Fc * np.sign(v[s]) + off, force[s])
+    # the benchmark's IDIM: the same inverse model and the force decimated by 10 over the whole record (scipy's
+    # anti-alias filter), scored on the decimated samples of the span, the record's last 10 of them left out
+    dec = np.arange(0, n, 10)
+    keep = (dec >= k1) & (np.arange(dec.size) < dec.size - 10)
+    idim = rel(decimate(M * acc + Fv * v + Fc * np.sign(v) + off, 10)[keep], decimate(force, 10)[keep])
     # the record's loop: vir[k] = kv (kp (qg[k] - q[k]) - (q[k] - q[k-2]) / (2 dt)), the rigid body under ZOH
     e = math.exp(-Fv * dt / M)
     x = [q[k1 - 2], q[k1 - 1], q[k1]]
@@ -102,7 +108,7 @@ def _reference_rows(split: float = 0.8):
         w = (u - off - Fc * np.sign(vel)) / Fv
         x = [x[-2], x[-1], x[-1] + w * dt + (vel - w) * (1 - e) * M / Fv]
         vel = e * vel + (1 - e) * w
-    return {"inverse_force_error_pct": inv, "sim_force_error_pct": rel(np.array(F_sim), force[s]),
+    return {"inverse_force_error_pct": inv, "idim_force_error_pct": idim, "sim_force_error_pct": rel(np.array(F_sim), force[s]),
             "sim_velocity_error_pct": rel(np.array(v_sim), v[s]),
             "sim_position_rmse_mm": 1e3 * float(np.sqrt(np.mean((np.array(q_sim) - q[s]) ** 2)))}
 
@@ -123,6 +129,9 @@ def test_evaluate_scores_the_held_out_span(trained, tmp_path):
     expect = _reference_rows()
     for key in METRICS:
         assert ev["models"]["coulomb_viscous"][key] == pytest.approx(expect[key], rel=1e-6), key
+    assert 3.9 < ev["models"]["coulomb_viscous"]["idim_force_error_pct"] < 4.3  # measured 4.124 % (4.909 at 1 kHz)
+    assert ev["idim"] == {"order": 4, "cutoff_hz": 100.0, "decimation": 10, "edge": 10, "samples": 487,
+                          "span_s": pytest.approx([19.88, 24.74], abs=1e-9)}
     md = (out / "evaluation.md").read_text()
     assert "| coulomb_viscous |" in md and "| mbnn |" in md
     for name in ("simulation.png", "friction_map.png"):

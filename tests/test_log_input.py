@@ -42,8 +42,8 @@ def config(path: Path, over: dict | None = None, name: str = "emps") -> D.DataCo
     """configs/data/<name>.yaml over the schema, with ``over`` on top (as Hydra composes data=<name> data.*=...)."""
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.merge(OmegaConf.structured(D.DataConfig), OmegaConf.load(ROOT / "configs" / "data" / f"{name}.yaml"),
-                          {"path": str(path), **(over or {})})
+    cfg = OmegaConf.merge(OmegaConf.structured(D.DataConfig),
+                          OmegaConf.load(ROOT / "configs" / "data" / f"{name}.yaml"), {"path": str(path), **(over or {})})
     return OmegaConf.to_object(cfg)
 
 
@@ -55,8 +55,9 @@ def closed_loop_log(n: int = 6000, disturbance: np.ndarray | None = None) -> dic
     qg = 0.127 * (1 - np.cos(2 * np.pi * t / 6.24))
     d = np.zeros(n) if disturbance is None else disturbance
     f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
-    res = run_record_loop(PLANT, f64(qg[None]), torch.zeros(1, 3, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),
-                          lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s), None, f64(d[None]))
+    res = run_record_loop(PLANT, f64(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
+                          torch.zeros(1, dtype=torch.float64), lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3), s),
+                          None, f64(d[None]))
     u = res.force[0].numpy()
     return {"t": t, "qm": res.q[0].numpy(), "qg": qg, "vir": (u - d) / GAIN, "u": u, "d": d}
 

@@ -65,7 +65,8 @@ def identify_reference(log: Log, data: DataConfig, k0: int, k1: int) -> tuple[Co
     span = describe_span(log, k0, k1)
     field = "data.heldout_fraction" if data.split == "heldout" else "data.time"
     need = min_filter_samples()
-    require(k1 - k0 >= need, field, f"a training span of >= {need} samples (the zero-phase filter's): {name}'s is {span}",
+    require(k1 - k0 >= need, field,
+            f"a training span of >= {need} samples (the zero-phase filter's): {name}'s is {span}",
             data.heldout_fraction if data.split == "heldout" else log.n)
     v = log.v[k0:k1]
     v_min = REVERSAL_FRACTION * float(np.max(np.abs(v)))

@@ -146,7 +146,7 @@ def decimate_(x):
 @needs_emps
 def test_idim_error_of_the_reference_model_on_the_whole_emps_record():
     """The benchmark's published reference model on the whole of DATA_EMPS, its force error formed the IDIM way
-    (the README: ~4.1 %; measured 4.03 %), and evaluate's computation equals scipy's filters applied here."""
+    (the README: ~4.1 %; measured 4.035 %), and evaluate's computation equals scipy's filters applied here."""
     from scipy.io import loadmat
     from scipy.signal import butter, decimate, filtfilt
 

@@ -155,38 +155,69 @@ RESUME_KEYS = ("plant", "sensors", "controller", "model", "region", "data", "opt
 RESUME_FREE = ("region.threshold", "region.max_epochs", "region.min_epochs")
 
 
-def resume_difference(old: dict, new: dict) -> tuple[str, object, object] | None:
+class Unset:
+    """A key the checkpoint's saved config lacks (saved before the key existed); ``default`` is its schema default."""
+
+    def __init__(self, default) -> None:
+        self.default = default
+
+    def __repr__(self) -> str:
+        return f"unset (saved before the key existed; its default is {self.default!r})"
+
+
+_NO_DEFAULT = object()
+
+
+def resume_difference(old: dict, new: dict, defaults: Optional[dict] = None) -> tuple[str, object, object] | None:
     """The first (dotted key, old value, new value) of ``RESUME_KEYS`` in which two resolved configs differ.
 
-    Keys the old config lacks are skipped (a checkpoint from before they existed); tuples and lists are
-    the same value (a config gives lists).
+    A key the old config lacks (a checkpoint from before the key existed) is the same as long as the new value
+    is its schema default (``defaults``, the resolved config of ``TrainConfig()`` unless given): the old run
+    ran without the setting, which is what the default means; another value is a difference, reported with an
+    ``Unset`` as the old value. A key with no schema default (in a free-form dict) is skipped. Tuples and lists
+    are the same value (a config gives lists).
     """
     import json
 
     def norm(x):
         return json.loads(json.dumps(x, default=str))
 
-    def walk(a, b, path):
+    def walk(a, b, d, path):
         if path in RESUME_FREE:
             return None
         if isinstance(a, dict) and isinstance(b, dict):
-            for k in a:
-                if k in b:
-                    found = walk(a[k], b[k], f"{path}.{k}")
-                    if found:
-                        return found
+            for k in b:
+                dk = d.get(k, _NO_DEFAULT) if isinstance(d, dict) else _NO_DEFAULT
+                found = walk(a[k], b[k], dk, f"{path}.{k}") if k in a else missing(b[k], dk, f"{path}.{k}")
+                if found:
+                    return found
             return None
         return (path, a, b) if a != b else None
 
+    def missing(b, d, path):  # the new value b of a key the old config lacks, against its default d
+        if path in RESUME_FREE or d is _NO_DEFAULT:
+            return None
+        if isinstance(b, dict) and isinstance(d, dict):  # a whole new section: key by key
+            for k in b:
+                found = missing(b[k], d.get(k, _NO_DEFAULT), f"{path}.{k}")
+                if found:
+                    return found
+            return None
+        return (path, Unset(d), b) if b != d else None
+
     old, new = norm(old), norm(new)
+    defaults = norm(asdict(TrainConfig()) if defaults is None else defaults)
     for key in RESUME_KEYS:
         head, _, rest = key.partition(".")
-        a, b = old.get(head), new.get(head)
+        a, b, d = old.get(head), new.get(head), defaults.get(head, _NO_DEFAULT)
+        present = head in old
         if rest:
+            present = isinstance(a, dict) and rest in a
             a, b = (a or {}).get(rest) if isinstance(a, dict) else None, (b or {}).get(rest) if isinstance(b, dict) else None
-        if a is None or b is None:
+            d = d.get(rest, _NO_DEFAULT) if isinstance(d, dict) else _NO_DEFAULT
+        if b is None:
             continue
-        found = walk(a, b, key)
+        found = missing(b, d, key) if not present else (walk(a, b, d, key) if a is not None else None)
         if found:
             return found
     return None

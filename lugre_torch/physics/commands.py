@@ -37,6 +37,17 @@ class Command:
     label: str
 
 
+def format_number(x: float, digits: int = 3) -> str:
+    """``x`` to ``digits`` significant digits for a label, without trailing zeros or an exponent in the usual
+    range: 36.2176 -> '36.2', 7.29068 -> '7.29', 40.0 -> '40', 0.4 -> '0.4', 125.6 -> '126'."""
+    text = f"{float(x):.{digits}g}"
+    if "e" in text:  # 3.62e+03: written out when it is a whole number of at most 6 digits
+        value = float(text)
+        if value == int(value) and abs(value) < 1e6:
+            text = str(int(value))
+    return text
+
+
 def time_grid(duration: float, dt: float) -> np.ndarray:
     require(duration > 0, "duration", "> 0", duration)
     require(dt > 0, "dt", "> 0", dt)
@@ -53,7 +64,7 @@ def motion_start(t: np.ndarray, amplitude_mm_s: float, rate: float, start_time: 
     v = np.where(on, a * (1.0 - np.exp(-rate * tau)), 0.0)
     acc = np.where(on, a * rate * np.exp(-rate * tau), 0.0)
     x = np.where(on, a * (tau - (1.0 - np.exp(-rate * tau)) / rate), 0.0)
-    return Command(t, v, acc, x, f"start a={amplitude_mm_s:g} mm/s m={rate:g} 1/s")
+    return Command(t, v, acc, x, f"start a={format_number(amplitude_mm_s)} mm/s m={format_number(rate)} 1/s")
 
 
 def sine(t: np.ndarray, amplitude_mm_s: float, omega: float, start_time: float = 0.0) -> Command:
@@ -66,7 +77,8 @@ def sine(t: np.ndarray, amplitude_mm_s: float, omega: float, start_time: float =
     v = np.where(on, A * np.sin(omega * tau), 0.0)
     acc = np.where(on, A * omega * np.cos(omega * tau), 0.0)
     x = np.where(on, A / omega * (1.0 - np.cos(omega * tau)), 0.0)
-    return Command(t, v, acc, x, f"{amplitude_mm_s:g} sin({omega / np.pi:g} pi t) mm/s")
+    k = format_number(omega / np.pi)
+    return Command(t, v, acc, x, f"{format_number(amplitude_mm_s)} sin({'' if k == '1' else k + ' '}pi t) mm/s")
 
 
 def make_command(name: str, t: np.ndarray, amplitude_mm_s: float | None = None, rate: float | None = None,

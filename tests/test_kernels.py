@@ -125,35 +125,65 @@ def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
     p = stage.friction
     z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
     u = RNG.uniform(-40.0, 40.0, V.size)
-    vdot, zdot, a_t = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage, stribeck,
-                            torch.tensor(TT))
+    vdot, zdot, a_t, _m = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage,
+                                 stribeck, torch.tensor(TT))
     vdot, zdot, a_t = vdot.numpy(), zdot.numpy(), a_t.numpy()
     pv = plant_vector(stage, StribeckSwitch())
-    g = fr.stribeck_g(torch.tensor(V), P.local_friction(stage, torch.tensor(X), torch.tensor(V), torch.tensor(TT)),
-                      stribeck).numpy()
+    lf = P.local_friction(stage, torch.tensor(X), torch.tensor(V), torch.tensor(TT))
+    g = fr.stribeck_g(torch.tensor(V), lf, stribeck).numpy()
+    fc = np.broadcast_to(torch.as_tensor(lf.Fc, dtype=torch.float64).numpy(), V.shape)
     for k in range(V.size):
-        kv, kz, a = K._rhs(X[k], V[k], z[k], u[k], pv, stribeck, 1.0 / stage.J, TT[k])
+        kv, kz, a, kg, kfc = K._rhs(X[k], V[k], z[k], u[k], pv, stribeck, 1.0 / stage.J, TT[k])
         assert kz == pytest.approx(zdot[k], rel=1e-12, abs=1e-12 * (abs(V[k]) + 1e-9))
         assert kv == pytest.approx(vdot[k], rel=1e-10, abs=1e-12 * (abs(u[k]) + p.sigma1 * abs(V[k])) / stage.J)
         assert a == pytest.approx(p.sigma0 * abs(V[k]) / g[k], rel=1e-14)
         assert a == pytest.approx(a_t[k], rel=1e-14)
+        assert (kg, kfc) == (pytest.approx(g[k], rel=1e-14), pytest.approx(fc[k], rel=1e-14))
+
+
+@pytest.mark.parametrize("name", STAGES)
+@pytest.mark.parametrize("stribeck", (True, False))
+def test_zdot_slope_equals_plant_zdot_slope(stribeck, name):
+    """m = d(dz/dt)/dv: the kernel equals ``plant.zdot_slope``, and both equal a central difference of dz/dt
+    (``plant.stage_rhs``, the levels held at v's sign) wherever it lies inside [0, 1], and its clip outside."""
+    stage = STAGES[name]
+    p = stage.friction
+    v = V[np.abs(V) > 1e-6]  # away from the kink of |v|
+    x, t = X[:v.size], TT[:v.size]
+    z = RNG.uniform(-1.2, 1.2, v.size) * p.Fs / p.sigma0
+    lf = P.local_friction(stage, torch.tensor(x), torch.tensor(v), torch.tensor(t))
+    g = fr.stribeck_g(torch.tensor(v), lf, stribeck)
+    ref = P.zdot_slope(torch.tensor(v), torch.tensor(z), lf, g).numpy()
+    pv = plant_vector(stage, StribeckSwitch())
+    fc = np.broadcast_to(torch.as_tensor(lf.Fc, dtype=torch.float64).numpy(), v.shape)
+    inside = 0
+    for k in range(v.size):
+        got = K.zdot_slope(v[k], z[k], pv, stribeck, float(g[k]), float(fc[k]))
+        assert got == pytest.approx(ref[k], rel=1e-12, abs=1e-14)
+        dv = 1e-7 * abs(v[k])
+        fd = (P.stage_rhs(v[k] + dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]
+              - P.stage_rhs(v[k] - dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]) / (2 * dv)
+        assert got == pytest.approx(min(1.0, max(0.0, fd)), abs=1e-6)
+        inside += 0.0 < fd < 1.0
+    assert inside > v.size // 10  # the comparison above is not all clip
 
 
 @pytest.mark.parametrize("name", STAGES)
 def test_ros2_step_equals_plant_ros2_step(name):
-    """One ROS2 step and its error estimate, at two step sizes: the kernel equals ``plant.ros2_step``."""
+    """One ROS2 step and its error estimate, at two step sizes, with and without the slope m in W: the kernel
+    equals ``plant.ros2_step``."""
     stage = STAGES[name]
     p = stage.friction
     n = 80
     v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
     u = RNG.uniform(-40.0, 40.0, n)
     pv = plant_vector(stage, StribeckSwitch())
-    for h in (DT / 20, DT / 3):
+    for h, slope in ((DT / 20, True), (DT / 3, True), (DT / 3, False)):
         with torch.no_grad():
             ref = [r.numpy() for r in P.ros2_step(torch.tensor(X[:n]), torch.tensor(v0), torch.tensor(z0),
-                                                  torch.tensor(u), stage, h, torch.tensor(TT[:n]))]
+                                                  torch.tensor(u), stage, h, torch.tensor(TT[:n]), slope=slope)]
         for k in range(n):
-            got = K.ros2_step(X[k], v0[k], z0[k], u[k], pv, True, h, TT[k])
+            got = K.ros2_step(X[k], v0[k], z0[k], u[k], pv, True, h, TT[k], slope)
             scale = (1e-15, 1e-13, 1e-12 * p.Fs / p.sigma0) * 2
             for i in range(6):
                 assert got[i] == pytest.approx(ref[i][k], rel=0, abs=scale[i])

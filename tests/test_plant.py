@@ -64,9 +64,8 @@ def test_table1_stage_matches_radau_through_start_and_reversals(sine_radau, inte
     the whole record and within each region (start, each reversal).
     Measured (20 sub-steps): 0.024 % overall (max 0.13 %), 0.028 % over the start, 0.010 %
     around each reversal; position 0.02 % of its peak; friction RMS 0.10 N
-    (bound 1 % of Fc = 0.13 N; the error sits in the sharp break-away). The default
-    integration (ros2, one step at most per sample; measured at tolerance 1, ten times the default's 0.1:
-    0.031 % overall (max 0.17 %), position 0.03 %, friction RMS 0.056 N).
+    (bound 1 % of Fc = 0.13 N; the error sits in the sharp break-away). The ros2 method (one step at most
+    per sample, the bristles' slope in W), measured at tolerance 1: 0.0012 % overall (max 0.0063 %).
     """
     stage = Stage()
     t, u, y_ref = sine_radau
@@ -100,9 +99,9 @@ def test_ros2_error_at_the_samples_shrinks_with_the_tolerance(sine_radau):
 
     The controlled estimate is the first-order solution's local error, O(h^2), while the kept second-order solution's
     is O(h^3): h ~ tol^(1/2), steps ~ tol^(-1/2), so the global error goes ~ tol. Required: every error at 0.01 at
-    least 5x smaller than at 1 (measured 85-86x), and |v - v_Radau| at 0.01 within a tenth of the velocity one
-    encoder count per sample stands for, BLU / dt / 10 = 1.6e-5 m/s (measured 2.8e-6; at tolerance 1: 2.4e-4),
-    so that the integration does not move what the loop measures; friction within 1 % of Fc (measured 0.004 N).
+    least 5x smaller than at 1 (measured 78-98x), and |v - v_Radau| at 0.01 within a tenth of the velocity one
+    encoder count per sample stands for, BLU / dt / 10 = 1.6e-5 m/s (measured 1.1e-7; at tolerance 1: 8.8e-6),
+    so that the integration does not move what the loop measures; friction within 1 % of Fc (measured 0.0005 N).
     """
     stage = Stage()
     t, u, y_ref = sine_radau

@@ -77,43 +77,61 @@ def friction_at(v, z, p, stribeck, x, t):
 
 @njit(cache=True, inline="always")
 def _rhs(x, v, z, u, p, stribeck, inv_j, t):
-    """(dv/dt, dz/dt) of eq 1 with LuGre friction and the ripple, and a = sigma0 |v| / g(v)."""
+    """(dv/dt, dz/dt) of eq 1 with LuGre friction and the ripple, a = sigma0 |v| / g(v), g and the local Fc."""
     fs, fc = levels(p, v, x, t)
     g = g_of_v(v, fs, fc, p[P_VS], p[P_DELTA], stribeck)
     a = p[P_S0] * abs(v) / g
     zdot = v - a * z
     vdot = (u - ripple_at(p, x) - (p[P_B] + p[P_S2]) * v - p[P_S0] * z - p[P_S1] * zdot) * inv_j
-    return vdot, zdot, a
+    return vdot, zdot, a, g, fc
 
 
 @njit(cache=True, inline="always")
-def ros2_step(x, v, z, u, p, stribeck, h, t):
+def zdot_slope(v, z, p, stribeck, g, fc):
+    """m = d(dz/dt)/dv = 1 - (sigma0 z sgn v / g) (1 - |v| g'(|v|) / g), clipped to [0, 1] (plant.zdot_slope).
+
+    With the Stribeck curve |v| g'(|v|) = -(g - Fc) delta (|v|/vs)^delta; m is 1 at v = 0 and ~0 in steady sliding,
+    where the frozen-a Jacobian's m = 1 would make W stiff in a direction the flow is not.
+    """
+    wg = 0.0
+    if stribeck:
+        r = abs(v) / p[P_VS]
+        dl = p[P_DELTA]
+        wg = (g - fc) * dl * (r if dl == 1.0 else (r * r if dl == 2.0 else r ** dl)) / g
+    zeta = p[P_S0] * z / g * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
+    return min(1.0, max(0.0, 1.0 - zeta * (1.0 + wg)))
+
+
+@njit(cache=True, inline="always")
+def ros2_step(x, v, z, u, p, stribeck, h, t, slope):
     """One ROS2 step of size h from t; returns (x, v, z) and the local error estimate (ex, ev, ez).
 
     The L-stable, second-order Rosenbrock W-method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt(2))
-    whose matrix W = I - gamma h M uses the Jacobian M of (x, v, z) with a = sigma0 |v| / g(v)
-    frozen and the ripple's and the levels' x-dependence left out (a W-method stays second order for
-    any W). det(W) J = J(1+gha) + gh(B+sigma1+sigma2) + (gh)^2 (a(B+sigma2) + sigma0) > 0 for every
-    h, so no step size makes the stiff bristles diverge. The error estimate is the difference to the
-    embedded first-order solution y + h k1: h (k1 + k2) / 2. See plant.stage_step for the torch twin.
+    whose matrix W = I - gamma h M uses the Jacobian M of (x, v, z): dz'/dz = -a, a = sigma0 |v| / g(v),
+    and dz'/dv = m (``zdot_slope``, clipped to [0, 1]) when ``slope``, else m = 1 (a frozen: the fixed and the
+    doubling rules), the ripple's and the levels' x-dependence left out (a W-method stays second order for any
+    W; the nearer M is to the Jacobian, the smaller its error: ros2 takes ~6x fewer steps with the slope).
+    det(W) J = J(1+gha) + gh(B+sigma2+sigma1 m) + (gh)^2 (a(B+sigma2) + m sigma0) > 0 for every h and m >= 0,
+    so no step size makes the stiff bristles diverge. The error estimate is the difference to the
+    embedded first-order solution y + h k1: h (k1 + k2) / 2. See plant.ros2_step for the torch twin.
     """
     inv_j = 1.0 / p[P_J]
-    c = p[P_B] + p[P_S1] + p[P_S2]
     gh = GAMMA * h
-    wvv = 1.0 + gh * c * inv_j
-    # stage 1 (its a is also W's frozen a)
-    rv, rz, a = _rhs(x, v, z, u, p, stribeck, inv_j, t)
+    # stage 1 (its a and m are also W's)
+    rv, rz, a, g, fc = _rhs(x, v, z, u, p, stribeck, inv_j, t)
+    ghm = gh * zdot_slope(v, z, p, stribeck, g, fc) if slope else gh  # gh m, m = d(dz/dt)/dv
+    wvv = 1.0 + (gh * (p[P_B] + p[P_S2]) + ghm * p[P_S1]) * inv_j
     kz_v = gh * (p[P_S0] - p[P_S1] * a) * inv_j  # -gh * dvdot/dz
     wzz = 1.0 + gh * a
-    inv_det = 1.0 / (wvv * wzz + gh * kz_v)
+    inv_det = 1.0 / (wvv * wzz + ghm * kz_v)
     k1v = (rv * wzz - kz_v * rz) * inv_det
-    k1z = (rz * wvv + gh * rv) * inv_det
+    k1z = (rz * wvv + ghm * rv) * inv_det
     k1x = v + gh * k1v
     # stage 2
-    fv, fz, _a = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, p, stribeck, inv_j, t + h)
+    fv, fz, _a, _g, _fc = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, p, stribeck, inv_j, t + h)
     rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
     k2v = (rv * wzz - kz_v * rz) * inv_det
-    k2z = (rz * wvv + gh * rv) * inv_det
+    k2z = (rz * wvv + ghm * rv) * inv_det
     k2x = rx + gh * k2v
     return (x + h * (1.5 * k1x + 0.5 * k2x), v + h * (1.5 * k1v + 0.5 * k2v), z + h * (1.5 * k1z + 0.5 * k2z),
             0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
@@ -134,7 +152,7 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
     method = int(ig[I_METHOD])
     if method == 2:  # fixed
         for i in range(n):
-            x, v, z, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, hmax, t + i * hmax)
+            x, v, z, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, hmax, t + i * hmax, False)
         return x, v, z, h, errp, n
     tol = ig[I_TOL]
     budget = int(ig[I_MAXSTEPS])
@@ -149,9 +167,9 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
             last = done + h >= dt * (1.0 - 1e-12)
             if last:
                 h = dt - done
-            x1, v1, z1, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, h, t + done)
-            xh, vh, zh, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, 0.5 * h, t + done)
-            xh, vh, zh, _ex, _ev, _ez = ros2_step(xh, vh, zh, u, p, stribeck, 0.5 * h, t + done + 0.5 * h)
+            x1, v1, z1, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, h, t + done, False)
+            xh, vh, zh, _ex, _ev, _ez = ros2_step(x, v, z, u, p, stribeck, 0.5 * h, t + done, False)
+            xh, vh, zh, _ex, _ev, _ez = ros2_step(xh, vh, zh, u, p, stribeck, 0.5 * h, t + done + 0.5 * h, False)
             steps += 3
             if steps > budget:
                 return x, v, z, h, errp, -1
@@ -177,7 +195,7 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
         last = done + h >= dt * (1.0 - 1e-12)
         if last:
             hs = dt - done
-        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, p, stribeck, hs, t + done)
+        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, p, stribeck, hs, t + done, True)
         steps += 1
         if steps > budget:
             return x, v, z, h, errp, -1

@@ -4,16 +4,18 @@ The stage (eq 1 with LuGre bristles, sigma0 |v| / g ~ 1e4 1/s) is integrated ove
 force held, by the L-stable Rosenbrock method ROS2 (``_kernels.ros2_step``, its torch twin ``plant.ros2_step``).
 Three methods (``plant.integrator.method``):
 
-- ``ros2``: ROS2 with its embedded first-order solution y + h k1; the difference of the two,
-  e = h (k1 + k2) / 2, estimates the local error (O(h^2)). The scaled error
-  err = max(|e_x| / (tol ERR_X), |e_v| / (tol ERR_V), |e_z| / (tol Fc / sigma0)); a step is accepted when
-  err <= 1 and the second-order solution is kept (local extrapolation). The next step is the PI controller's
-  (Gustafsson 1991) h_new = h min(FAC_MAX, max(FAC_MIN, SAFETY err^-PI_KI err_prev^PI_KP)), a rejected step is
-  retried at h max(FAC_MIN, SAFETY err^-(1/ORDER)); steps are at most dt / substeps, the controller's h and
-  err_prev carry over from sample to sample, and the last step of a sample lands on t_k + dt.
-- ``ros2_doubling``: each step taken once and as two halves, their difference / 3 the halves' error (three
-  solves per accepted step), steps restart at dt / substeps every sample (a reference for ``ros2``).
-- ``fixed``: ``substeps`` equal ROS2 steps, no error control.
+- ``ros2``: ROS2 whose W holds the bristles' slope dz'/dv (``_kernels.zdot_slope``, near the Jacobian: steady
+  sliding is then not taken for a stiff direction, ~6x fewer steps than with dz'/dv = 1), with its embedded
+  first-order solution y + h k1; the difference of the two, e = h (k1 + k2) / 2, estimates the local error
+  (O(h^2)). The scaled error err = max(|e_x| / (tol ERR_X), |e_v| / (tol ERR_V), |e_z| / (tol Fc / sigma0)); a
+  step is accepted when err <= 1 and the second-order solution is kept (local extrapolation). The next step is
+  the PI controller's (Gustafsson 1991) h_new = h min(FAC_MAX, max(FAC_MIN, SAFETY err^-PI_KI err_prev^PI_KP)),
+  a rejected step is retried at h max(FAC_MIN, SAFETY err^-(1/ORDER)); steps are at most dt / substeps, the
+  controller's h and err_prev carry over from sample to sample, and the last step of a sample lands on t_k + dt.
+- ``ros2_doubling``: W with dz'/dv = 1 (a frozen); each step taken once and as two halves, their difference / 3
+  the halves' error (three solves per accepted step), steps restart at dt / substeps every sample (a reference
+  for ``ros2``).
+- ``fixed``: ``substeps`` equal ROS2 steps with dz'/dv = 1 in W (bounded at any step size), no error control.
 
 The error scales: ERR_X is the tightest because near a velocity zero crossing the stage creeps ~1 encoder
 count per sample, and an error in x moves the instant a count flips by error / v.

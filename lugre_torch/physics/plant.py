@@ -54,41 +54,55 @@ def ripple_force(x, effects: Effects):
 
 
 def _rhs(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, stribeck, t):
-    """(dv/dt, dz/dt) of eq 1 with the stage's effects, and a = sigma0 |v| / g(v) at the local levels."""
+    """(dv/dt, dz/dt) of eq 1 with the stage's effects, a = sigma0 |v| / g(v) at the local levels, and m = dz'/dv."""
     p = local_friction(stage, x, v, t)
-    a = p.sigma0 * v.abs() / stribeck_g(v, p, stribeck)
+    g = stribeck_g(v, p, stribeck)
+    a = p.sigma0 * v.abs() / g
     zdot = v - a * z
     vdot = (u - ripple_force(x, stage.effects) - (stage.B + p.sigma2) * v - p.sigma0 * z - p.sigma1 * zdot) / stage.J
-    return vdot, zdot, a
+    return vdot, zdot, a, zdot_slope(v, z, p, g)
 
 
-def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, stribeck: Tensor | bool = True):
+def zdot_slope(v: Tensor, z: Tensor, p: LuGre, g: Tensor) -> Tensor:
+    """m = d(dz/dt)/dv = 1 - (sigma0 z sgn v / g) (1 - |v| g'(|v|) / g), clipped to [0, 1].
+
+    With the Stribeck curve |v| g'(|v|) = -(g - Fc) delta (|v|/vs)^delta (0 where the curve is off: g = Fc);
+    m is 1 at v = 0 and ~0 in steady sliding. ``_kernels.zdot_slope`` is the compiled twin.
+    """
+    wg = (g - p.Fc) * p.stribeck_exponent * (v.abs() / p.vs) ** p.stribeck_exponent / g  # 0 where g = Fc
+    return torch.clamp(1.0 - p.sigma0 * z / g * torch.sign(v) * (1.0 + wg), 0.0, 1.0)
+
+
+def ros2_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, h, t, stribeck: Tensor | bool = True,
+              slope: bool = False):
     """One ROS2 step of size h (a number or a tensor of x's shape) from t; returns (x, v, z, ex, ev, ez).
 
     The L-stable second-order Rosenbrock W-method ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt 2) on
         x' = v,  z' = v - a z,  J v' = u - ripple(x) - (B + sigma2) v - sigma0 z - sigma1 z',
-    whose matrix W = I - gamma h M takes the Jacobian M with a = sigma0 |v| / g(v) frozen (and the
-    x-dependence of the ripple and the levels left out: a W-method is second order for any W).
-    J det W = J(1 + gha) + gh(B + sigma1 + sigma2) + (gh)^2 (a(B + sigma2) + sigma0) > 0 for every
-    h, so the stiff bristles (sigma0 = 2.61e6 N/m, sigma0|v|/g ~ 8000 1/s at 40 mm/s) cannot make it
-    diverge at any step size. (ex, ev, ez) = h (k1 + k2) / 2 is the difference to the embedded
+    whose matrix W = I - gamma h M takes the Jacobian M with dz'/dz = -a, a = sigma0 |v| / g(v), and
+    dz'/dv = m: ``zdot_slope`` (clipped to [0, 1]) when ``slope`` (the ros2 rule), else 1 (a frozen: the fixed
+    and doubling rules); the x-dependence of the ripple and the levels left out (a W-method is second order
+    for any W, and the nearer M is to the Jacobian, the smaller its error).
+    J det W = J(1 + gha) + gh(B + sigma2 + sigma1 m) + (gh)^2 (a(B + sigma2) + m sigma0) > 0 for every
+    h and m >= 0, so the stiff bristles (sigma0|v|/g ~ 4000 1/s at 40 mm/s) cannot make it diverge at any
+    step size. (ex, ev, ez) = h (k1 + k2) / 2 is the difference to the embedded
     first-order solution y + h k1, the local error estimate. ``_kernels.ros2_step`` is its compiled twin.
     """
     J, B = stage.J, stage.B
     gh = K.GAMMA * h
     p = stage.friction  # the sigmas (the effects change only the levels Fs, Fc)
-    rv, rz, a = _rhs(x, v, z, u, stage, stribeck, t)
-    c = B + p.sigma1 + p.sigma2
+    rv, rz, a, m = _rhs(x, v, z, u, stage, stribeck, t)
+    ghm = gh * m if slope else gh
     kz_v = gh * (p.sigma0 - p.sigma1 * a) / J
-    wvv, wzz = 1.0 + gh * c / J, 1.0 + gh * a
-    det = wvv * wzz + gh * kz_v
+    wvv, wzz = 1.0 + (gh * (B + p.sigma2) + ghm * p.sigma1) / J, 1.0 + gh * a
+    det = wvv * wzz + ghm * kz_v
     k1v = (rv * wzz - kz_v * rz) / det
-    k1z = (rz * wvv + gh * rv) / det
+    k1z = (rz * wvv + ghm * rv) / det
     k1x = v + gh * k1v
-    fv, fz, _a = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, stage, stribeck, t + h)
+    fv, fz, *_ = _rhs(x + h * k1x, v + h * k1v, z + h * k1z, u, stage, stribeck, t + h)
     rv, rz, rx = fv - 2.0 * k1v, fz - 2.0 * k1z, (v + h * k1v) - 2.0 * k1x
     k2v = (rv * wzz - kz_v * rz) / det
-    k2z = (rz * wvv + gh * rv) / det
+    k2z = (rz * wvv + ghm * rv) / det
     k2x = rx + gh * k2v
     return (x + h * (1.5 * k1x + 0.5 * k2x), v + h * (1.5 * k1v + 0.5 * k2v), z + h * (1.5 * k1z + 0.5 * k2z),
             0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
@@ -140,7 +154,7 @@ def stage_step(x: Tensor, v: Tensor, z: Tensor, u: Tensor, stage: Stage, dt: flo
     while bool(active.any()):
         last = done + h >= dt * (1.0 - 1e-12)
         hs = torch.where(last, dt - done, h)
-        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, stage, hs, t + done, stribeck)
+        x1, v1, z1, ex, ev, ez = ros2_step(x, v, z, u, stage, hs, t + done, stribeck, slope=True)
         err = torch.maximum(ex.abs() / sx, torch.maximum(ev.abs() / sv, ez.abs() / sz))
         ok = active & (err <= 1.0)
         active = active & ~torch.isnan(err)  # NaN: no finer step helps (the kernel stops the row)

@@ -213,7 +213,8 @@ def resume_difference(old: dict, new: dict, defaults: Optional[dict] = None) -> 
         present = head in old
         if rest:
             present = isinstance(a, dict) and rest in a
-            a, b = (a or {}).get(rest) if isinstance(a, dict) else None, (b or {}).get(rest) if isinstance(b, dict) else None
+            a = a.get(rest) if isinstance(a, dict) else None
+            b = b.get(rest) if isinstance(b, dict) else None
             d = d.get(rest, _NO_DEFAULT) if isinstance(d, dict) else _NO_DEFAULT
         if b is None:
             continue
@@ -286,8 +287,8 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}), e.g. to log to
     TensorBoard.
     records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
-    closed_loop: (plant_of, train windows, held-out windows) for objective closed_loop: plant_of(nominal
-    Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
+    closed_loop: (plant_of, training windows, the second set's windows: a log's validation windows) for objective
+    closed_loop: plant_of(nominal Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
     checkpoint_extra: stored in the checkpoint under "log" (a log's offset, file and sha256).
     select: a validation score (lower is better) of (model, nominal plant), evaluated before the first
     epoch and after each; the weights of the best epoch are the result and the final checkpoint

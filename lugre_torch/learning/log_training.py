@@ -8,8 +8,9 @@ sigma0, sigma1 and J, B on the training windows (``model.init=identified``). The
 the recorded force (u = force - offset) so the nominal plant stays 1/(Js+B).
 
 Spans: the training span is the record before the held-out span (all of it with data.split=all);
-its last ``validation_fraction`` is the validation part (the fit's held-out records, on which
-selection rules run); the region's windows are located in each part (``data.window_starts``).
+its last ``validation_fraction`` is the validation part (the second set of records fit reports, as its
+``heldout_cost``; the selection rules run on it); the region's windows are located in each part
+(``data.window_starts``).
 """
 from __future__ import annotations
 

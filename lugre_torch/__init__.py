@@ -10,6 +10,7 @@ Three layers, imports pointing down only:
 The names below are what a script of one's own needs; SI units throughout
 (m, m/s, N, s), tracking errors in mm/s, costs in (mm/s)^2.
 """
+from importlib import metadata as _metadata
 from .errors import ConfigError
 from .learning.checkpoint import (convert_checkpoint, load_checkpoint, load_model, model_from_checkpoint,
                                   save_checkpoint, validate_checkpoint)
@@ -25,7 +26,10 @@ from .physics.metrics import emax, erms, indices, reduction
 from .physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
 from .physics.sensors import Sensors
 
-__version__ = "0.2.0"
+try:  # the one version is pyproject.toml's, as installed
+    __version__ = _metadata.version("lugre_torch")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "ConfigError",

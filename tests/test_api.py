@@ -34,3 +34,14 @@ def test_quickstart_runs_and_the_mbnn_compensates():
     assert lines[-2].startswith("none ") and lines[-1].startswith("mbnn_start ")
     # the paper's Table 4 reports 54.6 % (Emax) and 75.5 % (Erms) less error with the MBNN; even 5 epochs beat that
     assert mbnn["emax"] < (1 - 0.546) * none["emax"] and mbnn["erms"] < (1 - 0.755) * none["erms"]
+
+
+def test_version_is_the_one_in_pyproject():
+    """One version, from one source: pyproject.toml's, read through the installed metadata."""
+    import tomllib
+    from pathlib import Path
+
+    import lugre_torch
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert lugre_torch.__version__ == project["version"]

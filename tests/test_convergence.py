@@ -39,9 +39,9 @@ def test_a_motion_start_is_converged_at_the_default_integration():
         assert r["diff_ci95"] == pytest.approx(stats.t.ppf(0.975, 5) * (a - b).std(ddof=1) / np.sqrt(6), abs=1e-15)
         assert r["relative_change"] == pytest.approx(abs((a - b).mean()) / b.mean(), rel=1e-12)
         own = stats.t.ppf(0.975, 5) * b.std(ddof=1) / np.sqrt(6)
+        assert r["inside_figure_interval"] == (abs((a - b).mean()) <= own)
         assert r["converged"] == (r["relative_change"] <= 0.02 and (r["relative_change"] <= 0.005
-                                                                    or abs((a - b).mean()) <= r["diff_ci95"]
-                                                                    or abs((a - b).mean()) <= own))
+                                                                    or abs((a - b).mean()) <= r["diff_ci95"]))
     assert out["converged"], [(r["compensator"], r["index"], r["relative_change"], r["diff"], r["diff_ci95"])
                               for r in out["rows"]]
     # and a coarse integration is not: 2 equal sub-steps a sample move the oracle's motion start

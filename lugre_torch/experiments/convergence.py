@@ -5,11 +5,10 @@ integration (``plant.integrator``) and at a much finer reference (``reference``:
 100x tighter tolerance and at most 20 sub-steps a sample). For every case, region, compensator and index the
 phase means are compared paired phase by phase: d_i = E_i(default) - E_i(reference), its mean and the
 half-width of its 95 % t-interval. A cell is converged when |mean d| <= ``max_change`` x the reference's mean
-**and** the change lies inside the uncertainty already reported: |mean d| <= the paired interval's half-width, or
-<= the half-width of the figure's own 95 % interval. (The paired interval alone flags any systematic bias,
-however small, once the phases agree closely: a finite tolerance always has one, e.g. 0.1 % on a figure whose
-own interval is 5 %.) A change below ``negligible`` (0.5 %) of the mean counts as converged whatever the
-intervals: far below the 2 % asked and below the tables' last digit. Every count is reported.
+**and** |mean d| <= the paired interval's half-width, or |mean d| is below ``negligible`` (0.5 %) of the mean:
+the paired interval flags any systematic bias, however small, once the phases agree closely (a finite tolerance
+always has one), and 0.5 % is far below the 2 % asked and below the tables' last digit. Every count is reported,
+and each row says whether its change also lies inside the figure's own 95 % interval.
 """
 from __future__ import annotations
 
@@ -64,8 +63,7 @@ def compare(default: dict, reference: dict, checked: list[str], max_change: floa
                            "relative_change": rel, "inside_interval": bool(abs(d) <= hw) if hw == hw else abs(d) == 0.0,
                            "inside_figure_interval": bool(abs(d) <= own) if own == own else abs(d) == 0.0}
                     if name in checked:
-                        row["converged"] = bool(rel <= max_change and (rel <= negligible or row["inside_interval"]
-                                                                       or row["inside_figure_interval"]))
+                        row["converged"] = bool(rel <= max_change and (rel <= negligible or row["inside_interval"]))
                     rows.append(row)
     mine = [r for r in rows if "converged" in r]
     return {"rows": rows, "checked": list(checked), "max_change": max_change, "negligible": negligible,
@@ -73,6 +71,8 @@ def compare(default: dict, reference: dict, checked: list[str], max_change: floa
             "worst_relative_change": max((r["relative_change"] for r in mine), default=0.0),
             "cells_outside_interval": sum(not r["inside_interval"] for r in mine),
             "cells_outside_both_intervals": sum(not (r["inside_interval"] or r["inside_figure_interval"]) for r in mine),
+            "cells_not_negligible_outside_interval": sum(not r["inside_interval"] and r["relative_change"] > negligible
+                                                         for r in mine),
             "cells_checked": len(mine)}
 
 
@@ -95,12 +95,13 @@ def markdown(out: dict[str, Any]) -> str:
     lines = ["# Convergence of the phase means in the plant's integration", "",
              f"Default {out['integrator']}, reference {out['reference_integrator']}, {out['phases']['count']} encoder "
              f"phases. A checked cell ({', '.join(out['checked'])}) is converged when its phase mean moves by at most "
-             f"{100 * out['max_change']:g} % and by no more than the 95 % interval of the paired difference or of the "
-             "figure itself, or by less than a negligible "
+             f"{100 * out['max_change']:g} % and by no more than the 95 % interval of the paired difference, or by "
+             "less than a negligible "
              f"{100 * out.get('negligible', 0.005):g} %. "
              f"Converged: **{'yes' if out['converged'] else 'no'}** (worst change "
              f"{100 * out['worst_relative_change']:.2f} %, {out['cells_outside_interval']} of {out['cells_checked']} "
-             f"checked cells outside the paired interval, {out['cells_outside_both_intervals']} outside both). Wall time: default {out['wall_time_s']['default']:.1f} s, "
+             f"checked cells outside the paired interval, {out['cells_not_negligible_outside_interval']} of them by more "
+             f"than {100 * out.get('negligible', 0.005):g} %). Wall time: default {out['wall_time_s']['default']:.1f} s, "
              f"reference {out['wall_time_s']['reference']:.1f} s.", "",
              "| case | region | compensator | index | default (mm/s) | reference (mm/s) | difference (mm/s) | change % "
              "| converged |", "|---|---|---|---|---|---|---|---|---|"]

@@ -22,12 +22,21 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
   kp: kp                   # 1/s, the file's variable
   kv: kv                   # V/(m/s), the file's variable
   saturation: 10.0         # V
-# The model is chosen on this log by code (experiments/train.py, train_candidates): each candidate (model.*
-# fields over the model config) is trained, and the one with the lowest closed-loop cost on the validation part
-# of the training span wins (never the held-out span). The candidates: the velocity-input MBNN (the paper's
-# inputs), and the MBNN whose additive net a_nn also reads the direction and the encoder position over the
-# 0.25 m stroke (the force along the ball screw: docs/recorded-data.md). data.model_candidates=[] trains the
-# model config alone.
+# The model is chosen on this log by code (experiments/train.py, train_candidates_folds): blocked cross-validation
+# over data.folds contiguous folds of the training span (never the held-out span). Each candidate (model.* fields
+# over the model config; anchors: data.anchors) is trained on the other folds' windows and scored by the record's
+# closed loop over each fold, relative to the fold's identified analytic LuGre; its epoch is the fewest that the
+# best epoch does not beat beyond the 95 % interval of the paired per-fold difference, and the first (simpler)
+# candidate is kept unless another is better beyond that interval. The chosen one is retrained on the whole
+# training span. The candidates: the velocity-input MBNN (the paper's inputs), and the MBNN whose additive net
+# a_nn also reads the direction and the encoder position over the 0.25 m stroke (the force along the ball screw:
+# docs/recorded-data.md). Both keep the least-squares J, B (identify_plant: false): on the 3 folds the prior
+# with the re-identified plant scored 0.08302 against the least-squares plant's 0.08348 (mm/s)^2, a difference of
+# -0.0005 +- 0.076 (inside its interval), so the simpler plant (no joint fit of J, B) stands, and the plant rule's
+# 6 identifications (~60 s) are spared.
+# data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
+# validation part alone, as before.
+folds: 3
 model_candidates:
-  - {}
-  - {inputs: [direction, position], x_scale: 0.25, hidden_additive: 20}
+  - {identify_plant: false}
+  - {identify_plant: false, inputs: [direction, position], x_scale: 0.25, hidden_additive: 20}

@@ -23,6 +23,10 @@ Relative error = 100 ||y - y_hat|| / ||y|| over the span.
   by the record's reference through the record's controller, the known disturbance added to the
   controller's output (``physics.record_loop``; a position-input MBNN reads the loop's position); its force, velocity (against the zero-phase
   estimate) and position (RMSE in mm) against the record's.
+Also, for each network, ``physicality`` (``log_training.friction_physicality``: its friction up to 3x the
+training span's peak speed and over 10 s at rest: finite, continuous through zero, bounded growth, no drift),
+and ``selection``: the training run's model selection (with data.folds the fold scores), read from the
+metrics.json beside the checkpoint.
 Writes evaluation.json, evaluation.md, simulation.png and friction_map.png.
 """
 from __future__ import annotations
@@ -42,7 +46,7 @@ from ..errors import require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint, require_keys
 from ..learning.closed_loop import loop_windows, mbnn_friction
 from ..learning.data import DataConfig, Log, describe_span, load_log, split_index, zero_phase_velocity
-from ..learning.log_training import identify_reference
+from ..learning.log_training import friction_physicality, identify_reference
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
 from ..physics.params import LuGre, StribeckSwitch
 from ..physics.record_loop import RecordPlant, run_record_loop
@@ -332,8 +336,25 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
             inv = F[k0:k1]
         out[name], sims[name] = score(log, k0, k1, plant, inv, fric, state, (cfg.idim, v_i, a_i, F_i))
         maps[name] = inv
-    return out, sims, log, (k0, k1), {"maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"],
+    phys = {}
+    vmax = float(np.max(np.abs(log.v[:train_k1])))
+    stroke = (float(np.min(log.q[:train_k1])), float(np.max(log.q[:train_k1])))
+    for name, model in models.items():
+        if isinstance(model, LuGreMBNN):
+            phys[name] = friction_physicality(model, vmax, stroke, log.dt, ref.Fc)
+    return out, sims, log, (k0, k1), {"physicality": phys, "maps": maps, "reference": ref, "J": J, "B": B, "offset": info["offset"],
                                       "idim_samples": idim_samples(log.n, k0, k1, cfg.idim) * cfg.idim.decimation}
+
+
+def selection_record(checkpoint: str) -> dict | None:
+    """The training run's model selection (metrics.json ``log.model_selection`` beside the checkpoint: with
+    data.folds the fold rule, every candidate's per-fold scores, its selected epoch and the retrain), or None
+    where the checkpoint has no metrics.json beside it (or one of another run kind)."""
+    path = Path(checkpoint).parent / "metrics.json"
+    try:
+        return json.loads(path.read_text()).get("log", {}).get("model_selection")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def main(cfg: EvaluateConfig, out: Path) -> dict:
@@ -347,6 +368,8 @@ def main(cfg: EvaluateConfig, out: Path) -> dict:
                        "span_s": [float(log.t[i]) for i in extra["idim_samples"][[0, -1]]]},
               "units": "errors in % (100 ||y - y_hat|| / ||y|| over the span; idim_force_error_pct over its decimated "
                        "samples), position RMSE in mm"}
+    result["physicality"] = extra["physicality"]
+    result["selection"] = selection_record(cfg.checkpoint)
     (out / "evaluation.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Evaluation on {Path(log.path).name} ({result['span_s'][0]:.3f} s to {result['span_s'][1]:.3f} s)", "",
              "| model | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]

@@ -15,6 +15,7 @@ import time
 from dataclasses import asdict, fields, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import OmegaConf
 
@@ -40,19 +41,28 @@ def hparams(cfg: TrainConfig) -> dict:
     return out
 
 
+# keys of data.model_candidates that set a data field rather than a model field (the regularisation of the log)
+DATA_CANDIDATE_KEYS = ("anchors",)
+
+
 def candidate_configs(cfg: TrainConfig) -> list[TrainConfig]:
-    """cfg with each of data.model_candidates (model fields) over cfg.model, each validated; ConfigError naming
-    the candidate on a field the model config lacks or a bad value."""
+    """cfg with each of data.model_candidates (model fields, or ``anchors``: data.anchors) over cfg.model, each
+    validated; ConfigError naming the candidate on a field the model config lacks or a bad value."""
     out = []
     names = {f.name for f in fields(MBNNConfig)}
     for i, cand in enumerate(cfg.data.model_candidates):
         path = f"data.model_candidates[{i}]"
         for key in cand:
-            require(key in names, path, f"fields of the model config (unknown: {key!r})", dict(cand))
-        over = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in cand.items()}
+            require(key in names or key in DATA_CANDIDATE_KEYS, path,
+                    f"fields of the model config or {', '.join(DATA_CANDIDATE_KEYS)} (unknown: {key!r})", dict(cand))
+        over = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in cand.items() if k in names}
         model = replace(cfg.model, **over)
         model.validate(path)
-        out.append(replace(cfg, model=model))
+        data = cfg.data
+        if "anchors" in cand:
+            data = replace(cfg.data, anchors=cand["anchors"])
+            data.validate(path)
+        out.append(replace(cfg, model=model, data=data))
     return out
 
 
@@ -89,6 +99,109 @@ def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, o
     return runs[pick][0], runs[pick][1], record
 
 
+FOLD_RULE = ("blocked cross-validation over {k} contiguous folds of the training span: each setting is trained on "
+             "the other folds' windows and scored by the record's closed loop re-run over the fold's windows, relative "
+             "to the fold's cost at epoch 0 (the identified analytic LuGre); the score is the mean over the folds; the simpler setting (fewer epochs; the candidate listed first) is kept "
+             "unless another is lower by more than the 95 % t-interval of the paired per-fold difference "
+             "(selection.choose); the chosen candidate is then retrained on the whole training span for its chosen "
+             "epochs")
+
+
+def choose_epoch(curves: list[list[float]]) -> tuple[int, list[dict]]:
+    """The epoch rule over folds: curves[f][e] is fold f's closed-loop validation cost after e epochs (0: the
+    identified analytic model). Over the epochs every fold reached, the score of e is the mean over the folds;
+    the chosen epoch is the fewest e that the best-scoring epoch does not beat by more than the 95 % interval of
+    the paired per-fold difference (``selection.choose`` with e as the reference). Returns (e, the rows)."""
+    import math
+
+    from .selection import choose
+
+    n = min(len(c) for c in curves)
+    rows = []
+    for e in range(n):
+        per = [float(c[e]) for c in curves]
+        rows.append({"epoch": e, "score": float(np.mean(per)), "score_phases": per})
+    for e in range(n):
+        if not math.isfinite(rows[e]["score"]):
+            continue
+        if choose(rows, e) is rows[e]:
+            choose(rows, e)  # leave the rows' paired differences against the chosen epoch
+            return e, rows
+    return min(range(n), key=lambda e: rows[e]["score"]), rows
+
+
+def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: dict, overrides: list, fold_sets,
+                           fit_of, retrain_of):
+    """data.folds: the fold rule (FOLD_RULE) picks the candidate and its epoch; the pick is retrained on the whole
+    training span and its checkpoint is written to out/checkpoint.pt.
+
+    fold_sets(c): the folds of candidate c (log_training.make_folds); fit_of(c, fold): the keyword arguments of
+    its fold's ``fit`` (records, select, closed_loop); retrain_of(c, epochs): those of the retrain. Returns
+    (its config, its FitResult, the record of the choice) or None if every candidate diverged on some fold."""
+    import math
+
+    from .selection import choose
+
+    rows = []
+    for i, (c, over) in enumerate(zip(candidates, overrides)):
+        print(f"candidate {i} of data.model_candidates: {dict(over) or '(the model config)'}")
+        t0 = time.time()
+        curves, raws, epochs, diverged = [], [], [], False
+        for fold in fold_sets(c):
+            r = fit(c, None, None, None, progress=False, **fit_of(c, fold))
+            diverged |= r.stop_reason == "diverged"
+            raw = [float(x) for x in r.history.get("select") or [math.inf]]
+            raws.append(raw)
+            # each fold's costs relative to its epoch 0 (the identified analytic model, the same for every
+            # candidate): the folds' levels differ (EMPS: 3x), their relative gains much less
+            curves.append([x / raw[0] if raw[0] > 0 else math.inf for x in raw])
+            epochs.append(r.epochs)
+            print(f"  {fold.label}: validation cost {raw[0]:.4g} (mm/s)^2 at epoch 0, best {min(raw):.4g} at epoch "
+                  f"{int(np.argmin(raw))} of {r.epochs} ({r.stop_reason})")
+        e, epoch_rows = choose_epoch(curves) if not diverged else (0, [])
+        row = epoch_rows[e] if epoch_rows else {"score_phases": [math.inf] * len(curves)}
+        rows.append({"candidate": i, "model": dict(over), "selected_epoch": e,
+                     "score": row["score"] if epoch_rows else math.inf, "score_phases": row["score_phases"],
+                     "fold_epochs": epochs, "fold_curves": raws,
+                     "fold_costs": [raw[e] if e < len(raw) else math.inf for raw in raws],
+                     "epoch_rule": [{k: r_[k] for k in ("epoch", "score", "diff_vs_reference", "diff_ci95",
+                                                          "significant")} for r_ in epoch_rows],
+                     "wall_time_s": time.time() - t0})
+        print(f"  candidate {i}: epoch {e} by the fold rule, mean fold score {rows[-1]['score']:.4g} (cost / epoch 0's)")
+    if all(not math.isfinite(r["score"]) for r in rows):
+        return None
+    pick = choose(rows, 0)
+    i = pick["candidate"]
+    c = candidates[i]
+    epochs = pick["selected_epoch"]
+    print(f"model by the fold rule: candidate {i} (mean fold scores "
+          + ", ".join(f"{r['score']:.4g}" for r in rows) + f" (mm/s)^2), retrained on the whole training span for "
+          f"{epochs} epochs")
+    t0 = time.time()
+    d = out / "candidates" / str(i)
+    d.mkdir(parents=True, exist_ok=True)
+    c_re = replace(c, region=replace(c.region, max_epochs=max(epochs, 1)))
+    result = fit(c_re, d, {**cfg_dict, "model": {**cfg_dict.get("model", {}), **asdict(c.model)},
+                           "region": {**cfg_dict.get("region", {}), "max_epochs": c_re.region.max_epochs},
+                           "data": {**cfg_dict.get("data", {}), "anchors": c.data.anchors}},
+                 None, **retrain_of(c_re, epochs))
+    import shutil
+
+    shutil.copy2(d / CHECKPOINT, out / CHECKPOINT)
+    record = {"rule": FOLD_RULE.format(k=len(pick["score_phases"])), "chosen": i, "folds": len(pick["score_phases"]),
+              "retrain": {"epochs": epochs, "wall_time_s": time.time() - t0, "stop_reason": result.stop_reason},
+              "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "diff_vs_reference",
+                                                 "diff_ci95", "significant", "fold_epochs", "epoch_rule", "fold_costs",
+                                                 "fold_curves", "wall_time_s")} for r in rows],
+              "units": "fold_scores (per fold), mean_fold_score, diff_*: the closed-loop validation cost over the fold's "
+                       "windows relative to the fold's epoch-0 cost (the identified analytic LuGre), dimensionless; "
+                       "fold_costs, fold_curves (each epoch): the costs, (mm/s)^2"}
+    for r in record["candidates"]:
+        r["fold_scores"] = r.pop("score_phases")
+        r["mean_fold_score"] = r.pop("score")
+    return c, result, record
+
+
 def main(cfg: TrainConfig, out: Path, raw_cfg=None) -> int:
     """Train, then write metrics.json and the figures; 3 if the cost became non-finite."""
     return run(cfg, out, raw_cfg)[0]
@@ -117,6 +230,7 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
             writer(epoch).add_scalar(f"train/{key}", val, epoch)
 
     prep = None
+    use_folds = False
     fit_kwargs: dict = {}
     candidates: list[tuple[TrainConfig, dict | None]] = []  # (config, its plant rule's record)
     if cfg.data.is_file:
@@ -146,9 +260,50 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
             flag, choice = plants[key]
             return replace(c, model=replace(c.model, identify_plant=flag)), choice
 
-        if cfg.data.model_candidates:
-            candidates = [plant_rule(c) for c in candidate_configs(cfg)]
-        cfg, plant_choice = plant_rule(cfg)
+        folds: dict = {}  # data.anchors -> the folds (their training records carry the anchors)
+
+        def fold_sets(c: TrainConfig):
+            if c.data.anchors not in folds:
+                folds[c.data.anchors] = log_training.make_folds(prep, c.data, c.region.name)
+            return folds[c.data.anchors]
+
+        def plant_rule_folds(c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+            """plant_rule with data.folds: the least-squares J, B (the simpler) unless the re-identified plant's
+            mean fold cost is lower by more than the paired interval (selection.choose)."""
+            if not (c.model.init == "identified" and c.model.identify_plant):
+                return c, None
+            key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1, c.data.anchors)
+            if key not in plants:
+                from .selection import choose
+
+                costs = log_training.fold_plant_costs(c, fold_sets(c), prep)
+                rows = [{"score": float(np.mean(costs[f])), "score_phases": costs[f], "flag": f} for f in (False, True)]
+                flag = choose(rows, 0)["flag"]
+                plants[key] = flag, {"rule": "the least-squares J, B unless the re-identified plant's identified "
+                                             "analytic LuGre has a lower mean fold cost beyond the paired interval",
+                                     "fold_costs_least_squares_plant": costs[False],
+                                     "fold_costs_reidentified_plant": costs[True],
+                                     "diff_ci95": rows[1]["diff_ci95"], "identify_plant": flag}
+                print(f"nominal plant by the fold rule: {'re-identified' if flag else 'least-squares'} J, B (mean "
+                      f"fold cost {rows[1]['score']:.4g} vs {rows[0]['score']:.4g} (mm/s)^2, difference "
+                      f"{rows[1]['diff_vs_reference']:+.3g} +- {rows[1]['diff_ci95']:.3g})")
+            flag, choice = plants[key]
+            return replace(c, model=replace(c.model, identify_plant=flag)), choice
+
+        use_folds = cfg.data.folds >= 2
+        if use_folds:
+            require(not cfg.resume, "resume", "false with data.folds (a fold run is several runs; data.folds=0 "
+                    "resumes one)", cfg.resume)
+            rule_of = plant_rule_folds
+            candidates = [rule_of(c) for c in (candidate_configs(cfg) if cfg.data.model_candidates else [cfg])]
+        else:
+            rule_of = plant_rule
+            if cfg.data.model_candidates:
+                candidates = [rule_of(c) for c in candidate_configs(cfg)]
+        if use_folds and cfg.data.model_candidates:  # the run's config is the chosen candidate's
+            plant_choice = None
+        else:
+            cfg, plant_choice = rule_of(cfg)
         info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
                 "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
                                                                                    prep.train_span[1] - 1)]}
@@ -157,14 +312,52 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
             return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
 
-        fit_kwargs = {"records": (prep.train, prep.validation), "checkpoint_extra": info, "select": select,
+        require(use_folds or not any("anchors" in c for c in cfg.data.model_candidates), "data.model_candidates",
+                "without 'anchors' unless data.folds >= 2 (a candidate's anchors change its training records; "
+                "data.anchors sets them for every candidate)", list(cfg.data.model_candidates))
+        train_records = log_training.with_anchors(prep.train, prep, cfg.data.anchors)
+        fit_kwargs = {"records": (train_records, prep.validation), "checkpoint_extra": info, "select": select,
                       "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
         print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
               f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
               f"{cfg.resolved_objective}")
     model_selection = None
     try:
-        if candidates:
+        if prep is not None and use_folds:
+            from ..learning.closed_loop import loop_windows
+
+            def fit_of(c: TrainConfig, fold) -> dict:
+                def select_fold(model, nominal):
+                    return closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows)
+
+                return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
+                        "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}
+
+            def retrain_of(c: TrainConfig, epochs: int) -> dict:
+                whole, starts = log_training.whole_span(prep, c.data, c.region.name)
+                L = whole.u.shape[-1] - int(whole.start[0])
+                at = {}
+
+                def mark(epoch, model):
+                    at["epoch"] = epoch
+
+                def select_epoch(model, nominal):  # the chosen epoch's weights are the result (inf: not chosen)
+                    return select(model, nominal) if at["epoch"] == epochs else float("inf")
+
+                return {"records": (whole, prep.validation), "checkpoint_extra": info, "select": select_epoch,
+                        "snapshot": mark, "closed_loop": (prep.record_plant, loop_windows(prep.log, starts, L,
+                                                                                          c.data.warmup_s),
+                                                          prep.validation_windows)}
+
+            overrides = cfg.data.model_candidates or [{}]
+            picked = train_candidates_folds([c for c, _ in candidates], out, cfg_dict, overrides, fold_sets, fit_of,
+                                            retrain_of)
+            if picked is None:
+                print("error: training diverged on a fold for every one of data.model_candidates", flush=True)
+                return 3, None
+            cfg, result, model_selection = picked
+            plant_choice = candidates[model_selection["chosen"]][1]
+        elif candidates:
             picked = train_candidates([c for c, _ in candidates], out, cfg_dict, cfg.data.model_candidates, fit_kwargs)
             if picked is None:
                 print("error: training diverged for every one of data.model_candidates (their runs: "

@@ -117,6 +117,18 @@ class DataConfig:
     # closed-loop cost on the validation part (experiments/train.py, ``train_candidates``); []: the model
     # config alone
     model_candidates: list[dict[str, Any]] = field(default_factory=list)
+    # blocked cross-validation: K >= 2 cuts the training span into K contiguous folds; each fold is the validation
+    # part once (the record's closed loop re-run over its windows), the model trained on the other folds' windows;
+    # every choice (the plant's J, B, the candidate, its epoch) is made on the mean over the folds, the simpler
+    # setting kept unless another is better by more than the 95 % interval of the paired per-fold difference, and
+    # the chosen setting is retrained on the whole training span (experiments/train.py). 0: the validation part
+    # (validation_fraction) alone, as before
+    folds: int = 0
+    # regularisation toward the reference model where the record has no data (log_training.anchor_records): this
+    # many sets of three synthetic windows (faster than the training span's peak speed each way, and a long
+    # standstill) join the training windows, their force the prior LuGre of the reference model's Coulomb level;
+    # 0: none. A candidate may set it ({anchors: 1}), so the folds decide
+    anchors: int = 0
     # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE)), checked
     # from the file's header or size before it is read; null: half of this machine's memory
     max_memory_gb: Optional[float] = None
@@ -181,6 +193,10 @@ class DataConfig:
         require(math.isfinite(self.warmup_s) and self.warmup_s >= 0, f"{path}.warmup_s", ">= 0 s", self.warmup_s)
         for i, cand in enumerate(self.model_candidates):
             require(isinstance(cand, dict), f"{path}.model_candidates[{i}]", "a mapping of model fields", cand)
+        require(isinstance(self.folds, int) and not isinstance(self.folds, bool) and (self.folds == 0 or self.folds >= 2),
+                f"{path}.folds", "0 (the validation part alone) or an integer >= 2", self.folds)
+        require(isinstance(self.anchors, int) and not isinstance(self.anchors, bool) and self.anchors >= 0,
+                f"{path}.anchors", "an integer >= 0", self.anchors)
         return self
 
 
@@ -476,6 +492,12 @@ def drive_disturbance_share(log: Log) -> float:
 def split_index(log: Log, cfg: DataConfig) -> int:
     """First sample of the held-out span (the last heldout_fraction of the record)."""
     return int(round(log.n * (1.0 - cfg.heldout_fraction)))
+
+
+def fold_bounds(k0: int, k1: int, folds: int) -> list[tuple[int, int]]:
+    """The K contiguous blocks [a_i, b_i) of samples [k0, k1), as equal as integers allow, in time order."""
+    edges = [k0 + int(round(i * (k1 - k0) / folds)) for i in range(folds + 1)]
+    return [(edges[i], edges[i + 1]) for i in range(folds)]
 
 
 def describe_span(log: Log, k0: int, k1: int) -> str:

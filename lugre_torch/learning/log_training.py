@@ -24,9 +24,9 @@ from ..errors import require
 from ..physics.params import LuGre, Stage
 from ..physics.record_loop import RecordPlant
 from .closed_loop import LoopWindows, loop_windows
-from .data import (DataConfig, Log, WindowRule, describe_span, load_log, min_filter_samples, split_index, to_records,
-                   window_length, window_starts)
-from .records import Records
+from .data import (DataConfig, Log, WindowRule, describe_span, fold_bounds, load_log, min_filter_samples, split_index,
+                   to_records, window_length, window_starts)
+from .records import Records, concat_records
 from .reference import CoulombViscous, identify_coulomb_viscous
 
 PRESLIDING_M = 1e-5  # m, the nominal bristle deflection at the Coulomb force (Fc / sigma0)
@@ -111,6 +111,212 @@ def prepare(data: DataConfig, region: str, rule: WindowRule | None = None) -> Lo
     rec = lambda s: to_records(log, s, L, ref.offset, ref.M, ref.Fv, W)  # noqa: E731
     return LogTraining(log, ref, err, nominal, rec(starts_t), rec(starts_v), loop_windows(log, starts_t, L, data.warmup_s),
                        loop_windows(log, starts_v, L, data.warmup_s), (k0, k1), kv)
+
+
+@dataclass
+class Fold:
+    """One fold of the blocked cross-validation (data.folds): its block [a, b) of the training span is the
+    validation part, the windows of the other blocks the training records."""
+
+    index: int
+    block: tuple[int, int]  # samples [a, b)
+    train: Records
+    validation: Records
+    train_windows: LoopWindows
+    validation_windows: LoopWindows
+
+    @property
+    def label(self) -> str:
+        return f"fold {self.index}"
+
+
+def _starts_in(log: Log, region: str, lo: int, hi: int, L: int, rule: WindowRule, W: int) -> np.ndarray:
+    """The region's window starts in [lo, hi), none (not an error) where the span holds no window."""
+    from ..errors import ConfigError
+
+    if hi - max(lo, W) < L:
+        return np.zeros(0, dtype=int)
+    try:
+        return window_starts(log, region, lo, hi, L, rule, W)
+    except ConfigError:
+        return np.zeros(0, dtype=int)
+
+
+def make_folds(prep: LogTraining, data: DataConfig, region: str, rule: WindowRule | None = None) -> list[Fold]:
+    """The data.folds contiguous blocks of the training span (``data.fold_bounds``), each with its validation
+    windows (the region's windows inside the block; their warm-up may reach into the block before) and its
+    training windows (those of the other blocks, each inside one contiguous stretch; a stretch after a validation
+    block starts a warm-up later, so no training warm-up reads the validation block). ConfigError naming
+    data.folds where a fold has no window of either kind. Anchor windows (data.anchors) join each training set."""
+    rule = rule or WindowRule()
+    log = prep.log
+    k0, k1 = prep.train_span
+    L = prep.train.u.shape[-1] - int(prep.train.start[0])
+    W = int(prep.train.start[0])
+    out = []
+    blocks = fold_bounds(k0, k1, data.folds)
+    for i, (a, b) in enumerate(blocks):
+        val = _starts_in(log, region, a, b, L, rule, W)
+        train = np.concatenate([_starts_in(log, region, k0, a, L, rule, W),
+                                _starts_in(log, region, b + W if b < k1 else b, k1, L, rule, W)]).astype(int)
+        require(val.size > 0 and train.size > 0, "data.folds",
+                f"few enough for every fold to hold a '{region}' window of {L * log.dt:g} s and to leave one for "
+                f"training: fold {i} of {data.folds} ({describe_span(log, a, b)}) has {val.size} validation and "
+                f"{train.size} training windows", data.folds)
+        rec = lambda s: to_records(log, s, L, prep.reference.offset, prep.reference.M, prep.reference.Fv, W)  # noqa: E731
+        out.append(Fold(i, (a, b), with_anchors(rec(train), prep, data.anchors), rec(val),
+                        loop_windows(log, train, L, data.warmup_s), loop_windows(log, val, L, data.warmup_s)))
+    return out
+
+
+def whole_span(prep: LogTraining, data: DataConfig, region: str,
+               rule: WindowRule | None = None) -> tuple[Records, np.ndarray]:
+    """The region's windows over the whole training span (the validation part included): what the setting the
+    folds chose is retrained on (with data.anchors its anchor windows); and the record's window starts."""
+    rule = rule or WindowRule()
+    k0, k1 = prep.train_span
+    W = int(prep.train.start[0])
+    L = prep.train.u.shape[-1] - W
+    starts = window_starts(prep.log, region, k0, k1, L, rule, W)
+    rec = to_records(prep.log, starts, L, prep.reference.offset, prep.reference.M, prep.reference.Fv, W)
+    return with_anchors(rec, prep, data.anchors), starts
+
+
+# the anchor windows' speeds, multiples of the training span's peak speed, each way
+ANCHOR_SPEEDS = (1.25, 1.5, 2.0)
+ANCHOR_COST_S = 0.1  # s at the end of each anchor window over which eq 25 counts (the nominal plant restarts there)
+
+
+def anchor_records(prep: LogTraining, L: int, W: int) -> Records:
+    """Synthetic windows (W warm-up + L samples, the log's dt) where the record has no data, whose force is
+    what the prior LuGre of the reference model (``prep.nominal``: its Coulomb level, Fs = Fc, sigma0 =
+    Fc / PRESLIDING_M) needs for the nominal plant to follow the velocity exactly; eq 25 on them costs the
+    friction's departure from that prior over their last ANCHOR_COST_S (the cost window), and their number
+    (data.anchors sets of 2 len(ANCHOR_SPEEDS) + 1) weighs it against the record's windows:
+    - fast: the speed rises (a half cosine) from rest to s |v|max (s in ANCHOR_SPEEDS, |v|max the training
+      span's peak speed) before the cost window and holds there, each way;
+    - standstill: from 0.3 |v|max (a half cosine) to rest within 0.2 s, then at rest to the end (the
+      bristles keep their deflection and the friction its value over the 0.9 s before the cost window).
+    u[k] = (v[k+1] - a v[k]) / b + F[k] (the nominal plant's exact ZOH step, F the prior on v). x_meas (the
+    position features' input) runs along the training span's stroke, end to end in the direction of motion
+    (its mean at rest): the anchors speak of velocity, not of positions the axis never reached."""
+    import torch
+
+    from ..physics.plant import NominalPlant
+    from .mbnn import LuGreMBNN, MBNNConfig
+
+    log, (k0, k1) = prep.log, prep.train_span
+    dt, N = log.dt, W + L
+    m = min(max(int(round(ANCHOR_COST_S / dt)), 2), L)
+    vmax = float(np.max(np.abs(log.v[k0:k1])))
+    qlo, qhi = float(np.min(log.q[k0:k1])), float(np.max(log.q[k0:k1]))
+    rise = N - m
+    up = 0.5 * (1 - np.cos(np.pi * np.minimum(np.arange(N), rise) / max(rise, 1)))  # 0 -> 1 before the cost window
+    rows, xs, labels = [], [], []
+    sweep = np.linspace(0.0, 1.0, N)
+    for s in ANCHOR_SPEEDS:
+        for sign in (1.0, -1.0):
+            rows.append(sign * s * vmax * up)
+            xs.append(qlo + (qhi - qlo) * (sweep if sign > 0 else 1.0 - sweep))
+            labels.append(f"anchor {'+' if sign > 0 else '-'}{s:g} |v|max")
+    stop = min(int(round(0.2 / dt)), N - m)
+    down = 0.5 * (1 + np.cos(np.pi * np.minimum(np.arange(N), stop) / max(stop, 1)))  # 1 -> 0
+    rows.append(0.3 * vmax * down)
+    xs.append(np.full(N, 0.5 * (qlo + qhi)))
+    labels.append("anchor standstill")
+    v, x = np.stack(rows), np.stack(xs)
+    f64 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float64)  # noqa: E731
+    prior = LuGreMBNN(MBNNConfig(), prep.nominal.friction, dt, False)
+    prior.use_prior(prep.nominal.friction)
+    with torch.no_grad():
+        F = prior(f64(v))[0].numpy()
+    plant = NominalPlant(prep.nominal.J, prep.nominal.B, dt)
+    a, b = float(plant.a), float(plant.b)
+    u = np.empty_like(v)
+    u[:, :-1] = (v[:, 1:] - a * v[:, :-1]) / b + F[:, :-1]
+    u[:, -1] = u[:, -2]
+    return Records(f64(u), f64(v), f64(v), f64(F), torch.full((len(rows),), N - m, dtype=torch.long), labels,
+                   x_meas=f64(x))
+
+
+def with_anchors(rec: Records, prep: LogTraining, sets: int) -> Records:
+    """rec with ``sets`` copies of the anchor windows (``anchor_records``) appended (rec itself for 0)."""
+    if sets <= 0:
+        return rec
+    W = int(rec.start[0])
+    anchors = anchor_records(prep, rec.u.shape[-1] - W, W)
+    return concat_records(rec, *([anchors] * sets))
+
+
+# the physicality check (``friction_physicality``): speeds up to this multiple of the training span's peak speed
+PHYSICAL_SPEED_RATIO = 3.0
+
+
+def friction_physicality(model, vmax: float, stroke: tuple[float, float], dt: float, fc: float,
+                         ratio: float = PHYSICAL_SPEED_RATIO, sweep_s: float = 20.0, still_s: float = 10.0) -> dict:
+    """How a friction model behaves where a log may never have excited it, at three positions (the stroke's ends
+    and middle; a model of the velocity alone ignores them); forces in N:
+    - a slow sweep of v from -ratio vmax to +ratio vmax over ``sweep_s`` (through zero at a constant
+      acceleration; reached from rest in 1 s, which is not scored): ``finite``; ``max_step_n``, the largest change of the friction between two samples
+      (continuity through zero: a sign(v) law jumps 2 Fc there); ``growth``, the largest |F| at speeds beyond
+      vmax over the largest |F| within it (1: no growth past the span);
+    - ``still_s`` at rest after a move at vmax / 4 (reached and left in 0.5 s and 0.2 s): ``standstill_drift_n``, how far the friction moves after the
+      first 0.1 s at rest, and ``standstill_max_n``, the largest |F| at rest.
+    ``physical`` is all of: finite, max_step_n <= 0.25 (2 fc), growth <= 2, standstill_drift_n <= 0.1 fc,
+    standstill_max_n <= 1.5 (the largest |F| within the span) (``fc``: the log's Coulomb level)."""
+    import torch
+
+    n, m = int(round(sweep_s / dt)), int(round(1.0 / dt))
+    half = lambda k: 0.5 * (1 - np.cos(np.pi * np.arange(k) / max(k - 1, 1)))  # noqa: E731 - 0 -> 1 smoothly
+    # from rest, smoothly (1 s) to -ratio vmax, then the linear sweep (the part scored) up to +ratio vmax
+    v_all = np.concatenate([-ratio * vmax * half(m), np.linspace(-ratio * vmax, ratio * vmax, n)])
+    lo, hi = stroke
+    qs = np.array([lo, 0.5 * (lo + hi), hi])
+    f64 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float64)  # noqa: E731
+    with torch.no_grad():
+        F = model(f64(np.broadcast_to(v_all, (3, v_all.size))),
+                  x_meas=f64(np.broadcast_to(qs[:, None], (3, v_all.size))))[0].numpy()[:, m:]
+        v = v_all[m:]
+        # up to vmax / 4 (0.5 s), held 0.5 s, down to rest (0.2 s), then still_s at rest
+        k_up, k_hold, k_down, m1 = int(round(0.5 / dt)), int(round(0.5 / dt)), int(round(0.2 / dt)), int(round(still_s / dt))
+        vs = 0.25 * vmax * np.concatenate([half(k_up), np.ones(k_hold), 1 - half(k_down), np.zeros(m1)])
+        m0 = k_up + k_hold + k_down
+        xs = qs[1] + np.concatenate([[0.0], np.cumsum(vs[:-1]) * dt])
+        Fs = model(f64(vs[None]), x_meas=f64(xs[None]))[0].numpy()[0]
+    inside = np.abs(v) <= vmax
+    finite = bool(np.all(np.isfinite(F)) and np.all(np.isfinite(Fs)))
+    big_in = float(np.max(np.abs(F[:, inside]))) if finite else math.inf
+    rest = Fs[m0:]
+    settle = int(round(0.1 / dt))
+    out = {"finite": finite,
+           "max_step_n": float(np.max(np.abs(np.diff(F, axis=1)))) if finite else math.inf,
+           "growth": float(np.max(np.abs(F[:, ~inside])) / big_in) if finite and big_in > 0 else math.inf,
+           "standstill_drift_n": float(np.max(np.abs(rest[settle:] - rest[settle]))) if finite else math.inf,
+           "standstill_max_n": float(np.max(np.abs(rest))) if finite else math.inf,
+           "max_in_span_n": big_in, "vmax": vmax, "ratio": ratio, "fc": fc}
+    out["physical"] = bool(finite and out["max_step_n"] <= 0.5 * fc and out["growth"] <= 2.0
+                           and out["standstill_drift_n"] <= 0.1 * fc and out["standstill_max_n"] <= 1.5 * big_in)
+    return out
+
+
+def fold_plant_costs(cfg, folds: list[Fold], prep: LogTraining) -> dict:
+    """The plant rule's costs on every fold: for identify_plant false (the least-squares J, B) and true, the
+    identified analytic LuGre (identified on the fold's training windows) re-run in the record's closed loop
+    over the fold's validation windows; {flag: [cost of fold i]}, (mm/s)^2."""
+    import torch
+
+    from .closed_loop import closed_loop_cost
+    from .fit import build_model, training_plant
+
+    costs: dict = {False: [], True: []}
+    for fold in folds:
+        for flag in (False, True):
+            c = replace(cfg, model=replace(cfg.model, identify_plant=flag))
+            model, report = build_model(c, fold.train)
+            with torch.no_grad():
+                costs[flag].append(float(closed_loop_cost(model, prep.record_plant(training_plant(c, report)),
+                                                          fold.validation_windows)))
+    return costs
 
 
 def training_config(cfg, prep: LogTraining):

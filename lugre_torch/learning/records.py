@@ -207,3 +207,17 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False, compensator:
         pole = alpha_beta_pole(loop.sensors.filter_bandwidth_hz, loop.dt)
     return Records(f64(res.u), f64(res.v_meas), f64(res.v), f64(res.friction),
                    torch.as_tensor(starts, dtype=torch.long), [c.label for c in cmds], pole, f64(res.x_meas))
+
+
+def concat_records(*parts: Records) -> Records:
+    """Records of equal length stacked along the batch (labels joined; x_meas kept only if every part has it;
+    the sensor pole of the first part, which all must share)."""
+    first = parts[0]
+    require(all(p.u.shape[-1] == first.u.shape[-1] for p in parts), "records", "of one length to concatenate",
+            [p.u.shape[-1] for p in parts])
+    require(all(p.sensor_pole == first.sensor_pole for p in parts), "records", "of one sensor model to concatenate",
+            [p.sensor_pole for p in parts])
+    cat = lambda name: torch.cat([getattr(p, name) for p in parts], 0)  # noqa: E731
+    x = cat("x_meas") if all(p.x_meas is not None for p in parts) else None
+    return Records(cat("u"), cat("v_meas"), cat("v"), cat("friction"), cat("start"),
+                   [lab for p in parts for lab in p.labels], first.sensor_pole, x)

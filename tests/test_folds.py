@@ -1,0 +1,228 @@
+"""Blocked cross-validation on a log (``data.folds``) and the physicality of the friction beyond the record.
+
+References: a synthetic closed-loop log of the data path's own record loop whose friction law is known
+(Coulomb 20 N with a force ripple of 3 N at a 2.5 mm pitch), offered candidates of which exactly one has
+the inputs that law needs; the fold rule must pick it over the simpler velocity-only model and over a
+ripple of the wrong pitch, and on the same log without the ripple it must keep the simpler model. The
+epoch rule on hand-made fold curves; the physicality check on a trained model and on a broken one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import scriptrun
+from lugre_torch.errors import ConfigError
+from lugre_torch.experiments.train import choose_epoch
+from lugre_torch.learning import data as D
+from lugre_torch.learning import log_training as LT
+from lugre_torch.physics.record_loop import RecordPlant, run_record_loop
+
+ROOT = Path(__file__).resolve().parents[1]
+PITCH = 2.5e-3  # m, the synthetic ripple's pitch
+
+
+def synthetic_log(path: Path, n: int = 9000, ripple: float = 3.0, dt: float = 1e-3) -> None:
+    """A closed-loop log of the record loop (J 95 kg, B 200 N s/m, offset -3 N, EMPS's controller) with the
+    friction 20 tanh(v / 1 mm/s) + ripple sin(2 pi q / PITCH) N, EMPS's kinematics (a 0.254 m stroke, 6.24 s
+    period), saved as EMPS's variables."""
+    t = np.arange(n) * dt
+    qg = 0.127 * (1 - np.cos(2 * np.pi * t / 3.12))
+    plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
+    law = lambda v, vp, s, q: (20.0 * torch.tanh(v / 1e-3) + ripple * torch.sin(2 * np.pi * q / PITCH), s)  # noqa: E731
+    res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64),
+                          torch.zeros(1, dtype=torch.float64), law)
+    np.savez(path, t=t, qm=res.q[0].numpy(), qg=qg, vir=res.force[0].numpy() / 35.15, gtau=35.15, kp=160.18,
+             kv=243.45)
+
+
+def data_config(path: Path, **kw) -> D.DataConfig:
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.merge(OmegaConf.structured(D.DataConfig), OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml"),
+                          {"path": str(path), "model_candidates": [], **kw})
+    return OmegaConf.to_object(cfg)
+
+
+def train(log: Path, run_dir: Path, *extra: str):
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
+    return scriptrun.run([sys.executable, str(ROOT / "scripts" / "train.py"), "data=emps", "region=all",
+                          f"data.path={log}", "data.folds=3", "region.max_epochs=3", "model.hidden=4",
+                          "model.identify_plant=false", "tensorboard=false", "threads=1", f"hydra.run.dir={run_dir}",
+                          *extra], cwd=ROOT, env=env, timeout=600)
+
+
+CANDIDATES = ("data.model_candidates=[{},{inputs: [ripple], pitch: 0.0025, harmonics: 1, net_inputs: []},"
+              "{inputs: [ripple], pitch: 0.007, harmonics: 1, net_inputs: []}]")
+
+
+@pytest.fixture(scope="module")
+def ripple_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("folds")
+    log = tmp / "ripple.npz"
+    synthetic_log(log)
+    proc = train(log, tmp / "run", CANDIDATES)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return log, tmp / "run", json.loads((tmp / "run" / "metrics.json").read_text())
+
+
+@pytest.mark.slow
+def test_folds_pick_the_candidate_with_the_true_friction_law_and_evaluate_records_them(ripple_run, tmp_path):
+    """The log's friction has a 2.5 mm ripple: the candidate that reads sin/cos of 2 pi q / 2.5 mm must win over
+    the velocity-only model (the reference: only by more than the paired interval over the 3 folds) and over
+    the 7 mm ripple; then it is retrained on the whole span, and evaluate.py's evaluation.json holds the folds."""
+    log, run_dir, metrics = ripple_run
+    sel = metrics["log"]["model_selection"]
+    assert sel["folds"] == 3 and sel["chosen"] == 1, json.dumps(sel, indent=1)[:3000]
+    right, plain, wrong = (sel["candidates"][i] for i in (1, 0, 2))
+    assert right["significant"] and right["diff_vs_reference"] + right["diff_ci95"] < 0
+    assert all(len(c["fold_scores"]) == 3 for c in sel["candidates"])
+    assert right["mean_fold_score"] < wrong["mean_fold_score"] and right["mean_fold_score"] < plain["mean_fold_score"]
+    assert all(a < b for a, b in zip(right["fold_scores"], plain["fold_scores"]))  # fold by fold
+    assert metrics["inputs"] == ["ripple"]  # the retrained checkpoint is the chosen candidate's
+    assert sel["retrain"]["epochs"] == right["selected_epoch"]
+    ck = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert ck["history"].get("selected_epoch", 0) == right["selected_epoch"] or right["selected_epoch"] == 0
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
+    proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={run_dir / 'checkpoint.pt'}",
+                          "data=emps", f"data.path={log}", "plots=false", f"hydra.run.dir={tmp_path / 'ev'}"], cwd=ROOT,
+                         env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ev = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
+    folds = ev["selection"]
+    assert folds["chosen"] == 1 and [c["fold_scores"] for c in folds["candidates"]] == \
+        [c["fold_scores"] for c in sel["candidates"]]
+    assert ev["physicality"]["mbnn"]["finite"]
+
+
+@pytest.mark.slow
+def test_folds_keep_the_simpler_model_when_the_other_is_not_better(tmp_path):
+    """The same log without the ripple: the ripple candidate cannot do better than the velocity-only model
+    beyond the folds' interval, so the simpler (listed first) is kept."""
+    log = tmp_path / "plain.npz"
+    synthetic_log(log, ripple=0.0)
+    proc = train(log, tmp_path / "run", "data.model_candidates=[{},{inputs: [ripple], pitch: 0.0025, harmonics: 1, "
+                 "net_inputs: []}]")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    sel = json.loads((tmp_path / "run" / "metrics.json").read_text())["log"]["model_selection"]
+    assert sel["chosen"] == 0, json.dumps(sel, indent=1)[:3000]
+    assert not sel["candidates"][1]["significant"]
+
+
+def test_epoch_rule_takes_the_fewest_epochs_the_best_does_not_beat_beyond_the_interval():
+    """Fold curves (cost after e epochs): epoch 3 has the lowest mean, but epoch 2 is within the paired interval
+    of it (the folds disagree on the sign of 3 - 2), and every fold is clearly better at 2 than at 1: epoch 2.
+    With folds that agree on the small gain of 3 over 2, epoch 3."""
+    curves = [[1.0, 0.6, 0.40, 0.38], [1.1, 0.7, 0.45, 0.46], [0.9, 0.5, 0.35, 0.33]]
+    e, rows = choose_epoch(curves)
+    assert e == 2
+    assert rows[3]["score"] < rows[2]["score"] and not rows[3]["significant"]
+    agree = [[1.0, 0.6, 0.40, 0.38], [1.1, 0.7, 0.45, 0.43], [0.9, 0.5, 0.35, 0.33]]
+    assert choose_epoch(agree)[0] == 3
+    noisy = [[1.0, 0.2], [1.0, 1.9], [1.0, 0.3]]  # the mean falls, the folds do not agree: epoch 0
+    assert choose_epoch(noisy)[0] == 0
+    # the folds ran different lengths: only the epochs every fold reached count
+    assert len(choose_epoch([[1.0, 0.5, 0.1], [1.0, 0.5]])[1]) == 2
+
+
+def test_fold_blocks_and_windows_do_not_overlap(tmp_path):
+    """Each fold's validation windows lie in its block; no training window (nor its warm-up) touches the block;
+    the blocks tile the training span."""
+    log_path = tmp_path / "log.npz"
+    synthetic_log(log_path, n=9000)
+    cfg = data_config(log_path, folds=3)
+    prep = LT.prepare(cfg, "all")
+    k0, k1 = prep.train_span
+    blocks = D.fold_bounds(k0, k1, 3)
+    assert blocks[0][0] == k0 and blocks[-1][1] == k1 and all(b[1] == n[0] for b, n in zip(blocks, blocks[1:]))
+    folds = LT.make_folds(prep, cfg, "all")
+    L = prep.train.u.shape[-1] - int(prep.train.start[0])
+    W = int(prep.train.start[0])
+    for fold, (a, b) in zip(folds, blocks):
+        vs, ts = fold.validation_windows.starts, fold.train_windows.starts
+        assert np.all(vs >= a) and np.all(vs + L <= b)
+        assert np.all((ts + L <= a) | (ts - W >= b)), (fold.index, ts)
+        assert fold.train.u.shape[0] == ts.size and fold.validation.u.shape[0] == vs.size
+    with pytest.raises(ConfigError, match="data.folds"):
+        LT.make_folds(prep, data_config(log_path, folds=7), "all")
+
+
+def test_bad_folds_and_anchors_are_one_line_errors(tmp_path):
+    for key, value in (("data.folds", "1"), ("data.folds", "-2"), ("data.anchors", "-1")):
+        run_dir = tmp_path / f"{key}{value}"
+        proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "train.py"), "data=emps", "region=all",
+                              f"{key}={value}", f"hydra.run.dir={run_dir}"], cwd=ROOT,
+                             env={**os.environ, "PYTHONWARNINGS": "ignore"}, timeout=120)
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {key}"), proc.stderr
+        assert not run_dir.exists()
+
+
+def test_anchor_windows_cost_nothing_for_their_prior_and_something_for_another(tmp_path):
+    """The anchors' force is the prior's: the untrained residual MBNN of that prior scores 0 on them, one with a
+    Coulomb level 1 N higher does not; they reach 2 |v|max each way and a standstill."""
+    import dataclasses
+
+    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
+    from lugre_torch.learning.objective import cost
+
+    synthetic_log(tmp_path / "log.npz")
+    prep = LT.prepare(data_config(tmp_path / "log.npz"), "all")
+    an = LT.anchor_records(prep, 1000, 100)
+    f = prep.nominal.friction
+    same = LuGreMBNN(MBNNConfig(), f, prep.log.dt, False)
+    same.use_prior(f)
+    other = LuGreMBNN(MBNNConfig(), f, prep.log.dt, False)
+    other.use_prior(dataclasses.replace(f, Fc=f.Fc + 1.0, Fs=f.Fs + 1.0))
+    with torch.no_grad():
+        assert float(cost(same, prep.nominal, an)) < 1e-12
+        assert float(cost(other, prep.nominal, an)) > 0.01
+    vmax = float(np.max(np.abs(prep.log.v[slice(*prep.train_span)])))
+    assert float(an.v_meas.max()) == pytest.approx(2 * vmax) and float(an.v_meas.min()) == pytest.approx(-2 * vmax)
+    assert torch.all(an.v_meas[-1, -900:] == 0) and float(an.v_meas[-1, 0]) > 0  # stopped, then 0.9 s at rest
+    assert torch.all(an.start == 1100 - 100)  # eq 25 counts the last 0.1 s
+
+
+@pytest.mark.slow
+def test_friction_stays_physical_beyond_the_record_and_the_check_can_fail(tmp_path):
+    """A model trained on the synthetic log with the anchors (data.anchors=1) is physical up to 3 |v|max and over
+    10 s at rest (finite, no jump through zero, |F| growing at most 2x past the span, no drift at rest); the same
+    check refuses a model whose bristle recurrence is unstable (varphi > 1) and a sign(v) law."""
+    from lugre_torch.learning.fit import TrainConfig, fit
+    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
+    from lugre_torch.learning.records import RegionConfig
+
+    log = tmp_path / "log.npz"
+    synthetic_log(log)
+    cfg_d = data_config(log, anchors=1)
+    prep = LT.prepare(cfg_d, "all")
+    cfg = TrainConfig(model=MBNNConfig(hidden=4, identify_plant=False), region=RegionConfig(name="all", max_epochs=3),
+                      data=cfg_d, threads=1, tensorboard=False)
+    cfg = LT.training_config(cfg, prep)
+    torch.set_num_threads(1)
+    r = fit(cfg, None, None, None, progress=False, records=(LT.with_anchors(prep.train, prep, 1), prep.validation))
+    k0, k1 = prep.train_span
+    vmax = float(np.max(np.abs(prep.log.v[k0:k1])))
+    stroke = (float(prep.log.q[k0:k1].min()), float(prep.log.q[k0:k1].max()))
+    good = LT.friction_physicality(r.model, vmax, stroke, prep.log.dt, prep.reference.Fc)
+    assert good["physical"], good
+    bad = LuGreMBNN(MBNNConfig(hidden=4), prep.nominal.friction, prep.log.dt, False)
+    bad.use_prior(prep.nominal.friction)
+    with torch.no_grad():
+        bad.varphi_nn.output_layer.bias.fill_(0.01)  # varphi = 1.01 at rest: z grows 1 % a sample
+    worse = LT.friction_physicality(bad, vmax, stroke, prep.log.dt, prep.reference.Fc)
+    assert not worse["physical"], worse
+
+    class Sign(torch.nn.Module):
+        def forward(self, v, x_meas=None):
+            return 20.0 * torch.sign(v), v
+
+    jump = LT.friction_physicality(Sign(), vmax, stroke, prep.log.dt, 20.0)
+    assert jump["max_step_n"] >= 39.0 and not jump["physical"]

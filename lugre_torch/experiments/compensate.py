@@ -141,7 +141,7 @@ class PhaseConfig:
     (``sensors.position_offset`` = that fraction x sensors.blu, i = 0 .. count - 1, u_i uniform in [0, 1) drawn
     from ``seed``); count = 1: one run at offset 0."""
 
-    count: int = 32  # the MBNN's Table 2-5 figures' half-widths are then <= 2 % of their means (docs/benchmarks.md)
+    count: int = 96  # the MBNN's Table 2-5 half-widths are then <= 1.6 % of their means, 1.9 % at 64 (docs/results.md)
     seed: int = 0
 
     def validate(self, path: str = "phase") -> "PhaseConfig":

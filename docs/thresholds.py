@@ -1,0 +1,133 @@
+"""The measurements of docs/thresholds.md (run from the repository root, one thread is enough):
+
+    python docs/thresholds.py curves OUT.png RUN_DIR [RUN_DIR ...]   # learning curves + table of train.py runs
+    python docs/thresholds.py start_phases [K]                       # the default start region's phase-mean cost
+    python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
+
+``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
+the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
+cost, final cost, epochs, stop reason, held-out cost).
+
+``start_phases`` trains the default start network as ``python scripts/train.py region=start`` does (records at
+encoder phase 0), then scores its prior (the re-identified LuGre, i.e. the network before its first epoch) and
+the trained network on the same 16 training and 4 held-out commands recorded at K stratified encoder phases
+(``sensors.position_offset`` = (i + u_i) / K counts, phase.seed 0): the phase mean of eq 25's cost with the
+95 % t-interval, and the paired difference trained - prior with its interval.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def curves(out: str, runs: list[str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    rows = []
+    threshold = None
+    for d in map(Path, runs):
+        ck = torch.load(d / "checkpoint.pt", weights_only=True)
+        m = json.loads((d / "metrics.json").read_text())
+        h = ck["history"]
+        seed = ck["config"].get("seed")
+        y = [h["initial_cost"]] + list(h["cost"])
+        ax.semilogy(range(len(y)), y, marker=".", ms=3, label=f"seed {seed}")
+        threshold = m["threshold"]
+        rows.append((seed, m["initial_cost"], m["cost"], m["epochs"], m["stop_reason"], m["heldout_cost"]))
+    ax.axhline(threshold, ls="--", c="k", lw=1, label=f"threshold {threshold:g}")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("E, eq 25 (mm/s)$^2$")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print("| seed | initial cost | final cost | epochs | stop | held-out cost |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]:.5f} | {r[2]:.5f} | {r[3]} | {r[4]} | {r[5]:.5f} |")
+
+
+def start_phases(k: int) -> None:
+    import lugre_torch as lt
+    from lugre_torch.experiments.compensate import PhaseConfig
+    from lugre_torch.learning.fit import TrainConfig, build_model, fit, training_plant
+    from lugre_torch.learning.objective import cost
+    from lugre_torch.learning.records import record
+    from lugre_torch.physics.metrics import mean_ci95, paired
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(tensorboard=False)  # region=start, the defaults of scripts/train.py
+    loop = cfg.plant.loop(cfg.sensors, cfg.controller)
+    train, heldout = record(loop, cfg.region), record(loop, cfg.region, heldout=True)
+    prior, report = build_model(cfg, train)
+    result = fit(cfg, records=(train, heldout), progress=False)
+    nominal = training_plant(cfg, report)
+    print(f"train.py region=start: initial {result.history['initial_cost']:.5f}, final "
+          f"{result.history['cost'][-1]:.5f} (mm/s)^2, {result.epochs} epochs ({result.stop_reason}); "
+          f"threshold {cfg.region.threshold}")
+    out = {"prior": {"train": [], "heldout": []}, "trained": {"train": [], "heldout": []}}
+    for frac in PhaseConfig(count=k).fractions():
+        sensors = replace(cfg.sensors, position_offset=float(frac) * cfg.sensors.blu)
+        lp = cfg.plant.loop(sensors, cfg.controller)
+        recs = {"train": record(lp, cfg.region), "heldout": record(lp, cfg.region, heldout=True)}
+        with torch.no_grad():
+            for name, model in (("prior", prior), ("trained", result.model)):
+                for part, rec in recs.items():
+                    out[name][part].append(float(cost(model, nominal, rec)))
+    print(f"\n{k} encoder phases, eq 25's cost (mm/s)^2, mean +- 95 % half-width:\n")
+    print("| commands | prior (identified LuGre, before training) | trained | trained - prior (paired) |")
+    print("|---|---|---|---|")
+    for part in ("train", "heldout"):
+        a, b = out["prior"][part], out["trained"][part]
+        (ma, ha), (mb, hb), (md, hd) = mean_ci95(a), mean_ci95(b), paired(b, a)
+        print(f"| {part} ({len(a)} phases) | {ma:.5f} +- {ha:.5f} | {mb:.5f} +- {hb:.5f} | {md:+.5f} +- {hd:.5f} |")
+    print("\nper phase:", json.dumps(out))
+
+
+def reverse_prior_phases(k: int, overrides: list[str]) -> None:
+    """region=reverse's initial cost (the re-identified LuGre prior, before any epoch) at K encoder phases: each
+    phase's own records, identification and cost, as train.py would start at that phase. overrides: plant
+    integrator settings, e.g. method=fixed substeps=20 (the integration before plant.integrator)."""
+    from lugre_torch.experiments.compensate import PhaseConfig
+    from lugre_torch.learning.fit import TrainConfig, build_model, training_plant
+    from lugre_torch.learning.objective import cost
+    from lugre_torch.learning.records import RegionConfig, record
+    from lugre_torch.physics.metrics import mean_ci95
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(region=RegionConfig(name="reverse"), tensorboard=False)
+    integ = cfg.plant.integrator
+    for o in overrides:
+        key, val = o.split("=")
+        integ = replace(integ, **{key: type(getattr(integ, key))(val)})
+    cfg = replace(cfg, plant=replace(cfg.plant, integrator=integ))
+    vals = []
+    for frac in PhaseConfig(count=k).fractions() if k > 1 else [0.0]:
+        sensors = replace(cfg.sensors, position_offset=float(frac) * cfg.sensors.blu)
+        c = replace(cfg, sensors=sensors)
+        train = record(c.plant.loop(sensors, c.controller), c.region)
+        model, report = build_model(c, train)
+        with torch.no_grad():
+            vals.append(float(cost(model, training_plant(c, report), train)))
+        print(f"phase {frac:.4f} counts: initial cost {vals[-1]:.5f}", flush=True)
+    m, h = mean_ci95(vals)
+    print(f"{integ}: initial cost over {k} phases {m:.5f} +- {h:.5f} (min {min(vals):.5f}, max {max(vals):.5f})")
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "curves":
+        curves(sys.argv[2], sys.argv[3:])
+    elif sys.argv[1] == "start_phases":
+        start_phases(int(sys.argv[2]) if len(sys.argv) > 2 else 8)
+    elif sys.argv[1] == "reverse_prior_phases":
+        reverse_prior_phases(int(sys.argv[2]), sys.argv[3:])
+    else:
+        raise SystemExit(__doc__)

@@ -148,7 +148,7 @@ class RoundsConfig:
     new records alone (``round_data`` 'new') or on the union of every record so far ('union'), and takes the best
     pair of the new snapshots (``round_epochs`` for both networks; epoch 0 is the current pair) and blend on the
     validation score. Rounds stop when the score stops falling; the round with the lowest score is kept (0: none).
-    Measured (docs/results.md): one round on the new records lowers the validation score by 22 %, a second by
+    Measured (docs/measurements.md): one round on the new records lowers the validation score by 22 %, a second by
     1.4 % more (less than the score's spread between two encoder phases), on the union by 3 % and 6 %; so the
     default is 1 round, 'new', its epochs up to 10 (round 1 chose 1 and 10 among 0-30 and 0-20). They need the
     validation set: with selection.enabled=false no round runs.

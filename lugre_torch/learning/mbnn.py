@@ -220,7 +220,7 @@ class MBNNConfig:
     # the nets' input is the measured velocity advanced by this many samples, v + lead (v - v_prev)
     # (a linear extrapolation); 0: the measured velocity itself (the paper's). Why: the alpha-beta
     # filter's estimate lags the true velocity, and the bristles follow the true one; a larger lead
-    # amplifies the encoder's quantization noise by 1 + 2 lead (the measurements: docs/results.md)
+    # amplifies the encoder's quantization noise by 1 + 2 lead (the measurements: docs/measurements.md)
     input_lead: float = 0.5
     # with init 'identified': the nominal plant 1/(Js+B) the cost runs through gets J and B
     # re-identified on the training records too (learning.identify.identify_lugre); false: the plant config's

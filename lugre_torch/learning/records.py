@@ -33,7 +33,7 @@ REGION_DEFAULTS = {
     "reverse": {"duration": 1.5, "amplitude_mm_s": (30.0, 40.0), "frequency_hz": (0.5, 5.0),
                 "window": "after_measured_peak", "threshold": 0.02,
                 # v_n as the stage's alpha-beta filter sees it: without, the threshold lies below the cost
-                # a learner that knew the plant exactly would score (docs/results.md)
+                # a learner that knew the plant exactly would score (docs/measurements.md)
                 "nominal_sensor": "alpha_beta", "max_epochs": 200},
     # a recorded log's whole training span in data.segment_s windows (the commands' fields are unused)
     "all": {"duration": 1.0, "window": "all", "threshold": 0.01, "nominal_sensor": "none", "max_epochs": 40},

@@ -175,7 +175,7 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     c = candidates[i]
     epochs = pick["selected_epoch"]
     print(f"model by the fold rule: candidate {i} (mean fold scores "
-          + ", ".join(f"{r['score']:.4g}" for r in rows) + f" (mm/s)^2), retrained on the whole training span for "
+          + ", ".join(f"{r['score']:.4g}" for r in rows) + f", cost / epoch 0's), retrained on the whole training span for "
           f"{epochs} epochs")
     t0 = time.time()
     d = out / "candidates" / str(i)

@@ -36,9 +36,16 @@ def curves(out: str, runs: list[str]) -> None:
     threshold = None
     for d in map(Path, runs):
         ck = torch.load(d / "checkpoint.pt", weights_only=True)
-        m = json.loads((d / "metrics.json").read_text())
         h = ck["history"]
+        if (d / "metrics.json").exists():
+            m = json.loads((d / "metrics.json").read_text())
+        else:  # a run still going: its last checkpoint
+            m = {"threshold": ck["config"]["region"]["threshold"], "initial_cost": h["initial_cost"],
+                 "cost": h["cost"][-1], "epochs": len(h["cost"]), "stop_reason": "(running)",
+                 "heldout_cost": h["heldout_cost"][-1]}
         seed = ck["config"].get("seed")
+        inputs = ck["config"].get("model", {}).get("inputs") or []
+        seed = f"{seed}" + (f" inputs={list(inputs)}" if inputs else "")
         y = [h["initial_cost"]] + list(h["cost"])
         ax.semilogy(range(len(y)), y, marker=".", ms=3, label=f"seed {seed}")
         threshold = m["threshold"]

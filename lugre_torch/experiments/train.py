@@ -376,7 +376,8 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         from .plots import plot_cost, plot_friction_estimate
         from .plots_recorded import plot_windows
 
-        plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'")
+        plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'",
+                  recorded=prep is not None)
         with torch.no_grad():
             _, f_hat = nominal_response(result.model, nominal, heldout, cfg.method)
         fig = plot_friction_estimate(heldout, f_hat, cfg.plant.dt, out / "friction_heldout.png")
@@ -429,6 +430,7 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
     write_text(out / "metrics.json", json.dumps(metrics, indent=2))
-    print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, held-out {metrics['heldout_cost']:.4g}, "
+    second = "validation" if prep is not None else "held-out"  # a log's second set is its training span's validation part
+    print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, {second} {metrics['heldout_cost']:.4g}, "
           f"{epochs} epochs, converged={result.converged} ({result.stop_reason}), {metrics['wall_time_s']:.0f} s -> {out}")
     return 0, result

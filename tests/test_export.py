@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import scriptrun
+from references.closed_loop import run_closed_loop_external
 import torch
 
 from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
@@ -30,8 +31,7 @@ from lugre_torch.learning.fit import TrainConfig
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from lugre_torch.learning.records import RegionConfig
 from lugre_torch.physics.commands import make_command, time_grid
-from lugre_torch.physics.loop import (Compensator, Controller, PlantConfig, run_closed_loop,
-                                     run_closed_loop_external)
+from lugre_torch.physics.loop import Compensator, Controller, PlantConfig, run_closed_loop
 from lugre_torch.physics.metrics import indices
 from lugre_torch.physics.params import LuGre
 from lugre_torch.physics.sensors import Sensors

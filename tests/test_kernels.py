@@ -26,6 +26,7 @@ from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_tab
 from lugre_torch.physics.plant import plant_vector
 
 from conftest import residual_model
+from references import plant_torch as PT
 
 F64 = torch.float64
 replace_cfg = dataclasses.replace
@@ -125,7 +126,7 @@ def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
     p = stage.friction
     z = RNG.uniform(-1.2, 1.2, V.size) * p.Fs / p.sigma0
     u = RNG.uniform(-40.0, 40.0, V.size)
-    vdot, zdot, a_t, _m = P._rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage,
+    vdot, zdot, a_t, _m = PT.rhs(torch.tensor(X), torch.tensor(V), torch.tensor(z), torch.tensor(u), stage,
                                  stribeck, torch.tensor(TT))
     vdot, zdot, a_t = vdot.numpy(), zdot.numpy(), a_t.numpy()
     pv = plant_vector(stage, StribeckSwitch())
@@ -143,9 +144,9 @@ def test_rhs_equals_the_torch_stage_rhs(stribeck, name):
 
 @pytest.mark.parametrize("name", STAGES)
 @pytest.mark.parametrize("stribeck", (True, False))
-def test_zdot_slope_equals_plant_zdot_slope(stribeck, name):
-    """m = d(dz/dt)/dv: the kernel equals ``plant.zdot_slope``, and both equal a central difference of dz/dt
-    (``plant.stage_rhs``, the levels held at v's sign) wherever it lies inside [0, 1], and its clip outside."""
+def test_zdot_slope_equals_the_torch_twin(stribeck, name):
+    """m = d(dz/dt)/dv: the kernel equals the torch twin's ``zdot_slope``, and both equal a central difference of dz/dt
+    (the twin's ``stage_rhs``, the levels held at v's sign) wherever it lies inside [0, 1], and its clip outside."""
     stage = STAGES[name]
     p = stage.friction
     v = V[np.abs(V) > 1e-6]  # away from the kink of |v|
@@ -153,7 +154,7 @@ def test_zdot_slope_equals_plant_zdot_slope(stribeck, name):
     z = RNG.uniform(-1.2, 1.2, v.size) * p.Fs / p.sigma0
     lf = P.local_friction(stage, torch.tensor(x), torch.tensor(v), torch.tensor(t))
     g = fr.stribeck_g(torch.tensor(v), lf, stribeck)
-    ref = P.zdot_slope(torch.tensor(v), torch.tensor(z), lf, g).numpy()
+    ref = PT.zdot_slope(torch.tensor(v), torch.tensor(z), lf, g).numpy()
     pv = plant_vector(stage, StribeckSwitch())
     fc = np.broadcast_to(torch.as_tensor(lf.Fc, dtype=torch.float64).numpy(), v.shape)
     inside = 0
@@ -161,8 +162,8 @@ def test_zdot_slope_equals_plant_zdot_slope(stribeck, name):
         got = K.zdot_slope(v[k], z[k], pv, stribeck, float(g[k]), float(fc[k]))
         assert got == pytest.approx(ref[k], rel=1e-12, abs=1e-14)
         dv = 1e-7 * abs(v[k])
-        fd = (P.stage_rhs(v[k] + dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]
-              - P.stage_rhs(v[k] - dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]) / (2 * dv)
+        fd = (PT.stage_rhs(v[k] + dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]
+              - PT.stage_rhs(v[k] - dv, z[k], 0.0, stage, stribeck, x[k], t[k])[2]) / (2 * dv)
         assert got == pytest.approx(min(1.0, max(0.0, fd)), abs=1e-6)
         inside += 0.0 < fd < 1.0
     assert inside > v.size // 10  # the comparison above is not all clip
@@ -171,7 +172,7 @@ def test_zdot_slope_equals_plant_zdot_slope(stribeck, name):
 @pytest.mark.parametrize("name", STAGES)
 def test_ros2_step_equals_plant_ros2_step(name):
     """One ROS2 step and its error estimate, at two step sizes, with and without the slope m in W: the kernel
-    equals ``plant.ros2_step``."""
+    equals the torch twin ``ros2_step`` (tests/references)."""
     stage = STAGES[name]
     p = stage.friction
     n = 80
@@ -180,7 +181,7 @@ def test_ros2_step_equals_plant_ros2_step(name):
     pv = plant_vector(stage, StribeckSwitch())
     for h, slope in ((DT / 20, True), (DT / 3, True), (DT / 3, False)):
         with torch.no_grad():
-            ref = [r.numpy() for r in P.ros2_step(torch.tensor(X[:n]), torch.tensor(v0), torch.tensor(z0),
+            ref = [r.numpy() for r in PT.ros2_step(torch.tensor(X[:n]), torch.tensor(v0), torch.tensor(z0),
                                                   torch.tensor(u), stage, h, torch.tensor(TT[:n]), slope=slope)]
         for k in range(n):
             got = K.ros2_step(X[k], v0[k], z0[k], u[k], pv, True, h, TT[k], slope)
@@ -214,7 +215,7 @@ def _carry_rows(stage: Stage):
 @pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("name", STAGES)
 def test_stage_sample_equals_stage_step(name, integrator):
-    """The kernel's sample (``stage_sample``) equals ``plant.stage_step`` for every method of physics.integrate.
+    """The kernel's sample (``stage_sample``) equals the torch twin ``stage_step`` for every method of physics.integrate.
 
     (a) One held-force sample from 60 random states (a fresh controller, h = 0): x, v, z to 1e-15 m, 1e-13 m/s,
     1e-12 Fs / sigma0, the proposed next step to 1e-12. (b) 8 consecutive samples of the rows of ``_carry_rows``
@@ -238,7 +239,7 @@ def test_stage_sample_equals_stage_step(name, integrator):
     v0, z0 = V[:n], RNG.uniform(-1.0, 1.0, n) * p.Fs / p.sigma0
     x0, u = X[:n], RNG.uniform(-40.0, 40.0, n)
     with torch.no_grad():
-        x, v, z, (h, _errp) = P.stage_step(tensor(x0), tensor(v0), tensor(z0), tensor(u), stage, DT, cfg, True, 0.3)
+        x, v, z, (h, _errp) = PT.stage_step(tensor(x0), tensor(v0), tensor(z0), tensor(u), stage, DT, cfg, True, 0.3)
     for k in range(n):
         kx, kv, kz, kh, _ke, steps = K.stage_sample(x0[k], v0[k], z0[k], u[k], pv, True, DT, ig, 0.3, 0.0, 1.0)
         assert steps >= 1
@@ -260,7 +261,7 @@ def test_stage_sample_equals_stage_step(name, integrator):
             *ks[b], steps = K.stage_sample(*ks[b][:3], u[b], pv, True, DT, ig, t, *ks[b][3:])
             assert steps >= 1
         with torch.no_grad():
-            xt, vt, zt, state = P.stage_step(xt, vt, zt, tensor(u), stage, DT, cfg, True, t, state)
+            xt, vt, zt, state = PT.stage_step(xt, vt, zt, tensor(u), stage, DT, cfg, True, t, state)
         traj_k[j + 1] = np.array(ks).T
         traj_t[j + 1] = np.stack([xt.numpy(), vt.numpy(), zt.numpy(), state[0].numpy(), state[1].numpy()])
     for i, what in enumerate(("x", "v", "z")):
@@ -318,7 +319,7 @@ def test_update_switch_equals_the_stribeck_switch_rule(mode):
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator", ("fixed20", "ros2_doubling_1", "ros2"))
 def test_open_loop_equals_simulate_open_loop_torch(integrator):
-    """simulate_open_loop_torch (plant.stage_step) equals the compiled simulate_open_loop to 1e-12.
+    """simulate_open_loop_torch (the torch twin's stage_step) equals the compiled simulate_open_loop to 1e-12.
 
     A batch of three force sequences (sticking, breaking away, reversing) on
     Table 1, Stribeck always on (switch None and mode 'always' alike), 1000 samples, under 20 equal
@@ -340,7 +341,7 @@ def test_open_loop_equals_simulate_open_loop_torch(integrator):
         np.testing.assert_array_equal(a, b)
     assert sim.stribeck.all()
     with torch.no_grad():
-        x, v, z, f = (s.numpy() for s in P.simulate_open_loop_torch(torch.tensor(U), stage, integrator=cfg))
+        x, v, z, f = (s.numpy() for s in PT.simulate_open_loop_torch(torch.tensor(U), stage, integrator=cfg))
     m = 20 if cfg.method == "ros2" else n
     np.testing.assert_allclose(x[:, :m], sim.x[:, :m], rtol=0, atol=1e-12)
     np.testing.assert_allclose(v[:, :m], sim.v[:, :m], rtol=0, atol=1e-12)

@@ -106,3 +106,15 @@ def test_the_rule_catches_an_upward_import(tmp_path):
         assert imports(f) == {"lugre_torch.learning.mbnn"}
     finally:
         PKG = saved
+
+
+def test_the_library_does_not_import_the_tests_references():
+    """Code used only as a test reference lives in tests/references/; no lugre_torch module imports it."""
+    bad = []
+    for path in PKG.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            bad += [f"{module_name(path)} -> {n}" for n in names if n.split(".")[0] in ("references", "tests", "conftest")]
+    assert not bad, bad
+    assert (Path(__file__).parent / "references" / "plant_torch.py").is_file()

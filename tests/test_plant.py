@@ -19,11 +19,13 @@ from lugre_torch.physics import commands as C
 from lugre_torch.physics import plant
 from lugre_torch.errors import ConfigError
 from lugre_torch.physics.integrate import METHODS, IntegratorConfig
-from lugre_torch.physics.loop import Compensator, Loop, run_closed_loop, run_closed_loop_external
+from lugre_torch.physics.loop import Compensator, Loop, run_closed_loop
 from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
 from lugre_torch.physics.sensors import Sensors
 
 from conftest import lugre_force_ref, radau_held_force
+from references import plant_torch as PT
+from references.closed_loop import run_closed_loop_external
 
 DT = 5e-4  # the paper's sample time
 
@@ -158,14 +160,14 @@ def test_stage_bounded_at_any_step_size(dt):
         Ut = torch.tensor(U[:, :m])
         for k in range(m):
             np.testing.assert_allclose(v.numpy(), sim.v[:, k], rtol=1e-11, atol=1e-14)
-            x, v, z, _ = plant.stage_step(x, v, z, Ut[:, k], stage, dt, IntegratorConfig.fixed(1))
+            x, v, z, _ = PT.stage_step(x, v, z, Ut[:, k], stage, dt, IntegratorConfig.fixed(1))
 
 
 def test_explicit_euler_diverges_where_ros2_does_not():
     """The contrast of DESIGN.md's fact 1: explicit Euler on eqs 1-4 at dt = 0.5 ms blows up.
 
     Same Table 1 stage and u = 30 sin(2 pi t) N as the Radau test: explicit
-    Euler (plant.stage_rhs, one step per sample) exceeds 1e3 m/s within
+    Euler (the torch twin's stage_rhs, one step per sample) exceeds 1e3 m/s within
     0.2 s (at 0.157 s, breaking away: sigma0 |v|/g dt >> 2), while ROS2 with
     a single sub-step at the same dt stays finite and peaks between 0.10 and
     0.15 m/s (Radau: 0.1406 m/s).
@@ -177,7 +179,7 @@ def test_explicit_euler_diverges_where_ros2_does_not():
     k_blow = None
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(n):
-            y = y + DT * np.array(plant.stage_rhs(y[1], y[2], u[k], stage))
+            y = y + DT * np.array(PT.stage_rhs(y[1], y[2], u[k], stage))
             if not np.isfinite(y).all() or abs(y[1]) > 1e3:
                 k_blow = k
                 break
@@ -327,7 +329,7 @@ def test_stick_slip_limit_cycle(ref):
 # 6. gradcheck through one plant sample
 # ---------------------------------------------------------------------------
 def test_gradcheck_stage_step():
-    """gradcheck of plant.stage_step (Table 1, dt = 0.5 ms, 4 sub-steps) w.r.t. x, v, z, u.
+    """gradcheck of the torch twin stage_step (tests/references) (Table 1, dt = 0.5 ms, 4 sub-steps) w.r.t. x, v, z, u.
 
     At v = 20 and -15 mm/s with 20 / -18 N the velocity keeps its sign over
     the sample (no |v| kink). z is passed in um and rescaled.
@@ -340,7 +342,7 @@ def test_gradcheck_stage_step():
     u = torch.tensor([20.0, -18.0], **f64)
 
     def fn(x, v, zs, u):
-        x1, v1, z1, _ = plant.stage_step(x, v, 1e-6 * zs, u, stage, DT, IntegratorConfig.fixed(4))
+        x1, v1, z1, _ = PT.stage_step(x, v, 1e-6 * zs, u, stage, DT, IntegratorConfig.fixed(4))
         assert torch.all(torch.sign(v1) == torch.sign(v))
         return torch.cat([x1 * 1e3, v1 * 1e2, z1 * 1e6])
 

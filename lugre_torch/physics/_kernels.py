@@ -3,9 +3,8 @@
 Why numba: one 2 kHz sample of the closed loop is ~200 scalar operations
 (sub-steps, filter, controller, compensator). In eager torch each op costs
 microseconds of dispatch, so a 2.5 s experiment would run slower than real
-time. These kernels are line-for-line the torch reference in ``plant.py``
-(the tests pin them together to 1e-12); use the torch functions when you
-need autograd, these when you need speed.
+time. The plant's kernels are line for line the torch reference of the tests
+(``tests/references/plant_torch.py``), and the tests pin them together to 1e-12.
 
 Parameter vectors (float64 arrays) keep the kernel signatures short:
   plant  = [J, B, Fs, Fc, vs, sigma0, sigma1, sigma2, delta,
@@ -88,7 +87,7 @@ def _rhs(x, v, z, u, p, stribeck, inv_j, t):
 
 @njit(cache=True, inline="always")
 def zdot_slope(v, z, p, stribeck, g, fc):
-    """m = d(dz/dt)/dv = 1 - (sigma0 z sgn v / g) (1 - |v| g'(|v|) / g), clipped to [0, 1] (plant.zdot_slope).
+    """m = d(dz/dt)/dv = 1 - (sigma0 z sgn v / g) (1 - |v| g'(|v|) / g), clipped to [0, 1].
 
     With the Stribeck curve |v| g'(|v|) = -(g - Fc) delta (|v|/vs)^delta; m is 1 at v = 0 and ~0 in steady sliding,
     where the frozen-a Jacobian's m = 1 would make W stiff in a direction the flow is not.
@@ -113,7 +112,7 @@ def ros2_step(x, v, z, u, p, stribeck, h, t, slope):
     W; the nearer M is to the Jacobian, the smaller its error: ros2 takes ~6x fewer steps with the slope).
     det(W) J = J(1+gha) + gh(B+sigma2+sigma1 m) + (gh)^2 (a(B+sigma2) + m sigma0) > 0 for every h and m >= 0,
     so no step size makes the stiff bristles diverge. The error estimate is the difference to the
-    embedded first-order solution y + h k1: h (k1 + k2) / 2. See plant.ros2_step for the torch twin.
+    embedded first-order solution y + h k1: h (k1 + k2) / 2. Its torch twin: tests/references/plant_torch.py.
     """
     inv_j = 1.0 / p[P_J]
     gh = GAMMA * h
@@ -145,7 +144,7 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
     (h, errp): the step controller's state (the proposed step in s, the last accepted scaled error; h <= 0: start
     at dt / substeps), carried from sample to sample by ``ros2``. Returns (x, v, z, h, errp, steps), steps the
     ROS2 steps taken, or -1 when the sample needed more than ig[I_MAXSTEPS] (the state is then not advanced).
-    See plant.stage_step for the torch twin.
+    Its torch twin: tests/references/plant_torch.stage_step.
     """
     n = int(ig[I_SUBSTEPS])
     hmax = dt / n

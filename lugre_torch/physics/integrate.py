@@ -1,7 +1,8 @@
 """How the real plant is integrated over one servo sample: the solver settings and the step controller.
 
 The stage (eq 1 with LuGre bristles, sigma0 |v| / g ~ 1e4 1/s) is integrated over each sample [t_k, t_k + dt),
-force held, by the L-stable Rosenbrock method ROS2 (``_kernels.ros2_step``, its torch twin ``plant.ros2_step``).
+force held, by the L-stable Rosenbrock method ROS2 (``_kernels.ros2_step``; its torch twin, the tests' reference,
+in ``tests/references/plant_torch.py``).
 Three methods (``plant.integrator.method``):
 
 - ``ros2``: ROS2 whose W holds the bristles' slope dz'/dv (``_kernels.zdot_slope``, near the Jacobian: steady

@@ -74,7 +74,9 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["closed_loop_speedup_vs_fixed20"] == pytest.approx(fixed["median"] / t["closed_loop_batch"]["median"],
                                                                 rel=rel)
     assert d["phase_tables_s"] == t["phase_tables"] and positive_finite(d["phase_tables_s"])
-    assert s["phase_tables_phases"] == 32 and s["phase_tables_compensators"] >= 13
+    from lugre_torch.experiments.compensate import PhaseConfig
+
+    assert s["phase_tables_phases"] == PhaseConfig().count and s["phase_tables_compensators"] >= 13
     assert s["integrator"]["method"] == "ros2" and s["ros2_steps_per_sample"] >= 1
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)

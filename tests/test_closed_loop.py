@@ -544,12 +544,12 @@ def test_a_diverging_closed_loop_stops_with_one_line():
 def test_default_integration_figures_agree_with_a_much_finer_integration(plant_name):
     """The plant integration's convergence, apart from the encoder: the Table 2-3 figures (Emax, Erms of the start
     and the first reversal: the command's first 1.4 s) of the uncompensated loop at the default integration (ros2,
-    tolerance 1, at most one step per sample) agree to 0.5 % with a much finer one (ros2, tolerance 0.01, at
-    most 20 sub-steps per sample; measured: 0.08 % table1, 0.09 % realistic). The encoder is off
+    tolerance 0.1, at most one step per sample) agree to 0.5 % with a much finer one (ros2, tolerance 0.001, at
+    most 20 sub-steps per sample; measured: 0.00075 % table1, 0.00072 % realistic). The encoder is off
     (sensors.quantization=False), so one trajectory is deterministic in the integration: with it a sub-nanometre
     change of x can flip a count and move a single trajectory's figure by a few %, which is why the project
-    reports figures as means over encoder phases. The comparison can fail: ros2 at tolerance 10 is 0.8 % off,
-    two equal sub-steps 7 %.
+    reports figures as means over encoder phases. The comparison can fail: the error grows with the tolerance
+    (ros2 at tolerance 10: 0.036 % and 0.046 % off, more than 10x the default's), two equal sub-steps are 7 % off.
     """
     from lugre_torch.experiments.baselines import baseline_compensator
     from lugre_torch.experiments.compensate import _default_cases
@@ -579,6 +579,7 @@ def test_default_integration_figures_agree_with_a_much_finer_integration(plant_n
     default = figures(plant.integrator)
     fine = figures(IntegratorConfig("ros2", plant.integrator.tolerance / 100, 20))
     assert default.min() > 1e-3  # m/s: the uncompensated stage sticks (figures of mm/s)
-    assert np.abs(default / fine - 1).max() < 0.005, np.abs(default / fine - 1).max()
-    assert np.abs(figures(IntegratorConfig("ros2", 10.0)) / fine - 1).max() > 0.005
+    change = np.abs(default / fine - 1).max()
+    assert change < 0.005, change
+    assert np.abs(figures(IntegratorConfig("ros2", 10.0)) / fine - 1).max() > 10 * change
     assert np.abs(figures(IntegratorConfig.fixed(2)) / fine - 1).max() > 0.02

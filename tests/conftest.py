@@ -7,6 +7,14 @@ tolerances. Everything is float64.
 """
 from __future__ import annotations
 
+import os
+
+# pytest-xdist runs two test processes on the two cores: one thread each (torch, BLAS, numba), set before they
+# are imported, so the processes do not oversubscribe the cores (the scripts the tests run inherit it)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
 import math
 from types import SimpleNamespace
 
@@ -133,3 +141,12 @@ def residual_model(cfg, nominal: Stage, prior: LuGre, stribeck: bool, seed: int,
             net.output_layer.weight.copy_(size * torch.randn(net.output_layer.weight.shape, generator=g, dtype=torch.float64))
             net.output_layer.bias.fill_(0.1 * size)
     return model
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """For modules of tiny nets: torch's intra-op threads only add overhead (and contention on a shared machine)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

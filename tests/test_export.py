@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import scriptrun
+from test_data import assert_one_line_error
 from references.closed_loop import run_closed_loop_external
 import torch
 
@@ -423,11 +424,7 @@ def test_export_bad_input_is_one_line_and_writes_nothing(tmp_path, checkpoints, 
     if case == "unwritable":
         out = blocker / "run"
     proc = run_script("export.py", *args, f"hydra.run.dir={out}")
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"error: {field}:"), proc.stderr
-    assert "Traceback" not in proc.stderr + proc.stdout
-    assert not out.exists()
+    assert_one_line_error(proc, f"{field}:", out)
 
 
 @needs_onnx
@@ -625,11 +622,7 @@ def test_export_bad_choice_or_network_is_one_line(tmp_path, checkpoints, case, f
     }[case]
     out = tmp_path / "out"
     proc = run_script("export.py", *args, f"hydra.run.dir={out}")
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"error: {field}:"), proc.stderr
-    assert "Traceback" not in proc.stderr + proc.stdout
-    assert not out.exists()
+    assert_one_line_error(proc, f"{field}:", out)
 
 
 @needs_onnx

@@ -185,14 +185,7 @@ def run(script: str, *args: str):
     return scriptrun.run([sys.executable, str(ROOT / "scripts" / script), *args], cwd=ROOT, env=ENV, timeout=600)
 
 
-def assert_one_line_error(proc, field: str, run_dir: Path, *words: str) -> None:
-    err = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2, proc.stderr
-    assert len(err) == 1 and err[0].startswith(f"error: {field}:"), proc.stderr
-    for w in words:
-        assert w in err[0], err[0]
-    assert "Traceback" not in proc.stderr + proc.stdout
-    assert not run_dir.exists(), list(run_dir.rglob("*"))
+from test_data import assert_one_line_error  # noqa: E402  (one helper for the one-line-error contract)
 
 
 @pytest.fixture(scope="module")

@@ -44,13 +44,7 @@ T = 5e-4  # s, the 2 kHz sample time of the loop
 MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """The nets are tiny: intra-op threads only add overhead (and contention on a shared machine)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # conftest: the nets are tiny
 
 
 @pytest.fixture(scope="module")

@@ -36,12 +36,7 @@ def paper_literal(region: RegionConfig) -> TrainConfig:
     return TrainConfig(region=region, model=model, optim=optim, tensorboard=False, **over)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # conftest: the nets are tiny
 
 
 def test_reduced_paper_literal_run_learns():

@@ -124,8 +124,7 @@ def choose_epoch(curves: list[list[float]]) -> tuple[int, list[dict]]:
     for e in range(n):
         if not math.isfinite(rows[e]["score"]):
             continue
-        if choose(rows, e) is rows[e]:
-            choose(rows, e)  # leave the rows' paired differences against the chosen epoch
+        if choose(rows, e) is rows[e]:  # the rows keep their paired differences against this epoch
             return e, rows
     return min(range(n), key=lambda e: rows[e]["score"]), rows
 

@@ -22,7 +22,7 @@ EXPORT = shutil.which("cc") is not None and all(importlib.util.find_spec(m) for 
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
         "scan_repeats=3", "step_repeats=2", "export.c_calls=1000", "export.onnx_calls=5", "export.torch_calls=3",
         f"export.enabled={str(EXPORT).lower()}", "recorded_samples=64",
-        "evaluate_samples=20", "recorded_repeats=2"]
+        "evaluate_samples=20", "recorded_repeats=2", "phase_count=3"]
 HAVE_JOBLIB = bench_sweep.plugin_installed(bench_sweep.JOBLIB)
 # the sweep figure: two tiny one-epoch trainings per launcher; without the sweep extra the sweep stays enabled
 # and the benchmark notes it skipped
@@ -74,9 +74,7 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["closed_loop_speedup_vs_fixed20"] == pytest.approx(fixed["median"] / t["closed_loop_batch"]["median"],
                                                                 rel=rel)
     assert d["phase_tables_s"] == t["phase_tables"] and positive_finite(d["phase_tables_s"])
-    from lugre_torch.experiments.compensate import PhaseConfig
-
-    assert s["phase_tables_phases"] == PhaseConfig().count and s["phase_tables_compensators"] >= 13
+    assert s["phase_tables_phases"] == 3 and s["phase_tables_compensators"] >= 13
     assert s["integrator"]["method"] == "ros2" and s["ros2_steps_per_sample"] >= 1
     assert d["train_step_speedup_best"] == pytest.approx(t["train_step_step"]["min"] / t["train_step_scan"]["min"],
                                                          rel=rel)

@@ -217,7 +217,9 @@ def test_train_sweep(tmp_path):
 def test_compensate_results(tmp_path, checkpoints):
     start, reverse = checkpoints
     out = tmp_path / "comp"
-    run("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", f"hydra.run.dir={out}")
+    # 12 phases, not the default's 96: every figure is still a mean over phases, at an eighth of the cost
+    run("compensate.py", f"start_checkpoint={start}", f"reverse_checkpoint={reverse}", "phase.count=12",
+        f"hydra.run.dir={out}")
     res = json.loads((out / "results.json").read_text())
     expected = {"table2_3": {"start", "reversal_1", "reversal_2"}, "table4": {"start"}, "table5": {"reversal"}}
     assert set(res["cases"]) == set(expected)
@@ -245,7 +247,7 @@ def test_compensate_results(tmp_path, checkpoints):
     t = time_grid(2.5, loop.dt)
     cmd = make_command("sin_pi", t)
     m = (t >= 0.8) & (t < 1.2)
-    fractions = PhaseConfig().fractions()  # the default phases: each a separate run at its own encoder offset
+    fractions = PhaseConfig(count=12).fractions()  # the run's phases: each a separate run at its own encoder offset
     assert res["phases"]["offsets_blu"] == pytest.approx(list(fractions), abs=0)
     emax, erms = [], []
     for f in fractions:

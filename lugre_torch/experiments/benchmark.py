@@ -10,7 +10,7 @@
   control (``plant.integrator`` method fixed) over that at the configured integration, the two timed in
   interleaved runs of one benchmark;
 - phase_tables_s: the wall time of Tables 2-5 (compensate.py's every compensator, no robustness variants) at
-  the default ``phase.count``;
+  ``phase_count`` encoder phases (null: compensate.py's default ``phase.count``);
 - train_step_speedup: wall time of one training step (forward and backward of
   ``objective.cost``) with method 'step' (networks called sample by sample)
   over method 'scan' (the fast path), both on the same records and model,
@@ -93,6 +93,7 @@ class BenchmarkConfig:
     recorded_samples: int = 100000  # samples of the log of recorded_train_samples_per_s
     evaluate_samples: int = 5000  # samples of the closed-loop re-run of evaluate_realtime_factor
     recorded_repeats: int = 3  # timed runs of each recorded-data figure
+    phase_count: Optional[int] = None  # encoder phases of phase_tables_s (null: compensate.py's phase.count)
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
@@ -103,6 +104,10 @@ class BenchmarkConfig:
         require(self.scan_repeats >= self.step_repeats, "scan_repeats",
                 f"an integer >= step_repeats = {self.step_repeats} (each round times at least one)",
                 self.scan_repeats)
+        if self.phase_count is not None:
+            from .compensate import PhaseConfig
+
+            PhaseConfig(count=self.phase_count).validate("phase_count")
         if self.threads is not None:
             require(self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
         require(self.device in DEVICES, "device", f"one of {', '.join(DEVICES)}", self.device)
@@ -188,8 +193,9 @@ def closed_loop_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict]:
 
 
 def phase_tables_timing(cfg: BenchmarkConfig) -> tuple[dict, dict]:
-    """Wall time (s) of Tables 2-5 at the default phase count with every compensator of compensate.py, on an MBNN
-    pair that is its identified-free analytic prior (the networks' weights do not change the loop's cost)."""
+    """Wall time (s) of Tables 2-5 at ``cfg.phase_count`` phases (null: the default) with every compensator of
+    compensate.py, on an MBNN pair that is its identified-free analytic prior (the networks' weights do not change
+    the loop's cost). An untimed run at one phase first compiles the compensators' paths."""
     import torch
 
     from ..learning.mbnn import LuGreMBNN, MBNNConfig
@@ -197,7 +203,9 @@ def phase_tables_timing(cfg: BenchmarkConfig) -> tuple[dict, dict]:
     from .compensate import CompensateConfig, Networks, evaluate
 
     ccfg = CompensateConfig(plant=cfg.plant, sensors=cfg.sensors, controller=cfg.controller)
-    ccfg = dataclasses.replace(ccfg, robustness=dataclasses.replace(ccfg.robustness, enabled=False), plots=False)
+    phase = ccfg.phase if cfg.phase_count is None else dataclasses.replace(ccfg.phase, count=cfg.phase_count)
+    ccfg = dataclasses.replace(ccfg, robustness=dataclasses.replace(ccfg.robustness, enabled=False), plots=False,
+                               phase=phase)
     nets = []
     for seed in (0, 1):
         m = LuGreMBNN(MBNNConfig(), cfg.plant.nominal.friction, cfg.plant.dt, stribeck=seed == 0)
@@ -208,7 +216,7 @@ def phase_tables_timing(cfg: BenchmarkConfig) -> tuple[dict, dict]:
         nets.append(m)
     priors = tuple(identified_prior(m, None, cfg.plant.nominal.friction) for m in nets)
     networks = Networks(nets[0], nets[1], priors if all(p is not None for p in priors) else None)
-    evaluate(ccfg, networks, progress=False)  # untimed: compiles the compensators' paths
+    evaluate(dataclasses.replace(ccfg, phase=dataclasses.replace(phase, count=1)), networks, progress=False)
     t0 = time.perf_counter()
     results, _ = evaluate(ccfg, networks, progress=False)
     wall = time.perf_counter() - t0

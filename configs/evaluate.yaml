@@ -5,16 +5,8 @@
 # The values are the schema's (lugre_torch.experiments.evaluate.EvaluateConfig); data= names a log's file config.
 defaults:
   - evaluate_schema
+  - hydra/default  # configs/hydra/default.yaml: callbacks, run and sweep directories
   - data: emps
   - _self_
 
-hydra:
-  callbacks:
-    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
-      _target_: lugre_torch.experiments.sweep.FailedJobs
-    keep_run_dir:  # a run refused in an existing directory leaves it as it was (experiments/config.py)
-      _target_: lugre_torch.experiments.config.KeepRunDir
-  run:
-    dir: outputs/evaluate/${data.name}/${now:%Y-%m-%d_%H-%M-%S}
-  job:
-    chdir: false
+hydra: {run: {dir: "outputs/evaluate/${data.name}/${now:%Y-%m-%d_%H-%M-%S}"}}  # outputs/evaluate/<log>/<time>/

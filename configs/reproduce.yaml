@@ -1,28 +1,37 @@
 # python scripts/reproduce.py [plant=realistic] [model.hidden=20] [experiment=plain_nets] [training.rounds=2]:
 # train both networks, choose the input lead, the epochs, the blend (and the rounds) on the closed-loop
-# validation set (selection.*), then compensate and print Tables 2-5 with the chosen settings. The values
-# (the two regions, the blend, the validation set and its candidates, the evaluation cases of Tables 2-5,
-# the encoder phases, the robustness variants) are the schema's: lugre_torch.experiments.reproduce.ReproduceConfig.
+# validation set (selection.*), then compensate and print Tables 2-5 with the chosen settings. The two
+# trainings are train.py's: the same group options (their files: configs/region/start.yaml as start_region,
+# region/reverse.yaml as reverse_region, plant/, optim/, model) and TrainConfig's settings, but for what this
+# file says below. The other values (the blend, the validation set and its candidates, the evaluation cases of
+# Tables 2-5, the encoder phases, the robustness variants) are the schema's:
+# lugre_torch.experiments.reproduce.ReproduceConfig.
 defaults:
   - reproduce_schema
+  - hydra/default  # configs/hydra/default.yaml: callbacks, run and sweep directories
   - plant: table1
   - sensors: paper
   - controller: paper
   - model: mbnn
   - optim: lm
+  - region@start_region: start
+  - region@reverse_region: reverse
   - _self_
   - experiment: null
 
-hydra:
-  callbacks:
-    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
-      _target_: lugre_torch.experiments.sweep.FailedJobs
-    keep_run_dir:  # a run refused in an existing directory leaves it as it was (experiments/config.py)
-      _target_: lugre_torch.experiments.config.KeepRunDir
-  run:
-    dir: outputs/reproduce/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: multirun/reproduce/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false
+# the budgets of the two trainings (over the region files' max_epochs and the schema's min_epochs). With the
+# selection (the default) each network trains to the largest of its epoch candidates (selection.start_epochs,
+# reverse_epochs) and the validation set picks the epoch; with selection.enabled=false (the settings chosen by
+# hand on Tables 2-5) the motion-start network trains 30 epochs past its threshold, the reversal network until
+# its threshold, at most 60.
+start_region:
+  max_epochs: 60
+  min_epochs: 30
+reverse_region:
+  max_epochs: 60
+# the 'mbnn_inputs' variant of each plant (with mbnn_inputs=null; a plant not named here has none): on realistic
+# the features of its effects (the ripple at the magnet pitch, the levels along the guide, the asymmetry), and the
+# validation set decides whether 'mbnn' uses them; table1 (LuGre with drifted parameters: no effect of the
+# position) keeps the paper's architecture
+inputs_for_plant:
+  realistic: [direction, ripple, position]

@@ -2,15 +2,5 @@
 # The values are the schema's: lugre_torch.experiments.summarize.SummarizeConfig.
 defaults:
   - summarize_schema
+  - hydra/default  # configs/hydra/default.yaml: callbacks, run and sweep directories
   - _self_
-
-hydra:
-  callbacks:
-    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
-      _target_: lugre_torch.experiments.sweep.FailedJobs
-    keep_run_dir:  # a run refused in an existing directory leaves it as it was (experiments/config.py)
-      _target_: lugre_torch.experiments.config.KeepRunDir
-  run:
-    dir: outputs/summarize/${now:%Y-%m-%d_%H-%M-%S}
-  job:
-    chdir: false

@@ -1,9 +1,11 @@
 # python scripts/train.py region=start|reverse [data=emps region=all|reverse] [model.hidden=20] [optim=adam] [experiment=plain_nets]
 #                         [resume=true hydra.run.dir=...]
-# The values are the schema's (lugre_torch.learning.fit.TrainConfig, registered by
-# lugre_torch.experiments.store); this file picks the group options and the run directory.
+# This file picks the group options, whose values are their files' (configs/plant/table1.yaml, region/start.yaml,
+# optim/lm.yaml, ...), and the run directory; the rest are the schema's (lugre_torch.learning.fit.TrainConfig,
+# registered by lugre_torch.experiments.store).
 defaults:
   - train_schema
+  - hydra/default  # configs/hydra/default.yaml: callbacks, run and sweep directories
   - plant: table1
   - sensors: paper
   - controller: paper
@@ -14,16 +16,4 @@ defaults:
   - _self_
   - experiment: null
 
-hydra:
-  callbacks:
-    failed_jobs:  # a sweep (-m) reports its failed jobs, then exits non-zero (experiments/sweep.py)
-      _target_: lugre_torch.experiments.sweep.FailedJobs
-    keep_run_dir:  # a run refused in an existing directory leaves it as it was (experiments/config.py)
-      _target_: lugre_torch.experiments.config.KeepRunDir
-  run:
-    dir: outputs/train/${region.name}/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false
+hydra: {run: {dir: "outputs/train/${region.name}/${now:%Y-%m-%d_%H-%M-%S}"}}  # outputs/train/<region>/<time>/

@@ -110,7 +110,7 @@ def reverse_prior_phases(k: int, overrides: list[str]) -> None:
     from lugre_torch.physics.metrics import mean_ci95
 
     torch.set_num_threads(1)
-    cfg = TrainConfig(region=RegionConfig(name="reverse"), tensorboard=False)
+    cfg = TrainConfig(region=RegionConfig.preset("reverse"), tensorboard=False)
     integ = cfg.plant.integrator
     for o in overrides:
         key, val = o.split("=")

@@ -2,7 +2,7 @@ import lugre_torch as lt
 
 plant = lt.PlantConfig()  # Table 1 as identified (nominal) and the stage it drifted to (true), 2 kHz
 loop = plant.loop(lt.Sensors(), lt.Controller())  # encoder, alpha-beta filter, PI velocity + P position loop
-region = lt.RegionConfig(name="start", n_train=8, n_heldout=2, max_epochs=5)  # eq 42 motion starts
+region = lt.RegionConfig.preset("start", n_train=8, n_heldout=2, max_epochs=5)  # eq 42 motion starts
 train, heldout = lt.record(loop, region), lt.record(loop, region, heldout=True)  # closed loop, no compensation
 cfg = lt.TrainConfig(plant=plant, region=region)  # init 'identified': LuGre re-identified, nets on top
 result = lt.fit(cfg, records=(train, heldout))  # Levenberg-Marquardt by autograd through eq 15 and 1/(Js+B)

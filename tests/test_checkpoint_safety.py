@@ -71,7 +71,7 @@ def history() -> dict:
 
 def make_checkpoint(path: Path, region: str, log: dict | None = None, **model) -> Path:
     """An untrained network saved as training saves it (its config as the dataclasses give it: tuples)."""
-    cfg = TrainConfig(model=MBNNConfig(hidden=2, **model), region=RegionConfig(name=region))
+    cfg = TrainConfig(model=MBNNConfig(hidden=2, **model), region=RegionConfig.preset(region))
     torch.manual_seed(0)
     net = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -128,7 +128,7 @@ def test_a_checkpoint_is_plain_data_and_loads_with_weights_only(base):
 
 
 def test_plain_converts_numpy_tuples_dataclasses_and_refuses_the_rest():
-    out = _plain({"a": np.int64(3), "b": (np.bool_(True), np.float32(0.5)), "c": RegionConfig(name="start"),
+    out = _plain({"a": np.int64(3), "b": (np.bool_(True), np.float32(0.5)), "c": RegionConfig.preset("start"),
                   1: np.arange(2), "t": torch.nn.Parameter(torch.ones(2))})
     assert out["a"] == 3 and type(out["a"]) is int and out["b"] == [True, 0.5] and type(out["b"][0]) is bool
     assert out["c"]["name"] == "start" and out["c"]["amplitude_mm_s"] == [25.0, 40.0] and out[1] == [0, 1]
@@ -364,7 +364,7 @@ def test_evaluate_needs_the_nominal_plant(base, tmp_path):
 def test_resume_validates_the_optimizer_state_before_any_work(base, tmp_path):
     """fit(resume=True): a Levenberg-Marquardt damping that is not a finite number > 0, or the state of another
     optimizer, is one ConfigError naming resume, before the records are made."""
-    cfg = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig(name="start"), resume=True)
+    cfg = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig.preset("start"), resume=True)
     ck = torch.load(base / "start.pt", weights_only=True)
     for state, message in (({"lam": math.nan}, "resume: optimizer.lam: must be a finite number > 0"),
                            ({}, "resume: optimizer.lam: must be a finite number > 0")):
@@ -373,8 +373,8 @@ def test_resume_validates_the_optimizer_state_before_any_work(base, tmp_path):
         with pytest.raises(ConfigError, match=f"^{message}".replace("(", r"\(")):
             fit(cfg, tmp_path, progress=False)
     torch.save({**ck, "optimizer": {"lam": 0.01}}, tmp_path / "checkpoint.pt")
-    adam = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig(name="start"), optim=OptimConfig(name="adam"),
-                       resume=True)
+    adam = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig.preset("start"),
+                       optim=OptimConfig.preset("adam"), resume=True)
     torch.save({**ck, "optimizer": {"lam": 0.01}, "config": {**ck["config"], "optim": asdict(adam.optim)}},
                tmp_path / "checkpoint.pt")
     with pytest.raises(ConfigError, match="^resume: optimizer: the state does not fit optim.name='adam'"):

@@ -463,9 +463,9 @@ def test_true_friction_feeds_the_plants_own_friction_forward():
 def test_true_friction_includes_the_realistic_plants_ripple():
     """On plant=realistic 'true_friction' feeds the friction and the force ripple forward: its force minus the plant's
     friction is sum_k A_k sin(2 pi k x / pitch + phi_k) at the stage's true position, written out here."""
-    from lugre_torch.physics.params import realistic
+    from lugre_torch.physics.loop import PlantConfig
 
-    true = realistic()
+    true = PlantConfig.preset("realistic").true
     loop = Loop(plant=true, nominal=Stage()).validate()
     cmd = C.make_command("sin_2pi", C.time_grid(0.6, loop.dt))
     res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [Compensator("true_friction")])
@@ -555,7 +555,7 @@ def test_default_integration_figures_agree_with_a_much_finer_integration(plant_n
     from lugre_torch.experiments.compensate import _default_cases
     from lugre_torch.physics.loop import PlantConfig
 
-    plant = PlantConfig() if plant_name == "table1" else PlantConfig.realistic()
+    plant = PlantConfig() if plant_name == "table1" else PlantConfig.preset("realistic")
     assert plant.integrator == IntegratorConfig()
     sensors = S.Sensors(quantization=False)
     case = _default_cases()["table2_3"]

@@ -55,7 +55,7 @@ def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None,
     (at sample time ``dt``, default plant.dt; ``log``: as a run on a recorded log saves it, data kind 'file')."""
     from lugre_torch.learning.data import DataConfig
 
-    cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig(name=region),
+    cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig.preset(region),
                       plant=PlantConfig() if dt is None else PlantConfig(dt=dt),
                       data=DataConfig() if log is None else DataConfig(kind="file", name="emps", path=log["path"]))
     torch.manual_seed(seed)  # the hidden layers' initialization

@@ -203,7 +203,7 @@ def test_friction_stays_physical_beyond_the_record_and_the_check_can_fail(tmp_pa
     synthetic_log(log)
     cfg_d = data_config(log, anchors=1)
     prep = LT.prepare(cfg_d, "all")
-    cfg = TrainConfig(model=MBNNConfig(hidden=4, identify_plant=False), region=RegionConfig(name="all", max_epochs=3),
+    cfg = TrainConfig(model=MBNNConfig(hidden=4, identify_plant=False), region=RegionConfig.preset("all", max_epochs=3),
                       data=cfg_d, threads=1, tensorboard=False)
     cfg = LT.training_config(cfg, prep)
     torch.set_num_threads(1)

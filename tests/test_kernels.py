@@ -21,8 +21,8 @@ from lugre_torch.physics import friction as fr
 from lugre_torch.physics import plant as P
 from lugre_torch.physics import sensors as S
 from lugre_torch.physics.integrate import IntegratorConfig
-from lugre_torch.physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
-from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1, realistic
+from lugre_torch.physics.loop import Compensator, Loop, MBNNArrays, PlantConfig, run_closed_loop
+from lugre_torch.physics.params import LuGre, Stage, StribeckSwitch, drifted_table1
 from lugre_torch.physics.plant import plant_vector
 
 from conftest import residual_model
@@ -56,7 +56,7 @@ def _vec(p: LuGre, J: float = 5.37, B: float = 111.65, effects=None) -> np.ndarr
 
 X = RNG.uniform(-0.06, 0.06, V.size)  # m, positions along the guide
 TT = RNG.uniform(0.0, 2.5, V.size)  # s, times within a run
-STAGES = {"table1": drifted_table1(), "realistic": realistic()}
+STAGES = {"table1": drifted_table1(), "realistic": PlantConfig.preset("realistic").true}
 
 
 @pytest.mark.parametrize("name", STAGES)
@@ -90,7 +90,7 @@ def test_true_disturbance_equals_friction_force_plus_ripple(name):
 
 
 def test_ripple_at_equals_ripple_force():
-    stage = realistic()
+    stage = PlantConfig.preset("realistic").true
     pv = plant_vector(stage, StribeckSwitch())
     ref = P.ripple_force(torch.tensor(X), stage.effects).numpy()
     got = np.array([K.ripple_at(pv, x) for x in X])
@@ -542,7 +542,7 @@ def test_lead_velocity_equals_mbnn_lead_velocity(lead):
 
 def test_observer_step_equals_the_torch_z_update_and_friction():
     """The LuGre observer's sample: exact z-update with v held (``friction.z_update_exact``), then F."""
-    stage = realistic()  # the oracle knows the effects: levels at (x, t) and the ripple
+    stage = PlantConfig.preset("realistic").true  # the oracle knows the effects: levels at (x, t) and the ripple
     sw = StribeckSwitch(mode="always")
     q = np.zeros(K.N_COMP)
     q[:K.N_PLANT] = plant_vector(stage, sw)

@@ -1,7 +1,8 @@
 """The package's three layers, read from the source: imports point down only and never close a circle.
 
 physics (what would be hardware) < learning (the MBNN and its training) < experiments (the script
-bodies); ``lugre_torch.errors`` and ``lugre_torch.files`` are below all three, and ``lugre_torch/__init__.py`` (the public API)
+bodies); ``lugre_torch.errors``, ``lugre_torch.files`` and ``lugre_torch.presets`` (the group options' YAML files
+read onto their schemas) are below all three, and ``lugre_torch/__init__.py`` (the public API)
 above them. Every import counts, also one inside a function.
 """
 from __future__ import annotations
@@ -10,7 +11,7 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "lugre_torch"
-RANK = {"errors": 0, "files": 0, "physics": 1, "learning": 2, "experiments": 3}
+RANK = {"errors": 0, "files": 0, "presets": 0, "physics": 1, "learning": 2, "experiments": 3}
 
 
 def module_name(path: Path) -> str:
@@ -54,7 +55,7 @@ def test_the_three_layers_exist_as_subpackages():
     for sub in ("physics", "learning", "experiments"):
         assert (PKG / sub / "__init__.py").is_file()
     flat = sorted(p.name for p in PKG.glob("*.py"))
-    assert flat == ["__init__.py", "errors.py", "files.py"], flat
+    assert flat == ["__init__.py", "errors.py", "files.py", "presets.py"], flat
 
 
 def test_imports_point_down_only():

@@ -68,7 +68,7 @@ def _hand_records(rec: R.Records, n: int | None = None, start=None) -> R.Records
 @pytest.fixture(scope="module")
 def rec_start(loop) -> R.Records:
     """2 motion-start commands (eq 42) x 400 samples (0.2 s), window from sample 0."""
-    rec = R.record(loop, R.RegionConfig(n_train=2, duration=0.2))
+    rec = R.record(loop, R.RegionConfig.preset("start", n_train=2, duration=0.2))
     assert rec.u.shape == (2, 400) and rec.start.tolist() == [0, 0]
     return _hand_records(rec)
 
@@ -76,8 +76,8 @@ def rec_start(loop) -> R.Records:
 @pytest.fixture(scope="module")
 def rec_reverse(loop) -> R.Records:
     """2 reversal sinusoids (4-5 Hz) x 600 samples, window from the first velocity peak."""
-    region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
-                            duration=0.3, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
+    region = R.RegionConfig.preset("reverse", n_train=2, window="after_first_peak", frequency_hz=(4.0, 5.0),
+                                   duration=0.3, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     rec = R.record(loop, region)
     # the window starts at the first peak of the command, a quarter period (50-62.5 ms) in
     assert rec.u.shape == (2, 600) and all(100 <= s <= 125 for s in rec.start.tolist())
@@ -87,8 +87,8 @@ def rec_reverse(loop) -> R.Records:
 @pytest.fixture(scope="module")
 def rec_sliding(loop) -> R.Records:
     """2 reversal sinusoids (1-1.5 Hz) x 1200 samples: break-away and sliding, window from the first peak."""
-    region = R.RegionConfig(name="reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
-                            duration=0.6, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
+    region = R.RegionConfig.preset("reverse", n_train=2, window="after_first_peak", frequency_hz=(1.0, 1.5),
+                                   duration=0.6, nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     rec = _hand_records(R.record(loop, region))
     assert rec.u.shape == (2, 1200) and float(rec.v_meas.abs().max()) > 0.02  # slides at > 20 mm/s
     return rec
@@ -250,8 +250,8 @@ def test_floor_cost_is_zero_with_an_exact_sensor_and_lower_with_the_sensor_model
     """floor_cost: the true J, B and the force the stage felt reproduce the true velocity exactly, so
     with an exact sensor it is zero to rounding; with the paper's sensor it is the filter's (and the
     encoder's) share, which the alpha-beta sensor model removes most of."""
-    region = R.RegionConfig(name="reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
-                            window="after_first_peak", nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
+    region = R.RegionConfig.preset("reverse", n_train=2, duration=0.4, frequency_hz=(3.0, 5.0),
+                                   window="after_first_peak", nominal_sensor="none", amplitude_mm_s=(25.0, 40.0))
     true = params.drifted_table1()
     exact = replace(loop, sensors=Sensors(estimator="true", quantization=False)).validate()
     assert objective.floor_cost(true, R.record(exact, region), T) < 1e-20
@@ -975,8 +975,8 @@ def test_after_measured_peak_starts_where_the_stage_peaks(loop):
     """On a command the stuck stage follows late (4.9 Hz, 30 mm/s: it breaks away after the command's
     peak), the window starts at the stage's first peak: later than the command's, at a zero of its
     acceleration, and v_meas there is the record's largest in that half cycle."""
-    region = R.RegionConfig(name="reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
-                            frequency_hz=(4.9, 4.9), window="after_measured_peak", nominal_sensor="none")
+    region = R.RegionConfig.preset("reverse", n_train=1, n_heldout=1, duration=0.6, amplitude_mm_s=(30.0, 30.0),
+                                   frequency_hz=(4.9, 4.9), window="after_measured_peak", nominal_sensor="none")
     cmd_region = replace(region, window="after_first_peak")
     rec, cmd = R.record(loop, region), R.record(loop, cmd_region)
     k, k_cmd = int(rec.start[0]), int(cmd.start[0])
@@ -1057,7 +1057,7 @@ def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(no
     errors = {}
     for inputs in (["ripple"], []):
         cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=inputs, init="analytic", input_lead=0.0),
-                          region=R.RegionConfig(name="start", max_epochs=8, threshold=1e-12), patience=0)
+                          region=R.RegionConfig.preset("start", max_epochs=8, threshold=1e-12), patience=0)
         result = fit(cfg, records=(train, held), progress=False)
         model = result.model
         with torch.no_grad():
@@ -1176,7 +1176,7 @@ def test_checkpoint_keeps_the_inputs_and_one_without_them_loads_as_velocity_only
 
     cfg = TrainConfig(model=MBNNConfig(hidden=4, inputs=["ripple", "direction"], harmonics=3, pitch=0.03,
                                        net_inputs=["ripple"]),
-                      region=R.RegionConfig(name="reverse"))
+                      region=R.RegionConfig.preset("reverse"))
     model = _with_extra_weights(LuGreMBNN(cfg.model, nominal.friction, T, False), seed=2)
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, model, torch.optim.SGD(model.parameters(), lr=0.1), {}, cfg, nominal, 1, {})
@@ -1222,8 +1222,8 @@ def test_position_inputs_are_accepted_with_the_closed_loop_objective():
     from lugre_torch.learning.optim import OptimConfig
 
     log = DataConfig(kind="file", name="log", path="log.mat", position="q", force="f")
-    cfg = TrainConfig(model=MBNNConfig(inputs=["ripple", "position"]), data=log, region=R.RegionConfig(name="all"),
-                      objective="closed_loop", optim=OptimConfig(name="adam"))
+    cfg = TrainConfig(model=MBNNConfig(inputs=["ripple", "position"]), data=log, region=R.RegionConfig.preset("all"),
+                      objective="closed_loop", optim=OptimConfig.preset("adam"))
     cfg.validate()
     cfg.model = MBNNConfig(inputs=["direction", "speed"])
     with pytest.raises(ConfigError, match=r"^model[.]inputs: unknown input 'speed'"):

@@ -30,7 +30,7 @@ def paper_literal(region: RegionConfig) -> TrainConfig:
     over = OmegaConf.to_container(OmegaConf.load(EXPERIMENT))
     model = replace(MBNNConfig(), **over.pop("model", {}))
     optim = over.pop("optim", {})
-    optim = OptimConfig(**optim) if optim else OptimConfig()
+    optim = OptimConfig.preset(optim.pop("name", "lm"), **optim)
     top = {f.name for f in fields(TrainConfig)}
     assert set(over) <= top, f"paper_literal.yaml sets keys this test does not apply: {set(over) - top}"
     return TrainConfig(region=region, model=model, optim=optim, tensorboard=False, **over)
@@ -41,7 +41,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")  # conftest: the nets a
 
 def test_reduced_paper_literal_run_learns():
     # 2 + 1 motion starts of 0.3 s: measured 212 -> 5.9, 2.3, 0.72 (mm/s)^2 in 3 epochs, ~10 s
-    region = RegionConfig(name="start", n_train=2, n_heldout=1, duration=0.3, max_epochs=6, threshold=THRESHOLD)
+    region = RegionConfig.preset("start", n_train=2, n_heldout=1, duration=0.3, max_epochs=6, threshold=THRESHOLD)
     cfg = paper_literal(region)
     assert not cfg.model.residual and cfg.model.init == "analytic" and cfg.model.input_lead == 0.0
     result = fit(cfg, progress=False)

@@ -37,7 +37,7 @@ def test_missing_keys_at_their_default_are_the_same_setting():
     assert resume_difference(old, asdict(cfg)) is None
     # a recorded log's run (data=emps: kind file, its own columns), saved before the new data keys
     emps = TrainConfig(data=DataConfig(kind="file", name="emps", position="qm", drive="vir", drive_gain="gtau"),
-                       region=RegionConfig(name="all"))
+                       region=RegionConfig.preset("all"))
     assert resume_difference(saved(emps), asdict(emps)) is None
 
 
@@ -85,11 +85,11 @@ def _checkpoint(tmp_path, cfg: TrainConfig, config: dict) -> None:
 def test_fit_resumes_a_run_saved_before_the_new_keys(tmp_path):
     """fit(resume=True) on such a checkpoint goes on to the records; with a new key off its default it is refused in
     one ConfigError naming the key, before any work."""
-    cfg = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig(name="start"), resume=True)
+    cfg = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig.preset("start"), resume=True)
     _checkpoint(tmp_path, cfg, saved(cfg))
     with pytest.raises(Reached):
         fit(cfg, tmp_path, progress=False, records=(Probe(), Probe()))
-    other = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig(name="start"), resume=True,
+    other = TrainConfig(model=MBNNConfig(hidden=2), region=RegionConfig.preset("start"), resume=True,
                         data=DataConfig(max_memory_gb=3.0))
     with pytest.raises(ConfigError, match=r"^resume: data\.max_memory_gb is 3\.0 here but unset \(saved before the key "
                                           r"existed; its default is None\) in the checkpoint's run"):

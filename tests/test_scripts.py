@@ -98,9 +98,9 @@ def test_simulate_realistic_replays_under_radau(tmp_path, ref):
         "plant.integrator.tolerance=1", f"hydra.run.dir={default}")
     d = np.load(out / "trajectory.npz")
     assert json.loads((out / "summary.json").read_text())["plant"] == "realistic"
-    from lugre_torch.physics.params import realistic
+    from lugre_torch.physics.loop import PlantConfig
 
-    stage = realistic()
+    stage = PlantConfig.preset("realistic").true
     np.testing.assert_allclose(d["ripple_amplitude"], stage.effects.ripple_amplitude)
     amps, phases = stage.effects.ripple_amplitude, stage.effects.ripple_phase
     rip = sum(a * np.sin(2 * np.pi * (k + 1) * d["x"] / stage.effects.pitch + ph)

@@ -242,7 +242,7 @@ def _tiny_train_config(epochs: int):
     from lugre_torch.learning.records import RegionConfig
 
     # init 'analytic': no identification (cheap); the nets correct Table 1's LuGre
-    return TrainConfig(region=RegionConfig(name="start", max_epochs=epochs, min_epochs=epochs, **TINY),
+    return TrainConfig(region=RegionConfig.preset("start", max_epochs=epochs, min_epochs=epochs, **TINY),
                        model=MBNNConfig(hidden=3, v_max=0.06, init="analytic"), tensorboard=False, patience=0)
 
 
@@ -277,7 +277,7 @@ def test_records_of_a_compensated_stage():
     from lugre_torch.learning.records import RegionConfig, record
 
     loop = PlantConfig().loop(Sensors(), Controller())
-    region = RegionConfig(name="start", **TINY)
+    region = RegionConfig.preset("start", **TINY)
     plain = record(loop, region)
     comp = record(loop, region, compensator=Compensator("true_friction"))
     assert plain.labels == comp.labels

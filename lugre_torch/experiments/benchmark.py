@@ -239,8 +239,9 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     device = torch.device(cfg.device)
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
     # the paper's cost (eq 25, no sensor model): the step, the same for both methods
-    region = RegionConfig(name="reverse", n_train=cfg.train_commands, duration=cfg.train_steps * loop.dt,
-                          amplitude_mm_s=(25.0, 40.0), window="all", nominal_sensor="none", seed=cfg.seed).validate()
+    region = RegionConfig.preset("reverse", n_train=cfg.train_commands, duration=cfg.train_steps * loop.dt,
+                                 amplitude_mm_s=(25.0, 40.0), window="all", nominal_sensor="none",
+                                 seed=cfg.seed).validate()
     print(f"training step: recording {cfg.train_commands} x {cfg.train_steps} closed-loop samples", flush=True)
     t0 = time.perf_counter()
     rec = record(loop, region)

@@ -229,35 +229,61 @@ def _remove_if_untouched(out: Path) -> None:
         parent = parent.parent
 
 
-def group_options(config_dir: Path, group: str) -> list[str] | None:
-    """The options of a config group: its YAML files under ``config_dir`` and its ConfigStore entries
-    (``experiments.store``); None if there is no such group."""
+def group_options(config_dir: Path, group: str, search: list[Path] = ()) -> list[str] | None:
+    """The options of a config group: its YAML files under ``config_dir`` (and the ``search`` directories,
+    ``hydra.searchpath``) and its ConfigStore entries (``experiments.store``); None if there is no such group."""
     from hydra.core.config_store import ConfigStore
 
-    names = set()
-    if (config_dir / group).is_dir():
-        names |= {p.stem for p in (config_dir / group).glob("*.yaml")}
+    names, found = set(), False
+    for folder in [config_dir / group] + [d / group for d in search]:
+        if folder.is_dir():
+            names |= {p.stem for p in folder.glob("*.yaml")}
+            found = True
     node = ConfigStore.instance().repo
     for part in group.split("/"):
         node = node.get(part) if isinstance(node, dict) else None
     if isinstance(node, dict):
         names |= {name.removesuffix(".yaml") for name, entry in node.items() if not isinstance(entry, dict)}
-    return sorted(names) if names or (config_dir / group).is_dir() else None
+    return sorted(names) if names or found else None
+
+
+def search_path(argv: list[str]) -> list[Path]:
+    """The directories of a ``hydra.searchpath=[file://DIR, ...]`` override (where Hydra also looks for configs:
+    a plant file of one's own, ``DIR/plant/<name>.yaml``); ``pkg://`` entries are left to Hydra."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    dirs = []
+    for arg in argv:
+        if not arg.lstrip("+").startswith("hydra.searchpath="):
+            continue
+        try:
+            value = OverridesParser.create().parse_override(arg.lstrip("+")).value()
+        except Exception:  # noqa: BLE001 - a malformed override is reported by Hydra's parse (check_overrides)
+            continue
+        for entry in value if isinstance(value, list) else [value]:
+            entry = str(entry)
+            if entry.startswith("file://"):
+                dirs.append(Path(entry[len("file://"):]))
+            elif "://" not in entry:
+                dirs.append(Path(entry))
+    return dirs
 
 
 def check_group_choices(config_dir: Path, argv: list[str] | None = None) -> None:
     """Fail in one line on an unknown config-group option (e.g. ``region=foo``) before Hydra composes.
 
-    Hydra's own message spans many lines; this names the field and the choices.
+    Hydra's own message spans many lines; this names the field and the choices (the group's files, in
+    ``config_dir`` and the ``hydra.searchpath`` directories, and its ConfigStore entries).
     """
     from . import store  # noqa: F401 - the groups the schemas provide
 
     argv = sys.argv[1:] if argv is None else argv
+    search = search_path(argv)
     for arg in argv:
         if "=" not in arg or arg.startswith(("hydra.", "hydra/", "+", "~")):
             continue
         key, value = arg.split("=", 1)
-        choices = group_options(config_dir, key)
+        choices = group_options(config_dir, key.split("@", 1)[0], search)  # region@start_region: group region
         if choices is None:
             continue
         for v in value.split(","):
@@ -288,9 +314,18 @@ RENAMED = {"plant.tolerance": "plant.integrator.tolerance", "plant.substeps": "p
 def _one_line(exc: BaseException, script: str, known: list[str]) -> str:
     """Hydra's multi-line composition error as ``<key>: <what is wrong>``."""
     cause = exc.__cause__ or exc
+    if cause is exc and isinstance(exc.__context__, OmegaConfBaseException):  # a bad key or value in a config file
+        cause = exc.__context__
     key = getattr(cause, "full_key", None) or ""
     text = str(cause).splitlines()[0] if str(cause) else type(cause).__name__
     head = str(exc).splitlines()[0] if str(exc) else ""
+    if head.startswith("In '") and key and cause is not exc:  # e.g. In 'region/mine': a key of that file
+        where = head.split("'")[1]
+        if type(cause).__name__ in ("ConfigKeyError", "ConfigAttributeError"):
+            near = difflib.get_close_matches(key, known, n=3)
+            hint = f"; did you mean {', '.join(near)}?" if near else ""
+            return f"{key}: not a setting of {script} (in {where}.yaml{hint})"
+        return f"{key}: {text} (in {where}.yaml)"
     if head.startswith("Could not override '") or "not in struct" in text:
         key = head.split("'")[1] if head.startswith("Could not override '") else key
         if key in RENAMED:
@@ -330,7 +365,10 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
         else:
             base.append(o.input_line)
     variants = [base] + [base[:i] + [f"{key}={v}"] + base[i + 1:] for i, key, values in sweeps for v in values]
-    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+    # where Hydra also looks for configs (a group file of one's own): every composition here looks there too
+    search = [a for a in argv if a.lstrip("+").startswith("hydra.searchpath=")]
+    variants = [v + search for v in variants]
+    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3", job_name=config_name):
         known: list[str] = []
         for overrides in variants:
             try:
@@ -340,16 +378,16 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
             except Exception as exc:  # noqa: BLE001 - every composition error is bad input here
                 if not known:
                     try:
-                        known = _keys(compose(config_name=config_name))
+                        known = _keys(compose(config_name=config_name, overrides=search))
                     except Exception:  # noqa: BLE001
                         known = []
                 print(f"error: {_one_line(exc, script, known)}", file=sys.stderr)
                 sys.exit(2)
-        _check_additions(config_dir, config_name, base, script)
+        _check_additions(config_dir, config_name, base + search, script)
         jobs = 1
         for _, _, values in sweeps:
             jobs *= len(values) + 1
-        _check_output_dir(config_name, base, argv, jobs)
+        _check_output_dir(config_name, base + search, argv, jobs)
 
 
 def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
@@ -357,7 +395,7 @@ def _check_additions(config_dir: Path, config_name: str, overrides: list[str], s
     it and the script would ignore it). A group of the script's own defaults list (``+experiment=...``) is fine."""
     from hydra import compose
 
-    added = [o for o in overrides if o.startswith("+") and "=" in o]
+    added = [o for o in overrides if o.startswith("+") and "=" in o and not o.lstrip("+").startswith("hydra.")]
     if not added:
         return
     known = set(_keys(compose(config_name=config_name, overrides=[o for o in overrides if not o.startswith("+")])))

@@ -41,10 +41,6 @@ from .selection import RoundsConfig, SelectionConfig, Validator, best, choose, r
 from .train import run as train_run
 
 REGIONS = ("start", "reverse")
-# the 'mbnn_inputs' variant of each plant preset (mbnn_inputs=null): none on table1 (LuGre with drifted parameters:
-# no effect of the position; the paper's architecture), on realistic the features of its effects (the ripple at the
-# magnet pitch, the levels along the guide, the asymmetry): the validation set decides whether 'mbnn' uses them
-INPUTS_FOR_PLANT = {"table1": [], "realistic": ["direction", "ripple", "position"]}
 # the settings chosen by hand (looking at Tables 2-5) before the validation set existed
 HAND_PICKED = {"input_lead": 0.5, "identify_plant": True, "start_epochs": "30 (min_epochs, at most 60)",
                "reverse_epochs": "until the threshold 0.02 (mm/s)^2, at most 60", "blend_default": "time", "blend_t1": 0.4,
@@ -54,24 +50,27 @@ HAND_PICKED = {"input_lead": 0.5, "identify_plant": True, "start_epochs": "30 (m
 
 @dataclass
 class ReproduceConfig:
+    """The schema of ``scripts/reproduce.py``. The two trainings it runs are train.py's (``train_config``): the
+    same group options (plant, sensors, controller, model, optim), the regions' presets (``start_region`` is
+    ``RegionConfig.preset("start")``, as region=start; configs/reproduce.yaml composes them from the same files
+    and states what it changes: their epoch budgets) and TrainConfig's own settings (seed, patience, ...: their
+    defaults are TrainConfig's, not copies)."""
+
     plant: PlantConfig = field(default_factory=PlantConfig)
     sensors: Sensors = field(default_factory=Sensors)
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    # with selection.enabled=false (the settings chosen by hand on Tables 2-5): the motion-start network trains 30
-    # epochs past its threshold, the reversal network until its threshold, at most 60 epochs. With the selection
-    # (the default) each network trains to the largest of its epoch candidates and the validation picks the epoch.
-    start_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="start", max_epochs=60,
-                                                                            min_epochs=30))
-    reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig(name="reverse", max_epochs=60))
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig.preset("lm"))
+    # the motion-start and the reversal network's training commands (their budgets in this run: configs/reproduce.yaml)
+    start_region: RegionConfig = field(default_factory=lambda: RegionConfig.preset("start"))
+    reverse_region: RegionConfig = field(default_factory=lambda: RegionConfig.preset("reverse"))
     max_epochs: Optional[int] = None  # caps both regions' epochs and the epoch candidates (null: no cap)
-    seed: int = 0
-    device: str = "cpu"
-    patience: int = 20
-    min_rel_improvement: float = 0.01
-    tensorboard: bool = True
-    threads: Optional[int] = None  # torch intra-op threads of the training; null: torch's default
+    seed: int = TrainConfig.seed
+    device: str = TrainConfig.device
+    patience: int = TrainConfig.patience
+    min_rel_improvement: float = TrainConfig.min_rel_improvement
+    tensorboard: bool = TrainConfig.tensorboard
+    threads: Optional[int] = TrainConfig.threads  # torch intra-op threads of the training; null: torch's default
     blend: BlendConfig = field(default_factory=BlendConfig)
     cases: dict[str, CaseConfig] = field(default_factory=_default_cases)  # the test: Tables 2-5
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
@@ -81,8 +80,10 @@ class ReproduceConfig:
     # model.inputs of an 'mbnn_inputs' variant (the MBNN with more inputs than the velocity): when non-empty, a
     # second pair of networks trains with these inputs (the chosen lead; its epochs, blend and rounds chosen on the
     # validation set like the velocity-only pair's), the tables get its column, and 'mbnn' is whichever of the two
-    # pairs scores lower on the validation set. null: the plant preset's (INPUTS_FOR_PLANT); []: no variant
+    # pairs scores lower on the validation set. null: the plant's entry in ``inputs_for_plant``; []: no variant
     mbnn_inputs: Optional[list[str]] = None
+    # the variant's inputs for each plant name (mbnn_inputs=null); a plant not named has none (configs/reproduce.yaml)
+    inputs_for_plant: dict[str, list[str]] = field(default_factory=dict)
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
@@ -114,9 +115,10 @@ class ReproduceConfig:
         return self
 
     def inputs_variant(self) -> list[str]:
-        """The variant's model.inputs: ``mbnn_inputs``, or the plant preset's when it is null ([]: none)."""
+        """The variant's model.inputs: ``mbnn_inputs``, or the plant's in ``inputs_for_plant`` when it is null
+        ([]: none; a plant not named there has none)."""
         if self.mbnn_inputs is None:
-            return list(INPUTS_FOR_PLANT.get(self.plant.name, []))
+            return list(self.inputs_for_plant.get(self.plant.name, []))
         return list(self.mbnn_inputs)
 
     def compensate_config(self, start_ck: str, reverse_ck: str, blend: BlendConfig | None = None) -> CompensateConfig:

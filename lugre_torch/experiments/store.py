@@ -1,13 +1,18 @@
-"""Hydra's ConfigStore entries: every default of every script comes from the dataclass schemas.
+"""Hydra's ConfigStore entries: the dataclass schemas, and the group options that are a schema's defaults.
 
-The YAML files in ``configs/`` only choose group options, name variants
-(``configs/experiment/``) and set Hydra's run directories; the values are the
-dataclasses' own defaults, registered here:
+What the YAML files in ``configs/`` hold:
+- the presets' values: ``plant/`` (table1, realistic), ``region/`` (start, reverse, all), ``optim/`` (lm, adam,
+  sgd), the logs ``data/`` (emps, log); a new option is a new file (``lugre_torch.presets`` reads them without
+  Hydra: ``RegionConfig.preset("reverse")``);
+- each script's primary config ``<script>.yaml``: its group options and what it sets beyond them
+  (reproduce.yaml: its regions' budgets and each plant's inputs variant);
+- named variants (``experiment/``) and Hydra's callbacks and run and sweep directories (``hydra/default.yaml``).
+Registered here, so that a file's keys are checked against their types:
 - primary schemas ``<script>_schema`` (TrainConfig, SimulateConfig, CompensateConfig, ReproduceConfig,
-  BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig, ConvergenceConfig), each the first entry of its script's defaults list;
-- groups ``plant`` (table1, realistic), ``sensors`` (paper, ideal), ``controller`` (paper), ``model`` (mbnn),
-  ``region`` (start, reverse, all), ``optim`` (lm, adam, sgd), ``data`` (simulated; a log's file
-  config is a YAML file in ``configs/data/``).
+  BenchmarkConfig, ExportConfig, SummarizeConfig, EvaluateConfig, ConvergenceConfig), each the first entry of
+  its script's defaults list (a group file merges onto its typed field: a key it lacks is an error);
+- the groups whose options are a schema's own defaults: ``sensors`` (paper, ideal), ``controller`` (paper),
+  ``model`` (mbnn), ``data`` (simulated: records of the simulated plant).
 """
 from __future__ import annotations
 
@@ -16,9 +21,7 @@ from hydra.core.config_store import ConfigStore
 from ..learning.data import DataConfig
 from ..learning.fit import TrainConfig
 from ..learning.mbnn import MBNNConfig
-from ..learning.optim import OPTIM_DEFAULTS, OptimConfig
-from ..learning.records import REGION_DEFAULTS, RegionConfig
-from ..physics.loop import Controller, PlantConfig
+from ..physics.loop import Controller
 from ..physics.sensors import Sensors
 from .benchmark import BenchmarkConfig
 from .compensate import CompensateConfig
@@ -33,16 +36,12 @@ SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": Compe
            "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,
            "summarize": SummarizeConfig, "evaluate": EvaluateConfig, "convergence": ConvergenceConfig}
 GROUPS = {
-    # realistic: the true stage with effects the learner's LuGre prior lacks (physics.params.realistic)
-    "plant": {"table1": PlantConfig(), "realistic": PlantConfig.realistic()},
     # ideal: exact position and velocity, for studies that remove the sensor
     "sensors": {"paper": Sensors(), "ideal": Sensors(quantization=False, estimator="true")},
     "controller": {"paper": Controller()},
     "model": {"mbnn": MBNNConfig()},
-    "region": {name: RegionConfig(name=name) for name in REGION_DEFAULTS},
     # records made by running the region's commands on the simulated plant; logs are YAML files (data/emps.yaml)
     "data": {"simulated": DataConfig()},
-    "optim": {name: OptimConfig(name=name) for name in OPTIM_DEFAULTS},
 }
 
 

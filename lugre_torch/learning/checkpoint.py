@@ -31,10 +31,10 @@ from ..errors import ConfigError, require
 from ..files import atomic
 from ..physics.params import LuGre, Stage
 from .mbnn import LuGreMBNN, MBNNConfig
+from .records import REGIONS  # the command families a network is trained on (region.name)
 
 CHECKPOINT = "checkpoint.pt"
 FORMAT = "lugre_torch.mbnn/1"
-REGIONS = ("start", "reverse", "all")  # records.REGION_DEFAULTS
 NOMINAL_SENSORS = ("none", "alpha_beta")  # records.RegionConfig.nominal_sensor
 REQUIRED = ("region", "dt", "state_dict", "model", "nominal_friction")  # what rebuilding the network needs
 PLAIN = "tensors and plain data (numbers, strings, bools, None, lists, dicts)"

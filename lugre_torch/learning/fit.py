@@ -43,19 +43,20 @@ OBJECTIVE_FOR_LOGS = "paper"  # objective=default on a recorded log (docs/record
 
 @dataclass
 class TrainConfig:
-    """One training run (the schema of ``scripts/train.py``)."""
+    """One training run (the schema of ``scripts/train.py``); region and optim are the presets train.yaml picks
+    (configs/region/start.yaml, configs/optim/lm.yaml), plant ``PlantConfig()`` (Table 1, as plant/table1.yaml)."""
 
     plant: PlantConfig = field(default_factory=PlantConfig)
     sensors: Sensors = field(default_factory=Sensors)
     controller: Controller = field(default_factory=Controller)
     model: MBNNConfig = field(default_factory=MBNNConfig)
-    region: RegionConfig = field(default_factory=RegionConfig)
+    region: RegionConfig = field(default_factory=lambda: RegionConfig.preset("start"))
     data: DataConfig = field(default_factory=DataConfig)
     # paper: the nominal plant driven by the recorded force (Fig. 5, eq 25); closed_loop: a log's windows
     # re-run through its controller (learning.closed_loop); default: paper on simulated records, the
     # measured better one (OBJECTIVE_FOR_LOGS) on a log
     objective: str = "default"
-    optim: OptimConfig = field(default_factory=OptimConfig)
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig.preset("lm"))
     seed: int = 0  # network initialization
     device: str = "cpu"  # cpu | cuda | auto
     method: str = "scan"  # scan (fast path) | loop | step (reference)

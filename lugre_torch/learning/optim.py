@@ -13,6 +13,7 @@ from typing import Optional
 import torch
 
 from ..errors import require
+from ..presets import load
 
 
 class LevenbergMarquardt:
@@ -75,40 +76,43 @@ class LevenbergMarquardt:
         return e0, e0
 
 
+# the settings each optimizer uses (the others stay null); their values: configs/optim/<name>.yaml
+OPTIM_SETTINGS = {"lm": ("lm_lambda",), "adam": ("lr", "grad_clip"), "sgd": ("lr", "grad_clip")}
+
+
 @dataclass
 class OptimConfig:
-    """Optimizer (Hydra group ``optim``): 'lm' (default), 'adam', or 'sgd' (the paper's eq 38)."""
+    """Optimizer (Hydra group ``optim``): 'lm' (default), 'adam', or 'sgd' (the paper's eq 38).
+
+    The presets' values live in ``configs/optim/<name>.yaml``: ``OptimConfig.preset("adam")`` is ``optim=adam``.
+    The settings are None here; ``validate`` names one its optimizer uses that is missing (``OPTIM_SETTINGS``).
+    """
 
     name: str = "lm"
     lr: Optional[float] = None  # adam / sgd: learning rate (eta of eq 38)
     lm_lambda: Optional[float] = None  # lm: initial damping
     grad_clip: Optional[float] = None  # adam / sgd: clip the gradient norm (0 = off)
 
-    def __post_init__(self) -> None:
-        for key, value in OPTIM_DEFAULTS.get(self.name, {}).items():
-            if getattr(self, key) is None:
-                setattr(self, key, value)
+    @classmethod
+    def preset(cls, name: str, **changes) -> "OptimConfig":
+        """``configs/optim/<name>.yaml`` with ``changes`` (field values) on top, as ``optim=<name>`` composes it."""
+        return load(cls, "optim", name, changes)
 
     def validate(self, path: str = "optim") -> "OptimConfig":
-        require(self.name in OPTIM_DEFAULTS, f"{path}.name", "one of " + ", ".join(map(repr, OPTIM_DEFAULTS)),
+        require(self.name in OPTIM_SETTINGS, f"{path}.name", "one of " + ", ".join(map(repr, OPTIM_SETTINGS)),
                 self.name)
         for key in ("lr", "lm_lambda", "grad_clip"):
-            value, used = getattr(self, key), key in OPTIM_DEFAULTS[self.name]
+            value, used = getattr(self, key), key in OPTIM_SETTINGS[self.name]
             if not used:
                 require(value is None, f"{path}.{key}", f"null for optim '{self.name}' (it does not use it)", value)
                 continue
+            require(value is not None, f"{path}.{key}",
+                    f"given for optim '{self.name}' (a preset sets it: OptimConfig.preset({self.name!r}), "
+                    f"configs/optim/{self.name}.yaml)")
             low = 0.0 if key == "grad_clip" else None
-            require(value is not None and math.isfinite(value) and (value >= 0 if low == 0.0 else value > 0),
+            require(math.isfinite(value) and (value >= 0 if low == 0.0 else value > 0),
                     f"{path}.{key}", ">= 0" if low == 0.0 else "> 0", value)
         return self
-
-
-# each optimizer's settings and their defaults (OptimConfig.__post_init__); the others stay null
-OPTIM_DEFAULTS = {
-    "lm": {"lm_lambda": 1e-2},
-    "adam": {"lr": 1e-4, "grad_clip": 0.0},
-    "sgd": {"lr": 1e-6, "grad_clip": 1e3},  # the paper's eq 38; the clip guards its first steps
-}
 
 
 def resolve_device(name: str) -> torch.device:

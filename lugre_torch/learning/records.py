@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from ..errors import require
+from ..presets import load
 from ..physics.commands import motion_start, sine, time_grid
 from ..physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
 from ..physics.sensors import alpha_beta_pole
@@ -26,31 +27,21 @@ MM2 = 1e6  # (mm/s)^2 per (m/s)^2
 
 
 WINDOWS = ("all", "after_first_peak", "after_measured_peak")  # region.window
-# what a region's fields left None default to (RegionConfig.__post_init__)
-REGION_DEFAULTS = {
-    "start": {"duration": 1.0, "amplitude_mm_s": (25.0, 40.0), "rate": (2.0, 9.0), "window": "all",
-              "threshold": 0.01, "nominal_sensor": "none", "max_epochs": 200},
-    "reverse": {"duration": 1.5, "amplitude_mm_s": (30.0, 40.0), "frequency_hz": (0.5, 5.0),
-                "window": "after_measured_peak", "threshold": 0.02,
-                # v_n as the stage's alpha-beta filter sees it: without, the threshold lies below the cost
-                # a learner that knew the plant exactly would score (docs/measurements.md)
-                "nominal_sensor": "alpha_beta", "max_epochs": 200},
-    # a recorded log's whole training span in data.segment_s windows (the commands' fields are unused)
-    "all": {"duration": 1.0, "window": "all", "threshold": 0.01, "nominal_sensor": "none", "max_epochs": 40},
-}
+REGIONS = ("start", "reverse", "all")  # region.name: the command family (the presets: configs/region/*.yaml)
+# the command range each family draws from ('all', a log's windows, draws none)
+OWN_RANGE = {"start": "rate", "reverse": "frequency_hz", "all": None}
 
 
 @dataclass
 class RegionConfig:
-    """A training command set (Hydra group ``region``: ``start`` or ``reverse``).
+    """A training command set (Hydra group ``region``: ``start``, ``reverse`` or ``all``).
 
-    The fields left None take the defaults of the region ``name`` (``REGION_DEFAULTS``), so
-    ``RegionConfig(name="reverse")`` is the reversal experiment of ``configs``/``region=reverse``:
-    - start: eq 42, v = a (1 - exp(-m t)), a in amplitude_mm_s, m in ``rate`` (1/s); 1 s records,
-      the cost over the whole record, the paper's threshold 0.01 (mm/s)^2;
-    - reverse: v = A sin(2 pi f t), A in amplitude_mm_s, f in ``frequency_hz``; 1.5 s records (one
-      reversal even at 0.5 Hz), the cost from the stage's own first velocity peak with the sensor
-      model, the paper's threshold 0.02 (mm/s)^2.
+    The presets' values live in ``configs/region/<name>.yaml``: ``RegionConfig.preset("reverse")`` is
+    ``region=reverse`` (``RegionConfig.preset("start", n_train=4)`` with changes). The fields left None here
+    are the ones a preset gives; ``validate`` names one that is missing. ``name`` is the command family:
+    - start: eq 42, v = a (1 - exp(-m t)), a in amplitude_mm_s, m in ``rate`` (1/s);
+    - reverse: v = A sin(2 pi f t), A in amplitude_mm_s, f in ``frequency_hz``;
+    - all: a recorded log's whole training span (no commands).
     ``rate`` belongs to start only and ``frequency_hz`` to reverse only (null for the other).
     """
 
@@ -75,10 +66,12 @@ class RegionConfig:
     nominal_sensor: Optional[str] = None
     seed: int = 0  # command sampling
 
+    @classmethod
+    def preset(cls, name: str, **changes) -> "RegionConfig":
+        """``configs/region/<name>.yaml`` with ``changes`` (field values) on top, as ``region=<name>`` composes it."""
+        return load(cls, "region", name, changes)
+
     def __post_init__(self) -> None:
-        for key, value in REGION_DEFAULTS.get(self.name, {}).items():
-            if getattr(self, key) is None:
-                setattr(self, key, value)
         for key in ("amplitude_mm_s", "rate", "frequency_hz"):  # a config gives lists
             value = getattr(self, key)
             if isinstance(value, list):
@@ -90,14 +83,15 @@ class RegionConfig:
         return self.name == "start"
 
     def validate(self, path: str = "region") -> "RegionConfig":
-        require(self.name in REGION_DEFAULTS, f"{path}.name", "one of " + ", ".join(map(repr, REGION_DEFAULTS)),
-                self.name)
+        require(self.name in REGIONS, f"{path}.name", "one of " + ", ".join(map(repr, REGIONS)), self.name)
+        for key in ("duration", "window", "threshold", "max_epochs", "nominal_sensor"):
+            require(getattr(self, key) is not None, f"{path}.{key}",
+                    f"given (a preset sets it: RegionConfig.preset({self.name!r}), configs/region/{self.name}.yaml)")
         require(self.n_train >= 1, f"{path}.n_train", ">= 1", self.n_train)
         require(self.seed >= 0, f"{path}.seed", "an integer >= 0", self.seed)
         require(self.n_heldout >= 1, f"{path}.n_heldout", ">= 1", self.n_heldout)
         require(math.isfinite(self.duration) and self.duration > 0, f"{path}.duration", "> 0", self.duration)
-        # the range the region's commands are drawn from ('all', a log's windows, draws none)
-        own = {"start": "rate", "reverse": "frequency_hz"}.get(self.name)
+        own = OWN_RANGE[self.name]
         for key in [k for k in ("rate", "frequency_hz") if k != own]:
             require(getattr(self, key) is None, f"{path}.{key}", f"null for region '{self.name}' (it uses "
                     f"{own or 'no commands'})", getattr(self, key))

@@ -15,7 +15,8 @@ import numpy as np
 
 from . import _kernels as K
 from ..errors import ConfigError, require
-from .params import Effects, LuGre, Stage, StribeckSwitch, _finite, drifted_table1, realistic
+from ..presets import load
+from .params import Effects, LuGre, Stage, StribeckSwitch, _finite, drifted_table1
 from .integrate import IntegratorConfig
 from .plant import check_steps, plant_vector
 from .sensors import Sensors, alpha_beta_gains
@@ -325,18 +326,18 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
     return ClosedLoopResult(np.arange(n) * loop.dt, v_ref, x, v, z, f, s, vm, u, comp, r, xm, status)
 
 
-PLANT_PRESETS = ("table1", "realistic")  # the plant group's options (PlantConfig.name)
-
-
 @dataclass
 class PlantConfig:
-    """The two parameter sets. ``nominal`` is Table 1 (what a user would have
-    identified; controller design, feedforward, nominal plant of the
-    learner); ``true`` is what the real plant simulates (by default Table 1
-    after a documented drift, ``params.drifted_table1``). ``simulated`` picks
-    the set the real plant runs: 'true' or 'nominal'."""
+    """The two parameter sets. ``nominal`` is what a user would have identified (controller design,
+    feedforward, nominal plant of the learner); ``true`` is what the real plant simulates. ``simulated``
+    picks the set the real plant runs: 'true' or 'nominal'.
 
-    name: str = "table1"  # the preset this plant came from (plant=table1 | realistic), recorded in results
+    The presets (Hydra group ``plant``) are the files ``configs/plant/<name>.yaml``: ``PlantConfig.preset("realistic")``
+    is ``plant=realistic``; a new plant is a new file. ``PlantConfig()`` is the schema's defaults: Table 1 as
+    identified, Table 1 after a documented drift as the true stage (``params.drifted_table1``), the same as
+    plant/table1.yaml."""
+
+    name: str = "table1"  # the plant file this plant came from (plant=<name>), recorded in results
     nominal: Stage = field(default_factory=Stage)
     true: Stage = field(default_factory=drifted_table1)
     stribeck: StribeckSwitch = field(default_factory=StribeckSwitch)
@@ -367,18 +368,19 @@ class PlantConfig:
                 self.dt if field == "plant.dt" else None)
 
     def loop(self, sensors: Sensors, controller: Controller) -> Loop:
-        require(self.name in PLANT_PRESETS, "plant.name", f"one of {', '.join(PLANT_PRESETS)}", self.name)
+        require(isinstance(self.name, str) and self.name.strip() != "", "plant.name",
+                "a non-empty name (the plant file's)", self.name)
         require(self.simulated in ("true", "nominal"), "plant.simulated", "one of 'true', 'nominal'", self.simulated)
         real = self.true if self.simulated == "true" else self.nominal
         return Loop(plant=real, nominal=self.nominal, switch=self.stribeck, sensors=sensors,
                     controller=controller, dt=self.dt, integrator=self.integrator,
                     divergence_factor=self.divergence_factor).validate()
 
-    @staticmethod
-    def realistic() -> "PlantConfig":
-        """The ``plant=realistic`` preset: the true stage is ``params.realistic`` (effects the learner's LuGre
-        prior lacks); the nominal set, the switch and the integration are table1's."""
-        return PlantConfig(name="realistic", true=realistic())
+    @classmethod
+    def preset(cls, name: str, **changes) -> "PlantConfig":
+        """``configs/plant/<name>.yaml`` with ``changes`` (field values) on top, as ``plant=<name>`` composes it:
+        e.g. ``PlantConfig.preset("realistic")`` (the true stage with effects the learner's LuGre prior lacks)."""
+        return load(cls, "plant", name, changes)
 
     @property
     def simulated_stage(self) -> Stage:

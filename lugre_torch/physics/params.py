@@ -1,7 +1,7 @@
 """Physical parameter sets of the stage and its LuGre friction (SI units).
 
 These dataclasses are both the physics layer's parameter objects and the
-schemas of the Hydra ``plant`` config group (registered by ``lugre_torch.experiments.store``).
+schemas of the Hydra ``plant`` config group (whose options are the files ``configs/plant/*.yaml``).
 Defaults are the paper's Table 1.
 """
 from __future__ import annotations
@@ -175,23 +175,6 @@ def drifted_table1() -> Stage:
     return Stage(J=5.4237, B=114.9995,
                  friction=LuGre(Fs=27.937, Fc=16.275, vs=0.004008, sigma0=1.566e6, sigma1=1.664e4, sigma2=0.0,
                                 stribeck_exponent=1.0))
-
-
-def realistic() -> Stage:
-    """The ``plant=realistic`` true stage: ``drifted_table1`` plus effects the learner's LuGre prior lacks.
-
-    Stribeck exponent 2 (Canudas de Wit et al. 1995) against the prior's 1; ripple 1.5 N and 0.6 N at
-    the 24 mm magnet pitch and its second harmonic (~2 % and 1 % of a 75 N rated force, the order an
-    ironcore motor's cogging and commutation ripple has); Coulomb and static levels +-8 % along the
-    guide with a 60 mm wavelength; the negative direction 12 % lower in Coulomb and 6 % lower in
-    static friction; the levels falling 2 %/s (a run-long temperature drift, compressed).
-    """
-    stage = drifted_table1()
-    stage.friction.stribeck_exponent = 2.0
-    stage.effects = Effects(ripple_amplitude=[1.5, 0.6], ripple_phase=[0.0, 1.0], pitch=0.024,
-                            coulomb_variation=0.08, coulomb_wavelength=0.06, negative_coulomb=0.88,
-                            negative_static=0.94, drift_rate=-0.02)
-    return stage
 
 
 # the drift of ``drifted_table1`` as factors on Table 1

@@ -13,7 +13,7 @@ import pytest
 import torch
 from scipy import signal
 
-from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import layout as L
 from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
 from lugre_torch.physics import sensors as S
@@ -423,7 +423,7 @@ def test_observer_input_lead_is_applied_to_the_loops_own_v_meas(lead):
     comp = Compensator("observer", friction=drifted_table1().friction, input_lead=lead)
     res = run_closed_loop(loop, cmd.v, cmd.a, cmd.x, [comp])
     q = comp.row()
-    assert q[K.Q_LEAD] == lead
+    assert q[L.Q_LEAD] == lead
     vm = res.v_meas[0]
     assert np.abs(vm).max() > 0.02 and (vm < -0.02).any()  # slides both ways
     z, latched, still, ref = 0.0, False, 0.0, np.zeros_like(vm)
@@ -504,7 +504,7 @@ def test_sampled_loop_matrix_is_the_frictionless_loop(estimator):
         A = loop.sampled_loop_matrix()
         # the plant rows by ROS2's sample map (what the kernel integrates): y+ = Phi y + Gamma u, u = row 4 of A
         phi, gam = ros2_sample_map(5.37, 111.65, DT, loop.integrator.substeps)
-        kp, ki = loop.controller_vector()[K.C_KP], loop.controller_vector()[K.C_KI]
+        kp, ki = loop.controller_vector()[L.C_KP], loop.controller_vector()[L.C_KI]
         e_row = (A[4] - np.eye(5)[4]) / (ki * DT)  # I_k = I_{k-1} + Ki dt e_k
         u_row = kp * e_row + A[4]  # u_k = Kp e_k + I_k
         A_ros2 = A.copy()

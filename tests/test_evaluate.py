@@ -176,6 +176,31 @@ def _state_blend(v: np.ndarray, dt: float, v_exit: float, v_still: float, rearm:
     return r
 
 
+def test_blend_weights_follow_the_state_blend_and_resume_from_their_state():
+    """evaluate's state blend (physics.loop.state_blend_step, the closed loop's rule) against ``_state_blend`` on a
+    start, a run, a standstill past the re-arm time and a second start; blended_friction resumed from the state
+    after sample k0 - 1 (networks of constant force 0 and 1, so the blend's output is r) gives the rest of r."""
+    from lugre_torch.experiments.evaluate import LogBlend, blend_weights, blended_friction
+
+    dt = 1e-3
+    v = np.concatenate([np.linspace(0, 0.02, 100), np.full(300, 0.02), np.linspace(0.02, 0, 50), np.zeros(700),
+                        -np.linspace(0, 0.02, 100), np.full(200, -0.02)])
+    blend = LogBlend(standstill_velocity=1e-4, rearm_time=0.5, blend_time=0.2)
+    r, states = blend_weights(v, dt, blend, 0.01)
+    ref = _state_blend(v, dt, 0.01, 1e-4, 0.5, 0.2)
+    np.testing.assert_allclose(r, ref, rtol=0, atol=1e-12)
+    assert (r == 1).any() and (r[960:1150] == 0).all() and r[-1] == 1  # ramped, re-armed, ramped again
+    for k0 in (1, 420, 1200):
+        zero = lambda vk, vp, s, q: (torch.zeros(1, dtype=torch.float64), s)  # noqa: E731
+        one = lambda vk, vp, s, q: (torch.ones(1, dtype=torch.float64), s)  # noqa: E731
+        fric, state = blended_friction(zero, None, one, None, states[k0 - 1], dt, blend, 0.01)
+        got = []
+        for k in range(k0, v.size):
+            f, state = fric(torch.tensor([v[k]]), torch.tensor([v[k - 1]]), state, None)
+            got.append(float(f[0]))
+        np.testing.assert_allclose(got, r[k0:], rtol=0, atol=1e-12)
+
+
 def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_path):
     """reverse_checkpoint adds 'mbnn_blend': never switched on it is the checkpoint alone; with the default blend its
     inverse force error is the state blend of both networks' friction, recomputed here from the two checkpoints."""
@@ -188,10 +213,10 @@ def test_evaluate_blends_the_reversal_network_by_the_motion_state(trained, tmp_p
     rev = tmp_path / "rev"
     rev.mkdir()
     ck = torch.load(trained / "checkpoint.pt", weights_only=True)
-    from lugre_torch.physics import _kernels as K
+    from lugre_torch.physics import layout as L
 
     prior = ck["state_dict"]["prior"].clone()  # the kernel's prior layout (the MBNN's 'prior' buffer)
-    prior[[K.R_FS, K.R_FC]] *= 1.3
+    prior[[L.R_FS, L.R_FC]] *= 1.3
     torch.save({**ck, "region": "reverse", "state_dict": {**ck["state_dict"], "prior": prior}}, rev / "checkpoint.pt")
     args = [f"checkpoint={trained / 'checkpoint.pt'}", f"reverse_checkpoint={rev / 'checkpoint.pt'}", "data=emps",
             "plots=false"]

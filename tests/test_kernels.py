@@ -16,6 +16,7 @@ import torch
 
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, input_features, lead_velocity, pair_arrays, previous
 from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import layout as L
 from lugre_torch.physics import commands as C
 from lugre_torch.physics import friction as fr
 from lugre_torch.physics import plant as P
@@ -404,7 +405,7 @@ def test_mbnn_step_equals_model_step(nominal):
     arr = pair_arrays(start, reverse)
     assert isinstance(arr, MBNNArrays)
     assert arr.W1.shape == (2, 3, 10, 4) and arr.b1.shape == (2, 3, 10) and arr.sigma1.shape == (2,)
-    assert arr.prior.shape == (2, K.N_PRIOR) and arr.prior[0, K.R_ON] == 1 and not arr.prior[1].any()
+    assert arr.prior.shape == (2, L.N_PRIOR) and arr.prior[0, L.R_ON] == 1 and not arr.prior[1].any()
     rng = np.random.default_rng(0)
     checked = 0
     for i, model in enumerate((start, reverse)):
@@ -456,7 +457,7 @@ def test_mbnn_features_equal_input_features(inputs):
     model = LuGreMBNN(cfg, LuGre(), T, True)
     spec = model.extra_spec()
     ref = input_features(cfg, torch.tensor(V), torch.tensor(X)).numpy()
-    assert ref.shape == (V.size, cfg.n_extra) == (V.size, int(spec[K.X_COUNT]))
+    assert ref.shape == (V.size, cfg.n_extra) == (V.size, int(spec[L.X_COUNT]))
     out = np.full(cfg.n_extra + 2, np.nan)
     for k in range(V.size):
         K.mbnn_features(spec, V[k], X[k], out)
@@ -508,7 +509,7 @@ def test_mbnn_step_features_equal_model_step_with_position(nominal):
     start = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
     plain = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
     arr = pair_arrays(start, plain)
-    assert arr.W1.shape[-1] == 4 + EXTRA.n_extra and arr.extra[1, K.X_COUNT] == 0
+    assert arr.W1.shape[-1] == 4 + EXTRA.n_extra and arr.extra[1, L.X_COUNT] == 0
     rng = np.random.default_rng(1)
     f = np.zeros(EXTRA.n_extra)
     for _ in range(25):
@@ -544,8 +545,8 @@ def test_observer_step_equals_the_torch_z_update_and_friction():
     """The LuGre observer's sample: exact z-update with v held (``friction.z_update_exact``), then F."""
     stage = realistic()  # the oracle knows the effects: levels at (x, t) and the ripple
     sw = StribeckSwitch(mode="always")
-    q = np.zeros(K.N_COMP)
-    q[:K.N_PLANT] = plant_vector(stage, sw)
+    q = np.zeros(L.N_COMP)
+    q[:L.N_PLANT] = plant_vector(stage, sw)
     v, z = V[:120], RNG.uniform(-1.0, 1.0, 120) * stage.friction.Fs / stage.friction.sigma0
     x, t = torch.tensor(X[:120]), torch.tensor(TT[:120])
     with torch.no_grad():
@@ -632,6 +633,39 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
         with torch.no_grad():
             f0, _ = reverse._friction_of(reverse._prepare(torch.from_numpy(res.v_meas[1]), previous(torch.from_numpy(res.v_meas[1]))))
         assert np.abs(res.compensation[1] - f0.numpy()).max() > 1e-3 * np.abs(f0.numpy()).max()
+
+
+@pytest.mark.parametrize("delta", (1.0, 2.0, 0.5, 1.7))
+def test_stribeck_power_equals_numpy_power(delta):
+    """r^delta of eq 6's exponent: exact for the paper's 1 and Canudas de Wit's 2, pow otherwise."""
+    r = np.concatenate([[0.0], np.geomspace(1e-6, 50.0, 200)])
+    got = np.array([K.stribeck_power(x, delta) for x in r])
+    np.testing.assert_allclose(got, r ** delta, rtol=1e-15, atol=0)
+
+
+def test_state_blend_step_equals_the_blend_rule():
+    """The state blend, one sample at a time, against its rule written out here: off until |v| >= v_exit (t_on = t
+    there), then r = min(1, (t - t_on) / blend_time); re-armed (off) after |v| < v_still for rearm seconds."""
+    dt, v_exit, v_still, rearm, ramp = 5e-4, 0.01, 1e-4, 0.05, 0.02
+    v = np.concatenate([np.linspace(0, 0.02, 60), np.full(100, 0.02), np.linspace(0.02, 0, 40), np.zeros(150),
+                        -np.linspace(0, 0.03, 40), np.full(80, -0.03), np.full(30, 5e-5), np.full(30, 0.02)])
+    on, t_on, still, got = False, 0.0, 0.0, []
+    ref, r_on, r_t0, r_still = [], False, 0.0, 0.0
+    for k, vk in enumerate(v):
+        t = k * dt
+        on, t_on, still, r = K.state_blend_step(on, t_on, still, abs(vk), t, dt, v_exit, v_still, rearm, ramp)
+        got.append((on, t_on, still, r))
+        if not r_on:
+            if abs(vk) >= v_exit:
+                r_on, r_t0, r_still = True, t, 0.0
+        else:
+            r_still = r_still + dt if abs(vk) < v_still else 0.0
+            if r_still >= rearm:
+                r_on, r_still = False, 0.0
+        ref.append((r_on, r_t0, r_still, min(1.0, (t - r_t0) / ramp) if r_on else 0.0))
+    assert got == ref
+    rs = np.array([g[3] for g in got])
+    assert (rs == 1.0).any() and (rs[300:360] == 0).all() and 0 < rs[-1]  # ramped, re-armed, ramped again
 
 
 def test_every_kernel_has_its_parity_test():

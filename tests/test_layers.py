@@ -118,3 +118,48 @@ def test_the_library_does_not_import_the_tests_references():
             bad += [f"{module_name(path)} -> {n}" for n in names if n.split(".")[0] in ("references", "tests", "conftest")]
     assert not bad, bad
     assert (Path(__file__).parent / "references" / "plant_torch.py").is_file()
+
+
+def index_names() -> set[str]:
+    """The names ``physics.layout`` declares: the vectors' offsets and sizes, the compensator codes."""
+    from lugre_torch.physics import layout
+
+    names = {name for lay in layout.LAYOUTS for name in lay.constants()}
+    return names | {n for n in vars(layout) if n.startswith("COMP_")} | {"N_RIPPLE", "COMPENSATOR_KINDS",
+                                                                        "MBNN_KIND_CODES"}
+
+
+def private_constants(path: Path) -> list[str]:
+    """Index constants (``index_names``) a file takes from the private ``_kernels`` module: ``from ._kernels import
+    P_J`` or ``K.P_J`` on a name bound to that module."""
+    index = index_names()
+    tree = ast.parse(path.read_text())
+    aliases, found = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if (node.module or "").endswith("_kernels"):
+                found += [a.name for a in node.names if a.name in index]
+            for a in node.names:
+                if a.name == "_kernels":
+                    aliases.add(a.asname or a.name)
+        elif isinstance(node, ast.Import):
+            aliases |= {a.asname for a in node.names if a.name.endswith("._kernels") and a.asname}
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                and node.attr in index):
+            found.append(f"{node.value.id}.{node.attr}")
+    return found
+
+
+def test_no_module_takes_index_constants_from_the_private_kernels():
+    """The vectors' offsets come from ``physics.layout`` (declared once); ``_kernels`` is imported for its functions."""
+    paths = [p for p in PKG.rglob("*.py") if p.name != "_kernels.py"]
+    paths += list((Path(__file__).parent).rglob("*.py"))
+    bad = {str(p.relative_to(PKG.parent)): c for p in paths if (c := private_constants(p))}
+    assert not bad, bad
+
+
+def test_the_private_constants_rule_catches_both_forms(tmp_path):
+    f = tmp_path / "x.py"
+    f.write_text("from . import _kernels as K\nfrom ._kernels import P_J, closed_loop\nx = K.C_KP + K.closed_loop + K.GAMMA\n")
+    assert sorted(private_constants(f)) == ["K.C_KP", "P_J"]

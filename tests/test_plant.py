@@ -458,8 +458,9 @@ def test_integrator_config_validate_names_the_field(change, field):
 
 def test_integrator_config_defaults_and_vector():
     """The default is ros2 at tolerance 0.1, one step at most per sample; fixed(n) is n equal steps; vector() packs
-    the method code, the settings and the controller constants the kernels read (at integrate's I_* slots)."""
+    the method code, the settings and the controller constants the kernels read (at the layout's I_* slots)."""
     from lugre_torch.physics import integrate as I
+    from lugre_torch.physics import layout as L
 
     cfg = IntegratorConfig().validate()
     assert (cfg.method, cfg.tolerance, cfg.substeps, cfg.max_steps) == ("ros2", 0.1, 1, 20000)
@@ -467,10 +468,10 @@ def test_integrator_config_defaults_and_vector():
                                                                  max_steps=20000)
     for method, code in METHODS.items():
         vec = IntegratorConfig(method, 0.25, 3, 99).vector()
-        assert vec.shape == (I.N_INTEG,)
-        assert (vec[I.I_METHOD], vec[I.I_TOL], vec[I.I_SUBSTEPS], vec[I.I_MAXSTEPS]) == (code, 0.25, 3, 99)
-        assert (vec[I.I_ERRX], vec[I.I_ERRV], vec[I.I_ERRZ]) == (I.ERR_X, I.ERR_V, I.ERR_Z)
-        assert (vec[I.I_KI], vec[I.I_KP], vec[I.I_SAFETY], vec[I.I_FACMIN], vec[I.I_FACMAX]) == (
+        assert vec.shape == (L.N_INTEG,)
+        assert (vec[L.I_METHOD], vec[L.I_TOL], vec[L.I_SUBSTEPS], vec[L.I_MAXSTEPS]) == (code, 0.25, 3, 99)
+        assert (vec[L.I_ERRX], vec[L.I_ERRV], vec[L.I_ERRZ]) == (I.ERR_X, I.ERR_V, I.ERR_Z)
+        assert (vec[L.I_KI], vec[L.I_KP], vec[L.I_SAFETY], vec[L.I_FACMIN], vec[L.I_FACMAX]) == (
             I.PI_KI, I.PI_KP, I.SAFETY, I.FAC_MIN, I.FAC_MAX)
 
 

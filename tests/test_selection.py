@@ -102,10 +102,10 @@ def test_identified_prior_of_a_plain_mbnn_comes_from_its_init_report():
     assert identified_prior(plain, {}, plant.nominal.friction) is None
     prior = identified_prior(plain, {"identified": {"Fc": 16.0, "sigma0": 1.5e6, "sigma1": 1.8e4}},
                              plant.nominal.friction)
-    from lugre_torch.physics import _kernels as K
+    from lugre_torch.physics import layout as L
 
-    assert prior[K.R_FC] == 16.0 and prior[K.R_S0] == 1.5e6 and prior[K.R_S1] == 1.8e4 and prior[K.R_ON] == 1
-    assert prior[K.R_FS] == plant.nominal.friction.Fs and prior[K.R_STRIBECK] == 0 and prior[K.R_T] == DT
+    assert prior[L.R_FC] == 16.0 and prior[L.R_S0] == 1.5e6 and prior[L.R_S1] == 1.8e4 and prior[L.R_ON] == 1
+    assert prior[L.R_FS] == plant.nominal.friction.Fs and prior[L.R_STRIBECK] == 0 and prior[L.R_T] == DT
     arrays = identified_arrays(lineup(BlendConfig(), plant, Networks(*_pair()[1:]))["mbnn"][1], (prior, prior))
     assert not arrays.w2.any() and not arrays.b2.any() and (arrays.sigma1 == 1.8e4).all()
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import require
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
-from ..physics import _kernels as K
+from ..physics import layout as L
 from ..physics.loop import Compensator, MBNNArrays, PlantConfig
 from ..physics.params import LuGre
 
@@ -105,7 +105,7 @@ def baseline_compensator(name: str, plant: PlantConfig, input_lead: Optional[flo
 
 
 def identified_prior(model: LuGreMBNN, init_report: Optional[dict], nominal: LuGre) -> Optional[np.ndarray]:
-    """The identified analytic LuGre of a trained MBNN as the kernel's prior vector (``_kernels.R_*``).
+    """The identified analytic LuGre of a trained MBNN as the kernel's prior vector (``layout.PRIOR``).
 
     A residual MBNN carries it (its ``prior`` buffer: the parameters ``identify_lugre`` found); a plain one has
     it only in its training's init report (``identified``: the re-identified parameters, the others
@@ -117,9 +117,9 @@ def identified_prior(model: LuGreMBNN, init_report: Optional[dict], nominal: LuG
     if not found:
         return None
     p = dataclasses.replace(nominal, **{k: float(v) for k, v in found.items()})
-    prior = np.zeros(K.N_PRIOR)
-    prior[[K.R_FS, K.R_FC, K.R_VS, K.R_S0, K.R_S1, K.R_DELTA]] = p.Fs, p.Fc, p.vs, p.sigma0, p.sigma1, p.stribeck_exponent
-    prior[K.R_STRIBECK], prior[K.R_ON], prior[K.R_T] = float(model.stribeck), 1.0, model.T
+    prior = np.zeros(L.N_PRIOR)
+    prior[[L.R_FS, L.R_FC, L.R_VS, L.R_S0, L.R_S1, L.R_DELTA]] = p.Fs, p.Fc, p.vs, p.sigma0, p.sigma1, p.stribeck_exponent
+    prior[L.R_STRIBECK], prior[L.R_ON], prior[L.R_T] = float(model.stribeck), 1.0, model.T
     return prior
 
 
@@ -130,5 +130,5 @@ def identified_arrays(arrays: MBNNArrays, priors: tuple[np.ndarray, np.ndarray])
     a_nn of the extra inputs is removed too (its output layer and linear path zero): the prior has no such force."""
     prior = np.stack([np.asarray(p, dtype=np.float64) for p in priors])
     return dataclasses.replace(arrays, w2=np.zeros_like(arrays.w2), b2=np.zeros_like(arrays.b2), prior=prior,
-                               sigma1=prior[:, K.R_S1].copy(), aw2=np.zeros_like(arrays.aw2),
+                               sigma1=prior[:, L.R_S1].copy(), aw2=np.zeros_like(arrays.aw2),
                                ab2=np.zeros_like(arrays.ab2), alin=np.zeros_like(arrays.alin))

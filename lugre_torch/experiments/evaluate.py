@@ -48,6 +48,7 @@ from ..learning.closed_loop import loop_windows, mbnn_friction
 from ..learning.data import DataConfig, Log, describe_span, load_log, split_index, zero_phase_velocity
 from ..learning.log_training import friction_physicality, identify_reference
 from ..learning.mbnn import LuGreMBNN, MBNNConfig
+from ..physics.loop import state_blend_step
 from ..physics.params import LuGre, StribeckSwitch
 from ..physics.record_loop import RecordPlant, run_record_loop
 
@@ -60,7 +61,7 @@ WARMUP_S = 0.2  # s of measured velocity before the span that set the MBNN's bri
 
 @dataclass
 class LogBlend:
-    """The state blend of ``mbnn_blend`` (the closed loop's 'state' blend, ``_kernels`` COMP_MBNN_STATE):
+    """The state blend of ``mbnn_blend`` (the closed loop's 'state' blend, ``physics.loop.state_blend_step``):
     weight r = 0 (the checkpoint) until |v| >= exit_velocity, then r = min(1, time since / blend_time) (the
     reversal network); back to r = 0 after |v| < standstill_velocity for rearm_time."""
 
@@ -210,41 +211,30 @@ def exit_velocity(blend: LogBlend, ck: dict) -> float:
 
 
 def blend_weights(v: np.ndarray, dt: float, blend: LogBlend, v_exit: float) -> tuple[np.ndarray, list]:
-    """r[k] of ``LogBlend`` over a velocity record (m/s), and the blend's state (on, time on, standstill time)
-    after each sample (the state a simulation from sample k + 1 starts in)."""
+    """r[k] of ``LogBlend`` over a velocity record (m/s, sample k at t = k dt), and the blend's state (on, switch-on
+    time, standstill time, the next sample's t) after each sample (the state a simulation from sample k + 1 starts
+    in). The rule is the closed loop's (``physics.loop.state_blend_step``)."""
     on, t_on, still = False, 0.0, 0.0
     r, states = np.zeros(v.size), []
     for k, vk in enumerate(np.abs(v)):
-        on, t_on, still, r[k] = _blend_step(on, t_on, still, float(vk), dt, blend, v_exit)
-        states.append((on, t_on, still))
+        on, t_on, still, r[k] = state_blend_step(on, t_on, still, float(vk), k * dt, dt, v_exit,
+                                                 blend.standstill_velocity, blend.rearm_time, blend.blend_time)
+        states.append((on, t_on, still, (k + 1) * dt))
     return r, states
-
-
-def _blend_step(on: bool, t_on: float, still: float, speed: float, dt: float, blend: LogBlend, v_exit: float):
-    """One sample of the state blend: (on, time on, standstill time, weight r) after a sample of |v| = speed."""
-    if not on:
-        if speed >= v_exit:
-            on, t_on, still = True, 0.0, 0.0
-    elif speed < blend.standstill_velocity:
-        still += dt
-        if still >= blend.rearm_time:
-            on, still = False, 0.0
-    else:
-        still = 0.0
-    r = min(1.0, t_on / blend.blend_time) if on else 0.0
-    return on, (t_on + dt if on else t_on), still, r
 
 
 def blended_friction(start, state_start, reverse, state_reverse, blend_state, dt: float, blend: LogBlend,
                      v_exit: float):
     """(friction callable, initial state) for ``run_record_loop`` (batch 1): both MBNNs stepped on the loop's
-    v and q, F = (1 - r) F_start + r F_reverse, r by ``_blend_step`` on the loop's |v|."""
+    v and q, F = (1 - r) F_start + r F_reverse, r by ``state_blend_step`` on the loop's |v| (``blend_state``:
+    (on, switch-on time, standstill time, t) as ``blend_weights`` gives it)."""
     def friction(v, v_prev, state, q):
-        s0, s1, (on, t_on, still) = state
+        s0, s1, (on, t_on, still, t) = state
         F0, s0 = start(v, v_prev, s0, q)
         F1, s1 = reverse(v, v_prev, s1, q)
-        on, t_on, still, r = _blend_step(on, t_on, still, float(v.abs().max()), dt, blend, v_exit)
-        return (1.0 - r) * F0 + r * F1, (s0, s1, (on, t_on, still))
+        on, t_on, still, r = state_blend_step(on, t_on, still, float(v.abs().max()), t, dt, v_exit,
+                                              blend.standstill_velocity, blend.rearm_time, blend.blend_time)
+        return (1.0 - r) * F0 + r * F1, (s0, s1, (on, t_on, still, t + dt))
 
     return friction, (state_start, state_reverse, blend_state)
 
@@ -328,7 +318,7 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
             inv = ((1.0 - r) * F0 + r * F1)[k0:k1]
             r_i = blend_weights(v_i, log.dt, cfg.blend, v_exit)[0]
             F_i = (1.0 - r_i) * F0_i + r_i * F1_i
-            start_state = states[k0 - 1] if k0 > 0 else (False, 0.0, 0.0)
+            start_state = states[k0 - 1] if k0 > 0 else (False, 0.0, 0.0, 0.0)
             fric, state = blended_friction(f0, s0, f1, s1, start_state, log.dt, cfg.blend, v_exit)
         else:
             plant = rp(J, B, info["offset"])

@@ -32,7 +32,7 @@ from typing import Optional
 from ..errors import ConfigError, require
 from ..learning.export import (BLENDS, NETWORK, ONNX_IR_VERSION, ONNX_OPSET, SLOT_NAMES, StepSpec, _step_signature,
                                c_header, c_source, onnx_model, single_arrays)
-from ..physics import _kernels as K
+from ..physics import layout as L
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
 from .baselines import BlendParams, identified_prior, mbnn_compensator
@@ -183,7 +183,7 @@ def _single(cfg: ExportConfig, blend: NetworkBlend) -> tuple[StepSpec, dict[int,
     model = model_from_checkpoint(ck, "checkpoint")
     net = Network(model, str(path.resolve()), sha256(path), ck.get("epoch"))
     prior = identified_prior(model, ck.get("history", {}).get("init_report"), LuGre(**ck["nominal_friction"]))
-    fs = float(prior[K.R_FS]) if prior is not None else float(ck["nominal_friction"]["Fs"])
+    fs = float(prior[L.R_FS]) if prior is not None else float(ck["nominal_friction"]["Fs"])
     comp = dataclasses.replace(mbnn_compensator("mbnn_start", blend, cfg.plant), estimate_limit=blend.estimate_limit_fs * fs)
     data, log = ck.get("data", {"kind": "simulated", "name": "simulated"}), ck.get("log")
     record = {"kind": data.get("kind"), "name": data.get("name"), "region": ck["region"], "dt_s": ck["dt"]}
@@ -193,7 +193,7 @@ def _single(cfg: ExportConfig, blend: NetworkBlend) -> tuple[StepSpec, dict[int,
                             **({"record": {"name": record["name"], "path": record["path"], "sha256": record.get("sha256", "-")}}
                                if "path" in record else {})}}
     spec = StepSpec(single_arrays(model.export(), 0), NETWORK, comp, float(ck["dt"]), provenance)
-    limit = {"estimate_limit_N": spec.q[K.Q_CLIP], "estimate_limit_fs": blend.estimate_limit_fs, "Fs_N": fs,
+    limit = {"estimate_limit_N": spec.q[L.Q_CLIP], "estimate_limit_fs": blend.estimate_limit_fs, "Fs_N": fs,
              "Fs_of": "the network's identified LuGre" if prior is not None else "the checkpoint's nominal friction"}
     return spec, {0: net}, {"record": record, "limit": limit}
 
@@ -233,9 +233,9 @@ def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:
     M = len(spec.slots)
     state = spec.blend == "state"
     if not cfg.checkpoint:
-        params = {"t1_s": q[K.Q_T1], "t2_s": q[K.Q_T2], "exit_velocity_m_s": q[K.Q_VEXIT],
-                  "standstill_velocity_m_s": q[K.Q_VSTILL], "rearm_time_s": q[K.Q_REARM],
-                  "blend_time_s": q[K.Q_BLEND], "estimate_limit_N": q[K.Q_CLIP], "config": asdict(blend),
+        params = {"t1_s": q[L.Q_T1], "t2_s": q[L.Q_T2], "exit_velocity_m_s": q[L.Q_VEXIT],
+                  "standstill_velocity_m_s": q[L.Q_VSTILL], "rearm_time_s": q[L.Q_REARM],
+                  "blend_time_s": q[L.Q_BLEND], "estimate_limit_N": q[L.Q_CLIP], "config": asdict(blend),
                   "chosen_from": chosen.path if chosen is not None else None,
                   "taken_from_results": [f"blend.{k}" for k in taken]}
     info = {
@@ -246,8 +246,8 @@ def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:
         **extra,
         "networks": {spec.name(s): {
             "hidden": list(n.model.cfg.sizes()), "rows_computed": spec.hidden(s),
-            "input_lead_samples": float(spec.arrays.lead[s]), "residual": bool(spec.arrays.prior[s, K.R_ON] > 0.5),
-            "stribeck_prior": bool(spec.arrays.prior[s, K.R_STRIBECK] > 0.5), "sigma1_N_s_per_m": float(spec.arrays.sigma1[s]),
+            "input_lead_samples": float(spec.arrays.lead[s]), "residual": bool(spec.arrays.prior[s, L.R_ON] > 0.5),
+            "stribeck_prior": bool(spec.arrays.prior[s, L.R_STRIBECK] > 0.5), "sigma1_N_s_per_m": float(spec.arrays.sigma1[s]),
             "abs_input": bool(n.model.cfg.abs_input), "activation_c": [float(x) for x in spec.arrays.c[s]],
             "inputs": list(n.model.cfg.inputs),
         } for s, n in networks.items()},

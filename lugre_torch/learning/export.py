@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..physics import _kernels as K
+from ..physics import layout as L
 from ..physics.loop import Compensator, MBNNArrays
 
 # blend -> (the kernel's compensator kind, the model slots it needs: 0 motion start, 1 reversal)
@@ -90,14 +91,14 @@ class StepSpec:
 
     def extra_count(self, slot: int) -> int:
         """How many extra features the network in ``slot`` computes (0: none, the velocity-only step)."""
-        return int(self.arrays.extra[slot, K.X_COUNT])
+        return int(self.arrays.extra[slot, L.X_COUNT])
 
     @property
     def needs_position(self) -> bool:
         """Whether a network reads the encoder position (model.inputs 'ripple' or 'position'): the step
         then takes x_meas (m) too."""
         e = self.arrays.extra
-        return any(e[s, K.X_COUNT] > 0.5 and (e[s, K.X_RIPPLE] > 0.5 or e[s, K.X_POSITION] > 0.5) for s in self.slots)
+        return any(e[s, L.X_COUNT] > 0.5 and (e[s, L.X_RIPPLE] > 0.5 or e[s, L.X_POSITION] > 0.5) for s in self.slots)
 
     def hidden(self, slot: int) -> list[int]:
         """Rows computed per net: trailing rows whose output weight is zero add exactly 0 and are left out."""
@@ -110,8 +111,8 @@ def single_arrays(export: dict, slot: int) -> MBNNArrays:
     H, C = export["W1"].shape[1:]
     Ha, E = export["aW1"].shape
     empty = MBNNArrays(np.zeros((2, 3, H, C)), np.zeros((2, 3, H)), np.zeros((2, 3, H)), np.zeros((2, 3)),
-                       np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2),
-                       np.zeros((2, K.N_EXTRA)), np.zeros((2, Ha, E)), np.zeros((2, Ha)), np.zeros((2, Ha)),
+                       np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, L.N_PRIOR)), np.zeros(2),
+                       np.zeros((2, L.N_EXTRA)), np.zeros((2, Ha, E)), np.zeros((2, Ha)), np.zeros((2, Ha)),
                        np.zeros(2), np.zeros((2, E)), np.ones((2, 2)))
     for key, value in export.items():
         getattr(empty, key)[slot] = value
@@ -165,14 +166,14 @@ def _provenance_lines(spec: StepSpec) -> list[str]:
 def _blend_lines(spec: StepSpec) -> list[str]:
     q = spec.q
     if spec.blend == "time":
-        return [f"  blend: time, eqs 39-40: r = min(1, max(0, (t - t1) / (t2 - t1))), t1 = {_lit(q[K.Q_T1])} s, "
-                f"t2 = {_lit(q[K.Q_T2])} s"]
+        return [f"  blend: time, eqs 39-40: r = min(1, max(0, (t - t1) / (t2 - t1))), t1 = {_lit(q[L.Q_T1])} s, "
+                f"t2 = {_lit(q[L.Q_T2])} s"]
     if spec.blend == "state":
         return ["  blend: state: r ramps 0 -> 1 over blend_time from the sample where |v_meas| >= exit_velocity,",
                 "    r = min(1, (t - t_on) / blend_time); back to r = 0 (re-armed) after |v_meas| < standstill_velocity",
-                f"    for rearm_time (counted in steps of dt): exit_velocity = {_lit(q[K.Q_VEXIT])} m/s, "
-                f"standstill_velocity = {_lit(q[K.Q_VSTILL])} m/s,",
-                f"    rearm_time = {_lit(q[K.Q_REARM])} s, blend_time = {_lit(q[K.Q_BLEND])} s"]
+                f"    for rearm_time (counted in steps of dt): exit_velocity = {_lit(q[L.Q_VEXIT])} m/s, "
+                f"standstill_velocity = {_lit(q[L.Q_VSTILL])} m/s,",
+                f"    rearm_time = {_lit(q[L.Q_REARM])} s, blend_time = {_lit(q[L.Q_BLEND])} s"]
     if spec.blend == NETWORK:
         return ["  one network, no blend: F = T_f (r = 0; t is not used)"]
     return [f"  blend: {spec.blend}: the {spec.blend} network alone (r = {0 if spec.blend == 'start' else 1})"]
@@ -182,13 +183,13 @@ def _feature_terms(spec: StepSpec, slot: int) -> list[str]:
     """The extra features of one network, in order (learning.mbnn.input_features), as formulas."""
     e = spec.arrays.extra[slot]
     terms = []
-    if e[K.X_DIRECTION] > 0.5:
-        terms.append(f"tanh(v_i(k) / {_lit(e[K.X_VEPS])})")
-    if e[K.X_RIPPLE] > 0.5:
-        for j in range(1, int(e[K.X_HARMONICS]) + 1):
-            terms += [f"sin(2 pi {j} x_meas / {_lit(e[K.X_PITCH])})", f"cos(2 pi {j} x_meas / {_lit(e[K.X_PITCH])})"]
-    if e[K.X_POSITION] > 0.5:
-        terms.append(f"x_meas / {_lit(e[K.X_XSCALE])}")
+    if e[L.X_DIRECTION] > 0.5:
+        terms.append(f"tanh(v_i(k) / {_lit(e[L.X_VEPS])})")
+    if e[L.X_RIPPLE] > 0.5:
+        for j in range(1, int(e[L.X_HARMONICS]) + 1):
+            terms += [f"sin(2 pi {j} x_meas / {_lit(e[L.X_PITCH])})", f"cos(2 pi {j} x_meas / {_lit(e[L.X_PITCH])})"]
+    if e[L.X_POSITION] > 0.5:
+        terms.append(f"x_meas / {_lit(e[L.X_XSCALE])}")
     return terms
 
 
@@ -236,12 +237,12 @@ def _comment(spec: StepSpec, title: str) -> str:
         *(["The force: F = T_f"] if spec.blend == NETWORK else ["The force: F = (1 - r) T_f,start + r T_f,reverse"]),
         *_blend_lines(spec),
     ]
-    if q[K.Q_CLIP] > 0:
-        body.append(f"  F is clipped to +-{_lit(q[K.Q_CLIP])} N (an estimate beyond that is a diverged network)")
+    if q[L.Q_CLIP] > 0:
+        body.append(f"  F is clipped to +-{_lit(q[L.Q_CLIP])} N (an estimate beyond that is a diverged network)")
     body += ["", "Networks (hidden rows per net: theta, varphi, phi; input lead in samples):"]
     for slot in nets:
         body.append(f"  {spec.name(slot)}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
-                    f"residual {'yes' if spec.arrays.prior[slot, K.R_ON] > 0.5 else 'no'}")
+                    f"residual {'yes' if spec.arrays.prior[slot, L.R_ON] > 0.5 else 'no'}")
     body += ["", "Checkpoints:", *_provenance_lines(spec)]
     for line in body:
         if any(bad in line for bad in ("*/", "/*", "??", "\\")) or not all(" " <= ch <= "~" for ch in line):
@@ -305,17 +306,17 @@ def _extra_arrays(spec: StepSpec, slot: int) -> str:
     Ha = a.aW1.shape[1]
     e = a.extra[slot]
     lines, i = [], 0
-    if e[K.X_COUNT] > 0.5:
-        if e[K.X_DIRECTION] > 0.5:
-            lines.append(f"    f[{i}] = tanh(v / {_lit(e[K.X_VEPS])});")
+    if e[L.X_COUNT] > 0.5:
+        if e[L.X_DIRECTION] > 0.5:
+            lines.append(f"    f[{i}] = tanh(v / {_lit(e[L.X_VEPS])});")
             i += 1
-        if e[K.X_RIPPLE] > 0.5:
-            for j in range(1, int(e[K.X_HARMONICS]) + 1):  # w = 2 pi j / pitch, in the kernel's order of operations
-                lines.append(f"    w = 2.0 * {_lit(math.pi)} * {j} / {_lit(e[K.X_PITCH])};")
+        if e[L.X_RIPPLE] > 0.5:
+            for j in range(1, int(e[L.X_HARMONICS]) + 1):  # w = 2 pi j / pitch, in the kernel's order of operations
+                lines.append(f"    w = 2.0 * {_lit(math.pi)} * {j} / {_lit(e[L.X_PITCH])};")
                 lines += [f"    f[{i}] = sin(w * x);", f"    f[{i + 1}] = cos(w * x);"]
                 i += 2
-        if e[K.X_POSITION] > 0.5:
-            lines.append(f"    f[{i}] = x / {_lit(e[K.X_XSCALE])};")
+        if e[L.X_POSITION] > 0.5:
+            lines.append(f"    f[{i}] = x / {_lit(e[L.X_XSCALE])};")
             i += 1
     lines += [f"    f[{k}] = 0.0;" for k in range(i, E)]
     return f"""static const double {P}_AW1[{Ha}][{E}] = {_array(a.aW1[slot])};  /* a_nn: hidden layer */
@@ -324,7 +325,7 @@ static const double {P}_AW2[{Ha}] = {_array(a.aw2[slot])};
 static const double {P}_AB2 = {_lit(a.ab2[slot])};
 static const double {P}_ALIN[{E}] = {_array(a.alin[slot])};  /* a_nn: linear path */
 static const double {P}_ASCALE[2] = {_array(a.ascale[slot])};  /* a_nn: output scale (N), activation constant */
-static const int {P}_EXTRA = {E if e[K.X_COUNT] > 0.5 else 0};  /* extra features the nets read (0: none) */
+static const int {P}_EXTRA = {E if e[L.X_COUNT] > 0.5 else 0};  /* extra features the nets read (0: none) */
 
 /* the {name} network's extra features of v = v_i(k) (m/s) and x = x_meas(k) (m) */
 static void lm_{name}_features(double v, double x, double *f)
@@ -349,7 +350,7 @@ static const double {P}_W2[3][{H}] = {_array(a.w2[slot])};
 static const double {P}_B2[3] = {_array(a.b2[slot])};
 static const double {P}_SCALE[3][2] = {_array(a.scale[slot])};  /* input scale (m/s), output scale */
 static const double {P}_C[3] = {_array(a.c[slot])};  /* activation constant of eq 41 */
-static const double {P}_PRIOR[{K.N_PRIOR}] = {_array(a.prior[slot])};
+static const double {P}_PRIOR[{L.N_PRIOR}] = {_array(a.prior[slot])};
 static const int {P}_HIDDEN[3] = {{{hidden[0]}, {hidden[1]}, {hidden[2]}}};
 static const double {P}_SIGMA1 = {_lit(a.sigma1[slot])};  /* N s/m, sigma_f of eq 24 */
 static const double {P}_LEAD = {_lit(a.lead[slot])};  /* samples the nets' input velocity is advanced by */
@@ -359,25 +360,25 @@ static const double {P}_LEAD = {_lit(a.lead[slot])};  /* samples the nets' input
 def _blend_code(spec: StepSpec) -> str:
     q = spec.q
     if spec.blend == "time":
-        return (f"    r = (t - {_lit(q[K.Q_T1])}) / ({_lit(q[K.Q_T2])} - {_lit(q[K.Q_T1])});\n"
+        return (f"    r = (t - {_lit(q[L.Q_T1])}) / ({_lit(q[L.Q_T2])} - {_lit(q[L.Q_T1])});\n"
                 "    r = LM_MIN(1.0, LM_MAX(0.0, r));\n"
                 "    force = (1.0 - r) * f[0] + r * f[1];\n")
     if spec.blend == "state":
         return f"""    if (!s->blend_on) {{
-        if (fabs(v_meas) >= {_lit(q[K.Q_VEXIT])}) {{
+        if (fabs(v_meas) >= {_lit(q[L.Q_VEXIT])}) {{
             s->blend_on = 1; s->blend_t0 = t; s->blend_still = 0.0;
         }}
     }} else {{
-        if (fabs(v_meas) < {_lit(q[K.Q_VSTILL])}) {{
+        if (fabs(v_meas) < {_lit(q[L.Q_VSTILL])}) {{
             s->blend_still += LUGRE_MBNN_DT;
-            if (s->blend_still >= {_lit(q[K.Q_REARM])}) {{
+            if (s->blend_still >= {_lit(q[L.Q_REARM])}) {{
                 s->blend_on = 0; s->blend_still = 0.0;
             }}
         }} else {{
             s->blend_still = 0.0;
         }}
     }}
-    r = s->blend_on ? LM_MIN(1.0, (t - s->blend_t0) / {_lit(q[K.Q_BLEND])}) : 0.0;
+    r = s->blend_on ? LM_MIN(1.0, (t - s->blend_t0) / {_lit(q[L.Q_BLEND])}) : 0.0;
     force = (1.0 - r) * f[0] + r * f[1];
 """
     fixed = "1.0" if spec.blend == "reverse" else "0.0"
@@ -412,8 +413,8 @@ def c_source(spec: StepSpec) -> str:
 
     calls = "".join(call(i, slot) for i, slot in enumerate(spec.slots))
     clip = ""
-    if q[K.Q_CLIP] > 0:
-        lim = _lit(q[K.Q_CLIP])
+    if q[L.Q_CLIP] > 0:
+        lim = _lit(q[L.Q_CLIP])
         clip = f"    force = LM_MIN({lim}, LM_MAX(-{lim}, force));  /* a larger estimate is a diverged network */\n"
     reset_extra = "    s->blend_on = 0;\n    s->blend_t0 = 0.0;\n    s->blend_still = 0.0;\n" if spec.blend == "state" else ""
     enum = ", ".join(f"{k} = {v}" for k, v in R.items())
@@ -566,16 +567,16 @@ def _onnx_features(spec: StepSpec, op, const, iconst, VT: str) -> str:
     x = op("Reshape", "x_meas", iconst("shape_11", [1, 1])) if spec.needs_position else None
     for m, slot in enumerate(spec.slots):
         e, cols = spec.arrays.extra[slot], []
-        if e[K.X_COUNT] > 0.5:
-            if e[K.X_DIRECTION] > 0.5:
+        if e[L.X_COUNT] > 0.5:
+            if e[L.X_DIRECTION] > 0.5:
                 v = op("Slice", VT, iconst(f"start_{m}", [m, 0]), iconst(f"end_{m}", [m + 1, 1]))  # (1, 1): v_i(k)
-                cols.append(op("Tanh", op("Div", v, const(f"v_eps_{m}", [[e[K.X_VEPS]]]))))
-            if e[K.X_RIPPLE] > 0.5:
-                for j in range(1, int(e[K.X_HARMONICS]) + 1):
-                    wx = op("Mul", x, const(f"w_{m}_{j}", [[2.0 * math.pi * j / e[K.X_PITCH]]]))
+                cols.append(op("Tanh", op("Div", v, const(f"v_eps_{m}", [[e[L.X_VEPS]]]))))
+            if e[L.X_RIPPLE] > 0.5:
+                for j in range(1, int(e[L.X_HARMONICS]) + 1):
+                    wx = op("Mul", x, const(f"w_{m}_{j}", [[2.0 * math.pi * j / e[L.X_PITCH]]]))
                     cols += [op("Sin", wx), op("Cos", wx)]
-            if e[K.X_POSITION] > 0.5:
-                cols.append(op("Div", x, const(f"x_scale_{m}", [[e[K.X_XSCALE]]])))
+            if e[L.X_POSITION] > 0.5:
+                cols.append(op("Div", x, const(f"x_scale_{m}", [[e[L.X_XSCALE]]])))
         if len(cols) < E:
             cols.append(const(f"extra_pad_{m}", np.zeros((1, E - len(cols)))))
         rows.append(op("Concat", *cols, axis=1) if len(cols) > 1 else cols[0])
@@ -612,13 +613,13 @@ def onnx_model(spec: StepSpec):
     W1, b1, w2 = a.W1[slots][..., :4], a.b1[slots], a.w2[slots]  # (M, 3, H, 4), (M, 3, H), (M, 3, H)
     c = a.c[slots]
     prior = a.prior[slots]
-    on = prior[:, K.R_ON] > 0.5
+    on = prior[:, L.R_ON] > 0.5
     # a plain network's prior row is replaced by harmless values and multiplied by 0
     safe = lambda col, dummy: np.where(on, prior[:, col], dummy)  # noqa: E731
-    fc, fs, vs, delta = safe(K.R_FC, 1.0), safe(K.R_FS, 1.0), safe(K.R_VS, 1.0), safe(K.R_DELTA, 1.0)
-    stribeck = on & (prior[:, K.R_STRIBECK] > 0.5)
-    half_t = 0.5 * safe(K.R_T, 0.0)
-    s0, s1 = safe(K.R_S0, 0.0), safe(K.R_S1, 0.0)
+    fc, fs, vs, delta = safe(L.R_FC, 1.0), safe(L.R_FS, 1.0), safe(L.R_VS, 1.0), safe(L.R_DELTA, 1.0)
+    stribeck = on & (prior[:, L.R_STRIBECK] > 0.5)
+    half_t = 0.5 * safe(L.R_T, 0.0)
+    s0, s1 = safe(L.R_S0, 0.0), safe(L.R_S1, 0.0)
 
     idx0 = iconst("idx0", [0])
     one, zero = const("one", [1.0]), const("zero", [0.0])
@@ -679,22 +680,22 @@ def onnx_model(spec: StepSpec):
     # the blend
     extra_in, extra_out = [], []
     if spec.blend == "time":
-        r = op("Div", op("Sub", "t", const("t1", [q[K.Q_T1]])), const("t2_minus_t1", [q[K.Q_T2] - q[K.Q_T1]]))
+        r = op("Div", op("Sub", "t", const("t1", [q[L.Q_T1]])), const("t2_minus_t1", [q[L.Q_T2] - q[L.Q_T1]]))
         r = op("Min", op("Max", r, zero), one, out="blend_weight")
     elif spec.blend == "state":
         on_, t0, still = split("blend_state", 3, axis=0)
         was_on = op("Greater", on_, const("half", [0.5]))
         speed = op("Abs", "v_meas")
-        leaves = op("GreaterOrEqual", speed, const("exit_velocity", [q[K.Q_VEXIT]]))
-        still_now = op("Less", speed, const("standstill_velocity", [q[K.Q_VSTILL]]))
+        leaves = op("GreaterOrEqual", speed, const("exit_velocity", [q[L.Q_VEXIT]]))
+        still_now = op("Less", speed, const("standstill_velocity", [q[L.Q_VSTILL]]))
         counted = op("Add", still, const("dt", [spec.dt]))
-        rearm = op("And", still_now, op("GreaterOrEqual", counted, const("rearm_time", [q[K.Q_REARM]])))
+        rearm = op("And", still_now, op("GreaterOrEqual", counted, const("rearm_time", [q[L.Q_REARM]])))
         # off: turn on when leaving the start region; on: count standstill, re-arm after rearm_time
         on_next = op("Or", op("And", was_on, op("Not", rearm)), op("And", op("Not", was_on), leaves))
         t0_next = op("Where", was_on, t0, op("Where", leaves, "t", t0))
         still_on = op("Where", still_now, op("Where", rearm, zero, counted), zero)
         still_next = op("Where", was_on, still_on, op("Where", leaves, zero, still))
-        ramp = op("Min", op("Div", op("Sub", "t", t0_next), const("blend_time", [q[K.Q_BLEND]])), one)
+        ramp = op("Min", op("Div", op("Sub", "t", t0_next), const("blend_time", [q[L.Q_BLEND]])), one)
         r = op("Where", on_next, ramp, zero, out="blend_weight")
         op("Concat", op("Cast", on_next, to=D), t0_next, still_next, axis=0, out="blend_state_next")
         extra_in = [helper.make_tensor_value_info("blend_state", D, [3])]
@@ -706,7 +707,7 @@ def onnx_model(spec: StepSpec):
         force = op("Add", op("Mul", op("Sub", one, r), f0), op("Mul", r, f1))
     else:
         force = f
-    lim = q[K.Q_CLIP]
+    lim = q[L.Q_CLIP]
     op("Min", op("Max", force, const("minus_limit", [-lim])), const("limit", [lim]), out="force") if lim > 0 \
         else op("Identity", force, out="force")
     op("Identity", cur, out="v_prev_next")

@@ -36,7 +36,7 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError, require
-from ..physics import _kernels
+from ..physics import layout as L
 from ..physics.friction import bilinear_coefficients
 from ..physics.params import LuGre
 from .optim import LevenbergMarquardt
@@ -330,9 +330,9 @@ class LuGreMBNN(nn.Module):
         # sigma_f of eq 24 = nominal sigma1 * sigma1_gain; a dimensionless parameter keeps
         # every trainable number O(1)
         self.register_buffer("sigma1_nominal", torch.tensor(float(nominal.sigma1), dtype=torch.float64))
-        # the analytic LuGre a residual MBNN corrects, as the kernel's prior vector (_kernels.R_*);
+        # the analytic LuGre a residual MBNN corrects, as the kernel's prior vector (physics.layout.PRIOR);
         # a buffer, so checkpoints carry it; all zero for a plain MBNN
-        self.register_buffer("prior", torch.zeros(_kernels.N_PRIOR, dtype=torch.float64))
+        self.register_buffer("prior", torch.zeros(L.N_PRIOR, dtype=torch.float64))
         if cfg.residual:  # until use_prior: the nominal functions
             self._set_prior(nominal)
         gain = torch.tensor(1.0, dtype=torch.float64)
@@ -428,9 +428,9 @@ class LuGreMBNN(nn.Module):
 
     def prior_lugre(self) -> LuGre:
         """The prior as LuGre parameters (tensors of the buffer)."""
-        p, K = self.prior, _kernels
-        return LuGre(Fs=p[K.R_FS], Fc=p[K.R_FC], vs=p[K.R_VS], sigma0=p[K.R_S0], sigma1=p[K.R_S1], sigma2=0.0,
-                     stribeck_exponent=p[K.R_DELTA])
+        p = self.prior
+        return LuGre(Fs=p[L.R_FS], Fc=p[L.R_FC], vs=p[L.R_VS], sigma0=p[L.R_S0], sigma1=p[L.R_S1], sigma2=0.0,
+                     stribeck_exponent=p[L.R_DELTA])
 
     def use_prior(self, friction: LuGre) -> None:
         """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.
@@ -543,10 +543,9 @@ class LuGreMBNN(nn.Module):
         return torch.stack(fs, -1), torch.stack(zs, -1)
 
     def _set_prior(self, friction: LuGre) -> None:
-        K = _kernels
-        values = {K.R_FS: friction.Fs, K.R_FC: friction.Fc, K.R_VS: friction.vs, K.R_S0: friction.sigma0,
-                  K.R_S1: friction.sigma1, K.R_DELTA: friction.stribeck_exponent,
-                  K.R_STRIBECK: float(self.stribeck), K.R_ON: 1.0, K.R_T: self.T}
+        values = {L.R_FS: friction.Fs, L.R_FC: friction.Fc, L.R_VS: friction.vs, L.R_S0: friction.sigma0,
+                  L.R_S1: friction.sigma1, L.R_DELTA: friction.stribeck_exponent,
+                  L.R_STRIBECK: float(self.stribeck), L.R_ON: 1.0, L.R_T: self.T}
         with torch.no_grad():
             for i, val in values.items():
                 self.prior[i] = float(val)
@@ -668,15 +667,15 @@ class LuGreMBNN(nn.Module):
                     extra=self.extra_spec(), aW1=aW1, ab1=ab1, aw2=aw2, ab2=ab2, alin=alin, ascale=ascale)
 
     def extra_spec(self) -> np.ndarray:
-        """model.inputs as the kernel's spec vector (``_kernels.X_*``): which features, and their constants."""
-        K, cfg = _kernels, self.cfg
-        spec = np.zeros(K.N_EXTRA)
-        spec[K.X_COUNT] = cfg.n_extra
-        spec[K.X_DIRECTION] = float("direction" in cfg.inputs)
-        spec[K.X_RIPPLE] = float("ripple" in cfg.inputs)
-        spec[K.X_POSITION] = float("position" in cfg.inputs)
-        spec[K.X_VEPS], spec[K.X_HARMONICS] = cfg.v_eps, cfg.harmonics
-        spec[K.X_PITCH], spec[K.X_XSCALE] = cfg.pitch, cfg.x_scale
+        """model.inputs as the kernel's spec vector (``physics.layout.EXTRA``): which features, and their constants."""
+        cfg = self.cfg
+        spec = np.zeros(L.N_EXTRA)
+        spec[L.X_COUNT] = cfg.n_extra
+        spec[L.X_DIRECTION] = float("direction" in cfg.inputs)
+        spec[L.X_RIPPLE] = float("ripple" in cfg.inputs)
+        spec[L.X_POSITION] = float("position" in cfg.inputs)
+        spec[L.X_VEPS], spec[L.X_HARMONICS] = cfg.v_eps, cfg.harmonics
+        spec[L.X_PITCH], spec[L.X_XSCALE] = cfg.pitch, cfg.x_scale
         return spec
 
 

@@ -6,9 +6,8 @@ microseconds of dispatch, so a 2.5 s experiment would run slower than real
 time. The plant's kernels are line for line the torch reference of the tests
 (``tests/references/plant_torch.py``), and the tests pin them together to 1e-12.
 
-Parameter vectors (float64 arrays) keep the kernel signatures short:
-  plant  = [J, B, Fs, Fc, vs, sigma0, sigma1, sigma2, delta,
-            switch_mode (0 always, 1 paper), v_exit, v_still, rearm_time]
+Parameter vectors (float64 arrays) keep the kernel signatures short; their fields and offsets are declared in
+``physics.layout`` (the plant, compensator row, controller, prior, extra-input and integrator vectors).
 """
 from __future__ import annotations
 
@@ -17,26 +16,30 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .integrate import (I_DFACMAX, I_ERRV, I_ERRX, I_ERRZ, I_FACMAX, I_FACMIN, I_FLOOR, I_HALVINGS, I_KI, I_KP, I_MAXSTEPS,
-                        I_METHOD, I_ORDER, I_SAFETY, I_SUBSTEPS, I_TOL)
+from .layout import (C_ALPHA, C_BETA, C_BLU, C_ESTIMATOR, C_FFB, C_FFJ, C_KI, C_KP, C_KX, C_UMAX, COMP_COULOMB,
+                     COMP_MBNN_REVERSE, COMP_MBNN_START, COMP_MBNN_TIME, COMP_OBSERVER, COMP_STATIC, COMP_TRUE,
+                     I_DFACMAX, I_ERRV, I_ERRX, I_ERRZ, I_FACMAX, I_FACMIN, I_FLOOR, I_HALVINGS, I_KI, I_KP, I_MAXSTEPS,
+                     I_METHOD, I_ORDER, I_SAFETY, I_SUBSTEPS, I_TOL, N_RIPPLE, P_B, P_CVAR, P_CWAVE, P_DELTA,
+                     P_DRIFT, P_FC, P_FS, P_J, P_MODE, P_NEGC, P_NEGS, P_PITCH, P_REARM, P_RIPPLE, P_RIPPLE_PHASE,
+                     P_S0, P_S1, P_S2, P_VEXIT, P_VS, P_VSTILL, Q_BLEND, Q_CLIP, Q_LEAD, Q_REARM, Q_T1, Q_T2,
+                     Q_VEXIT, Q_VSTILL, R_DELTA, R_FC, R_FS, R_ON, R_S0, R_S1, R_STRIBECK, R_T, R_VS, X_COUNT,
+                     X_DIRECTION, X_HARMONICS, X_PITCH, X_POSITION, X_RIPPLE, X_VEPS, X_XSCALE)
 
-P_J, P_B, P_FS, P_FC, P_VS, P_S0, P_S1, P_S2, P_DELTA, P_MODE, P_VEXIT, P_VSTILL, P_REARM = range(13)
-# params.Effects (all neutral by default: the plant is then plain LuGre, bit for bit)
-P_CVAR, P_CWAVE, P_NEGC, P_NEGS, P_DRIFT, P_PITCH = range(13, 19)
-N_RIPPLE = 4  # harmonics of the force ripple: amplitudes at P_RIPPLE.., phases at P_RIPPLE + N_RIPPLE..
-P_RIPPLE = 19
-N_PLANT = P_RIPPLE + 2 * N_RIPPLE
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
 TWO_PI = 2.0 * math.pi
 
 
 @njit(cache=True, inline="always")
+def stribeck_power(r, delta):
+    """r^delta, r = |v| / vs >= 0: the paper's delta = 1 and Canudas de Wit's delta = 2 without a pow call."""
+    return r if delta == 1.0 else (r * r if delta == 2.0 else r ** delta)
+
+
+@njit(cache=True, inline="always")
 def g_of_v(v, fs, fc, vs, delta, stribeck):
+    """Eq 6 with exponent delta: g(v) = Fc + (Fs - Fc) exp(-(|v| / vs)^delta) N; Fc without the Stribeck curve."""
     if stribeck:
-        r = abs(v) / vs
-        # the paper's delta = 1 and Canudas de Wit's delta = 2 without a pow call
-        p = r if delta == 1.0 else (r * r if delta == 2.0 else r ** delta)
-        return fc + (fs - fc) * math.exp(-p)
+        return fc + (fs - fc) * math.exp(-stribeck_power(abs(v) / vs, delta))
     return fc
 
 
@@ -61,7 +64,7 @@ def ripple_at(p, x):
     for k in range(N_RIPPLE):
         amp = p[P_RIPPLE + k]
         if amp != 0.0:
-            r += amp * math.sin(TWO_PI * (k + 1) * x / p[P_PITCH] + p[P_RIPPLE + N_RIPPLE + k])
+            r += amp * math.sin(TWO_PI * (k + 1) * x / p[P_PITCH] + p[P_RIPPLE_PHASE + k])
     return r
 
 
@@ -94,9 +97,7 @@ def zdot_slope(v, z, p, stribeck, g, fc):
     """
     wg = 0.0
     if stribeck:
-        r = abs(v) / p[P_VS]
-        dl = p[P_DELTA]
-        wg = (g - fc) * dl * (r if dl == 1.0 else (r * r if dl == 2.0 else r ** dl)) / g
+        wg = (g - fc) * p[P_DELTA] * stribeck_power(abs(v) / p[P_VS], p[P_DELTA]) / g
     zeta = p[P_S0] * z / g * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
     return min(1.0, max(0.0, 1.0 - zeta * (1.0 + wg)))
 
@@ -271,19 +272,6 @@ def open_loop(u, p, dt, ig, x0, v0, z0, out_x, out_v, out_z, out_f, out_s, statu
 # ----------------------------------------------------------------------------
 # The sampled closed loop
 # ----------------------------------------------------------------------------
-# controller vector
-C_KP, C_KI, C_KX, C_FFJ, C_FFB, C_UMAX, C_ALPHA, C_BETA, C_ESTIMATOR, C_BLU = range(10)
-N_CTRL = 10  # the encoder grid's phase (sensors.position_offset) is a row's own: closed_loop's ``offsets``
-# compensator kinds (per batch row)
-COMP_NONE, COMP_COULOMB, COMP_STATIC, COMP_OBSERVER = 0, 1, 2, 3
-COMP_MBNN_START, COMP_MBNN_REVERSE, COMP_MBNN_TIME, COMP_MBNN_STATE = 4, 5, 6, 7
-COMP_TRUE = 8  # the true plant's own friction at its true state (true_disturbance), fed forward: not realizable
-# compensator row: a plant vector (friction model of static/observer kinds), then the blend
-# Q_LEAD: samples an observer's input velocity is advanced by, v + lead (v - v_prev)
-Q_T1, Q_T2, Q_VEXIT, Q_VSTILL, Q_REARM, Q_BLEND, Q_CLIP, Q_LEAD = range(N_PLANT, N_PLANT + 8)
-N_COMP = N_PLANT + 8
-
-
 @njit(cache=True, inline="always")
 def _mlp(W1, b1, w2, b2, scale, c, net, u0, u1):
     """One coefficient net: out_scale * (sum_j LW_j S(IW_j u / in_scale + bi_j) + bo), S = tanh(c x)/c."""
@@ -295,12 +283,6 @@ def _mlp(W1, b1, w2, b2, scale, c, net, u0, u1):
                + b1[net, j])
         s += w2[net, j] * math.tanh(c[net] * pre) / c[net]
     return scale[net, 1] * (s + b2[net])
-
-
-# prior vector of a residual MBNN (model.residual): the analytic bilinear LuGre whose coefficient
-# functions (eqs 14, 16, 17) the nets correct; R_ON = 0: a plain MBNN (the nets alone)
-R_FS, R_FC, R_VS, R_S0, R_S1, R_DELTA, R_STRIBECK, R_ON, R_T = range(9)
-N_PRIOR = 9
 
 
 @njit(cache=True, inline="always")
@@ -332,12 +314,6 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
         phi += a_phi
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v, z
-
-
-# the extra inputs of an MBNN (model.inputs, learning.mbnn.input_features), one model's spec vector:
-# X_COUNT features in all; flags for direction, ripple, position; their constants (m/s, -, m, m)
-X_COUNT, X_DIRECTION, X_RIPPLE, X_POSITION, X_VEPS, X_HARMONICS, X_PITCH, X_XSCALE = range(8)
-N_EXTRA = 8
 
 
 @njit(cache=True)  # not inlined: the closed loop's body stays the velocity-only one's (its speed)
@@ -441,6 +417,28 @@ def true_disturbance(x, v, z, t, p, stribeck):
     realizable on hardware; the limit of what a compensator that knows these forces at the sample instants and
     holds them over the sample can reach in this loop)."""
     return friction_at(v, z, p, stribeck, x, t) + ripple_at(p, x)
+
+
+@njit(cache=True, inline="always")
+def state_blend_step(on, t_on, still, speed, t, dt, v_exit, v_still, rearm, blend_time):
+    """One sample of the blend scheduled by the motion's state; returns (on, t_on, still, r).
+
+    Off, it turns on at the sample t where speed = |v_meas| >= v_exit (leaving the motion-start region; t_on = t);
+    on, r = min(1, (t - t_on) / blend_time) ramps the reversal network in, and after speed < v_still for
+    rearm seconds (``still``, counted in steps of dt) it re-arms (off, r = 0). Units: m/s, s. The closed loop
+    (blend.default=state), evaluate.py's mbnn_blend and the exported C and ONNX step follow this rule.
+    """
+    if not on:
+        if speed >= v_exit:
+            on, t_on, still = True, t, 0.0
+    elif speed < v_still:
+        still += dt
+        if still >= rearm:
+            on, still = False, 0.0
+    else:
+        still = 0.0
+    r = min(1.0, (t - t_on) / blend_time) if on else 0.0
+    return on, t_on, still, r
 
 
 @njit(cache=True, parallel=True)
@@ -549,19 +547,10 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, kinds, q, W1, b1,
                     r = 1.0
                 elif kind == COMP_MBNN_TIME:  # eqs 39-40
                     r = min(1.0, max(0.0, (t - q[b, Q_T1]) / (q[b, Q_T2] - q[b, Q_T1])))
-                else:  # scheduled by the motion's state: leave the start region, ramp; re-arm at standstill
-                    if not blend_on:
-                        if abs(vm) >= q[b, Q_VEXIT]:
-                            blend_on, blend_t0, bstill = True, t, 0.0
-                    else:
-                        if abs(vm) < q[b, Q_VSTILL]:
-                            bstill += dt
-                            if bstill >= q[b, Q_REARM]:
-                                blend_on, bstill = False, 0.0
-                        else:
-                            bstill = 0.0
-                    if blend_on:
-                        r = min(1.0, (t - blend_t0) / q[b, Q_BLEND])
+                else:  # scheduled by the motion's state
+                    blend_on, blend_t0, bstill, r = state_blend_step(blend_on, blend_t0, bstill, abs(vm), t, dt,
+                                                                     q[b, Q_VEXIT], q[b, Q_VSTILL], q[b, Q_REARM],
+                                                                     q[b, Q_BLEND])
                 comp = (1.0 - r) * f0 + r * f1
                 lim = q[b, Q_CLIP]
                 if lim > 0.0:  # a friction estimate beyond a few break-away forces is a diverged net

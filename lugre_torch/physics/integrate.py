@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import require
+from .layout import INTEGRATOR
 
 METHODS = {"ros2": 0, "ros2_doubling": 1, "fixed": 2}  # the kernels' method codes (I_METHOD)
 ERR_X, ERR_V = 1e-7, 1e-6  # m, m/s: error scales of x and v
@@ -44,13 +45,6 @@ PI_KI, PI_KP = 0.5, 0.25
 ERR_FLOOR = 1e-6  # the smallest scaled error the controller uses (an exact step would otherwise grow h by FAC_MAX)
 MAX_HALVINGS = 20  # ros2_doubling: the smallest step is dt / substeps / 2^20
 DOUBLING_FAC_MAX = 2.0  # ros2_doubling: the largest growth of a step
-# the integrator vector of the kernels: method code, tolerance, the most sub-steps per sample, the step budget, then
-# the constants above (passed at run time: a compiled kernel's cache does not see another module's globals change)
-(I_METHOD, I_TOL, I_SUBSTEPS, I_MAXSTEPS, I_ERRX, I_ERRV, I_SAFETY, I_FACMIN, I_FACMAX, I_KI, I_KP, I_FLOOR,
- I_ORDER, I_HALVINGS, I_DFACMAX, I_ERRZ) = range(16)
-N_INTEG = 16
-
-
 @dataclass
 class IntegratorConfig:
     """The real plant's integration over a servo sample (the module docstring has the rule).
@@ -84,12 +78,10 @@ class IntegratorConfig:
         return IntegratorConfig(method="fixed", substeps=substeps)
 
     def vector(self) -> np.ndarray:
-        """The kernels' integrator vector (I_METHOD, I_TOL, I_SUBSTEPS, I_MAXSTEPS)."""
+        """The kernels' integrator vector (``layout.INTEGRATOR``): the settings, then the controller's constants
+        (passed at run time: a compiled kernel's cache does not see another module's globals change)."""
         self.validate()
-        vec = np.zeros(N_INTEG)
-        vec[I_METHOD], vec[I_TOL] = METHODS[self.method], self.tolerance
-        vec[I_SUBSTEPS], vec[I_MAXSTEPS] = int(self.substeps), int(self.max_steps)
-        vec[I_ERRX], vec[I_ERRV], vec[I_SAFETY], vec[I_FACMIN], vec[I_FACMAX] = ERR_X, ERR_V, SAFETY, FAC_MIN, FAC_MAX
-        vec[I_KI], vec[I_KP], vec[I_FLOOR], vec[I_ORDER] = PI_KI, PI_KP, ERR_FLOOR, ORDER
-        vec[I_HALVINGS], vec[I_DFACMAX], vec[I_ERRZ] = MAX_HALVINGS, DOUBLING_FAC_MAX, ERR_Z
-        return vec
+        return INTEGRATOR.vector(METHOD=METHODS[self.method], TOL=self.tolerance, SUBSTEPS=int(self.substeps),
+                                 MAXSTEPS=int(self.max_steps), ERRX=ERR_X, ERRV=ERR_V, SAFETY=SAFETY, FACMIN=FAC_MIN,
+                                 FACMAX=FAC_MAX, KI=PI_KI, KP=PI_KP, FLOOR=ERR_FLOOR, ORDER=ORDER,
+                                 HALVINGS=MAX_HALVINGS, DFACMAX=DOUBLING_FAC_MAX, ERRZ=ERR_Z)

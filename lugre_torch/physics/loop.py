@@ -14,6 +14,9 @@ from typing import Optional
 import numpy as np
 
 from . import _kernels as K
+from . import layout as L
+from ._kernels import state_blend_step  # noqa: F401 - re-exported: the state blend for Python callers (evaluate)
+from .layout import COMPENSATOR_KINDS, MBNN_KIND_CODES
 from ..errors import ConfigError, require
 from .params import Effects, LuGre, Stage, StribeckSwitch, _finite, drifted_table1, realistic
 from .integrate import IntegratorConfig
@@ -62,18 +65,6 @@ class Controller:
 # float64 arrays per sample and experiment of run_closed_loop: the command (3), the noise (2), the outputs (10)
 CLOSED_LOOP_BYTES_PER_SAMPLE = 15 * 8
 
-COMPENSATOR_KINDS = {
-    "none": K.COMP_NONE,
-    "coulomb": K.COMP_COULOMB,
-    "static": K.COMP_STATIC,
-    "observer": K.COMP_OBSERVER,
-    "mbnn_start": K.COMP_MBNN_START,
-    "mbnn_reverse": K.COMP_MBNN_REVERSE,
-    "mbnn_time": K.COMP_MBNN_TIME,
-    "mbnn_state": K.COMP_MBNN_STATE,
-    "true_friction": K.COMP_TRUE,  # the true plant's friction at its true state, fed forward (not realizable)
-}
-MBNN_KIND_CODES = (K.COMP_MBNN_START, K.COMP_MBNN_REVERSE, K.COMP_MBNN_TIME, K.COMP_MBNN_STATE)
 
 
 @dataclass
@@ -109,15 +100,15 @@ class Compensator:
             raise ConfigError(f"compensator.kind: must be one of {', '.join(COMPENSATOR_KINDS)} (got {self.kind!r})")
         require(self.t2 > self.t1, "compensator.t2", f"> t1 = {self.t1}", self.t2)
         require(self.blend_time > 0, "compensator.blend_time", "> 0", self.blend_time)
-        q = np.zeros(K.N_COMP)
-        q[: K.N_PLANT] = plant_vector(Stage(friction=self.friction, effects=self.effects), self.switch)
-        q[K.Q_T1], q[K.Q_T2] = self.t1, self.t2
-        q[K.Q_VEXIT], q[K.Q_VSTILL] = self.exit_velocity, self.standstill_velocity
-        q[K.Q_REARM], q[K.Q_BLEND] = self.rearm_time, self.blend_time
-        q[K.Q_CLIP] = self.estimate_limit
+        q = np.zeros(L.N_COMP)
+        q[: L.N_PLANT] = plant_vector(Stage(friction=self.friction, effects=self.effects), self.switch)
+        q[L.Q_T1], q[L.Q_T2] = self.t1, self.t2
+        q[L.Q_VEXIT], q[L.Q_VSTILL] = self.exit_velocity, self.standstill_velocity
+        q[L.Q_REARM], q[L.Q_BLEND] = self.rearm_time, self.blend_time
+        q[L.Q_CLIP] = self.estimate_limit
         require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, "compensator.input_lead",
                 "in [0, 4] samples", self.input_lead)
-        q[K.Q_LEAD] = self.input_lead
+        q[L.Q_LEAD] = self.input_lead
         return q
 
 
@@ -126,7 +117,7 @@ class MBNNArrays:
     """Two LuGre MBNNs (0: motion start, 1: reversal) as the kernel's arrays, see ``learning.mbnn.LuGreMBNN.export``.
 
     E extra feature columns (model.inputs; 0 for velocity-only models) follow the 4 velocity columns
-    of W1; ``extra`` says which features each model computes (``_kernels.X_*``), the a* arrays hold
+    of W1; ``extra`` says which features each model computes (``layout.EXTRA``), the a* arrays hold
     its additive net a_nn (zeros for a model without extra inputs). Left out, they are those of two
     velocity-only models.
     """
@@ -138,9 +129,9 @@ class MBNNArrays:
     scale: np.ndarray  # (2, 3, 2): input scale (m/s), output scale
     c: np.ndarray  # (2, 3): activation constant of eq 41
     sigma1: np.ndarray  # (2,)
-    prior: np.ndarray  # (2, N_PRIOR): the analytic LuGre a residual MBNN corrects (_kernels.R_*)
+    prior: np.ndarray  # (2, N_PRIOR): the analytic LuGre a residual MBNN corrects (layout.PRIOR)
     lead: np.ndarray  # (2,): samples the nets' input velocity is advanced by (model.input_lead)
-    extra: Optional[np.ndarray] = None  # (2, N_EXTRA): the extra inputs' spec (_kernels.X_*); X_COUNT 0: none
+    extra: Optional[np.ndarray] = None  # (2, N_EXTRA): the extra inputs' spec (layout.EXTRA); X_COUNT 0: none
     aW1: Optional[np.ndarray] = None  # (2, Ha, E): a_nn's hidden layer
     ab1: Optional[np.ndarray] = None  # (2, Ha)
     aw2: Optional[np.ndarray] = None  # (2, Ha)
@@ -150,7 +141,7 @@ class MBNNArrays:
 
     def __post_init__(self) -> None:
         E = self.W1.shape[-1] - 4
-        defaults = {"extra": np.zeros((2, K.N_EXTRA)), "aW1": np.zeros((2, 1, E)), "ab1": np.zeros((2, 1)),
+        defaults = {"extra": np.zeros((2, L.N_EXTRA)), "aW1": np.zeros((2, 1, E)), "ab1": np.zeros((2, 1)),
                     "aw2": np.zeros((2, 1)), "ab2": np.zeros(2), "alin": np.zeros((2, E)), "ascale": np.ones((2, 2))}
         for name, value in defaults.items():
             if getattr(self, name) is None:
@@ -159,7 +150,7 @@ class MBNNArrays:
     @staticmethod
     def empty() -> "MBNNArrays":
         return MBNNArrays(np.zeros((2, 3, 1, 4)), np.zeros((2, 3, 1)), np.zeros((2, 3, 1)), np.zeros((2, 3)),
-                          np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, K.N_PRIOR)), np.zeros(2))
+                          np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, L.N_PRIOR)), np.zeros(2))
 
 
 @dataclass
@@ -242,12 +233,12 @@ class Loop:
         The loop is stable iff every eigenvalue lies inside the unit circle.
         """
         c = self.controller_vector()
-        kp, ki, kx, alpha, beta = c[K.C_KP], c[K.C_KI], c[K.C_KX], c[K.C_ALPHA], c[K.C_BETA]
+        kp, ki, kx, alpha, beta = c[L.C_KP], c[L.C_KI], c[L.C_KX], c[L.C_ALPHA], c[L.C_BETA]
         J, B, dt = self.nominal.J, self.nominal.B, self.dt
         a = math.exp(-B * dt / J)
         b, cx = (1.0 - a) / B, J / B * (1.0 - a)  # v' = a v + b u; x' = x + cx v + (dt - cx) / B u
         # rows: xh_k, vh_k as combinations of s[k]
-        if c[K.C_ESTIMATOR] > 0.5:
+        if c[L.C_ESTIMATOR] > 0.5:
             xh = np.array([alpha, 0.0, 1.0 - alpha, (1.0 - alpha) * dt, 0.0])
             vh = np.array([beta / dt, 0.0, -beta / dt, 1.0 - beta, 0.0])
         else:
@@ -262,15 +253,15 @@ class Loop:
     def controller_vector(self) -> np.ndarray:
         kp, ki = self.controller.gains(self.nominal)
         alpha, beta = alpha_beta_gains(self.sensors.filter_bandwidth_hz, self.dt)
-        c = np.zeros(K.N_CTRL)
-        c[K.C_KP], c[K.C_KI] = kp, ki
-        c[K.C_KX] = 2 * math.pi * self.controller.position_bandwidth_hz if self.controller.position_loop else 0.0
+        c = np.zeros(L.N_CTRL)
+        c[L.C_KP], c[L.C_KI] = kp, ki
+        c[L.C_KX] = 2 * math.pi * self.controller.position_bandwidth_hz if self.controller.position_loop else 0.0
         if self.controller.feedforward:
-            c[K.C_FFJ], c[K.C_FFB] = self.nominal.J, self.nominal.B
-        c[K.C_UMAX] = self.controller.force_limit or 0.0
-        c[K.C_ALPHA], c[K.C_BETA] = alpha, beta
-        c[K.C_ESTIMATOR] = 1.0 if self.sensors.estimator == "alpha_beta" else 0.0
-        c[K.C_BLU] = self.sensors.blu if self.sensors.quantization else 0.0
+            c[L.C_FFJ], c[L.C_FFB] = self.nominal.J, self.nominal.B
+        c[L.C_UMAX] = self.controller.force_limit or 0.0
+        c[L.C_ALPHA], c[L.C_BETA] = alpha, beta
+        c[L.C_ESTIMATOR] = 1.0 if self.sensors.estimator == "alpha_beta" else 0.0
+        c[L.C_BLU] = self.sensors.blu if self.sensors.quantization else 0.0
         return c
 
 

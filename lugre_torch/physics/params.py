@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from typing import List
 
 from ..errors import ConfigError, require
+from .layout import N_RIPPLE
 
 
 def _finite(path: str, obj) -> None:
@@ -52,7 +53,7 @@ class LuGre:
         return self
 
 
-MAX_RIPPLE_HARMONICS = 4  # physics._kernels.N_RIPPLE
+MAX_RIPPLE_HARMONICS = N_RIPPLE  # the plant vector's ripple fields (physics.layout)
 
 
 @dataclass

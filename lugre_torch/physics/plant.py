@@ -16,9 +16,10 @@ import numpy as np
 import torch
 
 from . import _kernels as K
+from . import layout as L
 from ..errors import ConfigError, require
 from .integrate import IntegratorConfig
-from .params import MAX_RIPPLE_HARMONICS, Effects, LuGre, Stage, StribeckSwitch
+from .params import Effects, LuGre, Stage, StribeckSwitch
 
 Tensor = torch.Tensor
 
@@ -52,22 +53,14 @@ def ripple_force(x, effects: Effects):
 
 
 def plant_vector(stage: Stage, switch: StribeckSwitch) -> np.ndarray:
-    """Pack a plant (its effects too) and its Stribeck switch into the kernels' parameter vector."""
+    """Pack a plant (its effects too) and its Stribeck switch into the kernels' parameter vector (``layout.PLANT``)."""
     f, e = stage.friction, stage.effects
-    assert K.N_RIPPLE == MAX_RIPPLE_HARMONICS
-    vec = np.zeros(K.N_PLANT)
-    vec[K.P_CVAR], vec[K.P_CWAVE], vec[K.P_DRIFT] = e.coulomb_variation, e.coulomb_wavelength, e.drift_rate
-    vec[K.P_NEGC], vec[K.P_NEGS], vec[K.P_PITCH] = e.negative_coulomb, e.negative_static, e.pitch
-    vec[K.P_RIPPLE:K.P_RIPPLE + len(e.ripple_amplitude)] = e.ripple_amplitude
-    vec[K.P_RIPPLE + K.N_RIPPLE:K.P_RIPPLE + K.N_RIPPLE + len(e.ripple_phase)] = e.ripple_phase
-    vec[K.P_J], vec[K.P_B] = stage.J, stage.B
-    vec[K.P_FS], vec[K.P_FC], vec[K.P_VS] = f.Fs, f.Fc, f.vs
-    vec[K.P_S0], vec[K.P_S1], vec[K.P_S2], vec[K.P_DELTA] = f.sigma0, f.sigma1, f.sigma2, f.stribeck_exponent
-    vec[K.P_MODE] = 1.0 if switch.mode == "paper" else 0.0
-    vec[K.P_VEXIT] = switch.exit_velocity(f)
-    vec[K.P_VSTILL] = switch.standstill_velocity
-    vec[K.P_REARM] = switch.rearm_time
-    return vec
+    return L.PLANT.vector(J=stage.J, B=stage.B, FS=f.Fs, FC=f.Fc, VS=f.vs, S0=f.sigma0, S1=f.sigma1, S2=f.sigma2,
+                          DELTA=f.stribeck_exponent, MODE=1.0 if switch.mode == "paper" else 0.0,
+                          VEXIT=switch.exit_velocity(f), VSTILL=switch.standstill_velocity, REARM=switch.rearm_time,
+                          CVAR=e.coulomb_variation, CWAVE=e.coulomb_wavelength, NEGC=e.negative_coulomb,
+                          NEGS=e.negative_static, DRIFT=e.drift_rate, PITCH=e.pitch, RIPPLE=e.ripple_amplitude,
+                          RIPPLE_PHASE=e.ripple_phase)
 
 
 @dataclass

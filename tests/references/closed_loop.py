@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 
 from lugre_torch.physics import _kernels as K
+from lugre_torch.physics import layout as L
 from lugre_torch.physics.loop import ClosedLoopResult, Loop
 from lugre_torch.physics.plant import check_steps
 
@@ -44,32 +45,32 @@ def run_closed_loop_external(loop: Loop, v_ref, a_ref, x_ref, compensate: Callab
     latched, still = False, 0.0
     xh = vh = 0.0
     integ = 0.0
-    umax = ctrl[K.C_UMAX]
+    umax = ctrl[L.C_UMAX]
     h, errp, steps = 0.0, 1.0, 0
     for k in range(n):
         t = k * dt
         latched, still = K.update_switch(v, latched, still, p, dt)
         s = not latched
         xm = x + pos_noise[k]
-        if ctrl[K.C_BLU] > 0.0:
-            xm = ctrl[K.C_BLU] * math.floor((xm + off) / ctrl[K.C_BLU]) - off
-        if ctrl[K.C_ESTIMATOR] > 0.5:
+        if ctrl[L.C_BLU] > 0.0:
+            xm = ctrl[L.C_BLU] * math.floor((xm + off) / ctrl[L.C_BLU]) - off
+        if ctrl[L.C_ESTIMATOR] > 0.5:
             if k == 0:
                 xh, vh = xm, 0.0
             else:
                 xp = xh + dt * vh
                 res = xm - xp
-                xh = xp + ctrl[K.C_ALPHA] * res
-                vh = vh + ctrl[K.C_BETA] / dt * res
+                xh = xp + ctrl[L.C_ALPHA] * res
+                vh = vh + ctrl[L.C_BETA] / dt * res
             vm = vh + vel_noise[k]
         else:
             xh = xm
             vm = v + vel_noise[k]
-        vcmd = v_ref[k] + ctrl[K.C_KX] * (x_ref[k] - xh)
+        vcmd = v_ref[k] + ctrl[L.C_KX] * (x_ref[k] - xh)
         e = vcmd - vm
-        integ += ctrl[K.C_KI] * dt * e
-        u_fb = ctrl[K.C_KP] * e + integ
-        u_ff = ctrl[K.C_FFJ] * a_ref[k] + ctrl[K.C_FFB] * v_ref[k]
+        integ += ctrl[L.C_KI] * dt * e
+        u_fb = ctrl[L.C_KP] * e + integ
+        u_ff = ctrl[L.C_FFJ] * a_ref[k] + ctrl[L.C_FFB] * v_ref[k]
         comp = float(compensate(vm, t, xm) if with_position else compensate(vm, t))
         u = u_fb + u_ff + comp
         if umax > 0.0:

@@ -1,11 +1,13 @@
 """lugre_torch: differentiable simulation and learning of LuGre friction compensation.
 
-Three layers, imports pointing down only:
+Layers, imports pointing down only (``tests/test_layers.py``):
 - ``lugre_torch.physics``: the stage (LuGre friction, the stiff-stable plant), sensors,
-  commands and the 2 kHz servo loop (what would be hardware);
+  commands and the 2 kHz servo loop (what would be hardware), its vectors declared in ``physics.layout``;
 - ``lugre_torch.learning``: linear-recurrence scans, the LuGre MBNN, records, the
   nominal-plant objective of Fig. 5, identification, optimizers, ``fit``, checkpoints;
-- ``lugre_torch.experiments``: the bodies of ``scripts/*.py``, reports, plots, config plumbing.
+- ``lugre_torch.deploy`` (the exported step: C99, ONNX) and ``lugre_torch.report`` (tables, figures);
+- ``lugre_torch.experiments``: the bodies of ``scripts/*.py``; ``lugre_torch.bench``: the speed figures;
+- ``lugre_torch.cli``: the config store, one-line errors and run-directory guards the scripts call.
 
 The names below are what a script of one's own needs; SI units throughout
 (m, m/s, N, s), tracking errors in mm/s, costs in (mm/s)^2.

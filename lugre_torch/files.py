@@ -34,3 +34,6 @@ def save_figure(fig, path: Path, **kwargs) -> None:
     """``fig.savefig(path)``, atomically (the format from the final name's suffix)."""
     with atomic(path) as tmp:
         fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
+
+
+JOB_ERROR = "error.json"  # a failed sweep job's marker, in its own job directory: {"job", "overrides", "error", "code"}

@@ -8,7 +8,7 @@ from pathlib import Path
 import hydra
 
 from lugre_torch.experiments.compensate import CompensateConfig, main
-from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
+from lugre_torch.cli.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
+from lugre_torch.cli.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.export import refuse_blend_name
 from lugre_torch.experiments.simulate import SimulateConfig, main
 

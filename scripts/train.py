@@ -7,7 +7,7 @@ from pathlib import Path
 
 import hydra
 
-from lugre_torch.experiments.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
+from lugre_torch.cli.config import check_overrides, exit_if_jobs_failed, run_task, to_schema
 from lugre_torch.experiments.train import main
 from lugre_torch.learning.fit import TrainConfig
 

@@ -26,7 +26,7 @@ from pathlib import Path
 # variables read when an interpreter or a library starts: a run with other values needs a fresh interpreter
 STARTUP_PREFIXES = ("PYTHON", "NUMBA_", "OMP_", "MKL_", "OPENBLAS_", "TORCH_", "CUDA_", "LD_", "MPLBACKEND")
 PREIMPORT = ("numpy", "scipy.signal", "scipy.io", "scipy.integrate", "torch", "numba", "omegaconf", "hydra",
-             "hydra.core.config_store", "lugre_torch", "lugre_torch.experiments.config", "lugre_torch.experiments.store",
+             "hydra.core.config_store", "lugre_torch", "lugre_torch.cli.config", "lugre_torch.cli.store",
              "matplotlib.pyplot", "tqdm", "torch.utils.tensorboard")
 SERVER_ENV = {k: v for k, v in os.environ.items() if k not in ("PYTHONWARNINGS", "HYDRA_FULL_ERROR")}
 

@@ -193,7 +193,7 @@ def test_data_config_refuses_non_finite_gains(key, value):
     from omegaconf import OmegaConf
 
     from lugre_torch.errors import ConfigError
-    from lugre_torch.experiments.config import to_schema
+    from lugre_torch.cli.config import to_schema
     from lugre_torch.learning.fit import TrainConfig
 
     data = OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml"))

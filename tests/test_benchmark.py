@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import scriptrun
-from lugre_torch.experiments import bench_sweep
+from lugre_torch.bench import sweep as bench_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "benchmark.py"

@@ -1,6 +1,6 @@
 """One source of truth for defaults: every script's composed Hydra config equals its schema's defaults.
 
-The values live in the dataclasses (registered in Hydra's ConfigStore by ``experiments.store``); the
+The values live in the dataclasses (registered in Hydra's ConfigStore by ``cli.store``); the
 YAML files only pick group options. So ``ReproduceConfig()`` in Python and ``scripts/reproduce.py``
 run the same experiment, and ``RegionConfig(name="reverse")`` is ``region=reverse``.
 Also: each named variant in ``configs/experiment/`` composes and trains for one epoch.
@@ -17,7 +17,7 @@ import scriptrun
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from lugre_torch.experiments import store
+from lugre_torch.cli import store
 from lugre_torch.learning.optim import OptimConfig
 from lugre_torch.learning.records import RegionConfig
 from lugre_torch.physics.params import drifted_table1

@@ -27,7 +27,7 @@ import torch
 
 from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
 from lugre_torch.learning.checkpoint import load_model, save_checkpoint
-from lugre_torch.learning.export import BLENDS, STEPS, StepSpec, c_header, c_source, onnx_model, single_arrays
+from lugre_torch.deploy import BLENDS, STEPS, StepSpec, c_header, c_source, onnx_model, single_arrays
 from lugre_torch.learning.fit import TrainConfig
 from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from lugre_torch.learning.records import RegionConfig
@@ -448,7 +448,7 @@ def test_blend_keys_are_compensate_s():
 
     from hydra import compose, initialize_config_dir
 
-    from lugre_torch.experiments import store  # noqa: F401 - the schemas and group options in the ConfigStore
+    from lugre_torch.cli import store  # noqa: F401 - the schemas and group options in the ConfigStore
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         blend = dict(compose(config_name="compensate").blend)
@@ -497,8 +497,8 @@ def test_outside_text_cannot_break_the_generated_c(tmp_path, models):
     (strict C99, -Werror) compiles, none of it stands in the comment as typed, and it decodes back exactly."""
     from urllib.parse import unquote
 
-    from lugre_torch.learning import export as E
-    from lugre_torch.learning.export import NETWORK, comment_text
+    from lugre_torch.deploy import step as E
+    from lugre_torch.deploy import NETWORK, comment_text
 
     assert unquote(comment_text(NASTY)) == NASTY
     assert not set(comment_text(NASTY)) & set("*?\\\n\t\"")
@@ -682,8 +682,8 @@ def emps_record():
 def check_network_export(out: Path, checkpoint: Path, tmp_path: Path) -> None:
     """export.py checkpoint=: the C (strict C99) and the ONNX step equal the torch model on the whole record to
     1e-9; the timing harness of the pair's benchmark runs it (its force sums are the step's)."""
-    from lugre_torch.experiments.bench_export import c_step_timings
-    from lugre_torch.learning.export import NETWORK
+    from lugre_torch.bench.export import c_step_timings
+    from lugre_torch.deploy import NETWORK
 
     log = emps_record()
     info = json.loads((out / "export.json").read_text())

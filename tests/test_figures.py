@@ -1,4 +1,4 @@
-"""The figures' words and layout (experiments.plots, experiments.plots_recorded, physics.commands labels): every
+"""The figures' words and layout (report.plots, report.plots_recorded, physics.commands labels): every
 legend lies outside every panel (off the data) and inside the figure; a recorded log's cost figure has no threshold
 line and calls its second curve validation; friction_map.png's axes ignore outliers; command labels are rounded.
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from lugre_torch.experiments import plots, plots_recorded
+from lugre_torch.report import plots, plots_recorded
 from lugre_torch.physics.commands import format_number, make_command, motion_start, sine, time_grid
 
 N, ROWS = 400, 3

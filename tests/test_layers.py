@@ -1,8 +1,10 @@
-"""The package's three layers, read from the source: imports point down only and never close a circle.
+"""The package's layers, read from the source: imports point down only and never close a circle.
 
-physics (what would be hardware) < learning (the MBNN and its training) < experiments (the script
-bodies); ``lugre_torch.errors`` and ``lugre_torch.files`` are below all three, and ``lugre_torch/__init__.py`` (the public API)
-above them. Every import counts, also one inside a function.
+errors and files (the ground floor) < physics (what would be hardware) < learning (the MBNN and its training) <
+deploy (the exported step: C99, ONNX) and report (tables, figures), which import neither each other nor anything
+above < experiments (the script bodies) < bench (the speed figures, which time the experiments) < cli (the config
+store, run-directory guards, sweep callbacks: what the scripts call); ``lugre_torch/__init__.py`` (the public
+API) above them all. Every import counts, also one inside a function.
 """
 from __future__ import annotations
 
@@ -10,7 +12,8 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "lugre_torch"
-RANK = {"errors": 0, "files": 0, "physics": 1, "learning": 2, "experiments": 3}
+RANK = {"errors": 0, "files": 0, "physics": 1, "learning": 2, "deploy": 3, "report": 3, "experiments": 4,
+        "bench": 5, "cli": 6}
 
 
 def module_name(path: Path) -> str:
@@ -50,8 +53,8 @@ def layer(mod: str) -> str | None:
     return parts[1] if len(parts) > 1 else None  # None: the package itself (the public API)
 
 
-def test_the_three_layers_exist_as_subpackages():
-    for sub in ("physics", "learning", "experiments"):
+def test_the_layers_exist_as_subpackages():
+    for sub in [name for name, rank in RANK.items() if rank > 0]:
         assert (PKG / sub / "__init__.py").is_file()
     flat = sorted(p.name for p in PKG.glob("*.py"))
     assert flat == ["__init__.py", "errors.py", "files.py"], flat
@@ -65,7 +68,8 @@ def test_imports_point_down_only():
             continue
         for dep in deps:
             there = layer(dep)
-            if there is None or RANK[there] > RANK[here]:
+            # up, or sideways into another package of the same rank (deploy <-> report)
+            if there is None or RANK[there] > RANK[here] or (RANK[there] == RANK[here] > 0 and there != here):
                 bad.append(f"{mod} -> {dep}")
     assert not bad, "imports that point up: " + ", ".join(sorted(bad))
 

@@ -15,7 +15,7 @@ import pytest
 
 SCRIPT = r"""
 import json, resource, torch
-from lugre_torch.experiments.memory import keep_freed_memory
+from lugre_torch.cli.memory import keep_freed_memory
 
 def faults_per_allocation(n=5 * 10 ** 6, repeats=5, untimed=10):  # 40 MB of float64
     for _ in range(untimed):

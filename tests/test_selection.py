@@ -319,7 +319,7 @@ def test_reproduce_config_rejects_bad_selection_settings(change, field):
     from omegaconf import OmegaConf
 
     from lugre_torch.errors import ConfigError
-    from lugre_torch.experiments.config import to_schema
+    from lugre_torch.cli.config import to_schema
     from lugre_torch.experiments.reproduce import ReproduceConfig
     from lugre_torch.learning.mbnn import MBNNConfig
 

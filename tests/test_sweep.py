@@ -4,7 +4,7 @@ The launcher sweeps are two one-epoch trainings (seed=0,1) in real parallel proc
 two launchers must give each seed the same cost (jobs that shared or clobbered state would not), the seeds
 must differ, each job's TensorBoard HParams record must hold its own metrics.json cost, and summarize.py's
 means and standard deviations must equal numpy's over the jobs' own files. The Table 2-5 verdicts are
-checked against the paper's published reductions (lugre_torch.experiments.paper is not used for that).
+checked against the paper's published reductions (lugre_torch.report.paper is not used for that).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lugre_torch.experiments.bench_sweep import plugin_installed
+from lugre_torch.bench.sweep import plugin_installed
 from test_scripts import TINY_TRAIN, assert_one_line_error, run
 
 HAVE_LAUNCHERS = all(plugin_installed(m)
@@ -209,7 +209,7 @@ def test_failed_jobs_reads_only_this_sweeps_markers(tmp_path):
     import os
     import time
 
-    from lugre_torch.experiments.sweep import FailedJobs, failed_jobs, record_failed_job, sweep_failure_line
+    from lugre_torch.cli.sweep import FailedJobs, failed_jobs, record_failed_job, sweep_failure_line
 
     for n in (0, 1, 2):
         (tmp_path / str(n) / ".hydra").mkdir(parents=True)

@@ -351,13 +351,13 @@ def evaluate(cfg: CompensateConfig, nets: Networks, progress: bool = True) -> tu
 
 def write_outputs(cfg: CompensateConfig, out: Path, results: dict, runs: dict, progress: bool = True) -> str:
     """results.json, results.md and (cfg.plots) fig11-14.png; returns the Markdown."""
-    from .report import results_markdown
+    from ..report.tables import results_markdown
 
     write_text(out / "results.json", json.dumps(results, indent=2))
     md = results_markdown(results)
     write_text(out / "results.md", md)
     if cfg.plots:
-        from .plots import compensation_figures
+        from ..report.plots import compensation_figures
 
         compensation_figures(runs, cfg.cases, out)
     if progress:

@@ -24,7 +24,7 @@ from ..files import write_text
 from ..physics.integrate import IntegratorConfig
 from ..physics.metrics import paired
 from .compensate import CompensateConfig, Networks, evaluate, networks_from_checkpoints
-from .report import pm
+from ..report.tables import pm
 
 CHECKED = ["mbnn", "oracle", "identified_lugre"]  # the columns whose convergence is required
 

@@ -367,7 +367,7 @@ def main(cfg: EvaluateConfig, out: Path) -> dict:
         lines.append(f"| {name} | " + " | ".join(f"{m[k]:.4g}" for k in METRICS) + " |")
     (out / "evaluation.md").write_text("\n".join(lines) + "\n")
     if cfg.plots:
-        from .plots_recorded import plot_friction_maps, plot_simulations
+        from ..report.plots_recorded import plot_friction_maps, plot_simulations
 
         s = slice(k0, k1)
         plot_simulations(log.t[s], {"force": log.force[s], "velocity": log.v[s], "position": log.q[s]}, sims,

@@ -8,12 +8,12 @@ Two ways in:
   its run directory) or else from beside the checkpoints (reproduce writes ``selected_start.pt``,
   ``selected_reverse.pt`` and ``results.json`` into one run directory); without one, time, 0.4 s, 0.6 s.
   A value given on the command line (``blend.t1=0.3``) always wins.
-- ``checkpoint=``: one network alone (``learning.export.NETWORK``), of any region, e.g. one trained on a
+- ``checkpoint=``: one network alone (``deploy.NETWORK``), of any region, e.g. one trained on a
   recorded log (``scripts/train.py data=emps region=all``), at its own sample time (the record's) and with
   its own inputs; F = T_f, clipped at ``blend.estimate_limit_fs`` times the Fs of the friction it was built
   on (its identified LuGre). No blend.
 
-Writes into the run directory ``lugre_mbnn.h``, ``lugre_mbnn.c`` (``learning.export.c_header``,
+Writes into the run directory ``lugre_mbnn.h``, ``lugre_mbnn.c`` (``deploy.c_header``,
 ``c_source``), ``lugre_mbnn.onnx`` (``onnx_model``) and ``export.json``. Everything is generated
 and checked in memory first, then each file is written under a temporary name and renamed, so a
 failure leaves no half-written file.
@@ -30,8 +30,9 @@ from pathlib import Path
 from typing import Optional
 
 from ..errors import ConfigError, require
-from ..learning.export import (BLENDS, NETWORK, ONNX_IR_VERSION, ONNX_OPSET, SLOT_NAMES, StepSpec, _step_signature,
-                               c_header, c_source, onnx_model, single_arrays)
+from ..deploy import (BLENDS, NETWORK, ONNX_IR_VERSION, ONNX_OPSET, SLOT_NAMES, StepSpec, c_header, c_source,
+                      onnx_model, single_arrays)
+from ..deploy.step import _step_signature
 from ..physics import layout as L
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors

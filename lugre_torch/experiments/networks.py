@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..errors import ConfigError, require
 from ..learning.checkpoint import load_checkpoint, model_from_checkpoint
-from ..learning.export import BLENDS, SLOT_NAMES, single_arrays
+from ..deploy import BLENDS, SLOT_NAMES, single_arrays
 from ..learning.mbnn import LuGreMBNN, pair_arrays
 from ..physics.loop import MBNNArrays
 

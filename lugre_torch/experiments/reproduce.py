@@ -34,7 +34,7 @@ from ..learning.records import Records, RegionConfig, record
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
 from .baselines import BlendConfig, identified_prior, mbnn_compensator
-from .report import cell_reduction
+from ..report.tables import cell_reduction
 from .compensate import (CaseConfig, CompensateConfig, Networks, PhaseConfig, RobustnessConfig, _default_cases,
                          evaluate, lineup, write_outputs)
 from .selection import RoundsConfig, SelectionConfig, Validator, best, choose, rule_text

@@ -88,7 +88,7 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
     cmd = make_command(c.name, t, c.amplitude_mm_s, c.rate, c.frequency_hz, c.start_time)
     arrays, label = None, cfg.compensator
     if cfg.compensator == "mbnn":  # compensation[k]: the networks' force from v_meas[k] at t[k]
-        from ..learning.export import BLENDS
+        from ..deploy import BLENDS
         from .networks import load_networks, network_arrays
 
         kind = BLENDS[cfg.blend.default][0]
@@ -110,7 +110,7 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
     }
     save_trajectory(out / "trajectory.npz", res, loop, offsets=offsets)
     if cfg.plot:
-        from .plots import plot_trajectory
+        from ..report.plots import plot_trajectory
 
         plot_trajectory(res, out / "trajectory.png", title=f"{cmd.label}, compensator: {label}", phases=True)
     write_text(out / "summary.json", json.dumps(summary, indent=2))

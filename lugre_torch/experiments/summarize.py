@@ -30,7 +30,7 @@ from typing import Any, Optional
 import yaml
 
 from ..errors import ConfigError, require
-from .paper import PAPER
+from ..report.paper import PAPER
 
 SCRIPTS = ("train", "reproduce", "compensate")
 # Tables 2-5: (cell id, results.json case, region, index); the cell id names the paper's table
@@ -83,7 +83,7 @@ def _number(x: Any) -> float:
 def table_cells(results: dict) -> dict[str, Any]:
     """The Table 2-5 cells of a results.json: reduction % (paired over the encoder phases) and its 95 % half-width,
     the MBNN's error (mm/s, the phase mean) and its half-width, beats the paper (at the interval's worse end)."""
-    from .report import cell_reduction
+    from ..report.tables import cell_reduction
 
     out: dict[str, Any] = {}
     cases = results["cases"]
@@ -136,7 +136,7 @@ def _job_script(hydra_dir: Path) -> Optional[str]:
 
 def _job_error(job: Path) -> Optional[str]:
     """The one-line error of a sweep job that failed (its error.json), or None."""
-    from .sweep import JOB_ERROR
+    from ..files import JOB_ERROR
 
     try:
         return str(json.loads((job / JOB_ERROR).read_text()).get("error", "see its log"))

@@ -372,8 +372,8 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
                   f"last finite checkpoint (epoch {result.epochs}) is kept in {out / CHECKPOINT}", flush=True)
             return 3, None
         history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
-        from .plots import plot_cost, plot_friction_estimate
-        from .plots_recorded import plot_windows
+        from ..report.plots import plot_cost, plot_friction_estimate
+        from ..report.plots_recorded import plot_windows
 
         plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'",
                   recorded=prep is not None)

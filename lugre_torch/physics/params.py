@@ -1,7 +1,7 @@
 """Physical parameter sets of the stage and its LuGre friction (SI units).
 
 These dataclasses are both the physics layer's parameter objects and the
-schemas of the Hydra ``plant`` config group (registered by ``lugre_torch.experiments.store``).
+schemas of the Hydra ``plant`` config group (registered by ``lugre_torch.cli.store``).
 Defaults are the paper's Table 1.
 """
 from __future__ import annotations

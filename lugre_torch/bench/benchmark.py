@@ -55,8 +55,8 @@ from ..physics.integrate import IntegratorConfig
 from ..physics.commands import CommandConfig, check_sampling, command_frequency_hz, make_command, time_grid
 from ..physics.loop import CLOSED_LOOP_BYTES_PER_SAMPLE, Controller, Loop, PlantConfig, run_closed_loop
 from ..physics.sensors import Sensors
-from .bench_export import ExportBenchConfig
-from .bench_sweep import SweepBenchConfig, sweep_benchmark
+from .export import ExportBenchConfig
+from .sweep import SweepBenchConfig, sweep_benchmark
 
 DEVICES = ("cpu", "cuda")
 
@@ -105,7 +105,7 @@ class BenchmarkConfig:
                 f"an integer >= step_repeats = {self.step_repeats} (each round times at least one)",
                 self.scan_repeats)
         if self.phase_count is not None:
-            from .compensate import PhaseConfig
+            from ..experiments.compensate import PhaseConfig
 
             PhaseConfig(count=self.phase_count).validate("phase_count")
         if self.threads is not None:
@@ -199,8 +199,8 @@ def phase_tables_timing(cfg: BenchmarkConfig) -> tuple[dict, dict]:
     import torch
 
     from ..learning.mbnn import LuGreMBNN, MBNNConfig
-    from .baselines import identified_prior
-    from .compensate import CompensateConfig, Networks, evaluate
+    from ..experiments.baselines import identified_prior
+    from ..experiments.compensate import CompensateConfig, Networks, evaluate
 
     ccfg = CompensateConfig(plant=cfg.plant, sensors=cfg.sensors, controller=cfg.controller)
     phase = ccfg.phase if cfg.phase_count is None else dataclasses.replace(ccfg.phase, count=cfg.phase_count)
@@ -360,12 +360,12 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
         checks.update(sweep["checks"])
     export_targets = {}
     if cfg.export.enabled:
-        from .bench_export import export_timings
+        from .export import export_timings
 
         t_ex, s_ex, figures_ex, export_targets = export_timings(cfg.export, cfg.plant, loop, cfg.command, out, cfg.seed)
         timings, sizes, figures = {**timings, **t_ex}, {**sizes, **s_ex}, {**figures, **figures_ex}
     if cfg.recorded:
-        from .bench_recorded import recorded_figures, recorded_timings
+        from .recorded import recorded_figures, recorded_timings
 
         t_rec, s_rec = recorded_timings(cfg, _timed, _summary)
         timings, sizes = {**timings, **t_rec}, {**sizes, **s_rec}

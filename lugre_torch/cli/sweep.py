@@ -24,6 +24,8 @@ from typing import Any
 
 from hydra.experimental.callback import Callback
 
+from ..files import JOB_ERROR  # a failed job's marker, in its own job directory
+
 LAUNCHER_GROUP = "hydra/launcher"
 EXTRA_HINT = 'joblib and submitit_* need the sweep extra: pip install -e ".[sweep]"'
 
@@ -73,7 +75,6 @@ def check_launcher(argv: list[str] | None = None, config_dir: Path | None = None
         sys.exit(2)
 
 
-JOB_ERROR = "error.json"  # a failed job's marker, in its own job directory: {"job", "overrides", "error", "code"}
 FAILED_JOBS: list[dict] = []  # the failed jobs of this process's sweep, filled by FailedJobs.on_multirun_end
 
 

@@ -231,7 +231,7 @@ def _remove_if_untouched(out: Path) -> None:
 
 def group_options(config_dir: Path, group: str) -> list[str] | None:
     """The options of a config group: its YAML files under ``config_dir`` and its ConfigStore entries
-    (``experiments.store``); None if there is no such group."""
+    (``cli.store``); None if there is no such group."""
     from hydra.core.config_store import ConfigStore
 
     names = set()

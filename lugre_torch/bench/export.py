@@ -121,7 +121,7 @@ def c_step_timings(spec, v_meas: np.ndarray, x_meas: np.ndarray, calls: int, wor
     """The generated C of ``spec`` compiled with the harness (``cc -std=c99 -O2``) and run for ``calls`` calls over
     the record (reset at each pass): {"step_ns", "timer_ns" (int64 arrays of ``calls``), "loop_total_ns",
     "force_sums" (the timed and the untimed calls' sums of forces, N)}."""
-    from ..learning.export import c_header, c_source
+    from ..deploy import c_header, c_source
 
     work.mkdir(parents=True, exist_ok=True)
     (work / "lugre_mbnn.h").write_text(c_header(spec))
@@ -144,7 +144,7 @@ def onnx_step_timings(spec, v_meas: np.ndarray, x_meas: np.ndarray, calls: int, 
     and p99 of ``calls`` timed runs (s) after ``warmup`` untimed ones."""
     import onnxruntime as ort
 
-    from ..learning.export import onnx_model
+    from ..deploy import onnx_model
 
     so = ort.SessionOptions()
     so.intra_op_num_threads = so.inter_op_num_threads = 1
@@ -239,10 +239,10 @@ def export_timings(cfg: ExportBenchConfig, plant: PlantConfig, loop: Loop, comma
     """(timings, sizes, figures, targets) of the exported step; see the module docstring."""
     import torch
 
-    from ..learning.export import NETWORK, StepSpec, single_arrays
+    from ..deploy import NETWORK, StepSpec, single_arrays
     from ..learning.mbnn import pair_arrays
     from ..physics.loop import Compensator
-    from .baselines import BlendParams, mbnn_compensator
+    from ..experiments.baselines import BlendParams, mbnn_compensator
 
     start, reverse = _models(plant, cfg.hidden, seed)
     spec = StepSpec(pair_arrays(start, reverse), "time", mbnn_compensator("mbnn_time", BlendParams(), plant), plant.dt)

@@ -20,14 +20,14 @@ from ..learning.optim import OPTIM_DEFAULTS, OptimConfig
 from ..learning.records import REGION_DEFAULTS, RegionConfig
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
-from .benchmark import BenchmarkConfig
-from .compensate import CompensateConfig
-from .convergence import ConvergenceConfig
-from .evaluate import EvaluateConfig
-from .export import ExportConfig
-from .reproduce import ReproduceConfig
-from .simulate import SimulateConfig
-from .summarize import SummarizeConfig
+from ..bench.benchmark import BenchmarkConfig
+from ..experiments.compensate import CompensateConfig
+from ..experiments.convergence import ConvergenceConfig
+from ..experiments.evaluate import EvaluateConfig
+from ..experiments.export import ExportConfig
+from ..experiments.reproduce import ReproduceConfig
+from ..experiments.simulate import SimulateConfig
+from ..experiments.summarize import SummarizeConfig
 
 SCHEMAS = {"train": TrainConfig, "simulate": SimulateConfig, "compensate": CompensateConfig,
            "reproduce": ReproduceConfig, "benchmark": BenchmarkConfig, "export": ExportConfig,

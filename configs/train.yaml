@@ -2,7 +2,7 @@
 #                         [resume=true hydra.run.dir=...]
 # This file picks the group options, whose values are their files' (configs/plant/table1.yaml, region/start.yaml,
 # optim/lm.yaml, ...), and the run directory; the rest are the schema's (lugre_torch.learning.fit.TrainConfig,
-# registered by lugre_torch.experiments.store).
+# registered by lugre_torch.cli.store).
 defaults:
   - train_schema
   - hydra/default  # configs/hydra/default.yaml: callbacks, run and sweep directories

@@ -24,7 +24,7 @@ from omegaconf import OmegaConf
 
 from lugre_torch import presets
 from lugre_torch.errors import ConfigError
-from lugre_torch.experiments import store
+from lugre_torch.cli import store
 from lugre_torch.learning.optim import OptimConfig
 from lugre_torch.learning.records import RegionConfig
 from lugre_torch.physics.loop import Controller, PlantConfig
@@ -149,7 +149,7 @@ def test_a_bad_preset_is_one_error_naming_the_key(tmp_path):
 
 
 def test_a_bad_group_file_is_one_line_naming_the_key_and_the_file(tmp_path, capsys):
-    from lugre_torch.experiments.config import check_overrides
+    from lugre_torch.cli.config import check_overrides
 
     (tmp_path / "region").mkdir()
     start = (CONFIGS / "region" / "start.yaml").read_text()
@@ -267,7 +267,7 @@ def test_a_new_plant_file_runs_simulate_through_hydras_search_path(tmp_path):
 
 
 def test_group_choices_come_from_the_files(capsys):
-    from lugre_torch.experiments.config import check_group_choices
+    from lugre_torch.cli.config import check_group_choices
 
     with pytest.raises(SystemExit) as exc:
         check_group_choices(CONFIGS, ["region=foo"])

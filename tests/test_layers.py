@@ -1,9 +1,10 @@
-"""The package's three layers, read from the source: imports point down only and never close a circle.
+"""The package's layers, read from the source: imports point down only and never close a circle.
 
-physics (what would be hardware) < learning (the MBNN and its training) < experiments (the script
-bodies); ``lugre_torch.errors``, ``lugre_torch.files`` and ``lugre_torch.presets`` (the group options' YAML files
-read onto their schemas) are below all three, and ``lugre_torch/__init__.py`` (the public API)
-above them. Every import counts, also one inside a function.
+errors, files and presets (the group options' YAML files read onto their schemas: the ground floor) < physics (what would be hardware) < learning (the MBNN and its training) <
+deploy (the exported step: C99, ONNX) and report (tables, figures), which import neither each other nor anything
+above < experiments (the script bodies) < bench (the speed figures, which time the experiments) < cli (the config
+store, run-directory guards, sweep callbacks: what the scripts call); ``lugre_torch/__init__.py`` (the public
+API) above them all. Every import counts, also one inside a function.
 """
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "lugre_torch"
-RANK = {"errors": 0, "files": 0, "presets": 0, "physics": 1, "learning": 2, "experiments": 3}
+RANK = {"errors": 0, "files": 0, "presets": 0, "physics": 1, "learning": 2, "deploy": 3, "report": 3, "experiments": 4,
+        "bench": 5, "cli": 6}
 
 
 def module_name(path: Path) -> str:
@@ -51,8 +53,8 @@ def layer(mod: str) -> str | None:
     return parts[1] if len(parts) > 1 else None  # None: the package itself (the public API)
 
 
-def test_the_three_layers_exist_as_subpackages():
-    for sub in ("physics", "learning", "experiments"):
+def test_the_layers_exist_as_subpackages():
+    for sub in [name for name, rank in RANK.items() if rank > 0]:
         assert (PKG / sub / "__init__.py").is_file()
     flat = sorted(p.name for p in PKG.glob("*.py"))
     assert flat == ["__init__.py", "errors.py", "files.py", "presets.py"], flat
@@ -66,7 +68,8 @@ def test_imports_point_down_only():
             continue
         for dep in deps:
             there = layer(dep)
-            if there is None or RANK[there] > RANK[here]:
+            # up, or sideways into another package of the same rank (deploy <-> report)
+            if there is None or RANK[there] > RANK[here] or (RANK[there] == RANK[here] > 0 and there != here):
                 bad.append(f"{mod} -> {dep}")
     assert not bad, "imports that point up: " + ", ".join(sorted(bad))
 
@@ -119,3 +122,48 @@ def test_the_library_does_not_import_the_tests_references():
             bad += [f"{module_name(path)} -> {n}" for n in names if n.split(".")[0] in ("references", "tests", "conftest")]
     assert not bad, bad
     assert (Path(__file__).parent / "references" / "plant_torch.py").is_file()
+
+
+def index_names() -> set[str]:
+    """The names ``physics.layout`` declares: the vectors' offsets and sizes, the compensator codes."""
+    from lugre_torch.physics import layout
+
+    names = {name for lay in layout.LAYOUTS for name in lay.constants()}
+    return names | {n for n in vars(layout) if n.startswith("COMP_")} | {"N_RIPPLE", "COMPENSATOR_KINDS",
+                                                                        "MBNN_KIND_CODES"}
+
+
+def private_constants(path: Path) -> list[str]:
+    """Index constants (``index_names``) a file takes from the private ``_kernels`` module: ``from ._kernels import
+    P_J`` or ``K.P_J`` on a name bound to that module."""
+    index = index_names()
+    tree = ast.parse(path.read_text())
+    aliases, found = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if (node.module or "").endswith("_kernels"):
+                found += [a.name for a in node.names if a.name in index]
+            for a in node.names:
+                if a.name == "_kernels":
+                    aliases.add(a.asname or a.name)
+        elif isinstance(node, ast.Import):
+            aliases |= {a.asname for a in node.names if a.name.endswith("._kernels") and a.asname}
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                and node.attr in index):
+            found.append(f"{node.value.id}.{node.attr}")
+    return found
+
+
+def test_no_module_takes_index_constants_from_the_private_kernels():
+    """The vectors' offsets come from ``physics.layout`` (declared once); ``_kernels`` is imported for its functions."""
+    paths = [p for p in PKG.rglob("*.py") if p.name != "_kernels.py"]
+    paths += list((Path(__file__).parent).rglob("*.py"))
+    bad = {str(p.relative_to(PKG.parent)): c for p in paths if (c := private_constants(p))}
+    assert not bad, bad
+
+
+def test_the_private_constants_rule_catches_both_forms(tmp_path):
+    f = tmp_path / "x.py"
+    f.write_text("from . import _kernels as K\nfrom ._kernels import P_J, closed_loop\nx = K.C_KP + K.closed_loop + K.GAMMA\n")
+    assert sorted(private_constants(f)) == ["K.C_KP", "P_J"]

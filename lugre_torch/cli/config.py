@@ -368,11 +368,20 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
     # where Hydra also looks for configs (a group file of one's own): every composition here looks there too
     search = [a for a in argv if a.lstrip("+").startswith("hydra.searchpath=")]
     variants = [v + search for v in variants]
+    given = _hydra_dir_overrides(argv)
     with initialize_config_dir(config_dir=str(config_dir), version_base="1.3", job_name=config_name):
         known: list[str] = []
-        for overrides in variants:
+        composed = None  # the first variant with Hydra's own config: _check_output_dir reads its run directory
+        for n, overrides in enumerate(variants):
             try:
-                cfg = compose(config_name=config_name, overrides=overrides)
+                cfg = None
+                if n == 0:
+                    try:
+                        cfg = composed = compose(config_name=config_name, overrides=overrides + given,
+                                                 return_hydra_config=True)
+                    except Exception:  # noqa: BLE001 - a bad hydra.* setting: reported as Hydra does, later
+                        cfg = None
+                cfg = cfg if cfg is not None else compose(config_name=config_name, overrides=overrides)
                 known = known or _keys(cfg)
                 _check_booleans(cfg, overrides)
             except Exception as exc:  # noqa: BLE001 - every composition error is bad input here
@@ -387,7 +396,7 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
         jobs = 1
         for _, _, values in sweeps:
             jobs *= len(values) + 1
-        _check_output_dir(config_name, base + search, argv, jobs)
+        _check_output_dir(config_name, base + search, argv, jobs, composed)
 
 
 def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:
@@ -414,17 +423,24 @@ def _multirun(argv: list[str]) -> bool:
     return any(a in ("-m", "--multirun") or a.replace(" ", "").lower() == "hydra.mode=multirun" for a in argv)
 
 
-def _check_output_dir(config_name: str, overrides: list[str], argv: list[str], jobs: int = 1) -> None:
+def _hydra_dir_overrides(argv: list[str]) -> list[str]:
+    """The command line's settings of Hydra's run, sweep and job directories."""
+    return [a for a in argv if a.startswith(("hydra.run.", "hydra.sweep.", "hydra.job."))]
+
+
+def _check_output_dir(config_name: str, overrides: list[str], argv: list[str], jobs: int = 1,
+                      composed=None) -> None:
     """One line and exit 2, before Hydra makes anything, when the run directory (``hydra.sweep.dir`` for a
     sweep) cannot be made or written (Hydra's own failure there is a traceback), or when it (a job directory
     ``<sweep dir>/<n>`` of the ``jobs`` of a sweep) holds a finished run and neither resume=true nor
-    overwrite=true is given (Hydra would rewrite that run's .hydra/ before the run could refuse)."""
+    overwrite=true is given (Hydra would rewrite that run's .hydra/ before the run could refuse). ``composed``:
+    the config of ``overrides`` and the directory settings with Hydra's own (composed here when None)."""
     from hydra import compose
 
     key = "hydra.sweep.dir" if _multirun(argv) else "hydra.run.dir"
-    given = [a for a in argv if a.startswith(("hydra.run.", "hydra.sweep.", "hydra.job."))]
     try:  # the directory as Hydra will resolve it (${now:...}, ${region.name}, ...)
-        cfg = compose(config_name=config_name, overrides=overrides + given, return_hydra_config=True)
+        cfg = composed if composed is not None else compose(
+            config_name=config_name, overrides=overrides + _hydra_dir_overrides(argv), return_hydra_config=True)
         path = Path(str(OmegaConf.select(cfg, key))).absolute()
     except Exception:  # noqa: BLE001 - a composition error is reported by the checks that follow
         return

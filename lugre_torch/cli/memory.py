@@ -1,9 +1,8 @@
 """Process-wide allocator setting for the torch fast path (called by every script, ``config.run_task``).
 
-Why: glibc's malloc serves a 5-15 MB tensor (one (hidden, 64 000) activation of the training step)
-with a fresh mmap and unmaps it on free, so every training step page-faults its working set in again:
-measured ~5 300 minor faults and ~15 ms of system time per step of 16 x 4000 samples, ~25 % of its
-wall time. Serving large blocks from the heap and never trimming it lets freed blocks be reused.
+Why: glibc's malloc serves a 5-15 MB tensor with a fresh mmap and unmaps it on free, so every training step
+page-faults its working set in again (measured in docs/benchmarks.md); heap blocks that are never trimmed are
+reused instead.
 """
 from __future__ import annotations
 

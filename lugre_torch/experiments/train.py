@@ -12,8 +12,9 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -228,183 +229,241 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
         for key, val in values.items():
             writer(epoch).add_scalar(f"train/{key}", val, epoch)
 
-    prep = None
-    use_folds = False
-    fit_kwargs: dict = {}
-    candidates: list[tuple[TrainConfig, dict | None]] = []  # (config, its plant rule's record)
-    if cfg.data.is_file:
-        from ..learning import log_training
-
-        cfg.validate()  # bad config before reading the file
-        candidate_configs(cfg)
-        require(not (cfg.resume and cfg.data.model_candidates), "resume",
-                "false with data.model_candidates (each candidate is a run of its own; data.model_candidates=[] "
-                "resumes one)", cfg.resume)
-        prep = log_training.prepare(cfg.data, cfg.region.name)
-        cfg = log_training.training_config(cfg, prep)
-        plants: dict = {}
-
-        def plant_rule(c: TrainConfig) -> tuple[TrainConfig, dict | None]:
-            """c with the validation rule's J, B (log_training.select_plant); the identified analytic LuGre it
-            compares depends on these model fields only (the nets start at zero correction)."""
-            if not (c.model.init == "identified" and c.model.identify_plant):  # false: the least-squares J, B
-                return c, None
-            key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1)
-            if key not in plants:
-                plants[key] = log_training.select_plant(c, prep)
-                flag, choice = plants[key]
-                print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
-                      f"(closed-loop validation cost {choice['validation_cost_reidentified_plant']:.4g} vs "
-                      f"{choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
-            flag, choice = plants[key]
-            return replace(c, model=replace(c.model, identify_plant=flag)), choice
-
-        folds: dict = {}  # data.anchors -> the folds (their training records carry the anchors)
-
-        def fold_sets(c: TrainConfig):
-            if c.data.anchors not in folds:
-                folds[c.data.anchors] = log_training.make_folds(prep, c.data, c.region.name)
-            return folds[c.data.anchors]
-
-        def plant_rule_folds(c: TrainConfig) -> tuple[TrainConfig, dict | None]:
-            """plant_rule with data.folds: the least-squares J, B (the simpler) unless the re-identified plant's
-            mean fold cost is lower by more than the paired interval (selection.choose)."""
-            if not (c.model.init == "identified" and c.model.identify_plant):
-                return c, None
-            key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1, c.data.anchors)
-            if key not in plants:
-                from .selection import choose
-
-                costs = log_training.fold_plant_costs(c, fold_sets(c), prep)
-                rows = [{"score": float(np.mean(costs[f])), "score_phases": costs[f], "flag": f} for f in (False, True)]
-                flag = choose(rows, 0)["flag"]
-                plants[key] = flag, {"rule": "the least-squares J, B unless the re-identified plant's identified "
-                                             "analytic LuGre has a lower mean fold cost beyond the paired interval",
-                                     "fold_costs_least_squares_plant": costs[False],
-                                     "fold_costs_reidentified_plant": costs[True],
-                                     "diff_ci95": rows[1]["diff_ci95"], "identify_plant": flag}
-                print(f"nominal plant by the fold rule: {'re-identified' if flag else 'least-squares'} J, B (mean "
-                      f"fold cost {rows[1]['score']:.4g} vs {rows[0]['score']:.4g} (mm/s)^2, difference "
-                      f"{rows[1]['diff_vs_reference']:+.3g} +- {rows[1]['diff_ci95']:.3g})")
-            flag, choice = plants[key]
-            return replace(c, model=replace(c.model, identify_plant=flag)), choice
-
-        use_folds = cfg.data.folds >= 2
-        if use_folds:
-            require(not cfg.resume, "resume", "false with data.folds (a fold run is several runs; data.folds=0 "
-                    "resumes one)", cfg.resume)
-            rule_of = plant_rule_folds
-            candidates = [rule_of(c) for c in (candidate_configs(cfg) if cfg.data.model_candidates else [cfg])]
-        else:
-            rule_of = plant_rule
-            if cfg.data.model_candidates:
-                candidates = [rule_of(c) for c in candidate_configs(cfg)]
-        if use_folds and cfg.data.model_candidates:  # the run's config is the chosen candidate's
-            plant_choice = None
-        else:
-            cfg, plant_choice = rule_of(cfg)
-        info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
-                "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
-                                                                                   prep.train_span[1] - 1)]}
-        from ..learning.closed_loop import closed_loop_cost
-
-        def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
-            return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
-
-        require(use_folds or not any("anchors" in c for c in cfg.data.model_candidates), "data.model_candidates",
-                "without 'anchors' unless data.folds >= 2 (a candidate's anchors change its training records; "
-                "data.anchors sets them for every candidate)", list(cfg.data.model_candidates))
-        train_records = log_training.with_anchors(prep.train, prep, cfg.data.anchors)
-        fit_kwargs = {"records": (train_records, prep.validation), "checkpoint_extra": info, "select": select,
-                      "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
-        print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
-              f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
-              f"{cfg.resolved_objective}")
+    plan = _plan_log(cfg) if cfg.data.is_file else None
+    cfg = plan.cfg if plan is not None else cfg
+    prep, plant_choice = (plan.prep, plan.plant_choice) if plan is not None else (None, None)
     model_selection = None
     try:
-        if prep is not None and use_folds:
-            from ..learning.closed_loop import loop_windows
-
-            def fit_of(c: TrainConfig, fold) -> dict:
-                def select_fold(model, nominal):
-                    return closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows)
-
-                return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
-                        "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}
-
-            def retrain_of(c: TrainConfig, epochs: int) -> dict:
-                whole, starts = log_training.whole_span(prep, c.data, c.region.name)
-                L = whole.u.shape[-1] - int(whole.start[0])
-                at = {}
-
-                def mark(epoch, model):
-                    at["epoch"] = epoch
-
-                def select_epoch(model, nominal):  # the chosen epoch's weights are the result (inf: not chosen)
-                    return select(model, nominal) if at["epoch"] == epochs else float("inf")
-
-                return {"records": (whole, prep.validation), "checkpoint_extra": info, "select": select_epoch,
-                        "snapshot": mark, "closed_loop": (prep.record_plant, loop_windows(prep.log, starts, L,
-                                                                                          c.data.warmup_s),
-                                                          prep.validation_windows)}
-
-            overrides = cfg.data.model_candidates or [{}]
-            picked = train_candidates_folds([c for c, _ in candidates], out, cfg_dict, overrides, fold_sets, fit_of,
-                                            retrain_of)
+        if plan is not None and (plan.use_folds or plan.candidates):
+            if plan.use_folds:
+                picked = train_candidates_folds([c for c, _ in plan.candidates], out, cfg_dict,
+                                                cfg.data.model_candidates or [{}], plan.fold_sets, *_fold_fits(plan))
+                failed = "training diverged on a fold for every one of data.model_candidates"
+            else:
+                picked = train_candidates([c for c, _ in plan.candidates], out, cfg_dict, cfg.data.model_candidates,
+                                          plan.fit_kwargs)
+                failed = f"training diverged for every one of data.model_candidates (their runs: {out / 'candidates'})"
             if picked is None:
-                print("error: training diverged on a fold for every one of data.model_candidates", flush=True)
+                print(f"error: {failed}", flush=True)
                 return 3, None
             cfg, result, model_selection = picked
-            plant_choice = candidates[model_selection["chosen"]][1]
-        elif candidates:
-            picked = train_candidates([c for c, _ in candidates], out, cfg_dict, cfg.data.model_candidates, fit_kwargs)
-            if picked is None:
-                print("error: training diverged for every one of data.model_candidates (their runs: "
-                      f"{out / 'candidates'})", flush=True)
-                return 3, None
-            cfg, result, model_selection = picked
-            plant_choice = candidates[model_selection["chosen"]][1]
+            plant_choice = plan.candidates[model_selection["chosen"]][1]
         else:
-            result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None, **{**fit_kwargs, **fit_extra})
+            result = fit(cfg, out, cfg_dict, log if cfg.tensorboard else None,
+                         **{**(plan.fit_kwargs if plan is not None else {}), **fit_extra})
         if result.stop_reason == "diverged":
             h = result.history
             print(f"error: training diverged at epoch {h['diverged_epoch']}: the cost is {h['diverged_cost']}; the "
                   f"last finite checkpoint (epoch {result.epochs}) is kept in {out / CHECKPOINT}", flush=True)
             return 3, None
-        history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
-        from ..report.plots import plot_cost, plot_friction_estimate
-        from ..report.plots_recorded import plot_windows
-
-        plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'",
-                  recorded=prep is not None)
-        with torch.no_grad():
-            _, f_hat = nominal_response(result.model, nominal, heldout, cfg.method)
-        fig = plot_friction_estimate(heldout, f_hat, cfg.plant.dt, out / "friction_heldout.png")
-        if cfg.tensorboard:
-            writer().add_figure("heldout/friction", fig, epochs)
-            writer().add_hparams(hparams(cfg), {
-                "hparam/cost": history["cost"][-1] if history["cost"] else history.get("initial_cost"),
-                "hparam/heldout_cost": history["heldout_cost"][-1] if history["heldout_cost"] else float("nan"),
-                "hparam/epochs": epochs, "hparam/converged": float(result.converged)}, run_name="hparams")
-        if prep is not None:
-            plot_windows(prep, cfg.region.name, out / "windows.png")
-            with torch.no_grad():  # the common yardstick of both objectives (docs/recorded-data.md)
-                validation_loop_cost = float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal),
-                                                              prep.validation_windows))
+        validation_loop_cost = _figures(cfg, result, prep, out, writer if cfg.tensorboard else None)
     finally:
         if "w" in tb:
             tb["w"].close()
-    init_report = result.init_report
-    metrics = {
+    metrics = _metrics(cfg, result, prep, plant_choice, model_selection, validation_loop_cost,
+                       result.earlier_s + time.time() - t_start)
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2))
+    second = "validation" if prep is not None else "held-out"  # a log's second set is its training span's validation part
+    print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, {second} {metrics['heldout_cost']:.4g}, "
+          f"{result.epochs} epochs, converged={result.converged} ({result.stop_reason}), "
+          f"{metrics['wall_time_s']:.0f} s -> {out}")
+    return 0, result
+
+
+class _PlantRules:
+    """The nominal plant's J, B of a log's training, chosen on validation once per set of the model fields the
+    identified analytic LuGre depends on (the nets start at zero correction): ``single`` by the validation part
+    (log_training.select_plant), ``by_folds`` by the folds; each returns (the config with its choice, the record)."""
+
+    def __init__(self, prep):
+        self.prep, self.plants, self.folds = prep, {}, {}
+
+    def fold_sets(self, c: TrainConfig):
+        """The folds of data.anchors (their training records carry the anchors), made once."""
+        from ..learning import log_training
+
+        if c.data.anchors not in self.folds:
+            self.folds[c.data.anchors] = log_training.make_folds(self.prep, c.data, c.region.name)
+        return self.folds[c.data.anchors]
+
+    def single(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+        from ..learning import log_training
+
+        if not (c.model.init == "identified" and c.model.identify_plant):  # false: the least-squares J, B
+            return c, None
+        key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1)
+        if key not in self.plants:
+            self.plants[key] = log_training.select_plant(c, self.prep)
+            flag, choice = self.plants[key]
+            print(f"nominal plant by the validation rule: {'re-identified' if flag else 'least-squares'} J, B "
+                  f"(closed-loop validation cost {choice['validation_cost_reidentified_plant']:.4g} vs "
+                  f"{choice['validation_cost_least_squares_plant']:.4g} (mm/s)^2)")
+        flag, choice = self.plants[key]
+        return replace(c, model=replace(c.model, identify_plant=flag)), choice
+
+    def by_folds(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+        """With data.folds: the least-squares J, B (the simpler) unless the re-identified plant's mean fold cost is
+        lower by more than the paired interval (selection.choose)."""
+        from ..learning import log_training
+        from .selection import choose
+
+        if not (c.model.init == "identified" and c.model.identify_plant):
+            return c, None
+        key = (c.model.init, c.model.residual, c.model.input_lead, c.model.learn_sigma1, c.data.anchors)
+        if key not in self.plants:
+            costs = log_training.fold_plant_costs(c, self.fold_sets(c), self.prep)
+            rows = [{"score": float(np.mean(costs[f])), "score_phases": costs[f], "flag": f} for f in (False, True)]
+            flag = choose(rows, 0)["flag"]
+            self.plants[key] = flag, {"rule": "the least-squares J, B unless the re-identified plant's identified "
+                                              "analytic LuGre has a lower mean fold cost beyond the paired interval",
+                                      "fold_costs_least_squares_plant": costs[False],
+                                      "fold_costs_reidentified_plant": costs[True],
+                                      "diff_ci95": rows[1]["diff_ci95"], "identify_plant": flag}
+            print(f"nominal plant by the fold rule: {'re-identified' if flag else 'least-squares'} J, B (mean "
+                  f"fold cost {rows[1]['score']:.4g} vs {rows[0]['score']:.4g} (mm/s)^2, difference "
+                  f"{rows[1]['diff_vs_reference']:+.3g} +- {rows[1]['diff_ci95']:.3g})")
+        flag, choice = self.plants[key]
+        return replace(c, model=replace(c.model, identify_plant=flag)), choice
+
+
+@dataclass
+class _LogPlan:
+    """A recorded log's training (``_plan_log``): the run's config after the plant rule, the prepared log, whether
+    candidates are chosen by folds, the (candidate, its plant record) pairs, the run's plant record, the
+    checkpoint's log info, the validation yardstick, the folds and what ``fit`` takes for the whole span."""
+
+    cfg: TrainConfig
+    prep: Any
+    use_folds: bool
+    candidates: list
+    plant_choice: Optional[dict]
+    info: dict
+    select: Callable
+    fold_sets: Callable
+    fit_kwargs: dict
+
+
+def _plan_log(cfg: TrainConfig) -> _LogPlan:
+    """Read and prepare the log of ``cfg.data`` (bad config is refused before the file is read) and apply the
+    plant rule to the run and to every data.model_candidates candidate."""
+    from ..learning import log_training
+    from ..learning.closed_loop import closed_loop_cost
+
+    cfg.validate()  # bad config before reading the file
+    candidate_configs(cfg)
+    require(not (cfg.resume and cfg.data.model_candidates), "resume",
+            "false with data.model_candidates (each candidate is a run of its own; data.model_candidates=[] "
+            "resumes one)", cfg.resume)
+    prep = log_training.prepare(cfg.data, cfg.region.name)
+    cfg = log_training.training_config(cfg, prep)
+    rules = _PlantRules(prep)
+    use_folds = cfg.data.folds >= 2
+    candidates: list[tuple[TrainConfig, dict | None]] = []
+    if use_folds:
+        require(not cfg.resume, "resume", "false with data.folds (a fold run is several runs; data.folds=0 "
+                "resumes one)", cfg.resume)
+        rule_of = rules.by_folds
+        candidates = [rule_of(c) for c in (candidate_configs(cfg) if cfg.data.model_candidates else [cfg])]
+    else:
+        rule_of = rules.single
+        if cfg.data.model_candidates:
+            candidates = [rule_of(c) for c in candidate_configs(cfg)]
+    plant_choice = None
+    if not (use_folds and cfg.data.model_candidates):  # else the run's config is the chosen candidate's
+        cfg, plant_choice = rule_of(cfg)
+    info = {"offset": prep.reference.offset, "path": prep.log.path, "sha256": prep.log.sha256,
+            "dt": prep.log.dt, "train_span_s": [float(prep.log.t[k]) for k in (prep.train_span[0],
+                                                                               prep.train_span[1] - 1)]}
+
+    def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
+        return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
+
+    require(use_folds or not any("anchors" in c for c in cfg.data.model_candidates), "data.model_candidates",
+            "without 'anchors' unless data.folds >= 2 (a candidate's anchors change its training records; "
+            "data.anchors sets them for every candidate)", list(cfg.data.model_candidates))
+    train_records = log_training.with_anchors(prep.train, prep, cfg.data.anchors)
+    fit_kwargs = {"records": (train_records, prep.validation), "checkpoint_extra": info, "select": select,
+                  "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows)}
+    print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
+          f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
+          f"{cfg.resolved_objective}")
+    return _LogPlan(cfg, prep, use_folds, candidates, plant_choice, info, select, rules.fold_sets, fit_kwargs)
+
+
+def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
+    """(fit_of, retrain_of) of ``train_candidates_folds``: what ``fit`` takes to train on a fold (scored by that
+    fold's closed loop), and to retrain on the whole training span up to the chosen epoch."""
+    from ..learning import log_training
+    from ..learning.closed_loop import closed_loop_cost, loop_windows
+
+    prep, info = plan.prep, plan.info
+
+    def fit_of(c: TrainConfig, fold) -> dict:
+        def select_fold(model, nominal):
+            return closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows)
+
+        return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
+                "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}
+
+    def retrain_of(c: TrainConfig, epochs: int) -> dict:
+        whole, starts = log_training.whole_span(prep, c.data, c.region.name)
+        n = whole.u.shape[-1] - int(whole.start[0])
+        at = {}
+
+        def mark(epoch, model):
+            at["epoch"] = epoch
+
+        def select_epoch(model, nominal):  # the chosen epoch's weights are the result (inf: not chosen)
+            return plan.select(model, nominal) if at["epoch"] == epochs else float("inf")
+
+        return {"records": (whole, prep.validation), "checkpoint_extra": info, "select": select_epoch,
+                "snapshot": mark, "closed_loop": (prep.record_plant, loop_windows(prep.log, starts, n,
+                                                                                  c.data.warmup_s),
+                                                  prep.validation_windows)}
+
+    return fit_of, retrain_of
+
+
+def _figures(cfg: TrainConfig, result: FitResult, prep, out: Path, writer) -> Optional[float]:
+    """cost.png, friction_heldout.png (windows.png for a log), TensorBoard's figure and hparams (``writer``: None
+    without TensorBoard); returns a log's closed-loop validation cost (the yardstick of both objectives)."""
+    from ..learning.closed_loop import closed_loop_cost
+    from ..report.plots import plot_cost, plot_friction_estimate
+    from ..report.plots_recorded import plot_windows
+
+    history, epochs, nominal, heldout = result.history, result.epochs, result.nominal, result.heldout
+    plot_cost(history, cfg.region.threshold, out / "cost.png", f"LuGre MBNN, region '{cfg.region.name}'",
+              recorded=prep is not None)
+    with torch.no_grad():
+        _, f_hat = nominal_response(result.model, nominal, heldout, cfg.method)
+    fig = plot_friction_estimate(heldout, f_hat, cfg.plant.dt, out / "friction_heldout.png")
+    if writer is not None:
+        writer().add_figure("heldout/friction", fig, epochs)
+        writer().add_hparams(hparams(cfg), {
+            "hparam/cost": history["cost"][-1] if history["cost"] else history.get("initial_cost"),
+            "hparam/heldout_cost": history["heldout_cost"][-1] if history["heldout_cost"] else float("nan"),
+            "hparam/epochs": epochs, "hparam/converged": float(result.converged)}, run_name="hparams")
+    if prep is None:
+        return None
+    plot_windows(prep, cfg.region.name, out / "windows.png")
+    with torch.no_grad():  # the common yardstick of both objectives (docs/recorded-data.md)
+        return float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal), prep.validation_windows))
+
+
+def _metrics(cfg: TrainConfig, result: FitResult, prep, plant_choice, model_selection, validation_loop_cost,
+             wall_time_s: float) -> dict:
+    """metrics.json: costs in (mm/s)^2, the stop, the model, the nominal plant and, for a log, its record."""
+    history, init_report, nominal = result.history, result.init_report, result.nominal
+    return {
         "region": cfg.region.name,
         "cost": history["cost"][-1] if history["cost"] else history.get("initial_cost"),
         "heldout_cost": history["heldout_cost"][-1] if history["heldout_cost"] else None,
         "initial_cost": history.get("initial_cost"),
         "threshold": cfg.region.threshold,
-        "epochs": epochs,
+        "epochs": result.epochs,
         "converged": result.converged,
         "stop_reason": result.stop_reason,
-        "wall_time_s": result.earlier_s + time.time() - t_start,  # summed over resumes
+        "wall_time_s": wall_time_s,  # summed over resumes
         "torch_threads": torch.get_num_threads(),  # intra-op threads it ran with (threads, or torch's default)
         "optimizer": cfg.optim.name,
         "init": cfg.model.init,
@@ -428,8 +487,3 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
                     "windows": {"train": prep.train.labels, "validation": prep.validation.labels}}} if prep else {}),
         "units": "cost, heldout_cost, initial_cost, floor_cost, threshold: (mm/s)^2, eq 25 averaged over the window",
     }
-    write_text(out / "metrics.json", json.dumps(metrics, indent=2))
-    second = "validation" if prep is not None else "held-out"  # a log's second set is its training span's validation part
-    print(f"region {cfg.region.name}: E = {metrics['cost']:.4g} (mm/s)^2, {second} {metrics['heldout_cost']:.4g}, "
-          f"{epochs} epochs, converged={result.converged} ({result.stop_reason}), {metrics['wall_time_s']:.0f} s -> {out}")
-    return 0, result

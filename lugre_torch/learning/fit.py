@@ -285,19 +285,15 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
     cfg_dict: the resolved config stored in the checkpoint (default ``asdict(cfg)``).
-    on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}), e.g. to log to
-    TensorBoard.
+    on_epoch: called after each epoch with (epoch, {cost, heldout_cost, lr, grad_norm}) (e.g. TensorBoard).
     records: (train, heldout) to learn from instead of recording the region's commands on cfg's plant.
-    closed_loop: (plant_of, training windows, the second set's windows: a log's validation windows) for objective
-    closed_loop: plant_of(nominal Stage) gives the record's ``RecordPlant`` for the nominal plant the init identified.
+    closed_loop: for objective closed_loop, (plant_of, training windows, the second set's windows: a log's
+    validation windows); plant_of(nominal Stage) is the record's ``RecordPlant`` for the identified nominal plant.
     checkpoint_extra: stored in the checkpoint under "log" (a log's offset, file and sha256).
-    select: a validation score (lower is better) of (model, nominal plant), evaluated before the first
-    epoch and after each; the weights of the best epoch are the result and the final checkpoint
-    (``history["selected_epoch"]``, ``history["select"]``).
-    snapshot: called with (epoch, model) after the init (epoch 0) and after each epoch, before any selection
-    (the callee copies what it keeps, e.g. the weights at chosen epochs).
-    initial: start from this result's trained model (weights and prior) and nominal plant (its init report)
-    instead of ``build_model``'s init, e.g. to retrain on new records.
+    select: a validation score (lower is better) of (model, nominal plant) before the first epoch and after each;
+    the best epoch's weights are the result and the final checkpoint (history "selected_epoch", "select").
+    snapshot: called with (epoch, model) after the init (epoch 0) and each epoch, before any selection.
+    initial: start from this result's trained model and nominal plant instead of ``build_model``'s init.
     """
     cfg.validate()
     t0 = time.time()
@@ -306,46 +302,14 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     cfg_dict = asdict(cfg) if cfg_dict is None else cfg_dict
     ck_path = Path(out) / CHECKPOINT if out is not None else None
 
-    ck = None
-    if cfg.resume:  # checked before any work is done
-        if ck_path is None or not ck_path.exists():
-            raise ConfigError(f"resume: no {CHECKPOINT} in the run directory {str(out)!r}; "
-                              "pass hydra.run.dir=<the interrupted run's directory>")
-        ck = load_checkpoint(ck_path, "resume")
-        changed = resume_difference(ck.get("config", {}), asdict(cfg))
-        if ck["region"] != cfg.region.name:
-            changed = ("region.name", ck["region"], cfg.region.name)
-        if changed:
-            key, old, new = changed
-            raise ConfigError(f"resume: {key} is {new!r} here but {old!r} in the checkpoint's run; resume continues "
-                              "the same experiment (start a new run directory for another)")
-        require_keys(ck, ("epoch", "optimizer", "history.cost", "history.heldout_cost", "history.lr",
-                          "history.grad_norm"), "resume")
-        check_optimizer_state(cfg.optim, model_from_checkpoint(ck, "resume"), ck["optimizer"], "resume")
-
+    ck = _resumed_checkpoint(cfg, ck_path, out) if cfg.resume else None  # checked before any work is done
     say = print if progress else (lambda *a, **k: None)
-    if records is None:
-        say(f"recording {cfg.region.n_train} + {cfg.region.n_heldout} '{cfg.region.name}' commands on the "
-            f"'{cfg.plant.simulated}' plant ...")
-        records = record(loop, cfg.region), record(loop, cfg.region, heldout=True)
-    train, heldout = records
-    if ck is not None:  # the weights come from the checkpoint: skip the (slower) initial fit
-        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
-        init_report = ck["history"].get("init_report", {})
-    elif initial is not None:  # a trained model goes on learning (new records): its weights, its nominal plant
-        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
-        model.load_state_dict(initial.model.state_dict())
-        init_report = initial.init_report
-    else:
-        model, init_report = build_model(cfg, train)
-        if init_report:
-            found = {**init_report["identified"], **init_report.get("identified_plant", {})}
-            say("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items()))
+    train, heldout = records if records is not None else _region_records(cfg, loop, say)
+    model, init_report = _starting_model(cfg, train, ck, initial, say)
     nominal = training_plant(cfg, init_report)
     opt = make_optimizer(cfg.optim, model)
-    history: dict = {"cost": [], "heldout_cost": [], "lr": [], "grad_norm": []}
-    epoch0 = 0
-    if ck is not None:
+    history, epoch0 = {"cost": [], "heldout_cost": [], "lr": [], "grad_norm": []}, 0
+    if ck is not None:  # the interrupted run's weights, optimizer state and history
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
         history, epoch0 = ck["history"], ck["epoch"]
@@ -360,35 +324,14 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         if ck_path is not None:
             save_checkpoint(ck_path, model, opt, cfg_dict, cfg, nominal, epoch, history, checkpoint_extra)
 
-    loop_cost = None
-    if cfg.resolved_objective == "closed_loop":
-        if closed_loop is None:
-            raise ValueError("fit: objective closed_loop needs the log's windows (closed_loop=...)")
-        plant_of, w_train, w_held = closed_loop
-        rplant = plant_of(nominal)
-        w_train, w_held = w_train.to(device), w_held.to(device)
-        loop_cost = lambda rec: closed_loop_cost(model, rplant, w_train if rec is train else w_held)  # noqa: E731
-
-    def objective(rec):
-        return cost(model, nominal, rec, cfg.method) if loop_cost is None else loop_cost(rec)
+    objective = _objective(cfg, model, nominal, train, closed_loop, device)
 
     def evaluate(rec):
         with torch.no_grad():
             return float(objective(rec))
 
     best: dict = {}
-
-    def consider(epoch: int) -> None:
-        if snapshot is not None:
-            snapshot(epoch, model)
-        if select is None:
-            return
-        with torch.no_grad():
-            score = float(select(model, nominal))
-        history.setdefault("select", []).append(score)
-        if math.isfinite(score) and score < best.get("score", math.inf):
-            best.update(score=score, epoch=epoch, state={k: v.clone() for k, v in model.state_dict().items()})
-
+    consider = lambda epoch: _consider(epoch, model, nominal, snapshot, select, history, best)  # noqa: E731
     if epoch0 == 0:
         consider(0)
         history["initial_cost"] = evaluate(train)
@@ -402,26 +345,13 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     for epoch in bar:
         if done:
             break
-        if cfg.optim.name == "lm":
-            _, e = opt.step(lambda: residual_jacobian(model, nominal, train), lambda: evaluate(train))
-            rate = opt.lam
-        else:
-            opt.zero_grad()
-            loss = objective(train)
-            loss.backward()
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),
-                                                             cfg.optim.grad_clip or float("inf")))
-            opt.step()
-            e, rate = evaluate(train), cfg.optim.lr
+        e, rate, grad_norm = _step(cfg, opt, model, nominal, train, objective, evaluate)
         if not math.isfinite(e):
             stop_reason = "diverged"
-            history["diverged_epoch"] = epoch + 1
-            history["diverged_cost"] = e
+            history.update(diverged_epoch=epoch + 1, diverged_cost=e)
             break
-        if cfg.optim.name == "lm":
-            loss = cost(model, nominal, train, cfg.method)
-            grads = torch.autograd.grad(loss, [p for p in model.parameters()])
-            grad_norm = float(torch.sqrt(sum((g * g).sum() for g in grads)))
+        if grad_norm is None:  # LM: the gradient's norm at the accepted weights, for the history
+            grad_norm = _grad_norm(model, nominal, train, cfg.method)
         e_ho = evaluate(heldout)
         values = {"cost": e, "heldout_cost": e_ho, "lr": rate, "grad_norm": grad_norm}
         for key, val in values.items():
@@ -432,17 +362,9 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         bar.set_postfix(E=f"{e:.4g}", heldout=f"{e_ho:.4g}", refresh=False)
         if (epoch + 1) % cfg.checkpoint_every == 0:
             save(epoch + 1)
-        if epoch + 1 < cfg.region.min_epochs:  # neither stop rule applies yet
-            continue
-        if e < cfg.region.threshold:
-            stop_reason = "threshold"
-            break
-        if cfg.select_patience and "epoch" in best and epoch + 1 - best["epoch"] >= cfg.select_patience:
-            stop_reason = "validation"
-            break
-        p = cfg.patience
-        if p and len(history["cost"]) > p and e > (1 - cfg.min_rel_improvement) * history["cost"][-1 - p]:
-            stop_reason = "plateau"
+        reason = _stop_rule(cfg, epoch + 1, e, history["cost"], best.get("epoch"))
+        if reason:
+            stop_reason = reason
             break
     bar.close()
     if "state" in best:  # the selected epoch's weights are the result
@@ -451,3 +373,109 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
     if stop_reason != "diverged":  # a diverged run keeps its last finite checkpoint
         save(len(history["cost"]))
     return FitResult(model, nominal, history, stop_reason, train, heldout, cfg.region.threshold, earlier_s)
+
+
+def _resumed_checkpoint(cfg: TrainConfig, ck_path: Optional[Path], out) -> dict:
+    """The checkpoint ``resume=true`` continues, refused (ConfigError) when missing or of another experiment."""
+    if ck_path is None or not ck_path.exists():
+        raise ConfigError(f"resume: no {CHECKPOINT} in the run directory {str(out)!r}; "
+                          "pass hydra.run.dir=<the interrupted run's directory>")
+    ck = load_checkpoint(ck_path, "resume")
+    changed = resume_difference(ck.get("config", {}), asdict(cfg))
+    if ck["region"] != cfg.region.name:
+        changed = ("region.name", ck["region"], cfg.region.name)
+    if changed:
+        key, old, new = changed
+        raise ConfigError(f"resume: {key} is {new!r} here but {old!r} in the checkpoint's run; resume continues "
+                          "the same experiment (start a new run directory for another)")
+    require_keys(ck, ("epoch", "optimizer", "history.cost", "history.heldout_cost", "history.lr",
+                      "history.grad_norm"), "resume")
+    check_optimizer_state(cfg.optim, model_from_checkpoint(ck, "resume"), ck["optimizer"], "resume")
+    return ck
+
+
+def _region_records(cfg: TrainConfig, loop: Loop, say) -> tuple[Records, Records]:
+    """The region's training and held-out commands run on the real plant (``records.record``)."""
+    say(f"recording {cfg.region.n_train} + {cfg.region.n_heldout} '{cfg.region.name}' commands on the "
+        f"'{cfg.plant.simulated}' plant ...")
+    return record(loop, cfg.region), record(loop, cfg.region, heldout=True)
+
+
+def _grad_norm(model: LuGreMBNN, nominal: Stage, train: Records, method: str) -> float:
+    """|dE/dw| of the nominal-plant cost over every weight."""
+    grads = torch.autograd.grad(cost(model, nominal, train, method), list(model.parameters()))
+    return float(torch.sqrt(sum((g * g).sum() for g in grads)))
+
+
+def _consider(epoch: int, model: LuGreMBNN, nominal: Stage, snapshot, select, history: dict, best: dict) -> None:
+    """After the init (epoch 0) and each epoch: ``snapshot`` the model, and with ``select`` record its validation
+    score (history["select"]) and keep the best-scoring epoch's weights in ``best``."""
+    if snapshot is not None:
+        snapshot(epoch, model)
+    if select is None:
+        return
+    with torch.no_grad():
+        score = float(select(model, nominal))
+    history.setdefault("select", []).append(score)
+    if math.isfinite(score) and score < best.get("score", math.inf):
+        best.update(score=score, epoch=epoch, state={k: v.clone() for k, v in model.state_dict().items()})
+
+
+def _starting_model(cfg: TrainConfig, train: Records, ck: Optional[dict], initial: Optional["FitResult"],
+                    say) -> tuple[LuGreMBNN, dict]:
+    """(model, init report) training starts from: a resumed checkpoint's (its weights are loaded later, so the
+    slower initial fit is skipped), a trained result's (its weights and nominal plant), or ``build_model``'s."""
+    if ck is not None:
+        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+        return model, ck["history"].get("init_report", {})
+    if initial is not None:
+        model = LuGreMBNN(cfg.model, cfg.plant.nominal.friction, cfg.plant.dt, cfg.region.stribeck)
+        model.load_state_dict(initial.model.state_dict())
+        return model, initial.init_report
+    model, init_report = build_model(cfg, train)
+    if init_report:
+        found = {**init_report["identified"], **init_report.get("identified_plant", {})}
+        say("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items()))
+    return model, init_report
+
+
+def _objective(cfg: TrainConfig, model: LuGreMBNN, nominal: Stage, train: Records, closed_loop, device):
+    """records -> E in (mm/s)^2 with autograd: the nominal-plant cost (Fig. 5, eq 25), or a log's closed loop
+    re-run over the training windows (for ``train``) or the second set's (for any other records)."""
+    if cfg.resolved_objective != "closed_loop":
+        return lambda rec: cost(model, nominal, rec, cfg.method)
+    if closed_loop is None:
+        raise ValueError("fit: objective closed_loop needs the log's windows (closed_loop=...)")
+    plant_of, w_train, w_held = closed_loop
+    rplant = plant_of(nominal)
+    w_train, w_held = w_train.to(device), w_held.to(device)
+    return lambda rec: closed_loop_cost(model, rplant, w_train if rec is train else w_held)
+
+
+def _step(cfg: TrainConfig, opt, model: LuGreMBNN, nominal: Stage, train: Records, objective, evaluate):
+    """One epoch's update: (E after it, the rate: LM's damping or the learning rate, the gradient norm: None for
+    LM, whose norm is taken at the accepted weights once E is known finite)."""
+    if cfg.optim.name == "lm":
+        _, e = opt.step(lambda: residual_jacobian(model, nominal, train), lambda: evaluate(train))
+        return e, opt.lam, None
+    opt.zero_grad()
+    objective(train).backward()
+    grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip or float("inf")))
+    opt.step()
+    return evaluate(train), cfg.optim.lr, grad_norm
+
+
+def _stop_rule(cfg: TrainConfig, epochs: int, e: float, costs: list[float], best_epoch: Optional[int]) -> str:
+    """Why training stops after ``epochs`` epochs at cost E ('' to go on): not before region.min_epochs; then
+    E < region.threshold (the paper's rule), no better validation score for select_patience epochs, or a plateau
+    (E fell less than min_rel_improvement over patience epochs)."""
+    if epochs < cfg.region.min_epochs:
+        return ""
+    if e < cfg.region.threshold:
+        return "threshold"
+    if cfg.select_patience and best_epoch is not None and epochs - best_epoch >= cfg.select_patience:
+        return "validation"
+    p = cfg.patience
+    if p and len(costs) > p and e > (1 - cfg.min_rel_improvement) * costs[-1 - p]:
+        return "plateau"
+    return ""

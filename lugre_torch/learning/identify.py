@@ -18,21 +18,14 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
                    input_lead: float = 0.0, identify_plant: bool = False) -> tuple[Stage, dict]:
     """LuGre parameters of the analytic bilinear model (eqs 13-17) that minimize the cost (eq 25) on ``rec``.
 
-    Why: the real plant's friction has drifted from Table 1 (by tens of %),
-    and nets started on the nominal coefficient functions have a long way to
-    go through a badly conditioned landscape. With the nets replaced by their
-    analytic forms the same cost is a least-squares problem in 3 parameters
-    (Fc, sigma0, sigma1; 5 with Stribeck: also Fs - Fc and vs), solved by
-    Levenberg-Marquardt over their log-ratios to the nominal values, the
-    Jacobian by forward-mode autograd. The identified functions then become
-    the residual nets' prior (or the plain nets are fitted to them), and the
-    nets are trained as usual.
+    With the nets replaced by their analytic forms the cost is a least-squares problem in 3 parameters (Fc, sigma0,
+    sigma1; 5 with Stribeck: also Fs - Fc and vs), solved by Levenberg-Marquardt over their log-ratios to the
+    nominal values, the Jacobian by forward-mode autograd; the identified functions become the residual nets'
+    prior (or the plain nets are fitted to them). Why: the real plant has drifted from Table 1 by tens of %, a
+    long way for nets through a badly conditioned landscape (docs/design.md, init identified).
 
-    With ``identify_plant`` the nominal plant's J and B are identified too
-    (2 more log-ratios): the nets cannot represent an inertia error, whose
-    force J' dv/dt at 5 Hz reversals is worth ~0.008 (mm/s)^2 of cost for a
-    1 % error (measured with the true friction). Returns ``nominal`` with the
-    identified friction (and J, B), and a report.
+    With ``identify_plant`` the nominal plant's J and B are identified too (2 more log-ratios): the nets cannot
+    represent an inertia error. Returns ``nominal`` with the identified friction (and J, B), and a report.
     """
     from torch.func import jvp
 

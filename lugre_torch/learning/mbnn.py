@@ -435,13 +435,9 @@ class LuGreMBNN(nn.Module):
     def use_prior(self, friction: LuGre) -> None:
         """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.
 
-        Why: T_f = phi z + sigma1 v is a difference of two ~700 N terms at
-        40 mm/s, so a tanh net of 10 neurons, whose fit of a coefficient
-        function stalls at ~1e-3 relative error (measured, even after 3000
-        L-BFGS iterations), is ~0.5 N off. The analytic functions of the
-        identified parameters score the eq 25 cost ~2x lower than the trained
-        plain nets; nets that start from them and learn only what the
-        analytic model misses keep that.
+        Why: a tanh net's fit of a coefficient function stalls near 1e-3 relative error, ~0.5 N of friction in
+        the difference phi z + sigma1 v; nets that learn only what the analytic model misses keep its accuracy
+        (docs/design.md, residual nets).
         """
         require(self.cfg.residual, "model.residual", "true for use_prior", self.cfg.residual)
         self._set_prior(friction)
@@ -589,9 +585,8 @@ class LuGreMBNN(nn.Module):
     def refine_friction(self, nominal: LuGre, iters: int = 30) -> dict:
         """Fit all three nets jointly so the MBNN's friction matches the analytic model's.
 
-        Why: T_f = phi z + sigma1 v is a difference of two ~500 N terms at
-        40 mm/s, so 0.3 % fit errors of the separate nets become ~8 N of
-        friction error. The teacher is the analytic bilinear model (eqs 13-17)
+        Why: 0.3 % fit errors of the separate nets become ~8 N of friction error in the difference
+        phi z + sigma1 v (docs/design.md). The teacher is the analytic bilinear model (eqs 13-17)
         with the nominal parameters on sinusoidal velocity records within
         v_max; Levenberg-Marquardt on the friction residual (N). With model.inputs the extra inputs'
         weights stay as they are (zero before training: the teacher has no position or ripple).

@@ -19,12 +19,9 @@ from ..presets import load
 class LevenbergMarquardt:
     """Levenberg-Marquardt on the sum of squared residuals, Jacobian from autograd.
 
-    Why: the MBNN's friction phi z + sigma1 v is a difference of two ~500 N
-    terms at 40 mm/s, so the cost is badly conditioned; first-order steps
-    (eq 38, Adam) crawl, while a damped Gauss-Newton step on ~100 weights
-    converges in tens of iterations (MATLAB's trainlm is the classic choice
-    for nets this size). lam adapts: /3 after a successful step, x4 after a
-    rejected one (Marquardt's diagonal scaling).
+    Why: phi z + sigma1 v is a difference of two ~500 N terms, so the cost is badly conditioned and first-order
+    steps crawl (docs/design.md, the learner). lam adapts: /3 after a successful step, x4 after a rejected one
+    (Marquardt's diagonal scaling).
     """
 
     def __init__(self, params, lam: float = 1e-2):

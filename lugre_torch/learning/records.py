@@ -170,11 +170,9 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
 def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> int:
     """Window 'after_measured_peak': the largest v_meas within half a period after the command's first peak.
 
-    Why: a stage that stuck through the command's peak is still breaking away there (measured: a
-    4.9 Hz, 30 mm/s command's stage peaks 32 ms later), and there the sensor model's premise, the
-    alpha-beta filter settled on v_meas at the window start, fails: that one command scored 5x the
-    others' cost. At the stage's own peak its acceleration is zero. The search stops at the middle of
-    what is left of the record, so the window keeps at least half of it.
+    Why the stage's own peak: there its acceleration is zero, so the sensor model's premise (the filter settled on
+    v_meas) holds, which it does not while a stuck stage is still breaking away (docs/measurements.md). The search
+    stops at the middle of what is left of the record, so the window keeps at least half of it.
     """
     end = min(command_peak + half_period, (command_peak + v_meas.shape[-1]) // 2)
     return command_peak + int(np.argmax(v_meas[command_peak:max(end, command_peak + 1)]))

@@ -150,7 +150,8 @@ def test_sweep_benchmark_without_the_joblib_launcher_returns_the_note(tmp_path, 
                                         ("device=tpu", "device"), ("threads=0", "threads"),
                                         ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats"),
                                         ("export.c_calls=0", "export.c_calls"),
-                                        ("sweep.jobs=1", "sweep.jobs"), ("sweep.n_jobs=0", "sweep.n_jobs")])
+                                        ("sweep.jobs=1", "sweep.jobs"), ("sweep.n_jobs=0", "sweep.n_jobs"),
+                                        ("phase_count=0", "phase_count")])
 def test_benchmark_bad_input_is_one_line_and_writes_nothing(tmp_path, arg, field):
     out = tmp_path / "run"
     proc = run([*TINY, arg, f"hydra.run.dir={out}"])

@@ -105,9 +105,10 @@ class BenchmarkConfig:
                 f"an integer >= step_repeats = {self.step_repeats} (each round times at least one)",
                 self.scan_repeats)
         if self.phase_count is not None:
-            from ..experiments.compensate import PhaseConfig
+            from ..experiments.compensate import MAX_PHASES, is_phase_count
 
-            PhaseConfig(count=self.phase_count).validate("phase_count")
+            require(is_phase_count(self.phase_count), "phase_count", f"an integer in [1, {MAX_PHASES}], or null",
+                    self.phase_count)
         if self.threads is not None:
             require(self.threads >= 1, "threads", "an integer >= 1, or null", self.threads)
         require(self.device in DEVICES, "device", f"one of {', '.join(DEVICES)}", self.device)

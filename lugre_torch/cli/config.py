@@ -374,14 +374,10 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
         composed = None  # the first variant with Hydra's own config: _check_output_dir reads its run directory
         for n, overrides in enumerate(variants):
             try:
-                cfg = None
                 if n == 0:
-                    try:
-                        cfg = composed = compose(config_name=config_name, overrides=overrides + given,
-                                                 return_hydra_config=True)
-                    except Exception:  # noqa: BLE001 - a bad hydra.* setting: reported as Hydra does, later
-                        cfg = None
-                cfg = cfg if cfg is not None else compose(config_name=config_name, overrides=overrides)
+                    composed = _compose_with_hydra(config_name, overrides + given)
+                cfg = composed if n == 0 and composed is not None else compose(config_name=config_name,
+                                                                                 overrides=overrides)
                 known = known or _keys(cfg)
                 _check_booleans(cfg, overrides)
             except Exception as exc:  # noqa: BLE001 - every composition error is bad input here
@@ -397,6 +393,17 @@ def check_overrides(config_dir: Path, config_name: str, argv: list[str] | None =
         for _, _, values in sweeps:
             jobs *= len(values) + 1
         _check_output_dir(config_name, base + search, argv, jobs, composed)
+
+
+def _compose_with_hydra(config_name: str, overrides: list[str]):
+    """The config with Hydra's own (its run directory), or None where that fails (a bad hydra.* setting is Hydra's
+    to report; a bad override is reported by the plain composition that follows)."""
+    from hydra import compose
+
+    try:
+        return compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
+    except Exception:  # noqa: BLE001
+        return None
 
 
 def _check_additions(config_dir: Path, config_name: str, overrides: list[str], script: str) -> None:

@@ -135,6 +135,14 @@ class RobustnessConfig:
         return self
 
 
+MAX_PHASES = 1024  # phase.count's bound: the batch of one compiled call per case
+
+
+def is_phase_count(value) -> bool:
+    """An encoder phase count: an integer (not a bool) in [1, MAX_PHASES]."""
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_PHASES
+
+
 @dataclass
 class PhaseConfig:
     """The encoder phases every figure is averaged over: ``count`` stratified offsets (i + u_i) / count of one count
@@ -145,8 +153,7 @@ class PhaseConfig:
     seed: int = 0
 
     def validate(self, path: str = "phase") -> "PhaseConfig":
-        require(isinstance(self.count, int) and not isinstance(self.count, bool) and 1 <= self.count <= 1024,
-                f"{path}.count", "an integer in [1, 1024]", self.count)
+        require(is_phase_count(self.count), f"{path}.count", f"an integer in [1, {MAX_PHASES}]", self.count)
         require(isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0, f"{path}.seed",
                 "an integer >= 0", self.seed)
         return self

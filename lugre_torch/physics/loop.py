@@ -101,16 +101,12 @@ class Compensator:
             raise ConfigError(f"compensator.kind: must be one of {', '.join(COMPENSATOR_KINDS)} (got {self.kind!r})")
         require(self.t2 > self.t1, "compensator.t2", f"> t1 = {self.t1}", self.t2)
         require(self.blend_time > 0, "compensator.blend_time", "> 0", self.blend_time)
-        q = np.zeros(L.N_COMP)
-        q[: L.N_PLANT] = plant_vector(Stage(friction=self.friction, effects=self.effects), self.switch)
-        q[L.Q_T1], q[L.Q_T2] = self.t1, self.t2
-        q[L.Q_VEXIT], q[L.Q_VSTILL] = self.exit_velocity, self.standstill_velocity
-        q[L.Q_REARM], q[L.Q_BLEND] = self.rearm_time, self.blend_time
-        q[L.Q_CLIP] = self.estimate_limit
         require(math.isfinite(self.input_lead) and 0 <= self.input_lead <= 4, "compensator.input_lead",
                 "in [0, 4] samples", self.input_lead)
-        q[L.Q_LEAD] = self.input_lead
-        return q
+        plant = plant_vector(Stage(friction=self.friction, effects=self.effects), self.switch)
+        return L.COMPENSATOR.vector(np.concatenate([plant, np.zeros(L.N_COMP - L.N_PLANT)]), T1=self.t1, T2=self.t2,
+                                    VEXIT=self.exit_velocity, VSTILL=self.standstill_velocity, REARM=self.rearm_time,
+                                    BLEND=self.blend_time, CLIP=self.estimate_limit, LEAD=self.input_lead)
 
 
 @dataclass
@@ -254,16 +250,12 @@ class Loop:
     def controller_vector(self) -> np.ndarray:
         kp, ki = self.controller.gains(self.nominal)
         alpha, beta = alpha_beta_gains(self.sensors.filter_bandwidth_hz, self.dt)
-        c = np.zeros(L.N_CTRL)
-        c[L.C_KP], c[L.C_KI] = kp, ki
-        c[L.C_KX] = 2 * math.pi * self.controller.position_bandwidth_hz if self.controller.position_loop else 0.0
-        if self.controller.feedforward:
-            c[L.C_FFJ], c[L.C_FFB] = self.nominal.J, self.nominal.B
-        c[L.C_UMAX] = self.controller.force_limit or 0.0
-        c[L.C_ALPHA], c[L.C_BETA] = alpha, beta
-        c[L.C_ESTIMATOR] = 1.0 if self.sensors.estimator == "alpha_beta" else 0.0
-        c[L.C_BLU] = self.sensors.blu if self.sensors.quantization else 0.0
-        return c
+        ctrl, ff = self.controller, self.controller.feedforward
+        return L.CONTROLLER.vector(
+            KP=kp, KI=ki, KX=2 * math.pi * ctrl.position_bandwidth_hz if ctrl.position_loop else 0.0,
+            FFJ=self.nominal.J if ff else 0.0, FFB=self.nominal.B if ff else 0.0, UMAX=ctrl.force_limit or 0.0,
+            ALPHA=alpha, BETA=beta, ESTIMATOR=1.0 if self.sensors.estimator == "alpha_beta" else 0.0,
+            BLU=self.sensors.blu if self.sensors.quantization else 0.0)
 
 
 def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: list[Compensator] | None = None,

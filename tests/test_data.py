@@ -180,6 +180,8 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
     loss = closed_loop_cost(model, plant, w)
     # a re-run that left the drive's range (a model pushing the axis harder than the 351 N saturation) is inf/NaN
     assert math.isfinite(loss.item())
+    # the score's compiled step (physics.loop.MBNNStep) re-runs the same loop to rounding
+    assert closed_loop_cost(model, plant, w, compiled=True).item() == pytest.approx(loss.item(), rel=1e-10)
     grads = torch.autograd.grad(loss, params)
     for p, g in zip(params, grads):
         flat = p.data.view(-1)

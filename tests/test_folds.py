@@ -9,7 +9,6 @@ epoch rule on hand-made fold curves; the physicality check on a trained model an
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from pathlib import Path

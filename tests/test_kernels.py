@@ -532,6 +532,28 @@ def test_mbnn_step_features_equal_model_step_with_position(nominal):
         assert abs(float(f_0 - f_t)) > 1e-3  # N: the position moves the estimate
 
 
+@pytest.mark.parametrize("extra", (False, True), ids=("velocity_only", "extra_inputs"))
+def test_mbnn_rows_equals_model_step_on_every_row(nominal, extra):
+    """One sample of one model on a batch of rows (physics.loop.MBNNStep over LuGreMBNN.export) equals
+    LuGreMBNN.step on the same (batch,) tensors, with and without extra inputs (to 1e-12)."""
+    from lugre_torch.physics.loop import MBNNStep
+
+    if extra:
+        model = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
+    else:
+        model = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
+    rng = np.random.default_rng(2)
+    v = rng.uniform(-0.06, 0.06, 40)
+    v_prev, z_prev, x = v + rng.uniform(-2e-3, 2e-3, 40), rng.uniform(-6e-6, 6e-6, 40), rng.uniform(-0.1, 0.1, 40)
+    f_k, z_k = MBNNStep(model.export())(v, v_prev, z_prev, x)
+    with torch.no_grad():
+        f_t, z_t = model.step(*(torch.as_tensor(a, dtype=F64) for a in (v, v_prev, z_prev)),
+                              torch.as_tensor(x, dtype=F64) if extra else None)
+    np.testing.assert_allclose(f_k, f_t.numpy(), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(z_k, z_t.numpy(), rtol=1e-12, atol=1e-12 * float(np.max(np.abs(z_prev))))
+    assert np.ptp(f_k) > 1.0  # N: rows differ (each row its own sample)
+
+
 @pytest.mark.parametrize("lead", (0.0, 0.5, 2.0))
 def test_lead_velocity_equals_mbnn_lead_velocity(lead):
     v = torch.tensor(V)

@@ -13,7 +13,6 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
-import torch
 from omegaconf import OmegaConf
 
 from lugre_torch.learning.fit import TrainConfig, fit

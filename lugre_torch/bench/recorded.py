@@ -7,7 +7,8 @@
 - recorded_train_linearity: the per-sample time of that step on the whole log over that on a quarter
   of it (1: the cost grows linearly with the log's length);
 - evaluate_realtime_factor: simulated s per wall s of the closed-loop re-run (``physics.record_loop``
-  with the MBNN's friction, as ``scripts/evaluate.py`` runs it) over ``evaluate_samples`` samples.
+  with the MBNN's compiled step, ``physics.loop.MBNNStep``, as ``scripts/evaluate.py`` runs it) over
+  ``evaluate_samples`` samples.
 Each figure is a ratio of raw timings in benchmark.json (``timings_s``).
 """
 from __future__ import annotations
@@ -69,7 +70,7 @@ def recorded_timings(cfg, timed, summary) -> tuple[dict, dict]:
 
     def rerun():
         with torch.no_grad():
-            fric, state = mbnn_friction(model, torch.zeros(1, 0, dtype=torch.float64), v0)
+            fric, state = mbnn_friction(model, torch.zeros(1, 0, dtype=torch.float64), v0, compiled=True)
             run_record_loop(plant, f64(qg[None]), z3, v0, fric, state)
 
     out["evaluate_rerun"] = summary(timed(rerun, cfg.recorded_repeats, desc="evaluate re-run"))

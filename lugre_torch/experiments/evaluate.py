@@ -301,7 +301,8 @@ def evaluate_models(cfg: EvaluateConfig, progress: bool = True) -> tuple[dict, d
     def one(model):  # (friction over the record, sim friction callable, its state, IDIM friction) of one MBNN
         with torch.no_grad():
             F = model(vt, x_meas=qt)[0].numpy()
-            fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0])
+            fric, state = mbnn_friction(model, vt[None, k0 - W:k0], vt[None, k0], qt[None, k0 - W:k0], qt[None, k0],
+                                         compiled=True)
             F_i = model(vi_t, x_meas=qt)[0].numpy()
         return F, fric, state, F_i
 

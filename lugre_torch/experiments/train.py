@@ -376,7 +376,7 @@ def _plan_log(cfg: TrainConfig) -> _LogPlan:
                                                                                prep.train_span[1] - 1)]}
 
     def select(model, nominal):  # the validation yardstick: the record's closed loop on the validation part
-        return closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows)
+        return float(closed_loop_cost(model, prep.record_plant(nominal), prep.validation_windows, compiled=True))
 
     require(use_folds or not any("anchors" in c for c in cfg.data.model_candidates), "data.model_candidates",
             "without 'anchors' unless data.folds >= 2 (a candidate's anchors change its training records; "
@@ -400,7 +400,7 @@ def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
 
     def fit_of(c: TrainConfig, fold) -> dict:
         def select_fold(model, nominal):
-            return closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows)
+            return float(closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows, compiled=True))
 
         return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
                 "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}
@@ -447,7 +447,8 @@ def _figures(cfg: TrainConfig, result: FitResult, prep, out: Path, writer) -> Op
         return None
     plot_windows(prep, cfg.region.name, out / "windows.png")
     with torch.no_grad():  # the common yardstick of both objectives (docs/recorded-data.md)
-        return float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal), prep.validation_windows))
+        return float(closed_loop_cost(result.model.cpu(), prep.record_plant(nominal), prep.validation_windows,
+                                     compiled=True))
 
 
 def _metrics(cfg: TrainConfig, result: FitResult, prep, plant_choice, model_selection, validation_loop_cost,

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from ..errors import require
+from ..physics.loop import MBNNStep
 from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop
 from .data import Log
 from .mbnn import LuGreMBNN, lead_velocity
@@ -60,8 +61,11 @@ def loop_windows(log: Log, starts: np.ndarray, L: int, warmup_s: float = 0.2) ->
 
 
 def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor | None = None,
-                  q0: Tensor | None = None):
+                  q0: Tensor | None = None, compiled: bool = False):
     """(friction callable, its initial state) for ``run_record_loop``: the MBNN one sample at a time.
+
+    ``compiled``: each sample through the compiled step (``physics.loop.MBNNStep``, the same numbers to rounding)
+    instead of the module's ``step``, on CPU tensors and without autograd: for loops that are scored, not trained.
 
     The state is (z, the nets' previous input); z starts where the model, run over the measured
     ``warmup`` velocity (batch, W) and, for a model with position inputs (model.inputs 'ripple',
@@ -81,6 +85,17 @@ def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor
     else:
         z0, vin_prev = torch.zeros_like(v0), v0
 
+    if compiled:
+        step = MBNNStep(model.export())
+
+        def friction(v, v_prev, state, q):
+            z, p = state
+            vin = v + lead * (v - v_prev)
+            F, z = step(vin.numpy(), p.numpy(), z.numpy(), q.numpy())
+            return torch.from_numpy(F), (torch.from_numpy(z), vin)
+
+        return friction, (z0.detach().cpu(), vin_prev.detach().cpu())
+
     def friction(v, v_prev, state, q):
         z, p = state
         vin = v + lead * (v - v_prev)
@@ -90,15 +105,24 @@ def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor
     return friction, (z0, vin_prev)
 
 
-def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> RecordLoopResult:
+def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = False) -> RecordLoopResult:
+    """The windows re-run in the record's closed loop with the model's friction (``compiled``: ``mbnn_friction``'s,
+    on the CPU, without autograd)."""
+    if compiled:
+        with torch.no_grad():  # the warm-up on the model's device, the loop on the CPU
+            friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2], compiled=True)
+            w = w.to("cpu")
+            return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
     friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2])
     return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
 
 
-def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows) -> Tensor:
-    """E of the module docstring, (mm/s)^2, averaged over every window's samples."""
-    res = simulate_windows(model, plant, w)
-    err = (res.force - w.force) / (plant.kv * plant.gain)
+def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = False) -> Tensor:
+    """E of the module docstring, (mm/s)^2, averaged over every window's samples. ``compiled``: a score, not an
+    objective (no autograd; ``simulate_windows``)."""
+    res = simulate_windows(model, plant, w, compiled)
+    force = w.force.to(res.force.device)
+    err = (res.force - force) / (plant.kv * plant.gain)
     return 0.5 * MM2 * err.pow(2).mean()
 
 

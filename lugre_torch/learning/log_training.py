@@ -315,7 +315,7 @@ def fold_plant_costs(cfg, folds: list[Fold], prep: LogTraining) -> dict:
             model, report = build_model(c, fold.train)
             with torch.no_grad():
                 costs[flag].append(float(closed_loop_cost(model, prep.record_plant(training_plant(c, report)),
-                                                          fold.validation_windows)))
+                                                          fold.validation_windows, compiled=True)))
     return costs
 
 
@@ -345,7 +345,7 @@ def select_plant(cfg, prep: LogTraining) -> tuple[bool, dict]:
         model, report = build_model(c, prep.train)
         with torch.no_grad():
             costs[flag] = float(closed_loop_cost(model, prep.record_plant(training_plant(c, report)),
-                                                 prep.validation_windows))
+                                                 prep.validation_windows, compiled=True))
     pick = min(costs, key=costs.get)
     return pick, {"rule": "lower closed-loop validation cost of the identified analytic LuGre",
                   "validation_cost_least_squares_plant": costs[False],

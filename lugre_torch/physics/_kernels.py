@@ -8,6 +8,10 @@ time. The plant's kernels are line for line the torch reference of the tests
 
 Parameter vectors (float64 arrays) keep the kernel signatures short; their fields and offsets are declared in
 ``physics.layout`` (the plant, compensator row, controller, prior, extra-input and integrator vectors).
+
+Only the innermost path (the friction, the plant's right-hand side, the ROS2 step) is inlined by numba
+(``inline="always"``); the rest are calls, which LLVM may still inline. Inlining the whole loop at numba's IR
+level took 136 s to compile against 30 s, at the same speed (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -137,7 +141,7 @@ def ros2_step(x, v, z, u, p, stribeck, h, t, slope):
             0.5 * h * (k1x + k2x), 0.5 * h * (k1v + k2v), 0.5 * h * (k1z + k2z))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
     """Integrate eq 1 over one sample [t, t + dt), force u held, by ROS2 steps (``ros2_step``) under the rule of
     ``ig`` (``integrate.IntegratorConfig.vector``; the rule: ``integrate``'s docstring).
@@ -221,7 +225,7 @@ def stage_sample(x, v, z, u, p, stribeck, dt, ig, t, h, errp):
             h = hs * max(fmin, safety / math.sqrt(err) if roots else safety * err ** (-1.0 / order))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def update_switch(v, latched, still_time, p, dt):
     """The paper's Stribeck switch (params.StribeckSwitch); returns (latched, still_time)."""
     if p[P_MODE] < 0.5:
@@ -272,7 +276,7 @@ def open_loop(u, p, dt, ig, x0, v0, z0, out_x, out_v, out_z, out_f, out_s, statu
 # ----------------------------------------------------------------------------
 # The sampled closed loop
 # ----------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mlp(W1, b1, w2, b2, scale, c, net, u0, u1):
     """One coefficient net: out_scale * (sum_j LW_j S(IW_j u / in_scale + bi_j) + bo), S = tanh(c x)/c."""
     s = 0.0
@@ -285,7 +289,7 @@ def _mlp(W1, b1, w2, b2, scale, c, net, u0, u1):
     return scale[net, 1] * (s + b2[net])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def analytic_coefficients(pr, v, v_prev):
     """(theta, varphi, phi) of eqs 17, 16, 14 for the prior's LuGre parameters (friction.bilinear_coefficients)."""
     s = pr[R_STRIBECK] > 0.5
@@ -296,7 +300,7 @@ def analytic_coefficients(pr, v, v_prev):
     return half_t / den, (1.0 - half_t * pr[R_S0] * abs(v_prev) / g_p) / den, pr[R_S0] * (1.0 - pr[R_S1] * abs(v) / g_k)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
     """LuGre MBNN, eqs 13-24: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}); T_f = phi z(k) + sigma1 v_k.
 
@@ -316,7 +320,7 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
     return phi * z + sigma1 * v, z
 
 
-@njit(cache=True)  # not inlined: the closed loop's body stays the velocity-only one's (its speed)
+@njit(cache=True)
 def mbnn_features(spec, v, x, out):
     """The extra inputs' features of v (m/s, the nets' input) and x (m, the encoder position) into out.
 
@@ -340,7 +344,7 @@ def mbnn_features(spec, v, x, out):
         out[l] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mlp_features(W1, b1, w2, b2, scale, c, net, u0, u1, f):
     """``_mlp`` whose hidden layer also reads the extra features f (W1 columns 4, 5, ...; unscaled)."""
     s = 0.0
@@ -355,7 +359,7 @@ def _mlp_features(W1, b1, w2, b2, scale, c, net, u0, u1, f):
     return scale[net, 1] * (s + b2[net])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def additive_force(aW1, ab1, aw2, ab2, alin, ascale, f):
     """a_nn(f) = out_scale (sum_j w2_j tanh(c pre_j)/c + b2 + lin . f), pre_j = W1_j . f + b1_j, N (mbnn.AdditiveNet);
     ascale = (out_scale, c)."""
@@ -371,7 +375,7 @@ def additive_force(aW1, ab1, aw2, ab2, alin, ascale, f):
     return ascale[0] * s
 
 
-@njit(cache=True)  # not inlined, as mbnn_features
+@njit(cache=True)
 def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin, ascale, f, v, v_prev, z_prev):
     """``mbnn_step`` with the extra inputs' features f (``mbnn_features`` of v_k and x_k) in every net and
     the additive force: T_f = phi z(k) + sigma1 v_k + a_nn(f) (learning.mbnn.LuGreMBNN.step)."""
@@ -387,13 +391,31 @@ def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, a
     return phi * z + sigma1 * v + additive_force(aW1, ab1, aw2, ab2, alin, ascale, f), z
 
 
+@njit(cache=True)
+def mbnn_rows(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale, v, v_prev, z_prev, x,
+              f_out, z_out):
+    """One sample of one MBNN on every row b of a batch (a record's closed loop, ``learning.closed_loop``):
+    (f_out[b], z_out[b]) = (T_f(k) in N, z(k) in m) of ``mbnn_step`` at v[b], v_prev[b], z_prev[b], or, for a
+    model with extra inputs (extra[X_COUNT] > 0), of ``mbnn_step_features`` with the features of v[b] and the
+    position x[b] (m). The arrays are one model's (``LuGreMBNN.export``)."""
+    fx = np.zeros(W1.shape[2] - 4)
+    features = extra[X_COUNT] > 0.5
+    for b in range(v.shape[0]):
+        if features:
+            mbnn_features(extra, v[b], x[b], fx)
+            f_out[b], z_out[b] = mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin,
+                                                    ascale, fx, v[b], v_prev[b], z_prev[b])
+        else:
+            f_out[b], z_out[b] = mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v[b], v_prev[b], z_prev[b])
+
+
 @njit(cache=True, inline="always")
 def lead_velocity(v, v_prev, lead):
     """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of learning.mbnn.lead_velocity."""
     return v + lead * (v - v_prev)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def observer_step(q, v, z, latched, still, dt, x, t):
     """LuGre model on the measured velocity v and position x at t: exact z-update with v held; returns
     (F, z, latched, still), F the model's friction plus its ripple (q's Effects: the oracle knows them all)."""
@@ -410,7 +432,7 @@ def observer_step(q, v, z, latched, still, dt, x, t):
     return friction_at(v, z, q, s, x, t) + ripple_at(q, x), z, latched, still
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def true_disturbance(x, v, z, t, p, stribeck):
     """The force (N) the true plant's friction and force ripple exert at its true state (x, v, z) at time t (what
     opposes u in ``_rhs``): what the compensator 'true_friction' feeds forward at each sample instant (not
@@ -419,7 +441,7 @@ def true_disturbance(x, v, z, t, p, stribeck):
     return friction_at(v, z, p, stribeck, x, t) + ripple_at(p, x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def state_blend_step(on, t_on, still, speed, t, dt, v_exit, v_still, rearm, blend_time):
     """One sample of the blend scheduled by the motion's state; returns (on, t_on, still, r).
 

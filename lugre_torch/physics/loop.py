@@ -150,6 +150,28 @@ class MBNNArrays:
                           np.ones((2, 3, 2)), np.ones((2, 3)), np.zeros(2), np.zeros((2, L.N_PRIOR)), np.zeros(2))
 
 
+class MBNNStep:
+    """One MBNN (``learning.mbnn.LuGreMBNN.export``'s arrays) stepped one sample at a time on a batch of rows by the
+    compiled ``_kernels.mbnn_rows``: the twin of ``LuGreMBNN.step`` without autograd, for loops that are scored,
+    not differentiated (a record's closed loop; ~1 us a sample against ~0.8 ms for the torch module's step)."""
+
+    NAMES = ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "extra", "aW1", "ab1", "aw2", "ab2", "alin",
+             "ascale")
+
+    def __init__(self, arrays: dict) -> None:
+        self.args = tuple(np.ascontiguousarray(arrays[k], dtype=np.float64) if np.ndim(arrays[k]) else float(arrays[k])
+                          for k in self.NAMES)
+
+    def __call__(self, v, v_prev, z_prev, x=None) -> tuple[np.ndarray, np.ndarray]:
+        """(T_f(k) in N, z(k) in m), each (batch,), of the nets' inputs v, v_prev (m/s), z_prev (m) and the encoder
+        position x (m; read by a model with position inputs, else unused)."""
+        v, v_prev, z_prev = (np.ascontiguousarray(a, dtype=np.float64) for a in (v, v_prev, z_prev))
+        x = v if x is None else np.ascontiguousarray(x, dtype=np.float64)
+        f, z = np.empty_like(v), np.empty_like(v)
+        K.mbnn_rows(*self.args, v, v_prev, z_prev, x, f, z)
+        return f, z
+
+
 @dataclass
 class ClosedLoopResult:
     """Recorded signals, (batch, N), SI units. u[:, k] acts over [t_k, t_k + dt)."""

@@ -6,7 +6,7 @@ test process imports the heavy modules once, and each run is a ``fork`` of it th
 directory and the environment, points its file descriptors 1 and 2 at files, and executes the script as
 ``__main__`` (``runpy.run_path``). The run is a separate process like any other: its exit status, its stdout and
 stderr and the files it writes are its own, and its interpreter state starts from the server's, which has only
-imported modules (no tensor op, no thread pool, no Hydra run). A command that is not a ``.py`` file, or an
+imported modules and filled numba's type registries (no tensor op, no thread pool, no Hydra run). A command that is not a ``.py`` file, or an
 environment that differs from the server's in a variable read at interpreter or library start-up (``PYTHON*``,
 ``NUMBA_*``, ``OMP_*``, ...), runs through ``subprocess.run`` instead.
 
@@ -27,7 +27,10 @@ from pathlib import Path
 STARTUP_PREFIXES = ("PYTHON", "NUMBA_", "OMP_", "MKL_", "OPENBLAS_", "TORCH_", "CUDA_", "LD_", "MPLBACKEND")
 PREIMPORT = ("numpy", "scipy.signal", "scipy.io", "scipy.integrate", "torch", "numba", "omegaconf", "hydra",
              "hydra.core.config_store", "lugre_torch", "lugre_torch.cli.config", "lugre_torch.cli.store",
-             "matplotlib.pyplot", "tqdm", "torch.utils.tensorboard")
+             "matplotlib.pyplot", "tqdm", "torch.utils.tensorboard",
+             # torch imports it on the first call of any function it wraps with _disable_dynamo (torch.func.jvp,
+             # the optimizers, the prims): 1.4 s and ~800 modules (sympy, torch.distributed) per training run
+             "torch._dynamo")
 SERVER_ENV = {k: v for k, v in os.environ.items() if k not in ("PYTHONWARNINGS", "HYDRA_FULL_ERROR")}
 
 
@@ -146,6 +149,11 @@ def _serve() -> None:
 
     for name in PREIMPORT:
         importlib.import_module(name)
+    # numba's typing and lowering registries, which its first compiled call in a process fills (0.17 s; no
+    # thread starts: the threading layer is started by the first parallel kernel)
+    from numba.core.registry import cpu_target
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
     for line in sys.stdin:
         message = json.loads(line)
         pid = os.fork()

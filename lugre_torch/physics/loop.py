@@ -153,7 +153,8 @@ class MBNNArrays:
 class MBNNStep:
     """One MBNN (``learning.mbnn.LuGreMBNN.export``'s arrays) stepped one sample at a time on a batch of rows by the
     compiled ``_kernels.mbnn_rows``: the twin of ``LuGreMBNN.step`` without autograd, for loops that are scored,
-    not differentiated (a record's closed loop; ~1 us a sample against ~0.8 ms for the torch module's step)."""
+    not differentiated (a record's closed loop; ~20 us a call, most of it numba's dispatch, against ~0.6 ms for the
+    torch module's step)."""
 
     NAMES = ("W1", "b1", "w2", "b2", "scale", "c", "sigma1", "prior", "extra", "aW1", "ab1", "aw2", "ab2", "alin",
              "ascale")

@@ -110,7 +110,8 @@ def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compi
     on the CPU, without autograd)."""
     if compiled:
         with torch.no_grad():  # the warm-up on the model's device, the loop on the CPU
-            friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2], compiled=True)
+            wm = w.to(next(model.parameters()).device)
+            friction, state = mbnn_friction(model, wm.warmup, wm.v0, wm.warmup_q, wm.q_init[:, 2], compiled=True)
             w = w.to("cpu")
             return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
     friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2])

@@ -85,21 +85,22 @@ def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor
     else:
         z0, vin_prev = torch.zeros_like(v0), v0
 
-    if compiled:
-        step = MBNNStep(model.export())
+    if compiled:  # the loop's tensors live on the CPU and carry no graph
+        kernel = MBNNStep(model.export())
 
-        def friction(v, v_prev, state, q):
-            z, p = state
-            vin = v + lead * (v - v_prev)
-            F, z = step(vin.numpy(), p.numpy(), z.numpy(), q.numpy())
-            return torch.from_numpy(F), (torch.from_numpy(z), vin)
+        def step(vin, p, z, q):
+            F, z = kernel(vin.numpy(), p.numpy(), z.numpy(), q.numpy())
+            return torch.from_numpy(F), torch.from_numpy(z)
 
-        return friction, (z0.detach().cpu(), vin_prev.detach().cpu())
+        z0, vin_prev = z0.detach().cpu(), vin_prev.detach().cpu()
+    else:
+        def step(vin, p, z, q):
+            return model.step(vin, p, z, q if pos else None)
 
     def friction(v, v_prev, state, q):
         z, p = state
         vin = v + lead * (v - v_prev)
-        F, z = model.step(vin, p, z, q if pos else None)
+        F, z = step(vin, p, z, q)
         return F, (z, vin)
 
     return friction, (z0, vin_prev)

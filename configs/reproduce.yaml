@@ -35,3 +35,10 @@ reverse_region:
 # position) keeps the paper's architecture
 inputs_for_plant:
   realistic: [direction, ripple, position]
+# the start conditions the 'mbnn_inputs' variant's start network is screened on besides start_region's own (a
+# plant not named here: none), chosen on the validation set: on realistic, whose levels vary along the guide
+# (60 mm) and drift with time, starts spread over 45 mm (about two magnet pitches), and those after a standstill
+start_conditions_for_plant:
+  realistic:
+    - {start_positions: [0.0, 0.015, 0.03, 0.045], dwell_s: [0.0]}
+    - {start_positions: [0.0, 0.015, 0.03, 0.045], dwell_s: [0.0, 0.5]}

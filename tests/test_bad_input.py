@@ -61,6 +61,9 @@ def test_simulate_bad_input(tmp_path, override, field):
     ("region=reverse region.frequency_hz=3", "region.frequency_hz: must be a list, written [a, b, ...] (got 3)"),
     ("data=emps data.controller.kv=inf", "data.controller.kv"), ("data=emps data.controller.kp=nan", "data.controller.kp"),
     ("data=emps data.drive_gain=-inf", "data.drive_gain"),
+    ("region.dwell_s=[-1]", "region.dwell_s"), ("region.start_positions=[]", "region.start_positions"),
+    ("region.start_positions=[nan]", "region.start_positions"),
+    ("data=emps region=all region.dwell_s=[0.5]", "region.dwell_s: must be [0.0] with a recorded log"),
 ])
 def test_train_bad_input(tmp_path, override, field):
     out = tmp_path / "bad"
@@ -78,6 +81,11 @@ def test_train_bad_input(tmp_path, override, field):
     ("blend.t1=-1", "blend.t1"), ("blend.exit_velocity=-0.01", "blend.exit_velocity"),
     ("blend.standstill_velocity=-1", "blend.standstill_velocity"), ("blend.rearm_time=-1", "blend.rearm_time"),
     ("blend.blend_time=0", "blend.blend_time"), ("blend.default=foo", "blend.default"),
+    ("start_region.dwell_s=[70]", "start_region.dwell_s"),
+    ("start_conditions=[{start_positions:[],dwell_s:[0.0]}]", "start_conditions.0.start_positions"),
+    ("start_conditions=[{start_position:[0.0]}]", "start_conditions"),
+    ("plant=realistic start_conditions_for_plant.realistic=[{start_positions:[0.0],dwell_s:[-2.0]}]",
+     "start_conditions_for_plant.realistic.0.dwell_s"),
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"

@@ -477,6 +477,30 @@ def test_true_friction_includes_the_realistic_plants_ripple():
     np.testing.assert_allclose(res.compensation[0] - res.friction[0], ripple, rtol=0, atol=1e-9)
 
 
+def test_a_start_position_puts_the_stage_there_on_the_guide():
+    """run_closed_loop(x0=...): row b starts at rest at x0[b] and tracks x0 + x_ref; the friction reads the levels
+    there. On a stage whose Coulomb level varies along the guide, L(x) = 1 + 0.2 sin(2 pi x / 0.06 m), the sliding
+    friction at 40 mm/s (exp(-(v/vs)) ~ 3e-4: g = Fc L) is Fc L(x) at the stage's own x, written out here, and not
+    the level at the distance travelled (x - x0) for the row from 15 mm."""
+    from lugre_torch.physics.params import Effects
+
+    fric = LuGre()
+    stage = Stage(friction=fric, effects=Effects(coulomb_variation=0.2, coulomb_wavelength=0.06))
+    loop = Loop(plant=stage, nominal=Stage()).validate()
+    cmd = C.motion_start(C.time_grid(0.5, loop.dt), 40.0, 20.0)
+    x0 = np.array([0.0, 0.015])
+    res = run_closed_loop(loop, np.stack([cmd.v] * 2), np.stack([cmd.a] * 2), np.stack([cmd.x] * 2), x0=x0)
+    np.testing.assert_array_equal(res.x[:, 0], x0)
+    np.testing.assert_allclose(res.x[:, -1] - x0, cmd.x[-1], atol=2e-4)  # the position loop tracks x0 + x_ref
+    steady = slice(int(0.3 / loop.dt), None)
+    level = fric.Fc * (1 + 0.2 * np.sin(2 * np.pi * res.x[:, steady] / 0.06))
+    np.testing.assert_allclose(res.friction[:, steady], level, rtol=1e-2)
+    travelled = fric.Fc * (1 + 0.2 * np.sin(2 * np.pi * (res.x[1, steady] - x0[1]) / 0.06))
+    assert np.abs(res.friction[1, steady] - travelled).max() > 2.0
+    with pytest.raises(ConfigError, match="x0"):
+        run_closed_loop(loop, cmd.v, cmd.a, cmd.x, x0=float("nan"))
+
+
 def test_compensator_rejects_a_bad_input_lead():
     with pytest.raises(ConfigError, match=r"^compensator[.]input_lead: must be in \[0, 4\]"):
         Compensator("observer", input_lead=-1.0).row()

@@ -223,6 +223,10 @@ def test_reproduce_inputs_variant_is_keyed_by_plant_name():
     other = composed("reproduce", ["plant=realistic", "plant.name=mine"])  # a plant reproduce.yaml does not name
     assert other.inputs_variant() == []
     assert composed("reproduce", ["plant=realistic", "mbnn_inputs=[direction]"]).inputs_variant() == ["direction"]
+    # the variant's start conditions, keyed the same way
+    conds = composed("reproduce", ["plant=realistic"]).start_condition_candidates()
+    assert len(conds) == 2 and all(set(c) == {"start_positions", "dwell_s"} for c in conds)
+    assert composed("reproduce").start_condition_candidates() == [] and other.start_condition_candidates() == []
 
 
 # ----------------------------------------------------------------------------------------------

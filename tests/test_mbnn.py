@@ -996,6 +996,35 @@ def test_after_measured_peak_starts_where_the_stage_peaks(loop):
     assert np.abs(x - xv).max() < 5e-7 and np.abs(x).max() > 5e-4
 
 
+@pytest.mark.parametrize("name", ["start", "reverse"])
+def test_records_start_at_their_positions_after_their_dwell(name, loop):
+    """region.start_positions x region.dwell_s: record i stands at rest at start_positions[i % P] (its encoder
+    reading there, within a count) until dwell_s[(i // P) % D], then follows the region's command delayed by its
+    dwell (the same draws as without: the record from x = 0 without dwell equals the default region's); the
+    records last duration + max(dwell_s), and a reversal's window starts a quarter period after the dwell."""
+    base = R.RegionConfig.preset(name, n_train=4, n_heldout=1, duration=0.6, frequency_hz=(2.0, 2.0)
+                                 if name == "reverse" else None, window="after_first_peak" if name == "reverse"
+                                 else "all").validate()
+    region = replace(base, start_positions=[0.0, 0.03], dwell_s=[0.0, 0.25]).validate()
+    rec, ref = R.record(loop, region), R.record(loop, base)
+    n_dwell = round(0.25 / T)
+    assert rec.u.shape[-1] == ref.u.shape[-1] + n_dwell
+    blu = Sensors().blu
+    x = rec.x_meas.numpy()
+    for i, (x0, dwell) in enumerate([(0.0, 0.0), (0.03, 0.0), (0.0, 0.25), (0.03, 0.25)]):
+        k = round(dwell / T)
+        assert abs(x[i, 0] - x0) <= blu and np.abs(x[i, :k] - x[i, 0]).max(initial=0.0) < 1e-12
+        assert np.abs(rec.v_meas[i, :k].numpy()).max(initial=0.0) < 1e-12 and np.abs(x[i] - x0).max() > 2e-3
+    np.testing.assert_array_equal(rec.u[0, :ref.u.shape[-1]].numpy(), ref.u[0].numpy())
+    if name == "reverse":
+        assert int(rec.start[2]) == int(ref.start[2]) + n_dwell
+    assert "at x = 30 mm after 0.25 s" in rec.labels[3]
+    with pytest.raises(ConfigError, match="region.dwell_s"):
+        replace(base, dwell_s=[-1.0]).validate()
+    with pytest.raises(ConfigError, match="region.start_positions"):
+        replace(base, start_positions=[]).validate()
+
+
 # ----------------------------------------------------------------------------------------------------
 # j. beyond the paper's inputs (model.inputs)
 # ----------------------------------------------------------------------------------------------------

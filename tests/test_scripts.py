@@ -314,7 +314,7 @@ def test_reproduce_tiny(tmp_path):
     run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
         "phase.count=2", "selection.phase_count=2", "training.rounds=1", "training.round_data=new",
         "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", "mbnn_inputs=[direction]",
-        f"hydra.run.dir={out}")
+        "start_conditions=[{start_positions:[0.0,0.01],dwell_s:[0.0,0.1]}]", f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
                  "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json",
                  "inputs_train_start/metrics.json", "inputs_round_1/train_reverse/metrics.json"):
@@ -347,6 +347,12 @@ def test_reproduce_tiny(tmp_path):
     chosen_pair = next(p for p in pairs if p["inputs"] == sel["chosen"]["inputs"])
     rule_holds(pairs, chosen_pair)
     assert sel["chosen"]["rounds"] == chosen_pair["rounds"]
+    conds = sel["scores"]["inputs_start_conditions"]  # the variant's start records: its own, then the candidate
+    assert [(r["start_positions"], r["dwell_s"]) for r in conds] == [([0.0], [0.0]), ([0.0, 0.01], [0.0, 0.1])]
+    chosen_cond = next(r for r in conds if {k: r[k] for k in ("start_positions", "dwell_s")}
+                       == sel["chosen"]["inputs_start_conditions"])
+    rule_holds(conds, chosen_cond)
+    assert (out / "inputs_start_conditions_1").is_dir() or chosen_cond is conds[1]
     for case in res["cases"].values():  # every figure: the mean of its phases, the t-interval's half-width
         for comp in case["regions"].values():
             for cell in comp.values():

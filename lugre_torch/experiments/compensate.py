@@ -56,8 +56,9 @@ class CaseConfig:
     """One evaluation command and its region windows [t0, t1) in seconds.
 
     ``command``: an evaluation sinusoid by name (Tables 2-5), or 'sine' / 'start' with ``amplitude_mm_s``,
-    ``frequency_hz`` / ``rate``; delayed by ``start_time``. ``plus``: further commands added to it (a mixed
-    profile, e.g. a motion start to a cruise velocity with a sinusoid on top that reverses it).
+    ``frequency_hz`` / ``rate``; delayed by ``start_time`` (a standstill before it). ``plus``: further commands
+    added to it (a mixed profile, e.g. a motion start to a cruise velocity with a sinusoid on top that reverses it).
+    ``start_position``: where on the guide (m) the stage stands at t = 0 (Tables 2-5: 0).
     """
 
     command: str = "sin_pi"
@@ -68,10 +69,13 @@ class CaseConfig:
     frequency_hz: Optional[float] = None
     rate: Optional[float] = None
     plus: list[CommandTerm] = field(default_factory=list)
+    start_position: float = 0.0  # m
 
     def validate(self, path: str, dt: float) -> "CaseConfig":
         require(math.isfinite(self.duration) and 0 < self.duration < 1e4, f"{path}.duration", "in (0, 1e4) s",
                 self.duration)
+        require(math.isfinite(self.start_position) and abs(self.start_position) <= 1.0, f"{path}.start_position",
+                "in [-1, 1] m", self.start_position)
         terms = [(path, self)] + [(f"{path}.plus.{i}", term) for i, term in enumerate(self.plus)]
         for where, term in terms:
             require(term.command in CASE_COMMANDS, f"{where}.command", f"one of {', '.join(CASE_COMMANDS)}",
@@ -305,7 +309,8 @@ def run_case(loop: Loop, case: CaseConfig, comps: dict[str, Entry], fractions=No
         rows = [comps[m][0] for m in members for _ in range(k)]
         offs = None if offsets is None else np.tile(offsets, len(members))
         results.append(run_closed_loop(loop, np.repeat(cmd.v[None], n, 0), np.repeat(cmd.a[None], n, 0),
-                                       np.repeat(cmd.x[None], n, 0), rows, arrays_of[key], offs))
+                                       np.repeat(cmd.x[None], n, 0), rows, arrays_of[key], offs,
+                                       x0=case.start_position))
         where.update({(name, j): (g, i * k + j) for i, name in enumerate(members) for j in range(k)})
     res = results[0] if len(results) == 1 else _stack(results, [where[(name, j)] for name in names for j in range(k)])
     return CaseRun(cmd, names, res, k)

@@ -49,6 +49,18 @@ HAND_PICKED = {"input_lead": 0.5, "identify_plant": True, "start_epochs": "30 (m
 
 
 @dataclass
+class StartConditions:
+    """A candidate for the start records of the 'mbnn_inputs' variant: region.start_positions (m) and
+    region.dwell_s (s) of ``start_region`` (``RegionConfig``)."""
+
+    start_positions: list[float] = field(default_factory=lambda: [0.0])
+    dwell_s: list[float] = field(default_factory=lambda: [0.0])
+
+    def as_dict(self) -> dict[str, list[float]]:
+        return {"start_positions": [float(x) for x in self.start_positions], "dwell_s": [float(d) for d in self.dwell_s]}
+
+
+@dataclass
 class ReproduceConfig:
     """The schema of ``scripts/reproduce.py``. The two trainings it runs are train.py's (``train_config``): the
     same group options (plant, sensors, controller, model, optim), the regions' presets (``start_region`` is
@@ -84,6 +96,11 @@ class ReproduceConfig:
     mbnn_inputs: Optional[list[str]] = None
     # the variant's inputs for each plant name (mbnn_inputs=null); a plant not named has none (configs/reproduce.yaml)
     inputs_for_plant: dict[str, list[str]] = field(default_factory=dict)
+    # the start conditions the 'mbnn_inputs' variant's start network is screened on besides start_region's own
+    # (region.start_positions, region.dwell_s; each a mapping with those two keys), chosen on the validation set
+    # (``_start_conditions``). null: the plant's entry in ``start_conditions_for_plant``; []: none
+    start_conditions: Optional[list[StartConditions]] = None
+    start_conditions_for_plant: dict[str, list[StartConditions]] = field(default_factory=dict)
     plots: bool = True
     overwrite: bool = False  # allow a new run into a directory that holds a finished run's outputs
 
@@ -111,6 +128,9 @@ class ReproduceConfig:
         self.train_config(self.reverse_region).validate("reverse_region")
         if self.inputs_variant():
             dataclasses.replace(self.model, inputs=self.inputs_variant()).validate("mbnn_inputs")
+        path = "start_conditions" if self.start_conditions is not None else f"start_conditions_for_plant.{self.plant.name}"
+        for i, cond in enumerate(self.start_condition_candidates()):
+            dataclasses.replace(self.start_region, **cond).validate(f"{path}.{i}")
         self.compensate_config("x", "y").validate()
         return self
 
@@ -120,6 +140,12 @@ class ReproduceConfig:
         if self.mbnn_inputs is None:
             return list(self.inputs_for_plant.get(self.plant.name, []))
         return list(self.mbnn_inputs)
+
+    def start_condition_candidates(self) -> list[dict[str, list[float]]]:
+        """``start_conditions``, or the plant's in ``start_conditions_for_plant`` when it is null."""
+        conds = self.start_conditions if self.start_conditions is not None else \
+            self.start_conditions_for_plant.get(self.plant.name, [])
+        return [c.as_dict() if isinstance(c, StartConditions) else StartConditions(**c).as_dict() for c in conds]
 
     def compensate_config(self, start_ck: str, reverse_ck: str, blend: BlendConfig | None = None) -> CompensateConfig:
         return CompensateConfig(plant=self.plant, sensors=self.sensors, controller=self.controller,
@@ -469,17 +495,27 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                 trained, epochs, blend, kept_round = (variant["trained"], variant["epochs"], variant["blend"],
                                                       variant["rounds"])
             times["inputs_variant_s"] = time.time() - t1
+        if cfg.inputs_variant() and cfg.start_condition_candidates():  # the variant's start records
+            region = variant["start_region"]
+            conditions = {"chosen": {"start_positions": list(region.start_positions), "dwell_s": list(region.dwell_s)},
+                          "candidates": [{"start_positions": list(cfg.start_region.start_positions),
+                                          "dwell_s": list(cfg.start_region.dwell_s)}] + cfg.start_condition_candidates()}
+        else:
+            conditions = None
         selection = {
-            "rule": rule_text(sel, cfg.training, cfg.inputs_variant(), chooser.validator.phase.count),
+            "rule": rule_text(sel, cfg.training, cfg.inputs_variant(), chooser.validator.phase.count,
+                              bool(cfg.start_condition_candidates())),
             "chosen": {"input_lead": lead, "identify_plant": cfg.model.identify_plant, "start_epochs": epochs["start"], "reverse_epochs": epochs["reverse"],
                        "blend_default": blend.default, "blend_t1": blend.t1, "blend_t2": blend.t2,
-                       "rounds": kept_round, "inputs": chosen_inputs},
+                       "rounds": kept_round, "inputs": chosen_inputs,
+                       **({"inputs_start_conditions": conditions["chosen"]} if conditions else {})},
             "candidates": {"input_lead": leads, "identify_plant": flags, "start_epochs": cands["start"], "reverse_epochs": cands["reverse"],
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
                            "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "
                                      f"{_capped(cfg.training.round_epochs, cap)} in each)",
-                           "inputs": [[]] + ([cfg.inputs_variant()] if cfg.inputs_variant() else [])},
+                           "inputs": [[]] + ([cfg.inputs_variant()] if cfg.inputs_variant() else []),
+                           **({"inputs_start_conditions": conditions["candidates"]} if conditions else {})},
             "hand_picked": HAND_PICKED,
             "scores": chooser.scores,
             "validation_evaluations": chooser.validator.evaluations,
@@ -596,27 +632,31 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
     runs, the epochs, the blend, the rounds kept and the validation score (None without the selection)."""
     sel = cfg.selection
     variant = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=cfg.inputs_variant()))
+    chooser = Selection(variant)
+    if validator is not None:
+        chooser.validator = validator  # the same set (and its count of evaluations)
+    chooser.blend = blend
     runs = {}
-    for name in REGIONS:
+    for name in ("reverse", "start"):  # the reversal network first: the start conditions' screen pairs with it
         sub = out / f"inputs_train_{name}"
         region = cfg.start_region if name == "start" else cfg.reverse_region
+        previous = None
         if sel.enabled:
             cands = _capped(sel.start_epochs if name == "start" else sel.reverse_epochs, cfg.max_epochs)
-            tc, keep = _budget(variant, name, lead, max(cands), False), set(cands)
+            if name == "start" and variant.start_condition_candidates():
+                previous, records, variant = _start_conditions(variant, records, lead, runs["reverse"], chooser,
+                                                               loop, out, cands)
+            tc, keep = _budget(variant, name, lead, max(cands), previous is not None), set(cands)
         else:
             tc, keep = dataclasses.replace(variant.train_config(region)), set()
         print(f"== mbnn_inputs ({', '.join(cfg.inputs_variant())}): training the '{name}' network -> {sub}")
-        runs[name] = train_network(tc, sub, records[name], keep)
+        runs[name] = train_network(tc, sub, records[name], keep, previous=previous)
         if not keep:
             runs[name].states[runs[name].result.epochs] = {k: v.detach().cpu().clone()
                                                             for k, v in runs[name].result.model.state_dict().items()}
     if not sel.enabled:
         return {"trained": runs, "epochs": {name: runs[name].result.epochs for name in REGIONS}, "blend": blend,
                 "rounds": 0, "score": None, "score_phases": None}
-    chooser = Selection(variant)
-    if validator is not None:
-        chooser.validator = validator  # the same set (and its count of evaluations)
-    chooser.blend = blend
     top, pairs, rows = chooser.joint(runs["start"], runs["reverse"], sorted(runs["start"].states),
                                      sorted(runs["reverse"].states), label="inputs: ")
     chooser.scores["inputs_epochs"], chooser.scores["inputs_blend"] = pairs, rows
@@ -626,7 +666,44 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
         runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
                                             sub="inputs_")
     return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score["score"],
-            "score_phases": score["score_phases"], "scores": chooser.scores}
+            "score_phases": score["score_phases"], "scores": chooser.scores, "records": records,
+            "start_region": variant.start_region}
+
+
+def _start_conditions(variant: ReproduceConfig, records, lead: float, reverse: Trained, chooser: Selection, loop,
+                      out: Path, cands: list[int]):
+    """The variant's start conditions, chosen on the validation set: for start_region's own (region.start_positions,
+    region.dwell_s; the reference) and each of ``start_condition_candidates()``, the start network trains
+    ``selection.lead_epochs`` epochs on records made that way, and the best of its snapshots is scored with the
+    variant's reversal network at its last epoch and the current blend; ``choose`` keeps the reference unless another
+    is better by more than the paired interval. Returns the chosen run (which goes on training in
+    ``inputs_train_start/``), the records with the chosen start records and the variant with the chosen region."""
+    screen = min(variant.selection.lead_epochs, max(cands))
+    keep = {e for e in cands if e <= screen} | {screen}
+    own = StartConditions(list(variant.start_region.start_positions), list(variant.start_region.dwell_s)).as_dict()
+    options = [own] + [c for c in variant.start_condition_candidates() if c != own]
+    er = max(reverse.states)
+    rows, tried = [], []
+    for i, cond in enumerate(options):
+        region = dataclasses.replace(variant.start_region, **cond)
+        c = dataclasses.replace(variant, start_region=region)
+        recs = records["start"] if i == 0 else (record(loop, region), record(loop, region, heldout=True))
+        sub = out / f"inputs_start_conditions_{i}"
+        label = f"start_positions {cond['start_positions']}, dwell_s {cond['dwell_s']}"
+        print(f"== mbnn_inputs: the start network on {label}, {screen} epochs -> {sub}")
+        run = train_network(_budget(c, "start", lead, screen, False), sub, recs, keep)
+        top, _, _ = chooser.joint(run, reverse, sorted(keep), [er], label="inputs start conditions: ",
+                                  tune_blend=False)
+        print(f"   {label}: validation score {top['score']:.4f} (start epoch {top['start_epochs']})")
+        rows.append({"setting": label, **cond, "score": top["score"], "score_phases": top["score_phases"],
+                     "start_epochs": top["start_epochs"]})
+        tried.append((run, recs, c))
+    chooser.scores["inputs_start_conditions"] = rows
+    k = rows.index(choose(rows, 0))
+    run, recs, c = tried[k]
+    shutil.move(str(run.out), str(out / "inputs_train_start"))  # the others stay where they are
+    run.out = out / "inputs_train_start"
+    return run, {**records, "start": recs}, c
 
 
 def _print_summary(summary: dict, results: dict) -> None:

@@ -251,9 +251,13 @@ RULE = ("each stage keeps its reference candidate (the configured or simpler one
         "in each), stopping when the score stops falling{inputs}")
 
 
-def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None, phases: int = 8) -> str:
+def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None, phases: int = 8,
+              start_conditions: bool = False) -> str:
     more = (f"; 5. the inputs: a pair with model.inputs = {list(inputs)} through stages 2-4 from the chosen lead and "
-            "blend; 'mbnn' is the lower-scoring of the velocity-only and that pair") if inputs else ""
+            "blend" + (" (its start network's records first: start_region's start conditions or each of "
+                       "start_conditions, after lead_epochs epochs with that pair's reversal network)"
+                       if start_conditions else "")
+            + "; 'mbnn' is the lower-scoring of the velocity-only and that pair") if inputs else ""
     return RULE.format(inputs=more, indices=list(sel.indices), phases=phases, leads=list(sel.input_lead),
                        lead_epochs=sel.lead_epochs, flags=[bool(f) for f in sel.identify_plant], start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
                        t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,

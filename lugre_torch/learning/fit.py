@@ -85,6 +85,9 @@ class TrainConfig:
         self.data.validate()
         require(self.objective in ("default", "paper", "closed_loop"), "objective",
                 "one of 'default', 'paper', 'closed_loop'", self.objective)
+        for key in ("start_positions", "dwell_s"):
+            require(not self.data.is_file or list(getattr(self.region, key)) == [0.0], f"{region_path}.{key}",
+                    "[0.0] with a recorded log (its windows start where the log was)", list(getattr(self.region, key)))
         require(self.data.is_file or self.region.name != "all", f"{region_path}.name",
                 "'start' or 'reverse' with data=simulated ('all' trains on a recorded log's whole span)",
                 self.region.name)

@@ -65,6 +65,11 @@ class RegionConfig:
     # is then not counted as a friction error)
     nominal_sensor: Optional[str] = None
     seed: int = 0  # command sampling
+    # where on the guide (m) and after how long a standstill (s) the records' commands start: record i starts
+    # at rest at start_positions[i % P] and its command waits dwell_s[(i // P) % D] (the records then last
+    # duration + max(dwell_s)); what a plant whose friction depends on the position and on time needs to see
+    start_positions: list[float] = field(default_factory=lambda: [0.0])
+    dwell_s: list[float] = field(default_factory=lambda: [0.0])
 
     @classmethod
     def preset(cls, name: str, **changes) -> "RegionConfig":
@@ -114,6 +119,13 @@ class RegionConfig:
                 f"in [0, max_epochs = {self.max_epochs}]", self.min_epochs)
         require(self.nominal_sensor in ("none", "alpha_beta"), f"{path}.nominal_sensor", "one of 'none', 'alpha_beta'",
                 self.nominal_sensor)
+        for key, allowed, ok in (("start_positions", "finite positions on the guide in [-1, 1] m",
+                                  lambda x: abs(x) <= 1.0),
+                                 ("dwell_s", "finite standstill times in [0, 60] s", lambda d: 0.0 <= d <= 60.0)):
+            values = list(getattr(self, key))
+            require(len(values) >= 1 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                             and math.isfinite(x) and ok(x) for x in values),
+                    f"{path}.{key}", f"a non-empty list of {allowed}", values)
         return self
 
     def check_sensor_model(self, estimator: str, path: str = "region") -> None:
@@ -153,18 +165,29 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
     'after_measured_peak', which ``record`` then moves to the stage's peak) or 0.
     """
     rng = np.random.default_rng(seed)
-    t = time_grid(region.duration, dt)
+    t = time_grid(region.duration + max(region.dwell_s), dt)
     amps = rng.uniform(*region.amplitude_mm_s, n)
     cmds, starts = [], []
     for i in range(n):
+        _, dwell = start_condition(region, i)
         if region.name == "start":
-            cmds.append(motion_start(t, amps[i], rng.uniform(*region.rate)))
+            cmds.append(motion_start(t, amps[i], rng.uniform(*region.rate), dwell))
             starts.append(0)
         else:
             f = rng.uniform(*region.frequency_hz)
-            cmds.append(sine(t, amps[i], 2 * math.pi * f))
-            starts.append(int(round(0.25 / f / dt)) if region.window != "all" else 0)
+            cmds.append(sine(t, amps[i], 2 * math.pi * f, dwell))
+            starts.append(int(round((0.25 / f + dwell) / dt)) if region.window != "all" else 0)
+        x0, _ = start_condition(region, i)
+        if x0 or dwell:
+            cmds[-1] = replace(cmds[-1], label=f"{cmds[-1].label} at x = {x0 * 1e3:g} mm after {dwell:g} s")
     return cmds, starts
+
+
+def start_condition(region: RegionConfig, i: int) -> tuple[float, float]:
+    """Record i's start position (m) and standstill before its command (s): the grid start_positions x dwell_s
+    in order, positions fastest, repeated (so n_train = P x D covers every pair once)."""
+    p = len(region.start_positions)
+    return float(region.start_positions[i % p]), float(region.dwell_s[(i // p) % len(region.dwell_s)])
 
 
 def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> int:
@@ -188,8 +211,10 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False, compensator:
     """
     n = region.n_heldout if heldout else region.n_train
     cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
+    x0 = np.array([start_condition(region, i)[0] for i in range(n)])
     res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
-                          np.stack([c.x for c in cmds]), None if compensator is None else [compensator] * n, mbnn)
+                          np.stack([c.x for c in cmds]), None if compensator is None else [compensator] * n, mbnn,
+                          x0=x0)
     if region.window == "after_measured_peak":  # the command's quarter period is its first peak
         starts = [measured_peak(res.v_meas[b], k, 2 * k) for b, k in enumerate(starts)]
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731

@@ -464,7 +464,7 @@ def state_blend_step(on, t_on, still, speed, t, dt, v_exit, v_still, rearm, blen
 
 
 @njit(cache=True, parallel=True)
-def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
+def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, x_start, kinds, q, W1, b1, w2, b2, scale, c, sig1, prior,
                 lead, extra, aW1, ab1, aw2, ab2, alin, ascale, pos_noise, vel_noise,
                 o_x, o_v, o_z, o_f, o_s, o_vm, o_u, o_comp, o_r, o_xm, status):
     """The 2 kHz loop of Fig. 6 for a batch of experiments (rows).
@@ -477,7 +477,8 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, kinds, q, W1, b1,
     v_meas advanced by its lead (samples): v + lead (v - v_prev). A model with extra inputs
     (extra[m, X_COUNT] > 0, model.inputs) also sees their features of that velocity and of the
     encoder reading xm (quantized, noisy: what o_xm records), and adds its a_nn (aW1 .. ascale).
-    Row b's encoder grid is shifted by offsets[b] (m; sensors.position_offset: the encoder's phase). The plant is
+    Row b's encoder grid is shifted by offsets[b] (m; sensors.position_offset: the encoder's phase); row b's stage
+    starts at rest at x_start[b] (m, on the guide: where the position-dependent friction is read). The plant is
     integrated by the rule of ``ig`` (``stage_sample``); status[b] counts row b's ROS2 steps, or is -(k + 1) when
     sample k exceeded the step budget (the row stops there; its later outputs are NaN).
     """
@@ -485,7 +486,7 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, kinds, q, W1, b1,
     umax = ctrl[C_UMAX]
     for b in prange(nb):  # experiments are independent: one per thread
         kind = kinds[b]
-        x, v, z = 0.0, 0.0, 0.0
+        x, v, z = x_start[b], 0.0, 0.0
         latched, still = False, 0.0
         xh, vh = 0.0, 0.0  # alpha-beta state
         integ = 0.0

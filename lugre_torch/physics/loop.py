@@ -282,12 +282,14 @@ class Loop:
 
 
 def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: list[Compensator] | None = None,
-                    mbnn: MBNNArrays | None = None, offsets=None) -> ClosedLoopResult:
+                    mbnn: MBNNArrays | None = None, offsets=None, x0=None) -> ClosedLoopResult:
     """Run a batch of experiments; row b uses compensators[b] (default: none for all).
 
     v_ref, a_ref, x_ref: (batch, N) or (N,) reference velocity, acceleration
-    (for the feedforward) and position (for the position loop), SI units. offsets: (batch,) encoder phases in m,
-    row b's count grid shifted by offsets[b] (default: every row at sensors.position_offset).
+    (for the feedforward) and position (for the position loop, relative to the start), SI units. offsets: (batch,)
+    encoder phases in m, row b's count grid shifted by offsets[b] (default: every row at sensors.position_offset).
+    x0: (batch,) or a scalar, m: where on the guide row b starts at rest (default 0); its position loop then
+    tracks x0 + x_ref, and x, x_meas are positions on the guide.
     """
     v_ref = np.atleast_2d(np.asarray(v_ref, dtype=np.float64))
     nb, n = v_ref.shape
@@ -309,11 +311,14 @@ def run_closed_loop(loop: Loop, v_ref, a_ref=None, x_ref=None, compensators: lis
         offsets = np.full(nb, float(loop.sensors.position_offset))
     offsets = np.ascontiguousarray(np.broadcast_to(np.asarray(offsets, dtype=np.float64), (nb,)))
     require(bool(np.isfinite(offsets).all()), "sensors.position_offset", "finite (m)", None)
+    x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(0.0 if x0 is None else x0, dtype=np.float64), (nb,)))
+    require(bool(np.isfinite(x0).all()), "x0", "finite start positions (m)", None)
+    x_ref = x_ref + x0[:, None] if x0.any() else x_ref
     outs = ([np.empty((nb, n)) for _ in range(4)] + [np.empty((nb, n), dtype=np.bool_)]
             + [np.empty((nb, n)) for _ in range(5)])
     status = np.zeros(nb, dtype=np.int64)
     K.closed_loop(v_ref, a_ref, x_ref, loop.plant_vector(), loop.dt, loop.integrator.vector(),
-                  loop.controller_vector(), offsets, kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
+                  loop.controller_vector(), offsets, x0, kinds, q, mbnn.W1, mbnn.b1, mbnn.w2, mbnn.b2, mbnn.scale, mbnn.c,
                   mbnn.sigma1, mbnn.prior, mbnn.lead, mbnn.extra, mbnn.aW1, mbnn.ab1, mbnn.aw2, mbnn.ab2, mbnn.alin,
                   mbnn.ascale, pos_noise, vel_noise, *outs, status)
     x, v, z, f, s, vm, u, comp, r, xm = outs

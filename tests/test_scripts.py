@@ -309,12 +309,13 @@ def test_reproduce_tiny(tmp_path):
     tiny = [a.replace("region.", "start_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a.replace("region.", "reverse_region.") for a in TINY_TRAIN if a.startswith("region.")]
     tiny += [a for a in TINY_TRAIN if not a.startswith("region.")] + ["reverse_region.frequency_hz=[3,5]"]
-    # one lead (no screening), two encoder phases, a round on compensated records (the new ones alone), a variant
-    # with a direction input beside the velocity-only pair
-    run("reproduce.py", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny, "selection.input_lead=[0.5]",
-        "phase.count=2", "selection.phase_count=2", "training.rounds=1", "training.round_data=new",
-        "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]", "mbnn_inputs=[direction]",
-        "start_conditions=[{start_positions:[0.0,0.01],dwell_s:[0.0,0.1]}]", f"hydra.run.dir={out}")
+    # a reduced realistic case: one lead (no screening), two encoder phases, a round on compensated records (the
+    # new ones alone), the plant's variant (direction, ripple and position inputs) beside the velocity-only pair,
+    # its start network screened on the plant's start conditions (start_conditions_for_plant.realistic)
+    run("reproduce.py", "plant=realistic", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny,
+        "selection.input_lead=[0.5]", "phase.count=2", "selection.phase_count=2", "training.rounds=1",
+        "training.round_data=new", "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]",
+        f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
                  "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json",
                  "inputs_train_start/metrics.json", "inputs_round_1/train_reverse/metrics.json"):
@@ -343,16 +344,21 @@ def test_reproduce_tiny(tmp_path):
     assert sel["chosen"]["rounds"] in (r["round"] for r in rounds) and len(rounds) == 2
     rule_holds(rounds, rounds[sel["chosen"]["rounds"]] if sel["chosen"]["rounds"] in (0, 1) else None)
     pairs = sel["scores"]["inputs"]  # 'mbnn': the variant only when better than the velocity-only pair by its interval
-    assert [p["inputs"] for p in pairs] == [[], ["direction"]]
+    assert [p["inputs"] for p in pairs] == [[], ["direction", "ripple", "position"]]
     chosen_pair = next(p for p in pairs if p["inputs"] == sel["chosen"]["inputs"])
     rule_holds(pairs, chosen_pair)
     assert sel["chosen"]["rounds"] == chosen_pair["rounds"]
-    conds = sel["scores"]["inputs_start_conditions"]  # the variant's start records: its own, then the candidate
-    assert [(r["start_positions"], r["dwell_s"]) for r in conds] == [([0.0], [0.0]), ([0.0, 0.01], [0.0, 0.1])]
+    conds = sel["scores"]["inputs_start_conditions"]  # the variant's start records: its own, then the plant's
+    plants = sel["candidates"]["inputs_start_conditions"]
+    assert [{k: r[k] for k in ("start_positions", "dwell_s")} for r in conds] == plants
+    assert plants[0] == {"start_positions": [0.0], "dwell_s": [0.0]} and len(plants) == 3
     chosen_cond = next(r for r in conds if {k: r[k] for k in ("start_positions", "dwell_s")}
                        == sel["chosen"]["inputs_start_conditions"])
     rule_holds(conds, chosen_cond)
-    assert (out / "inputs_start_conditions_1").is_dir() or chosen_cond is conds[1]
+    # each candidate's start records began where it says: the screened run's metrics name its records
+    for i, r in enumerate(conds):
+        d = out / ("inputs_train_start" if r is chosen_cond else f"inputs_start_conditions_{i}")
+        assert (d / "metrics.json").exists(), d
     for case in res["cases"].values():  # every figure: the mean of its phases, the t-interval's half-width
         for comp in case["regions"].values():
             for cell in comp.values():
@@ -365,7 +371,7 @@ def test_reproduce_tiny(tmp_path):
     assert set(res["validation"]["cases"]) == set(SelectionConfig().cases)
     assert not set(res["validation"]["cases"]) & set(res["cases"])  # the validation set is not the test
     for case in res["cases"].values():
-        assert case["plant"] == "table1"
+        assert case["plant"] == "realistic"
         for comp in case["regions"].values():
             assert {"identified_lugre", "true_friction", "mbnn", "mbnn_inputs"} <= set(comp)
     assert "phase_sensitivity" not in res and res["phases"]["count"] == 2
@@ -381,8 +387,10 @@ def test_reproduce_tiny(tmp_path):
 
     ch = sel["chosen"]
     blend = replace(BlendConfig(), default=ch["blend_default"], t1=ch["blend_t1"], t2=ch["blend_t2"])
-    nets = networks_from_checkpoints(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), PlantConfig())
-    again, _ = evaluate(CompensateConfig(blend=blend, robustness=replace(CompensateConfig().robustness, enabled=False),
+    realistic = PlantConfig.preset("realistic")
+    nets = networks_from_checkpoints(str(out / "selected_start.pt"), str(out / "selected_reverse.pt"), realistic)
+    again, _ = evaluate(CompensateConfig(plant=realistic, blend=blend,
+                                         robustness=replace(CompensateConfig().robustness, enabled=False),
                                          phase=replace(CompensateConfig().phase, count=2)), nets, progress=False)
     for key, case in again["cases"].items():
         for region, comps in case["regions"].items():

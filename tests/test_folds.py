@@ -131,6 +131,26 @@ def test_epoch_rule_takes_the_fewest_epochs_the_best_does_not_beat_beyond_the_in
     assert len(choose_epoch([[1.0, 0.5, 0.1], [1.0, 0.5]])[1]) == 2
 
 
+def test_epoch_rule_pairs_the_windows_of_every_fold():
+    """Three folds that all gain (0.20, 0.50, 0.05) but by unequal amounts: the per-fold paired interval, 2
+    degrees of freedom, cannot resolve it (epoch 0). Paired over their 4 windows each (spread 0.01 around the
+    fold's mean), the same gain is resolved (epoch 1); both intervals as scipy's t gives them."""
+    from scipy import stats
+
+    gains = [0.20, 0.50, 0.05]
+    curves = [[1.0, 1.0 - g] for g in gains]
+    spread = np.array([-0.015, -0.005, 0.005, 0.015])
+    windows = [[list(1.0 + spread), list(1.0 - g + 0.5 * spread)] for g in gains]
+    per_fold = -np.asarray(gains)
+    assert per_fold.mean() + stats.t.ppf(0.975, 2) * per_fold.std(ddof=1) / np.sqrt(3) > 0  # not resolved
+    assert choose_epoch(curves)[0] == 0
+    e, rows = choose_epoch(curves, windows)
+    d = np.subtract(rows[1]["score_phases"], rows[0]["score_phases"])
+    assert len(d) == 12 and d.mean() + stats.t.ppf(0.975, 11) * d.std(ddof=1) / np.sqrt(12) < 0
+    assert e == 1 and rows[1]["fold_scores"] == pytest.approx(curves[0][1:] + curves[1][1:] + curves[2][1:])
+    assert rows[1]["score"] == pytest.approx(np.mean([np.mean(w[1]) for w in windows]))
+
+
 def test_fold_blocks_and_windows_do_not_overlap(tmp_path):
     """Each fold's validation windows lie in its block; no training window (nor its warm-up) touches the block;
     the blocks tile the training span."""

@@ -102,17 +102,20 @@ def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, o
 
 FOLD_RULE = ("blocked cross-validation over {k} contiguous folds of the training span: each setting is trained on "
              "the other folds' windows and scored by the record's closed loop re-run over the fold's windows, relative "
-             "to the fold's cost at epoch 0 (the identified analytic LuGre); the score is the mean over the folds; the simpler setting (fewer epochs; the candidate listed first) is kept "
-             "unless another is lower by more than the 95 % t-interval of the paired per-fold difference "
+             "to the fold's cost at epoch 0 (the identified analytic LuGre); the score is the mean over every fold's "
+             "validation windows; the simpler setting (fewer epochs; the candidate listed first) is kept "
+             "unless another is lower by more than the 95 % t-interval of the paired per-window difference "
              "(selection.choose); the chosen candidate is then retrained on the whole training span for its chosen "
              "epochs")
 
 
-def choose_epoch(curves: list[list[float]]) -> tuple[int, list[dict]]:
+def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | None = None) -> tuple[int, list[dict]]:
     """The epoch rule over folds: curves[f][e] is fold f's closed-loop validation cost after e epochs (0: the
-    identified analytic model). Over the epochs every fold reached, the score of e is the mean over the folds;
-    the chosen epoch is the fewest e that the best-scoring epoch does not beat by more than the 95 % interval of
-    the paired per-fold difference (``selection.choose`` with e as the reference). Returns (e, the rows)."""
+    identified analytic model). Over the epochs every fold reached, the score of e is the mean over the folds (with
+    ``windows``: over every fold's validation windows; windows[f][e] are fold f's window costs after e epochs on the
+    curves' scale, their mean curves[f][e]); the chosen epoch is the fewest e that the best-scoring epoch does not
+    beat by more than the 95 % interval of the paired difference (``selection.choose`` with e as the reference),
+    per fold or per window: the windows resolve a difference that three folds cannot. Returns (e, the rows)."""
     import math
 
     from .selection import choose
@@ -121,7 +124,8 @@ def choose_epoch(curves: list[list[float]]) -> tuple[int, list[dict]]:
     rows = []
     for e in range(n):
         per = [float(c[e]) for c in curves]
-        rows.append({"epoch": e, "score": float(np.mean(per)), "score_phases": per})
+        paired = per if windows is None else [float(x) for w in windows for x in w[e]]
+        rows.append({"epoch": e, "score": float(np.mean(paired)), "score_phases": paired, "fold_scores": per})
     for e in range(n):
         if not math.isfinite(rows[e]["score"]):
             continue
@@ -146,22 +150,26 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     for i, (c, over) in enumerate(zip(candidates, overrides)):
         print(f"candidate {i} of data.model_candidates: {dict(over) or '(the model config)'}")
         t0 = time.time()
-        curves, raws, epochs, diverged = [], [], [], False
+        curves, raws, epochs, diverged, windows = [], [], [], False, []
         for fold in fold_sets(c):
-            r = fit(c, None, None, None, progress=False, **fit_of(c, fold))
+            kwargs, per_window = fit_of(c, fold)
+            r = fit(c, None, None, None, progress=False, **kwargs)
             diverged |= r.stop_reason == "diverged"
             raw = [float(x) for x in r.history.get("select") or [math.inf]]
             raws.append(raw)
             # each fold's costs relative to its epoch 0 (the identified analytic model, the same for every
             # candidate): the folds' levels differ (EMPS: 3x), their relative gains much less
             curves.append([x / raw[0] if raw[0] > 0 else math.inf for x in raw])
+            # its windows on that scale (their mean is the fold's curve), epoch by epoch as ``select`` scored them
+            windows.append([[x / raw[0] if raw[0] > 0 else math.inf for x in w] for w in per_window[:len(raw)]])
             epochs.append(r.epochs)
             print(f"  {fold.label}: validation cost {raw[0]:.4g} (mm/s)^2 at epoch 0, best {min(raw):.4g} at epoch "
                   f"{int(np.argmin(raw))} of {r.epochs} ({r.stop_reason})")
-        e, epoch_rows = choose_epoch(curves) if not diverged else (0, [])
+        e, epoch_rows = choose_epoch(curves, windows) if not diverged else (0, [])
         row = epoch_rows[e] if epoch_rows else {"score_phases": [math.inf] * len(curves)}
         rows.append({"candidate": i, "model": dict(over), "selected_epoch": e,
                      "score": row["score"] if epoch_rows else math.inf, "score_phases": row["score_phases"],
+                     "fold_means": row.get("fold_scores", [math.inf] * len(curves)),
                      "fold_epochs": epochs, "fold_curves": raws,
                      "fold_costs": [raw[e] if e < len(raw) else math.inf for raw in raws],
                      "epoch_rule": [{k: r_[k] for k in ("epoch", "score", "diff_vs_reference", "diff_ci95",
@@ -188,17 +196,23 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     import shutil
 
     shutil.copy2(d / CHECKPOINT, out / CHECKPOINT)
-    record = {"rule": FOLD_RULE.format(k=len(pick["score_phases"])), "chosen": i, "folds": len(pick["score_phases"]),
+    folds = len(pick["fold_means"])
+    record = {"rule": FOLD_RULE.format(k=folds), "chosen": i, "folds": folds,
               "retrain": {"epochs": epochs, "wall_time_s": time.time() - t0, "stop_reason": result.stop_reason},
-              "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "diff_vs_reference",
-                                                 "diff_ci95", "significant", "fold_epochs", "epoch_rule", "fold_costs",
-                                                 "fold_curves", "wall_time_s")} for r in rows],
-              "units": "fold_scores (per fold), mean_fold_score, diff_*: the closed-loop validation cost over the fold's "
-                       "windows relative to the fold's epoch-0 cost (the identified analytic LuGre), dimensionless; "
-                       "fold_costs, fold_curves (each epoch): the costs, (mm/s)^2"}
+              "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "fold_means",
+                                                 "diff_vs_reference", "diff_ci95", "significant", "fold_epochs",
+                                                 "epoch_rule", "fold_costs", "fold_curves", "wall_time_s")}
+                             for r in rows],
+              "units": "fold_scores (per fold), window_scores (per validation window of every fold, what the "
+                       "intervals pair), mean_window_score (their mean: the rule's score), mean_fold_score (the "
+                       "folds' mean), diff_*: the closed-loop validation cost relative to the fold's epoch-0 cost "
+                       "(the identified analytic LuGre), dimensionless; fold_costs, fold_curves (each epoch): the "
+                       "costs, (mm/s)^2"}
     for r in record["candidates"]:
-        r["fold_scores"] = r.pop("score_phases")
-        r["mean_fold_score"] = r.pop("score")
+        r["window_scores"] = r.pop("score_phases")
+        r["fold_scores"] = r.pop("fold_means")
+        r["mean_window_score"] = r.pop("score")
+        r["mean_fold_score"] = float(np.mean(r["fold_scores"]))
     return c, result, record
 
 
@@ -394,16 +408,20 @@ def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
     """(fit_of, retrain_of) of ``train_candidates_folds``: what ``fit`` takes to train on a fold (scored by that
     fold's closed loop), and to retrain on the whole training span up to the chosen epoch."""
     from ..learning import log_training
-    from ..learning.closed_loop import closed_loop_cost, loop_windows
+    from ..learning.closed_loop import closed_loop_window_costs, loop_windows
 
     prep, info = plan.prep, plan.info
 
-    def fit_of(c: TrainConfig, fold) -> dict:
+    def fit_of(c: TrainConfig, fold) -> tuple[dict, list]:
+        per_window: list[list[float]] = []  # each scoring's window costs, in the order ``fit`` calls select
+
         def select_fold(model, nominal):
-            return float(closed_loop_cost(model, prep.record_plant(nominal), fold.validation_windows, compiled=True))
+            costs = closed_loop_window_costs(model, prep.record_plant(nominal), fold.validation_windows)
+            per_window.append([float(x) for x in costs])
+            return float(costs.mean())
 
         return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
-                "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}
+                "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows)}, per_window
 
     def retrain_of(c: TrainConfig, epochs: int) -> dict:
         whole, starts = log_training.whole_span(prep, c.data, c.region.name)

@@ -128,4 +128,13 @@ def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compi
     return 0.5 * MM2 * err.pow(2).mean()
 
 
-__all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost"]
+def closed_loop_window_costs(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = True) -> Tensor:
+    """E of each window, (batch,) in (mm/s)^2: the windows are of one length, so their mean is
+    ``closed_loop_cost``. What pairs two models window by window (the folds' intervals)."""
+    res = simulate_windows(model, plant, w, compiled)
+    err = (res.force - w.force.to(res.force.device)) / (plant.kv * plant.gain)
+    return 0.5 * MM2 * err.pow(2).mean(dim=-1)
+
+
+__all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost",
+           "closed_loop_window_costs"]

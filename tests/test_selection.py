@@ -308,6 +308,8 @@ def _commands(region):
      "selection.cases.v.frequency_hz"),
     ({"selection": {"cases": {"v": {"command": "sine", "regions": {"r": [0.5, 9.0]}}}}}, "selection.cases.v.regions.r"),
     ({"selection": {"cases": {"v": {"command": "sine"}}}}, "selection.cases.v.regions"),
+    ({"selection": {"cases": {"v": {"command": "sine", "regions": {"r": [0.0, 1.0]}, "start_position": 2.0}}}},
+     "selection.cases.v.start_position"),
     ({"phase": {"count": 0}}, "phase.count"),
     ({"selection": {"phase_count": 0}}, "selection.phase_count: "),
     ({"mbnn_inputs": ["direction"]}, "mbnn_inputs"),
@@ -328,3 +330,19 @@ def test_reproduce_config_rejects_bad_selection_settings(change, field):
     with pytest.raises(ConfigError) as err:
         to_schema(OmegaConf.create(change), ReproduceConfig)
     assert str(err.value).startswith(field), str(err.value)
+
+
+def test_a_case_from_elsewhere_on_the_guide_starts_there():
+    """CaseConfig.start_position: a case from x = 33 mm is the same command run from rest at 33 mm (run_closed_loop's
+    x0): the stage's positions are the run from 0 shifted by 33 mm on Table 1's plant, whose friction does not
+    depend on the position (to a few encoder counts), and on the realistic plant they are not."""
+    case = CaseConfig("start", 1.0, 0.0, {"start": [0.0, 0.6]}, amplitude_mm_s=35.0, rate=4.0, start_position=0.033)
+    for name, same in (("table1", True), ("realistic", False)):
+        plant = PlantConfig.preset(name)
+        loop = plant.loop(Sensors(), Controller())
+        comps = {"none": (Compensator("none"), None)}
+        there = run_case(loop, case.validate("case", plant.dt), comps).res
+        home = run_case(loop, dataclasses.replace(case, start_position=0.0), comps).res
+        assert there.x[0, 0] == pytest.approx(0.033, abs=1e-15)
+        shift = np.abs(there.x[0] - 0.033 - home.x[0]).max()
+        assert (shift < 5 * Sensors().blu) if same else (shift > 1e-5), (name, shift)

@@ -107,11 +107,12 @@ def effects_ode(stage: Stage, u: float, stribeck: bool, t0: float):
     return rhs
 
 
-def radau_effects(stage: Stage, u, stribeck, dt: float) -> np.ndarray:
+def radau_effects(stage: Stage, u, stribeck, dt: float, x0: float = 0.0) -> np.ndarray:
     """``radau_held_force`` for ``effects_ode``: states [x, v, z] at t_k under u[k] and the Stribeck flag
-    stribeck[k] held on [t_k, t_{k+1}) (a Radau solve per sample, rtol 1e-10)."""
+    stribeck[k] held on [t_k, t_{k+1}) (a Radau solve per sample, rtol 1e-10), from rest at x0 (m)."""
     out = np.zeros((len(u), 3))
-    y = np.zeros(3)
+    y = np.array([x0, 0.0, 0.0])
+    out[0] = y
     for k in range(len(u) - 1):
         sol = solve_ivp(effects_ode(stage, float(u[k]), bool(stribeck[k]), k * dt), (0.0, dt), y,
                         atol=[1e-13, 1e-12, 1e-15], **RADAU)

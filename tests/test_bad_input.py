@@ -18,7 +18,7 @@ from test_scripts import ROOT, assert_one_line_error, run
     ("plant.true.friction.sigma0=0", "plant.true.friction.sigma0"), ("plant.true.friction.Fc=-2", "plant.true.friction.Fc"),
     ("plant.dt=0", "plant.dt"), ("plant.integrator.substeps=0", "plant.integrator.substeps"), ("plant.true.friction.Fs=1", "plant.true.friction.Fs"),
     ("plant.true.J=nan", "plant.true.J"), ("plant.nominal.friction.vs=inf", "plant.nominal.friction.vs"),
-    ("command.name=bogus", "command.name"), ("plant=bogus", "plant"),
+    ("command.name=bogus", "command.name"), ("plant=bogus", "plant"), ("command.start_position=5", "command.start_position"),
     # a sampled loop that is unstable on the nominal plant, whether by its gains or by its sample time
     ("controller.bandwidth_hz=1e3", "controller.bandwidth_hz"), ("plant.dt=0.1 plant.integrator.substeps=1", "controller.bandwidth_hz"),
     ("plant.dt=1", "plant.dt"), ("command.name=sine command.frequency_hz=5000", "command.frequency_hz"),

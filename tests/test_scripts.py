@@ -89,13 +89,14 @@ def test_simulate_realistic_replays_under_radau(tmp_path, ref):
     sample, stays within 0.2 % of the peak velocity. The run: 40 sin(pi t) mm/s for 1.2 s, a
     start and a reversal, so the ripple, the asymmetry and the position-dependent levels all act. Measured: 0.11 %
     at the default tolerance 0.1, 1.04 % at tolerance 1 (which the check below runs: 10x the tolerance, a larger
-    error, within 2 %), 1.8 % with 20 equal sub-steps."""
+    error, within 2 %), 1.8 % with 20 equal sub-steps. The first run starts at x = 17 mm on the guide
+    (command.start_position), where the levels and the ripple differ from those at 0: the replays start there."""
     out = tmp_path / "sim"
     run("simulate.py", "plant=realistic", "command.duration=1.2", "plot=false", "phase.count=1",
-        f"hydra.run.dir={out}")
+        "command.start_position=0.017", f"hydra.run.dir={out}")
     default = tmp_path / "sim_loose"
     run("simulate.py", "plant=realistic", "command.duration=1.2", "plot=false", "phase.count=1",
-        "plant.integrator.tolerance=1", f"hydra.run.dir={default}")
+        "command.start_position=0.017", "plant.integrator.tolerance=1", f"hydra.run.dir={default}")
     d = np.load(out / "trajectory.npz")
     assert json.loads((out / "summary.json").read_text())["plant"] == "realistic"
     from lugre_torch.physics.loop import PlantConfig
@@ -107,11 +108,13 @@ def test_simulate_realistic_replays_under_radau(tmp_path, ref):
               for k, (a, ph) in enumerate(zip(amps, phases)))
     np.testing.assert_allclose(d["ripple"], rip, atol=1e-12)
     assert np.abs(d["ripple"]).max() > 0.5 * sum(amps)  # the stage travelled over more than a pitch
-    radau = ref.radau_effects(stage, d["u"], d["stribeck"], float(d["dt"]))
+    assert float(np.ravel(d["x"])[0]) == pytest.approx(0.017, abs=1e-15)
+    radau = ref.radau_effects(stage, d["u"], d["stribeck"], float(d["dt"]), x0=0.017)
     err = np.abs(radau[:, 1] - d["v"]).max()
+    assert np.abs(radau[:, 0] - d["x"]).max() < 1e-6  # on the guide where the stage is
     assert err < 2e-3 * np.abs(d["v"]).max(), err
     d0 = np.load(default / "trajectory.npz")
-    radau0 = ref.radau_effects(stage, d0["u"], d0["stribeck"], float(d0["dt"]))
+    radau0 = ref.radau_effects(stage, d0["u"], d0["stribeck"], float(d0["dt"]), x0=0.017)
     err0 = np.abs(radau0[:, 1] - d0["v"]).max()
     assert err < err0 < 2e-2 * np.abs(d0["v"]).max(), err0
 

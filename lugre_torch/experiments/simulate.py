@@ -100,13 +100,14 @@ def main(cfg: SimulateConfig, out: Path) -> dict:
     offsets = cfg.phase.fractions() * loop.sensors.blu + loop.sensors.position_offset
     k = len(offsets)
     res = run_closed_loop(loop, np.repeat(cmd.v[None], k, 0), np.repeat(cmd.a[None], k, 0), np.repeat(cmd.x[None], k, 0),
-                          [comp] * k, arrays, offsets)
+                          [comp] * k, arrays, offsets, x0=cfg.command.start_position)
     cell = phase_cell([{"emax": emax(res.v_ref[j], res.v[j]), "erms": erms(res.v_ref[j], res.v[j])} for j in range(k)])
     summary = {
         "command": cmd.label, "compensator": label, "plant": cfg.plant.name, "plant_simulated": cfg.plant.simulated,
         "emax_mm_s": cell["emax"], "erms_mm_s": cell["erms"], "emax_ci95_mm_s": cell["emax_ci95"],
         "erms_ci95_mm_s": cell["erms_ci95"], "emax_phases_mm_s": cell["emax_phases"],
         "erms_phases_mm_s": cell["erms_phases"], "phases": k, "phase_offsets_m": [float(o) for o in offsets],
+        "start_position_m": float(cfg.command.start_position),
     }
     save_trajectory(out / "trajectory.npz", res, loop, offsets=offsets)
     if cfg.plot:

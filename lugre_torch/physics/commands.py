@@ -8,6 +8,7 @@ Every command may be delayed by ``start_time`` (zero before it).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -130,6 +131,7 @@ class CommandConfig:
     rate: Optional[float] = None  # 1/s, for 'start'
     frequency_hz: Optional[float] = None  # for 'sine'
     start_time: float = 0.0  # s
+    start_position: float = 0.0  # m, where on the guide the stage stands at rest at t = 0
 
     def validate(self, path: str = "command") -> "CommandConfig":
         require(self.name in COMMAND_KINDS, f"{path}.name", f"one of {', '.join(COMMAND_KINDS)}", self.name)
@@ -140,6 +142,8 @@ class CommandConfig:
                 require(val > 0 and val < 1e6, f"{path}.{key}", "> 0 and finite", val)
         require(0 <= self.start_time < self.duration, f"{path}.start_time", f"in [0, duration = {self.duration})",
                 self.start_time)
+        require(math.isfinite(self.start_position) and abs(self.start_position) <= 1.0, f"{path}.start_position",
+                "in [-1, 1] m", self.start_position)
         return self
 
     def check_samples(self, dt: float, path: str = "command") -> "CommandConfig":

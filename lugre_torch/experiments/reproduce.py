@@ -628,8 +628,10 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
                    validator: Optional[Validator] = None) -> dict[str, Any]:
     """The 'mbnn_inputs' pair: both networks with model.inputs = ``cfg.inputs_variant()`` and the chosen lead.
     With the selection, stages 2-4 as for the velocity-only pair (epochs and blend from ``blend``, then the rounds;
-    runs in ``inputs_train_<name>/`` and ``inputs_round_<r>/``); without it the configured budgets. Returns the
-    runs, the epochs, the blend, the rounds kept and the validation score (None without the selection)."""
+    runs in ``inputs_train_<name>/`` and ``inputs_round_<r>/``), the start network's records first chosen among
+    the start conditions (``_start_conditions``, when ``start_condition_candidates()`` names any); without it the
+    configured budgets. Returns the runs, the epochs, the blend, the rounds kept, the validation score (None
+    without the selection) and the start region its start network trained on."""
     sel = cfg.selection
     variant = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=cfg.inputs_variant()))
     chooser = Selection(variant)
@@ -666,8 +668,7 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
         runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
                                             sub="inputs_")
     return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score["score"],
-            "score_phases": score["score_phases"], "scores": chooser.scores, "records": records,
-            "start_region": variant.start_region}
+            "score_phases": score["score_phases"], "scores": chooser.scores, "start_region": variant.start_region}
 
 
 def _start_conditions(variant: ReproduceConfig, records, lead: float, reverse: Trained, chooser: Selection, loop,

@@ -119,21 +119,23 @@ def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compi
     return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
 
 
+def _squared_errors(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool) -> Tensor:
+    """((u_sim - u) / (kv gain))^2 at every sample of every window, (batch, L) in (m/s)^2: what E averages."""
+    res = simulate_windows(model, plant, w, compiled)
+    err = (res.force - w.force.to(res.force.device)) / (plant.kv * plant.gain)
+    return err.pow(2)
+
+
 def closed_loop_cost(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = False) -> Tensor:
     """E of the module docstring, (mm/s)^2, averaged over every window's samples. ``compiled``: a score, not an
     objective (no autograd; ``simulate_windows``)."""
-    res = simulate_windows(model, plant, w, compiled)
-    force = w.force.to(res.force.device)
-    err = (res.force - force) / (plant.kv * plant.gain)
-    return 0.5 * MM2 * err.pow(2).mean()
+    return 0.5 * MM2 * _squared_errors(model, plant, w, compiled).mean()
 
 
 def closed_loop_window_costs(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = True) -> Tensor:
     """E of each window, (batch,) in (mm/s)^2: the windows are of one length, so their mean is
-    ``closed_loop_cost``. What pairs two models window by window (the folds' intervals)."""
-    res = simulate_windows(model, plant, w, compiled)
-    err = (res.force - w.force.to(res.force.device)) / (plant.kv * plant.gain)
-    return 0.5 * MM2 * err.pow(2).mean(dim=-1)
+    ``closed_loop_cost``. What pairs two models window by window (the folds' intervals); a score by default."""
+    return 0.5 * MM2 * _squared_errors(model, plant, w, compiled).mean(dim=-1)
 
 
 __all__ = ["LoopWindows", "loop_windows", "mbnn_friction", "simulate_windows", "closed_loop_cost",

@@ -56,6 +56,11 @@ class StartConditions:
     start_positions: list[float] = field(default_factory=lambda: [0.0])
     dwell_s: list[float] = field(default_factory=lambda: [0.0])
 
+    @classmethod
+    def of(cls, region: RegionConfig) -> "StartConditions":
+        """The region's own."""
+        return cls(list(region.start_positions), list(region.dwell_s))
+
     def as_dict(self) -> dict[str, list[float]]:
         return {"start_positions": [float(x) for x in self.start_positions], "dwell_s": [float(d) for d in self.dwell_s]}
 
@@ -496,10 +501,9 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                                                       variant["rounds"])
             times["inputs_variant_s"] = time.time() - t1
         if cfg.inputs_variant() and cfg.start_condition_candidates():  # the variant's start records
-            region = variant["start_region"]
-            conditions = {"chosen": {"start_positions": list(region.start_positions), "dwell_s": list(region.dwell_s)},
-                          "candidates": [{"start_positions": list(cfg.start_region.start_positions),
-                                          "dwell_s": list(cfg.start_region.dwell_s)}] + cfg.start_condition_candidates()}
+            conditions = {"chosen": StartConditions.of(variant["start_region"]).as_dict(),
+                          "candidates": [StartConditions.of(cfg.start_region).as_dict()]
+                          + cfg.start_condition_candidates()}
         else:
             conditions = None
         selection = {
@@ -681,7 +685,7 @@ def _start_conditions(variant: ReproduceConfig, records, lead: float, reverse: T
     ``inputs_train_start/``), the records with the chosen start records and the variant with the chosen region."""
     screen = min(variant.selection.lead_epochs, max(cands))
     keep = {e for e in cands if e <= screen} | {screen}
-    own = StartConditions(list(variant.start_region.start_positions), list(variant.start_region.dwell_s)).as_dict()
+    own = StartConditions.of(variant.start_region).as_dict()
     options = [own] + [c for c in variant.start_condition_candidates() if c != own]
     er = max(reverse.states)
     rows, tried = [], []

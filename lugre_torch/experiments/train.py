@@ -169,7 +169,7 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
         row = epoch_rows[e] if epoch_rows else {"score_phases": [math.inf] * len(curves)}
         rows.append({"candidate": i, "model": dict(over), "selected_epoch": e,
                      "score": row["score"] if epoch_rows else math.inf, "score_phases": row["score_phases"],
-                     "fold_means": row.get("fold_scores", [math.inf] * len(curves)),
+                     "fold_scores": row.get("fold_scores", [math.inf] * len(curves)),
                      "fold_epochs": epochs, "fold_curves": raws,
                      "fold_costs": [raw[e] if e < len(raw) else math.inf for raw in raws],
                      "epoch_rule": [{k: r_[k] for k in ("epoch", "score", "diff_vs_reference", "diff_ci95",
@@ -196,10 +196,10 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     import shutil
 
     shutil.copy2(d / CHECKPOINT, out / CHECKPOINT)
-    folds = len(pick["fold_means"])
+    folds = len(pick["fold_scores"])
     record = {"rule": FOLD_RULE.format(k=folds), "chosen": i, "folds": folds,
               "retrain": {"epochs": epochs, "wall_time_s": time.time() - t0, "stop_reason": result.stop_reason},
-              "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "fold_means",
+              "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "fold_scores",
                                                  "diff_vs_reference", "diff_ci95", "significant", "fold_epochs",
                                                  "epoch_rule", "fold_costs", "fold_curves", "wall_time_s")}
                              for r in rows],
@@ -210,7 +210,6 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
                        "costs, (mm/s)^2"}
     for r in record["candidates"]:
         r["window_scores"] = r.pop("score_phases")
-        r["fold_scores"] = r.pop("fold_means")
         r["mean_window_score"] = r.pop("score")
         r["mean_fold_score"] = float(np.mean(r["fold_scores"]))
     return c, result, record

@@ -26,8 +26,8 @@ import numpy as np
 from ..files import write_text
 from ..errors import require
 from ..learning.mbnn import LuGreMBNN, pair_arrays
-from ..physics.commands import (EVALUATION_COMMANDS, Command, check_sampling, command_frequency_hz, make_command,
-                                time_grid)
+from ..physics.commands import (EVALUATION_COMMANDS, Command, check_sampling, check_start_position,
+                                command_frequency_hz, make_command, time_grid)
 from ..physics.loop import (CLOSED_LOOP_BYTES_PER_SAMPLE, ClosedLoopResult, Compensator, Controller, Loop, MBNNArrays,
                             PlantConfig, run_closed_loop)
 from ..physics.metrics import indices, phase_cell
@@ -74,8 +74,7 @@ class CaseConfig:
     def validate(self, path: str, dt: float) -> "CaseConfig":
         require(math.isfinite(self.duration) and 0 < self.duration < 1e4, f"{path}.duration", "in (0, 1e4) s",
                 self.duration)
-        require(math.isfinite(self.start_position) and abs(self.start_position) <= 1.0, f"{path}.start_position",
-                "in [-1, 1] m", self.start_position)
+        check_start_position(self.start_position, f"{path}.start_position")
         terms = [(path, self)] + [(f"{path}.plus.{i}", term) for i, term in enumerate(self.plus)]
         for where, term in terms:
             require(term.command in CASE_COMMANDS, f"{where}.command", f"one of {', '.join(CASE_COMMANDS)}",

@@ -18,7 +18,7 @@ import torch
 
 from ..errors import require
 from ..presets import load
-from ..physics.commands import motion_start, sine, time_grid
+from ..physics.commands import MAX_START_POSITION, motion_start, sine, time_grid
 from ..physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
 from ..physics.sensors import alpha_beta_pole
 
@@ -119,8 +119,8 @@ class RegionConfig:
                 f"in [0, max_epochs = {self.max_epochs}]", self.min_epochs)
         require(self.nominal_sensor in ("none", "alpha_beta"), f"{path}.nominal_sensor", "one of 'none', 'alpha_beta'",
                 self.nominal_sensor)
-        for key, allowed, ok in (("start_positions", "finite positions on the guide in [-1, 1] m",
-                                  lambda x: abs(x) <= 1.0),
+        for key, allowed, ok in (("start_positions", f"finite positions on the guide in [-{MAX_START_POSITION:g}, "
+                                  f"{MAX_START_POSITION:g}] m", lambda x: abs(x) <= MAX_START_POSITION),
                                  ("dwell_s", "finite standstill times in [0, 60] s", lambda d: 0.0 <= d <= 60.0)):
             values = list(getattr(self, key))
             require(len(values) >= 1 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
@@ -169,7 +169,7 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
     amps = rng.uniform(*region.amplitude_mm_s, n)
     cmds, starts = [], []
     for i in range(n):
-        _, dwell = start_condition(region, i)
+        x0, dwell = start_condition(region, i)
         if region.name == "start":
             cmds.append(motion_start(t, amps[i], rng.uniform(*region.rate), dwell))
             starts.append(0)
@@ -177,7 +177,6 @@ def sample_commands(region: RegionConfig, dt: float, n: int, seed: int):
             f = rng.uniform(*region.frequency_hz)
             cmds.append(sine(t, amps[i], 2 * math.pi * f, dwell))
             starts.append(int(round((0.25 / f + dwell) / dt)) if region.window != "all" else 0)
-        x0, _ = start_condition(region, i)
         if x0 or dwell:
             cmds[-1] = replace(cmds[-1], label=f"{cmds[-1].label} at x = {x0 * 1e3:g} mm after {dwell:g} s")
     return cmds, starts

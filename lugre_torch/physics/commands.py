@@ -17,6 +17,13 @@ import numpy as np
 from ..errors import ConfigError, require
 
 MM = 1e-3  # m per mm
+MAX_START_POSITION = 1.0  # m: the largest |x| a run may start from on the guide
+
+
+def check_start_position(x: float, field: str) -> None:
+    """ConfigError naming ``field`` unless x is a finite start position within +-MAX_START_POSITION (m)."""
+    require(math.isfinite(x) and abs(x) <= MAX_START_POSITION, field,
+            f"in [-{MAX_START_POSITION:g}, {MAX_START_POSITION:g}] m", x)
 
 # name -> (amplitude mm/s, angular frequency rad/s) of the paper's evaluation sinusoids
 EVALUATION_COMMANDS = {
@@ -142,8 +149,7 @@ class CommandConfig:
                 require(val > 0 and val < 1e6, f"{path}.{key}", "> 0 and finite", val)
         require(0 <= self.start_time < self.duration, f"{path}.start_time", f"in [0, duration = {self.duration})",
                 self.start_time)
-        require(math.isfinite(self.start_position) and abs(self.start_position) <= 1.0, f"{path}.start_position",
-                "in [-1, 1] m", self.start_position)
+        check_start_position(self.start_position, f"{path}.start_position")
         return self
 
     def check_samples(self, dt: float, path: str = "command") -> "CommandConfig":

@@ -554,6 +554,29 @@ def test_mbnn_rows_equals_model_step_on_every_row(nominal, extra):
     assert np.ptp(f_k) > 1.0  # N: rows differ (each row its own sample)
 
 
+@pytest.mark.parametrize("extra", (False, True), ids=("velocity_only", "extra_inputs"))
+def test_mbnn_model_step_equals_model_step(nominal, extra):
+    """The one-model sample the closed loop and mbnn_rows share equals LuGreMBNN.step (to 1e-12): its branch
+    on the extra inputs picks the features' step for a model with model.inputs and the velocity-only step
+    otherwise."""
+    from lugre_torch.physics.loop import MBNNStep
+
+    if extra:
+        model = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
+    else:
+        model = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
+    args = MBNNStep(model.export()).args
+    fx = np.zeros(args[0].shape[2] - 4)
+    v, v_prev, z_prev, x = 0.031, 0.0295, 3.1e-6, 0.0123
+    f_k, z_k = K.mbnn_model_step(*args, fx, v, v_prev, z_prev, x)
+    with torch.no_grad():
+        f_t, z_t = model.step(*(torch.tensor(a, dtype=F64) for a in (v, v_prev, z_prev)),
+                              torch.tensor(x, dtype=F64) if extra else None)
+    assert f_k == pytest.approx(float(f_t), rel=1e-12, abs=1e-12)
+    assert z_k == pytest.approx(float(z_t), rel=1e-12, abs=1e-12 * abs(z_prev))
+    assert bool(np.any(fx != 0)) == extra  # the features were written only for the model that reads them
+
+
 @pytest.mark.parametrize("lead", (0.0, 0.5, 2.0))
 def test_lead_velocity_equals_mbnn_lead_velocity(lead):
     v = torch.tensor(V)

@@ -392,21 +392,27 @@ def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, a
 
 
 @njit(cache=True)
+def mbnn_model_step(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale, fx, v, v_prev,
+                    z_prev, x):
+    """One sample of one MBNN (``LuGreMBNN.export``'s arrays): (T_f(k) in N, z(k) in m) of ``mbnn_step`` at v,
+    v_prev, z_prev, or, for a model with extra inputs (extra[X_COUNT] > 0), of ``mbnn_step_features`` with the
+    features of v and the position x (m), written into the scratch array fx."""
+    if extra[X_COUNT] > 0.5:
+        mbnn_features(extra, v, x, fx)
+        return mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin, ascale, fx, v,
+                                  v_prev, z_prev)
+    return mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev)
+
+
+@njit(cache=True)
 def mbnn_rows(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale, v, v_prev, z_prev, x,
               f_out, z_out):
-    """One sample of one MBNN on every row b of a batch (a record's closed loop, ``learning.closed_loop``):
-    (f_out[b], z_out[b]) = (T_f(k) in N, z(k) in m) of ``mbnn_step`` at v[b], v_prev[b], z_prev[b], or, for a
-    model with extra inputs (extra[X_COUNT] > 0), of ``mbnn_step_features`` with the features of v[b] and the
-    position x[b] (m). The arrays are one model's (``LuGreMBNN.export``)."""
+    """``mbnn_model_step`` of one MBNN on every row b of a batch (a record's closed loop, ``learning.closed_loop``):
+    (f_out[b], z_out[b]) at v[b], v_prev[b], z_prev[b] and the position x[b]."""
     fx = np.zeros(W1.shape[2] - 4)
-    features = extra[X_COUNT] > 0.5
     for b in range(v.shape[0]):
-        if features:
-            mbnn_features(extra, v[b], x[b], fx)
-            f_out[b], z_out[b] = mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin,
-                                                    ascale, fx, v[b], v_prev[b], z_prev[b])
-        else:
-            f_out[b], z_out[b] = mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v[b], v_prev[b], z_prev[b])
+        f_out[b], z_out[b] = mbnn_model_step(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin,
+                                             ascale, fx, v[b], v_prev[b], z_prev[b], x[b])
 
 
 @njit(cache=True, inline="always")
@@ -546,18 +552,11 @@ def closed_loop(v_ref, a_ref, x_ref, p, dt, ig, ctrl, offsets, x_start, kinds, q
                 # the nets' inputs (learning.mbnn.lead_velocity): v_meas(k) and v_meas(k-1), each advanced by the lead
                 vi0, vp0 = lead_velocity(vm, vprev, lead[0]), lead_velocity(vprev, vprev2, lead[0])
                 vi1, vp1 = lead_velocity(vm, vprev, lead[1]), lead_velocity(vprev, vprev2, lead[1])
-                if extra[0, X_COUNT] > 0.5:  # the extra inputs' features of v_i(k) and the encoder reading xm
-                    mbnn_features(extra[0], vi0, xm, fx0)
-                    f0, zn0 = mbnn_step_features(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], aW1[0],
-                                                 ab1[0], aw2[0], ab2[0], alin[0], ascale[0], fx0, vi0, vp0, zn0)
-                else:
-                    f0, zn0 = mbnn_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], vi0, vp0, zn0)
-                if extra[1, X_COUNT] > 0.5:
-                    mbnn_features(extra[1], vi1, xm, fx1)
-                    f1, zn1 = mbnn_step_features(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], aW1[1],
-                                                 ab1[1], aw2[1], ab2[1], alin[1], ascale[1], fx1, vi1, vp1, zn1)
-                else:
-                    f1, zn1 = mbnn_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], vi1, vp1, zn1)
+                # the extra inputs' features (if any) read v_i(k) and the encoder reading xm
+                f0, zn0 = mbnn_model_step(W1[0], b1[0], w2[0], b2[0], scale[0], c[0], sig1[0], prior[0], extra[0], aW1[0],
+                                          ab1[0], aw2[0], ab2[0], alin[0], ascale[0], fx0, vi0, vp0, zn0, xm)
+                f1, zn1 = mbnn_model_step(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], sig1[1], prior[1], extra[1], aW1[1],
+                                          ab1[1], aw2[1], ab2[1], alin[1], ascale[1], fx1, vi1, vp1, zn1, xm)
                 # a network outside its training range can make its z recurrence diverge; keep the
                 # unused one from poisoning the blend (0 * inf = nan) and restart a non-finite state
                 if not math.isfinite(zn0) or not math.isfinite(f0):

@@ -36,10 +36,9 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # 6 identifications (~60 s) are spared.
 # data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
 # validation part alone, as before.
-# folds: 0 for now: with data.folds=3 the epoch rule (the fewest epochs not beaten beyond the 3-fold interval,
-# t with 2 degrees of freedom) chose epoch 1 for both candidates, the retrain re-identified sigma0 = 2.7e8 N/m,
-# and the held-out sim force error was 6.29 % against coulomb_viscous's 4.37 % (docs/recorded-data.md); until the
-# rule is fixed the default keeps the single validation part (held-out 2.660 %). data.folds=3 runs the folds.
+# folds: 0, kept before the folds' held-out figure was taken: with data.folds=3 the per-window epoch rule picks the
+# position-input candidate at epoch 12 (held-out sim force error 2.759 %), with folds 0 the single validation part
+# gives 2.653 %, both against coulomb_viscous's 4.367 % (docs/recorded-data.md, item 6). data.folds=3 runs the folds.
 folds: 0
 model_candidates:
   - {identify_plant: false}

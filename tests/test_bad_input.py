@@ -86,6 +86,7 @@ def test_train_bad_input(tmp_path, override, field):
     ("start_conditions=[{start_position:[0.0]}]", "start_conditions"),
     ("plant=realistic start_conditions_for_plant.realistic=[{start_positions:[0.0],dwell_s:[-2.0]}]",
      "start_conditions_for_plant.realistic.0.dwell_s"),
+    ("model.stribeck_exponent=-1", "model.stribeck_exponent"), ("model.identify_ripple=3", "model.identify_ripple"),
 ])
 def test_reproduce_bad_input_names_its_own_key(tmp_path, override, field):
     out = tmp_path / "bad"

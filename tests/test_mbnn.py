@@ -32,6 +32,7 @@ from lugre_torch.learning import identify, objective
 from lugre_torch.learning import records as R
 from lugre_torch.learning.fit import TrainConfig, fit
 from lugre_torch.physics import _kernels, friction, params, plant
+from lugre_torch.physics import layout as L
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
 from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, previous, scaled_tanh
@@ -1101,6 +1102,55 @@ def test_inputs_ripple_recovers_a_force_ripple_the_velocity_only_model_cannot(no
             assert np.abs(a - ripple_force(xs.numpy())).max() < 0.005 * amplitude
     assert errors[("ripple",)] < 0.005 * ripple_rms, errors
     assert errors[()] > 0.7 * ripple_rms, errors
+
+
+@pytest.mark.parametrize("delta", (1.0, 2.0))
+def test_identify_ripple_recovers_the_ripple_and_the_friction_it_would_bias(nominal, delta):
+    """model.identify_ripple: the LuGre parameters and the ripple's sin/cos amplitudes identified together, with
+    the prior's Stribeck exponent model.stribeck_exponent = delta (1: eq 6's, the nominal's).
+
+    Records of a drifted LuGre (Fc +20 %, Fs +15 %, vs -20 % from Table 1, exponent delta) plus the known ripple:
+    the model (the bilinear LuGre plus a_nn's linear path on the ripple features) is the one that made them, so
+    the closed form is the truth, A_j cos(phase_j) on sin(w_j x) and A_j sin(phase_j) on cos(w_j x), over the
+    nominal Fc. Measured (delta 1): the amplitudes and the five LuGre parameters to 1e-15 relative (the cost
+    5e-28 (mm/s)^2); without the ripple the cost stays at 17 (mm/s)^2 and the fit leans on the Stribeck curve:
+    Fs +21 %, vs -26 %, sigma1 -26 %. ``build_model`` gives the prior that exponent and starts a_nn's linear path
+    at the identified amplitudes (a residual MBNN; the hidden part of a_nn at zero output).
+    """
+    from lugre_torch.learning.fit import build_model
+    from lugre_torch.learning.mbnn import input_features
+
+    drift = replace(nominal.friction, Fc=1.2 * nominal.friction.Fc, Fs=1.15 * nominal.friction.Fs,
+                    vs=0.8 * nominal.friction.vs, stribeck_exponent=delta)
+    specs = [(0.04, 8.0, -0.03), (-0.04, 5.0, 0.03), (0.03, 3.0, -0.015), (-0.035, 6.0, 0.015)]
+    rec, _ = lugre_plus_ripple_records(specs, replace(nominal, friction=drift), n=1000)
+    cfg = MBNNConfig(inputs=["direction", "ripple"], harmonics=2, pitch=PITCH, input_lead=0.0, identify_ripple=True,
+                     stribeck_exponent=None if delta == 1.0 else delta)
+    assert cfg.ripple_features == [1, 2, 3, 4]  # after 'direction'
+    prior_nominal = replace(nominal, friction=cfg.prior_friction(nominal.friction))
+    assert prior_nominal.friction.stribeck_exponent == delta
+    ripple = input_features(cfg, rec.v_meas, rec.x_meas)[..., cfg.ripple_features]
+    found, report = identify.identify_lugre(prior_nominal, rec, T, True, ripple=ripple)
+    without, r0 = identify.identify_lugre(prior_nominal, rec, T, True)
+    truth = [c for a, ph in RIPPLE for c in (a * math.cos(ph), a * math.sin(ph))]
+    np.testing.assert_allclose(np.array(report["identified_ripple"]) * nominal.friction.Fc, truth, rtol=0,
+                               atol=1e-9 * nominal.friction.Fc)
+    for name in ("Fc", "Fs", "vs", "sigma0", "sigma1"):
+        assert getattr(found.friction, name) == pytest.approx(getattr(drift, name), rel=1e-9), name
+    assert report["cost_identified_params"] < 1e-9 * r0["cost_identified_params"]
+    assert "identified_ripple" not in r0
+    if delta == 1.0:
+        assert abs(without.friction.Fs / drift.Fs - 1) > 0.1 and abs(without.friction.vs / drift.vs - 1) > 0.1
+    train_cfg = TrainConfig(model=cfg, region=R.RegionConfig.preset("start"))
+    model, built = build_model(train_cfg, rec)
+    assert float(model.prior[L.R_DELTA]) == delta
+    assert float(model.prior[L.R_VS]) == pytest.approx(drift.vs, rel=1e-9)
+    np.testing.assert_array_equal(model.a_nn.linear.weight.detach().numpy()[0, cfg.ripple_features],
+                                  built["identified_ripple"])
+    assert float(model.a_nn.linear.weight[0, 0]) == 0.0  # the direction's linear path is not identified
+    assert float(model.a_nn.output_layer.weight.abs().max()) == 0.0
+    with pytest.raises(ConfigError, match="model.stribeck_exponent"):
+        MBNNConfig(stribeck_exponent=0.0).validate()
 
 
 def _with_extra_weights(model: LuGreMBNN, seed: int, size: float = 0.05) -> LuGreMBNN:

@@ -494,6 +494,9 @@ def _metrics(cfg: TrainConfig, result: FitResult, prep, plant_choice, model_sele
         "nominal_plant": {"J": nominal.J, "B": nominal.B},  # what the cost ran through (kg, N s/m)
         **({"identified_lugre": init_report["identified"],
             "cost_identified_analytic": init_report["cost_identified_params"]} if init_report else {}),
+        # model.identify_ripple: the ripple's amplitudes a_l (N / Fc nominal) identified with the LuGre prior
+        **({"identified_ripple": init_report["identified_ripple"]} if "identified_ripple" in (init_report or {})
+           else {}),
         "hidden": list(cfg.model.sizes()),
         "data": cfg.data.name,
         "objective": cfg.resolved_objective,

@@ -32,7 +32,7 @@ from .checkpoint import CHECKPOINT, load_checkpoint, model_from_checkpoint, requ
 from .closed_loop import LoopWindows, closed_loop_cost
 from .data import DataConfig
 from .identify import identify_lugre
-from .mbnn import LuGreMBNN, MBNNConfig
+from .mbnn import LuGreMBNN, MBNNConfig, input_features
 from .objective import cost, residual_jacobian
 from .optim import LevenbergMarquardt, OptimConfig, resolve_device
 from .records import Records, RegionConfig, record
@@ -125,7 +125,7 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
     model (``model.residual``) keeps those functions as its prior, its nets
     start at zero correction; a plain one fits its nets to them.
     """
-    nominal = cfg.plant.nominal.friction
+    nominal = cfg.model.prior_friction(cfg.plant.nominal.friction)
     torch.manual_seed(cfg.seed)
     model = LuGreMBNN(cfg.model, nominal, cfg.plant.dt, cfg.region.stribeck)
     report: dict = {}
@@ -136,11 +136,21 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
     if cfg.model.init == "identified":
         if records is None:
             raise ValueError("build_model: init 'identified' needs the training records")
-        identified, report = identify_lugre(cfg.plant.nominal, records, cfg.plant.dt, cfg.region.stribeck,
-                                            input_lead=cfg.model.input_lead, identify_plant=cfg.model.identify_plant)
+        ripple_cols = cfg.model.ripple_features if cfg.model.identify_ripple else []
+        ripple = None
+        if ripple_cols:  # the ripple features depend on the measured position alone
+            ripple = input_features(cfg.model, records.v_meas, records.x_meas)[..., ripple_cols]
+        identified, report = identify_lugre(replace(cfg.plant.nominal, friction=nominal), records, cfg.plant.dt,
+                                            cfg.region.stribeck,
+                                            input_lead=cfg.model.input_lead, identify_plant=cfg.model.identify_plant,
+                                            ripple=ripple)
         target = identified.friction
     if cfg.model.residual:  # the analytic functions stay as the prior; the nets start at zero correction
         model.use_prior(target)
+        if "identified_ripple" in report:  # a_nn starts as the identified ripple
+            with torch.no_grad():
+                model.a_nn.linear.weight[0, ripple_cols] = torch.tensor(report["identified_ripple"],
+                                                                        dtype=model.a_nn.linear.weight.dtype)
     else:
         with torch.no_grad():
             model.sigma1_gain.fill_(target.sigma1 / nominal.sigma1)
@@ -438,7 +448,9 @@ def _starting_model(cfg: TrainConfig, train: Records, ck: Optional[dict], initia
     model, init_report = build_model(cfg, train)
     if init_report:
         found = {**init_report["identified"], **init_report.get("identified_plant", {})}
-        say("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items()))
+        say("identified parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in found.items())
+            + (f", ripple {[round(a, 4) for a in init_report['identified_ripple']]} x Fc"
+               if "identified_ripple" in init_report else ""))
     return model, init_report
 
 

@@ -15,7 +15,8 @@ from .records import Records
 
 
 def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters: int = 20,
-                   input_lead: float = 0.0, identify_plant: bool = False) -> tuple[Stage, dict]:
+                   input_lead: float = 0.0, identify_plant: bool = False,
+                   ripple: torch.Tensor | None = None) -> tuple[Stage, dict]:
     """LuGre parameters of the analytic bilinear model (eqs 13-17) that minimize the cost (eq 25) on ``rec``.
 
     With the nets replaced by their analytic forms the cost is a least-squares problem in 3 parameters (Fc, sigma0,
@@ -25,12 +26,20 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     long way for nets through a badly conditioned landscape (docs/design.md, init identified).
 
     With ``identify_plant`` the nominal plant's J and B are identified too (2 more log-ratios): the nets cannot
-    represent an inertia error. Returns ``nominal`` with the identified friction (and J, B), and a report.
+    represent an inertia error.
+
+    With ``ripple`` (batch, N, n: the 'ripple' features sin, cos (2 pi j x / pitch) of ``mbnn.input_features`` on
+    the records) an additive force Fc_nominal * sum_l a_l ripple_l is identified too (n more parameters, linear,
+    started at 0): the a_l are the additive net's linear path on those features (``AdditiveNet``).
+
+    Returns ``nominal`` with the identified friction (and J, B), and a report (the a_l as "identified_ripple").
     """
     from torch.func import jvp
 
     p0 = nominal.friction
     names = ["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []) + (["J", "B"] if identify_plant else [])
+    n_log = len(names)  # the log-ratio parameters; the ripple's amplitudes follow, linear
+    n_ripple = 0 if ripple is None else ripple.shape[-1]
     coefficient_residuals = _coefficient_residuals(nominal, rec, T, input_lead)
     v = lead_velocity(rec.v_meas, input_lead)  # the analytic model sees what the nets will see
     v_prev = previous(v)
@@ -45,13 +54,20 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
         return replace(p0, Fc=Fc, Fs=Fs, vs=vs, sigma0=p0.sigma0 * torch.exp(col["sigma0"]),
                        sigma1=p0.sigma1 * torch.exp(col["sigma1"])), plant
 
+    def additive(q: torch.Tensor) -> torch.Tensor | None:
+        """Fc_nominal * sum_l a_l ripple_l (k, batch, N), N; None without the ripple."""
+        if ripple is None:
+            return None
+        return p0.Fc * torch.einsum("kl,bnl->kbn", q[:, n_log:], ripple)
+
     def residuals(q: torch.Tensor) -> torch.Tensor:
         p, plant = params(q)
         nominal_plant = NominalPlant(plant["J"], plant["B"], T) if plant else None
-        return coefficient_residuals(*bilinear_coefficients(v, v_prev, T, p, stribeck), p.sigma1, nominal_plant)
+        return coefficient_residuals(*bilinear_coefficients(v, v_prev, T, p, stribeck), p.sigma1, nominal_plant,
+                                     additive=additive(q))
 
-    q = torch.nn.Parameter(torch.zeros(len(names), dtype=torch.float64, device=v.device))
-    k = len(names)
+    k = n_log + n_ripple
+    q = torch.nn.Parameter(torch.zeros(k, dtype=torch.float64, device=v.device))
 
     def residual_jacobian_fn():
         primal = q.detach().unsqueeze(0).expand(k, k).contiguous()
@@ -77,4 +93,6 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
               "identified": {n: getattr(friction, n) for n in names if n not in plant}}
     if identify_plant:
         report["identified_plant"] = {"J": identified.J, "B": identified.B}
+    if n_ripple:
+        report["identified_ripple"] = [float(a) for a in q.detach()[n_log:]]
     return identified, report

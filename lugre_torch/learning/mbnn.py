@@ -29,7 +29,7 @@ is a_nn's linear part exactly (see ``AdditiveNet``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -239,11 +239,32 @@ class MBNNConfig:
     # effect; a ripple is an additive force, and fed to the nets too it overfits the reversal records
     # (held-out cost 4x higher, measured: docs/design.md)
     net_inputs: list[str] = field(default_factory=lambda: ["direction"])
+    # with init 'identified' and 'ripple' in inputs: the ripple's amplitudes (a_nn's linear path on the ripple
+    # features, N / Fc) are identified with the LuGre parameters, and a_nn starts from them. Why: an unmodelled
+    # ripple biases the identified Fs and vs, which the residual nets then have to undo
+    identify_ripple: bool = False
+    # delta of the prior's Stribeck curve g(v) = Fc + (Fs - Fc) exp(-(|v| / vs)^delta) (a region with Stribeck);
+    # null: the plant's nominal one (eq 6: 1)
+    stribeck_exponent: float | None = None
 
     @property
     def needs_position(self) -> bool:
         """Whether the features need the measured position x (records.x_meas, the loop's encoder reading)."""
         return "ripple" in self.inputs or "position" in self.inputs
+
+    def prior_friction(self, nominal: LuGre) -> LuGre:
+        """``nominal`` with the prior's Stribeck exponent (``stribeck_exponent``, null: nominal's own)."""
+        if self.stribeck_exponent is None:
+            return nominal
+        return replace(nominal, stribeck_exponent=float(self.stribeck_exponent))
+
+    @property
+    def ripple_features(self) -> list[int]:
+        """The indices (into ``input_features``' columns) of the 'ripple' features ([] without them)."""
+        if "ripple" not in self.inputs:
+            return []
+        first = int("direction" in self.inputs)
+        return list(range(first, first + 2 * self.harmonics))
 
     @property
     def net_features(self) -> list[int]:
@@ -305,6 +326,11 @@ class MBNNConfig:
         if self.hidden_additive is not None:
             require(int(self.hidden_additive) == self.hidden_additive and self.hidden_additive >= 1,
                     f"{path}.hidden_additive", "an integer >= 1", self.hidden_additive)
+        require(isinstance(self.identify_ripple, bool), f"{path}.identify_ripple", "true or false",
+                self.identify_ripple)
+        if self.stribeck_exponent is not None:
+            require(math.isfinite(self.stribeck_exponent) and 0 < self.stribeck_exponent <= 10,
+                    f"{path}.stribeck_exponent", "in (0, 10] or null", self.stribeck_exponent)
         require(self.init in ("identified", "analytic", "random"), f"{path}.init",
                 "one of 'identified', 'analytic', 'random'", self.init)
         require(not (self.residual and self.init == "random"), f"{path}.residual",

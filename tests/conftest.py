@@ -131,9 +131,12 @@ def ref():
 
 
 def residual_model(cfg, nominal: Stage, prior: LuGre, stribeck: bool, seed: int, size: float = 0.02, T: float = 5e-4):
-    """A residual MBNN on ``prior`` whose nets' outputs are small but nonzero (a generic trained state)."""
+    """A residual MBNN on ``prior`` whose nets' outputs are small but nonzero (a generic trained state), the same
+    for the same ``seed`` in every process: its hidden layers are drawn by nn.Linear from torch's global generator,
+    seeded here (torch seeds it at random in each process otherwise)."""
     from lugre_torch.learning.mbnn import LuGreMBNN
 
+    torch.manual_seed(seed)
     model = LuGreMBNN(cfg, nominal.friction, T, stribeck)
     model.use_prior(prior)
     g = torch.Generator().manual_seed(seed)

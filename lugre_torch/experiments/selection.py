@@ -100,8 +100,9 @@ class SelectionConfig:
     identify_plant: list[bool] = field(default_factory=lambda: [True, False])
     start_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20, 30])
     reverse_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10, 20])
-    # which blend 'mbnn' is (blend.default): 'time' (the paper's eqs 39-40) and/or 'state'
-    blend_default: list[str] = field(default_factory=lambda: ["time"])
+    # which blend 'mbnn' is (blend.default): 'time' (the paper's eqs 39-40) and/or 'state' (the reversal network
+    # ramped in once |v_meas| leaves the motion start, whatever the time: docs/results.md, the blends)
+    blend_default: list[str] = field(default_factory=lambda: ["time", "state"])
     blend_t1: list[float] = field(default_factory=lambda: [0.2, 0.3, 0.4, 0.5, 0.6])  # s
     blend_ramp: list[float] = field(default_factory=lambda: [0.1, 0.2, 0.4])  # s, t2 - t1
 

@@ -258,26 +258,26 @@ class MBNNConfig:
             return nominal
         return replace(nominal, stribeck_exponent=float(self.stribeck_exponent))
 
+    def feature_columns(self) -> dict[str, range]:
+        """The columns of ``input_features``' stacked features that each of model.inputs fills (in the order of
+        ``INPUTS``: 'ripple' 2 x harmonics, the others 1): the one layout the views below derive from."""
+        out, i = {}, 0
+        for name in INPUTS:
+            if name in self.inputs:
+                n = 2 * self.harmonics if name == "ripple" else 1
+                out[name], i = range(i, i + n), i + n
+        return out
+
     @property
     def ripple_features(self) -> list[int]:
         """The indices (into ``input_features``' columns) of the 'ripple' features ([] without them)."""
-        if "ripple" not in self.inputs:
-            return []
-        first = int("direction" in self.inputs)
-        return list(range(first, first + 2 * self.harmonics))
+        return list(self.feature_columns().get("ripple", []))
 
     @property
     def net_features(self) -> list[int]:
         """The indices (into ``input_features``' columns) of the features the coefficient nets read: those of
         the inputs in both model.inputs and model.net_inputs."""
-        out, i = [], 0
-        for name in INPUTS:
-            if name in self.inputs:
-                n = 2 * self.harmonics if name == "ripple" else 1
-                if name in self.net_inputs:
-                    out += range(i, i + n)
-                i += n
-        return out
+        return [i for name, cols in self.feature_columns().items() if name in self.net_inputs for i in cols]
 
     @property
     def n_net_extra(self) -> int:
@@ -287,8 +287,7 @@ class MBNNConfig:
     @property
     def n_extra(self) -> int:
         """How many features ``input_features`` gives."""
-        return (("direction" in self.inputs) + 2 * self.harmonics * ("ripple" in self.inputs)
-                + ("position" in self.inputs))
+        return sum(len(cols) for cols in self.feature_columns().values())
 
     def sizes(self) -> tuple[int, int, int]:
         pick = lambda h: self.hidden if h is None else h  # noqa: E731 - an override of 0 is an error, not "none"

@@ -106,6 +106,9 @@ def test_identified_prior_of_a_plain_mbnn_comes_from_its_init_report():
 
     assert prior[L.R_FC] == 16.0 and prior[L.R_S0] == 1.5e6 and prior[L.R_S1] == 1.8e4 and prior[L.R_ON] == 1
     assert prior[L.R_FS] == plant.nominal.friction.Fs and prior[L.R_STRIBECK] == 0 and prior[L.R_T] == DT
+    assert prior[L.R_DELTA] == plant.nominal.friction.stribeck_exponent == 1.0
+    delta2 = LuGreMBNN(MBNNConfig(hidden=3, residual=False, stribeck_exponent=2.0), plant.nominal.friction, DT, False)
+    assert identified_prior(delta2, {"identified": {"Fc": 16.0}}, plant.nominal.friction)[L.R_DELTA] == 2.0
     arrays = identified_arrays(lineup(BlendConfig(), plant, Networks(*_pair()[1:]))["mbnn"][1], (prior, prior))
     assert not arrays.w2.any() and not arrays.b2.any() and (arrays.sigma1 == 1.8e4).all()
 

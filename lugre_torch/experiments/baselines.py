@@ -109,14 +109,15 @@ def identified_prior(model: LuGreMBNN, init_report: Optional[dict], nominal: LuG
 
     A residual MBNN carries it (its ``prior`` buffer: the parameters ``identify_lugre`` found); a plain one has
     it only in its training's init report (``identified``: the re-identified parameters, the others
-    ``nominal``'s). None when neither holds it (init 'analytic' or 'random' of a plain MBNN).
+    ``nominal``'s, the Stribeck exponent model.stribeck_exponent's when set). None when neither holds it (init
+    'analytic' or 'random' of a plain MBNN).
     """
     if model.cfg.residual:
         return model.prior.detach().cpu().numpy().copy()
     found = (init_report or {}).get("identified")
     if not found:
         return None
-    p = dataclasses.replace(nominal, **{k: float(v) for k, v in found.items()})
+    p = dataclasses.replace(model.cfg.prior_friction(nominal), **{k: float(v) for k, v in found.items()})
     prior = np.zeros(L.N_PRIOR)
     prior[[L.R_FS, L.R_FC, L.R_VS, L.R_S0, L.R_S1, L.R_DELTA]] = p.Fs, p.Fc, p.vs, p.sigma0, p.sigma1, p.stribeck_exponent
     prior[L.R_STRIBECK], prior[L.R_ON], prior[L.R_T] = float(model.stribeck), 1.0, model.T

@@ -65,7 +65,7 @@ REGION_BEFORE = {
     "reverse": dict(duration=1.5, amplitude_mm_s=(30.0, 40.0), rate=None, frequency_hz=(0.5, 5.0),
                     window="after_measured_peak", threshold=0.02, nominal_sensor="alpha_beta", max_epochs=200),
     "all": dict(duration=1.0, amplitude_mm_s=None, rate=None, frequency_hz=None, window="all", threshold=0.01,
-                nominal_sensor="none", max_epochs=40),
+                nominal_sensor="none", max_epochs=200),  # 40 until the validation rule was left to stop it
 }
 OPTIM_BEFORE = {"lm": dict(lm_lambda=1e-2, lr=None, grad_clip=None),
                 "adam": dict(lr=1e-4, grad_clip=0.0, lm_lambda=None),

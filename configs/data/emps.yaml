@@ -38,7 +38,8 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # validation part alone, as before.
 # folds: 0, kept before the folds' held-out figure was taken: with data.folds=3 the per-window epoch rule picks the
 # position-input candidate at epoch 12 (held-out sim force error 2.759 %), with folds 0 the single validation part
-# gives 2.653 %, both against coulomb_viscous's 4.367 % (docs/recorded-data.md, item 6). data.folds=3 runs the folds.
+# gives 2.562 % (epoch 92), both against coulomb_viscous's 4.367 % (docs/recorded-data.md, item 6). data.folds=3
+# runs the folds.
 folds: 0
 model_candidates:
   - {identify_plant: false}

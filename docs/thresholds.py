@@ -3,6 +3,7 @@
     python docs/thresholds.py curves OUT.png RUN_DIR [RUN_DIR ...]   # learning curves + table of train.py runs
     python docs/thresholds.py start_phases [K]                       # the default start region's phase-mean cost
     python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
+    python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
 
 ``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
 the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
@@ -21,7 +22,6 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import torch
 
 
@@ -63,7 +63,6 @@ def curves(out: str, runs: list[str]) -> None:
 
 
 def start_phases(k: int) -> None:
-    import lugre_torch as lt
     from lugre_torch.experiments.compensate import PhaseConfig
     from lugre_torch.learning.fit import TrainConfig, build_model, fit, training_plant
     from lugre_torch.learning.objective import cost
@@ -129,6 +128,26 @@ def reverse_prior_phases(k: int, overrides: list[str]) -> None:
     print(f"{integ}: initial cost over {k} phases {m:.5f} +- {h:.5f} (min {min(vals):.5f}, max {max(vals):.5f})")
 
 
+def literal_init_fit(joint_iters: int) -> None:
+    """The friction RMS (N) with which plain nets (model.residual=false) hold the analytic LuGre after
+    ``fit_analytic``: nets of v alone (experiment=paper_literal) and with |v| (model.abs_input), 10 and 20
+    neurons, for the LuGre identified on region=reverse's records (Fc, sigma0, sigma1 as train.py's
+    identified_lugre; Fs, vs Table 1's); ``joint_iters`` Levenberg-Marquardt iterations of the joint fit."""
+    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
+    from lugre_torch.physics.params import LuGre
+
+    torch.set_num_threads(1)
+    lugre = LuGre(Fs=21.49, Fc=16.28, vs=5.01e-3, sigma0=1.57e6, sigma1=1.816e4, sigma2=0.0, stribeck_exponent=1.0)
+    for abs_input in (False, True):
+        for hidden in (10, 20):
+            cfg = MBNNConfig(residual=False, abs_input=abs_input, init="analytic", input_lead=0.0,
+                             identify_plant=False, hidden=hidden)
+            torch.manual_seed(0)  # the nets' hidden layers, as train.py's seed=0 draws them
+            err = LuGreMBNN(cfg, lugre, 5e-4, False).fit_analytic(lugre, joint_iters=joint_iters)
+            print(f"inputs {'v, |v|' if abs_input else 'v'}, {hidden} neurons: friction RMS {err['friction_rms_N']:.3f} N "
+                  f"({err['friction_rms_N_before_joint']:.2f} N before the joint fit)", flush=True)
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "curves":
         curves(sys.argv[2], sys.argv[3:])
@@ -136,5 +155,7 @@ if __name__ == "__main__":
         start_phases(int(sys.argv[2]) if len(sys.argv) > 2 else 8)
     elif sys.argv[1] == "reverse_prior_phases":
         reverse_prior_phases(int(sys.argv[2]), sys.argv[3:])
+    elif sys.argv[1] == "literal_init_fit":
+        literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:
         raise SystemExit(__doc__)

@@ -149,6 +149,8 @@ def literal_init_fit(joint_iters: int) -> None:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) < 2:
+        raise SystemExit(__doc__)
     if sys.argv[1] == "curves":
         curves(sys.argv[2], sys.argv[3:])
     elif sys.argv[1] == "start_phases":

@@ -274,6 +274,28 @@ def test_fit_snapshot_and_warm_start():
     assert again.history["initial_cost"] == pytest.approx(two.history["cost"][-1], rel=1e-12)
 
 
+def test_fit_stops_select_patience_epochs_after_the_best_validation_score_and_keeps_its_weights():
+    """fit(select=) with TrainConfig.select_patience = 2 and a validation score that is lowest after epoch 3 (a
+    scripted sequence, so the rule is checked on its own): training stops after epoch 5 (stop_reason
+    'validation'), well inside region.max_epochs, and the result holds epoch 3's weights (region=all's budget of
+    200 epochs relies on this stop)."""
+    import dataclasses
+
+    from lugre_torch.learning.fit import fit
+
+    scores = iter([5.0, 4.0, 3.0, 2.5, 2.6, 2.55, 9.0, 9.0])  # epoch 0 (the init), 1, 2, ...
+    seen = {}
+    cfg = dataclasses.replace(_tiny_train_config(8), select_patience=2)
+    cfg = dataclasses.replace(cfg, region=dataclasses.replace(cfg.region, min_epochs=0))
+    result = fit(cfg, progress=False, select=lambda model, nominal: next(scores),
+                 snapshot=lambda e, m: seen.__setitem__(e, {k: v.clone() for k, v in m.state_dict().items()}))
+    assert result.stop_reason == "validation" and result.epochs == 5
+    assert result.history["select"] == [5.0, 4.0, 3.0, 2.5, 2.6, 2.55] and result.history["selected_epoch"] == 3
+    for key, value in result.model.state_dict().items():
+        torch.testing.assert_close(value, seen[3][key], rtol=0, atol=0)
+    assert any(not torch.equal(seen[3][k], seen[5][k]) for k in seen[3])  # epochs 4 and 5 did move the weights
+
+
 def test_records_of_a_compensated_stage():
     """record(compensator=): the region's same commands with the compensator in the loop; u is the whole force
     (controller + compensation), so the stage that knows its friction tracks far better."""

@@ -134,16 +134,17 @@ def literal_init_fit(joint_iters: int) -> None:
     neurons, for the LuGre identified on region=reverse's records (Fc, sigma0, sigma1 as train.py's
     identified_lugre; Fs, vs Table 1's); ``joint_iters`` Levenberg-Marquardt iterations of the joint fit."""
     from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
-    from lugre_torch.physics.params import LuGre
+    from lugre_torch.physics.loop import PlantConfig
 
     torch.set_num_threads(1)
-    lugre = LuGre(Fs=21.49, Fc=16.28, vs=5.01e-3, sigma0=1.57e6, sigma1=1.816e4, sigma2=0.0, stribeck_exponent=1.0)
+    plant = PlantConfig()
+    lugre = replace(plant.nominal.friction, Fc=16.28, sigma0=1.57e6, sigma1=1.816e4)  # train.py's identified_lugre
     for abs_input in (False, True):
         for hidden in (10, 20):
             cfg = MBNNConfig(residual=False, abs_input=abs_input, init="analytic", input_lead=0.0,
                              identify_plant=False, hidden=hidden)
             torch.manual_seed(0)  # the nets' hidden layers, as train.py's seed=0 draws them
-            err = LuGreMBNN(cfg, lugre, 5e-4, False).fit_analytic(lugre, joint_iters=joint_iters)
+            err = LuGreMBNN(cfg, lugre, plant.dt, False).fit_analytic(lugre, joint_iters=joint_iters)
             print(f"inputs {'v, |v|' if abs_input else 'v'}, {hidden} neurons: friction RMS {err['friction_rms_N']:.3f} N "
                   f"({err['friction_rms_N_before_joint']:.2f} N before the joint fit)", flush=True)
 

@@ -9,7 +9,6 @@ frequency_hz: null            # reverse only
 window: all                   # the cost window starts at sample 0
 threshold: 0.01               # (mm/s)^2: training stops when E < threshold
 nominal_sensor: none          # v_n compared with v_meas as it is (eq 25)
-# the budget; the validation rule (TrainConfig.select_patience: 10 epochs without a better validation score) stops
-# a log's training first: on DATA_EMPS at epoch 102 (the best 92), where a budget of 40 stopped it while its
-# validation cost still fell (0.02131 at 40, 0.01977 at 92; docs/recorded-data.md)
+# the budget only: the validation rule (TrainConfig.select_patience: 10 epochs without a better closed-loop
+# validation score) stops a log's training first (DATA_EMPS: at epoch 102, its best 92; docs/recorded-data.md)
 max_epochs: 200

@@ -1327,3 +1327,29 @@ def test_inputs_in_a_nn_alone_add_its_force_to_the_velocity_only_model(nominal, 
             f, _ = model(rec.v_meas, x_meas=x)
             assert float((f - ref).abs().max()) <= 1e-12 * float(ref.abs().max())
     assert float(model.a_nn(model.extra_features(v_in, x)).abs().max()) > 0.1  # N: a real additive force
+
+
+@pytest.mark.parametrize("abs_input, extra, c", ((False, (), 1.0), (True, (0, 2), 1.0), (False, (1,), 0.7)))
+def test_net_weight_jacobians_equal_autograd(abs_input, extra, c):
+    """CoefficientNet.weight_jacobians and AdditiveNet.weight_jacobians (the closed form the LM Jacobian
+    uses) against torch.func.jacfwd of each net in each of its weights, at random weights and inputs."""
+    from torch.func import jacfwd
+
+    from lugre_torch.learning.mbnn import AdditiveNet
+
+    torch.manual_seed(5)
+    net = CoefficientNet(2, 5, c, in_scale=0.02, out_scale=3.0, abs_input=abs_input, extra=extra).double()
+    add = AdditiveNet(3, 4, c, out_scale=20.0).double()
+    for p in list(net.parameters()) + list(add.parameters()):
+        with torch.no_grad():
+            p.copy_(torch.randn_like(p))
+    u = 0.02 * torch.randn(3, 7, 2, dtype=F64)
+    f = torch.randn(3, 7, 3, dtype=F64)
+    for module, args in ((net, (u, f)), (add, (f,))):
+        closed = module.weight_jacobians(*args)
+        params_ = {n: q.detach() for n, q in module.named_parameters()}
+        assert set(closed) == set(params_)
+        for name, w in params_.items():
+            ref = jacfwd(lambda w_, name=name: functional_call(module, {**params_, name: w_}, args))(w)
+            assert closed[name].shape == ref.shape, name
+            torch.testing.assert_close(closed[name], ref, rtol=1e-13, atol=1e-13)

@@ -154,6 +154,32 @@ class CoefficientNet(nn.Module):
         return self.out_scale * torch.addmm(out.bias.unsqueeze(1), out.weight, h).reshape(lead)
 
 
+    def weight_jacobians(self, u: Tensor, f: Tensor | None = None) -> dict[str, Tensor]:
+        """dy/dw of ``forward`` at every sample, for each parameter w: {name: (..., *w.shape)}, what
+        ``torch.func.jacfwd`` of the net in w gives, in closed form. With t = tanh(c pre), S = t / c and
+        S' = 1 - t^2: dy/dbo = os, dy/dLW_j = os S_j, dy/dbi_j = os LW_j S'_j, dy/dIW_ji = os LW_j S'_j x_i,
+        dy/dFW_jl = os LW_j S'_j f_l. Why: one pass over the samples instead of one per weight (the
+        Levenberg-Marquardt Jacobian's nets, ``coefficient_jacobian``)."""
+        x = u / self.in_scale
+        if self.abs_input:
+            x = torch.cat([x, x.abs()], dim=-1)
+        pre = self.hidden_layer(x)
+        extra = f is not None and self.extra > 0
+        if extra:
+            f = f[..., self.extra_index]
+            pre = pre + nn.functional.linear(f, self.extra_weight)
+        t = torch.tanh(self.c * pre)
+        os_ = self.out_scale
+        g = os_ * self.output_layer.weight[0] * (1.0 - t * t)  # dy/dpre_j, (..., hidden)
+        out = {"hidden_layer.weight": g.unsqueeze(-1) * x.unsqueeze(-2), "hidden_layer.bias": g,
+               "output_layer.weight": (os_ / self.c * t).unsqueeze(-2),
+               "output_layer.bias": os_.expand(u.shape[:-1] + (1,))}
+        if self.extra:
+            fe = f if extra else torch.zeros(u.shape[:-1] + (self.extra,), dtype=u.dtype, device=u.device)
+            out["extra_weight"] = g.unsqueeze(-1) * fe.unsqueeze(-2)
+        return out
+
+
 class AdditiveNet(nn.Module):
     """a_nn(f) = out_scale (sum_j LW_j S(sum_l IW_lj f_l + bi_j) + bo + sum_l L_l f_l), N; S = tanh(c s)/c.
 
@@ -182,6 +208,17 @@ class AdditiveNet(nn.Module):
         """f: (..., extra) -> (...) N."""
         y = self.output_layer(scaled_tanh(self.hidden_layer(f), self.c)) + self.linear(f)
         return self.out_scale * y.squeeze(-1)
+
+    def weight_jacobians(self, f: Tensor) -> dict[str, Tensor]:
+        """dy/dw at every sample, {name: (..., *w.shape)} (``CoefficientNet.weight_jacobians``'s contract):
+        with t = tanh(c pre): dy/dbo = os, dy/dLW_j = os t_j / c, dy/dbi_j = os LW_j (1 - t_j^2),
+        dy/dIW_jl = os LW_j (1 - t_j^2) f_l, dy/dL_l = os f_l."""
+        t = torch.tanh(self.c * self.hidden_layer(f))
+        os_ = self.out_scale
+        g = os_ * self.output_layer.weight[0] * (1.0 - t * t)
+        return {"hidden_layer.weight": g.unsqueeze(-1) * f.unsqueeze(-2), "hidden_layer.bias": g,
+                "output_layer.weight": (os_ / self.c * t).unsqueeze(-2),
+                "output_layer.bias": os_.expand(f.shape[:-1] + (1,)), "linear.weight": (os_ * f).unsqueeze(-2)}
 
 
 @dataclass
@@ -724,13 +761,13 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
     if it had no extra inputs (their weights get zero Jacobian columns; ``refine_friction``, whose
     teacher has no position).
 
-    The nets are pointwise in time, so their per-sample Jacobians
-    (torch.func.jacfwd over the small MLPs) are cheap; one forward-mode
-    ``torch.func.jvp`` then pushes all P parameter directions at once through
-    ``residuals`` (recurrences and all), which must broadcast over a leading
-    dimension of size P. J has shape (M, P) in model.parameters() order.
+    The nets are pointwise in time, so their per-sample Jacobians are cheap
+    (each net's ``weight_jacobians``, in closed form); the forward-mode
+    ``torch.func.jvp`` of ``residuals`` (recurrences and all), vmapped over the
+    P parameter directions, then pushes them through with the primal pass run
+    once. J has shape (M, P) in model.parameters() order.
     """
-    from torch.func import functional_call, jacfwd, jvp
+    from torch.func import jvp, vmap
 
     v_prev = previous(v)
     f = None if velocity_only else model.extra_features(v, x)
@@ -746,33 +783,30 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev, f)))
         if f is not None:
             outputs["a_nn"] = model.a_nn(f)
+    with torch.no_grad():
+        net_jacobians = {key: getattr(model, key).weight_jacobians(*inputs[key]) for key in inputs}
     offset = 0
     for name, p in model.named_parameters():
         k = p.numel()
         net_name = name.split(".")[0]
         if net_name in inputs:
-            net = getattr(model, net_name)
-            local = name[len(net_name) + 1:]
-            params = {n_: q.detach() for n_, q in net.named_parameters()}
-
-            def fn(w, net=net, local=local, params=params, args=inputs[net_name]):
-                return functional_call(net, {**params, local: w}, args)
-
-            jac = jacfwd(fn)(p.detach())  # (*v.shape, *p.shape)
+            jac = net_jacobians[net_name][name[len(net_name) + 1:]]  # (*v.shape, *p.shape)
             tangents[net_name][offset:offset + k] = jac.reshape(v.shape + (k,)).movedim(-1, 0)
         elif name == "sigma1_gain":
             d_sigma1[offset] = model.sigma1_nominal
         offset += k
-    sigma1 = model.sigma1.detach().reshape([1] * (v.ndim + 1))
-    expand = lambda x_: x_.unsqueeze(0).expand(P, *x_.shape).contiguous()  # noqa: E731
-    primals = tuple(expand(outputs[n]) for n in ("theta_nn", "varphi_nn", "phi_nn"))
-    primals = primals + (sigma1.expand_as(d_sigma1).contiguous(),)
+    primals = tuple(outputs[n] for n in ("theta_nn", "varphi_nn", "phi_nn"))
+    primals = primals + (model.sigma1.detach().reshape([1] * v.ndim),)
     dirs = (tangents["theta_nn"], tangents["varphi_nn"], tangents["phi_nn"], d_sigma1)
     if f is None:
-        r, jt = jvp(residuals, primals, dirs)
+        fn = residuals
     else:
-        def with_additive(th, vp, ph, s1, add):
+        primals, dirs = primals + (outputs["a_nn"],), dirs + (tangents["a_nn"],)
+
+        def fn(th, vp, ph, s1, add):
             return residuals(th, vp, ph, s1, additive=add)
 
-        r, jt = jvp(with_additive, primals + (expand(outputs["a_nn"]),), dirs + (tangents["a_nn"],))
-    return r[0], jt.T
+    # vmap over the P directions of one jvp (jacfwd's own pattern): the primal pass runs once, unbatched
+    r = fn(*primals)
+    jt = vmap(lambda *t: jvp(fn, primals, t)[1])(*dirs)
+    return r, jt.T

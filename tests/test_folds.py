@@ -131,6 +131,61 @@ def test_epoch_rule_takes_the_fewest_epochs_the_best_does_not_beat_beyond_the_in
     assert len(choose_epoch([[1.0, 0.5, 0.1], [1.0, 0.5]])[1]) == 2
 
 
+def test_epoch_rule_is_not_held_early_by_a_best_epoch_whose_interval_is_wide():
+    """Epoch 2 beats epoch 1 on every fold (a gain of 0.1 +- 0.01); epoch 3 has the lowest mean but the folds
+    disagree wildly, so against epoch 1 its paired interval holds 0. The rule takes the fewest epochs that no
+    other epoch beats beyond its interval: epoch 2 (not 1, which only the best-scoring epoch was asked about),
+    the intervals as scipy's t gives them."""
+    from scipy import stats
+
+    curves = [[1.0, 0.60, 0.50, 0.05], [1.0, 0.60, 0.51, 0.85], [1.0, 0.60, 0.49, 0.45]]
+
+    def beats(a, b):  # epoch a below epoch b beyond the 95 % t-interval of the paired per-fold difference
+        d = np.array([c[a] - c[b] for c in curves])
+        return d.mean() + stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)) < 0
+
+    assert beats(2, 1) and not beats(3, 1) and not beats(3, 2)
+    assert np.mean([c[3] for c in curves]) < np.mean([c[2] for c in curves])  # epoch 3 scores best
+    e, rows = choose_epoch(curves)
+    assert e == 2 and not any(r["significant"] for r in rows)
+
+
+def test_folds_train_in_lockstep_and_stop_on_their_mean_score():
+    """train_folds on three folds whose validation scores are scripted: fold 0's own score is lowest after epoch
+    1 (its own patience of 2 would stop it at epoch 3), but the folds' mean falls until epoch 4. Every fold
+    trains to epoch 6 = 4 + select_patience, and each fold's costs are those of the same run alone (a fold's
+    lockstep neighbours do not touch it)."""
+    import dataclasses
+
+    from lugre_torch.experiments.train import train_folds
+    from lugre_torch.learning.fit import fit
+    from test_selection import _tiny_train_config
+
+    scripted = [[1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3],  # fold 0: its best at epoch 1
+                [1.0, 0.9, 0.8, 0.6, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+                [1.0, 0.9, 0.8, 0.7, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]]
+    means = np.mean(scripted, axis=0)
+    assert int(np.argmin(means)) == 4 and int(np.argmin(scripted[0])) == 1
+
+    def fit_of(c, fold):
+        per_window, scores = [], iter(scripted[fold])
+
+        def select(model, nominal):
+            s = next(scores)
+            per_window.append([s, s])  # two windows of equal cost
+            return s
+
+        return {"select": select}, per_window
+
+    cfg = dataclasses.replace(_tiny_train_config(9), select_patience=2)
+    cfg = dataclasses.replace(cfg, region=dataclasses.replace(cfg.region, min_epochs=0))
+    out = train_folds(cfg, [0, 1, 2], fit_of)
+    assert [r.epochs for r, _ in out] == [6, 6, 6] and all(r.stop_reason == "validation" for r, _ in out)
+    assert [len(w) for _, w in out] == [7, 7, 7]
+    alone = fit(dataclasses.replace(cfg, region=dataclasses.replace(cfg.region, max_epochs=6)), progress=False)
+    assert all(r.history["cost"] == alone.history["cost"] for r, _ in out)
+
+
 def test_epoch_rule_pairs_the_windows_of_every_fold():
     """Three folds that all gain (0.20, 0.50, 0.05) but by unequal amounts: the per-fold paired interval, 2
     degrees of freedom, cannot resolve it (epoch 0). Paired over their 4 windows each (spread 0.01 around the

@@ -296,6 +296,24 @@ def test_fit_stops_select_patience_epochs_after_the_best_validation_score_and_ke
     assert any(not torch.equal(seen[3][k], seen[5][k]) for k in seen[3])  # epochs 4 and 5 did move the weights
 
 
+def test_fit_epochs_stopped_from_outside_is_the_run_of_that_many_epochs():
+    """fit_epochs (what trains a log's folds in lockstep): stopped by ``finish(run, reason)`` after its second
+    epoch, it is fit's 2-epoch run to the last digit (history, weights), with the reason sent as its stop_reason;
+    driven to its end it is fit itself."""
+    from lugre_torch.learning.fit import finish, fit, fit_epochs
+
+    two = fit(_tiny_train_config(2), progress=False)
+    run = fit_epochs(_tiny_train_config(4), progress=False)
+    assert [next(run), next(run)] == [1, 2]
+    stopped = finish(run, "validation")
+    assert stopped.stop_reason == "validation" and stopped.history["cost"] == two.history["cost"]
+    for key, value in two.model.state_dict().items():
+        torch.testing.assert_close(stopped.model.state_dict()[key], value, rtol=0, atol=0)
+    four = finish(fit_epochs(_tiny_train_config(4), progress=False))
+    assert four.epochs == 4 and four.stop_reason == "max_epochs"
+    assert four.history["cost"] == fit(_tiny_train_config(4), progress=False).history["cost"]
+
+
 def test_records_of_a_compensated_stage():
     """record(compensator=): the region's same commands with the compensator in the loop; u is the whole force
     (controller + compensation), so the stage that knows its friction tracks far better."""

@@ -103,19 +103,22 @@ def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, o
 FOLD_RULE = ("blocked cross-validation over {k} contiguous folds of the training span: each setting is trained on "
              "the other folds' windows and scored by the record's closed loop re-run over the fold's windows, relative "
              "to the fold's cost at epoch 0 (the identified analytic LuGre); the score is the mean over every fold's "
-             "validation windows; the simpler setting (fewer epochs; the candidate listed first) is kept "
-             "unless another is lower by more than the 95 % t-interval of the paired per-window difference "
-             "(selection.choose); the chosen candidate is then retrained on the whole training span for its chosen "
-             "epochs")
+             "validation windows; the folds train in lockstep and stop together {patience} epochs after that "
+             "score's best epoch; the simpler setting is kept unless another is lower by more than the 95 % "
+             "t-interval of the paired per-window difference (selection.choose): the epoch, the fewest that no "
+             "other epoch beats so; the candidate, the one listed first unless the best-scoring one beats it so; "
+             "the chosen candidate is then retrained on the whole training span for its chosen epochs")
 
 
 def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | None = None) -> tuple[int, list[dict]]:
     """The epoch rule over folds: curves[f][e] is fold f's closed-loop validation cost after e epochs (0: the
     identified analytic model). Over the epochs every fold reached, the score of e is the mean over the folds (with
     ``windows``: over every fold's validation windows; windows[f][e] are fold f's window costs after e epochs on the
-    curves' scale, their mean curves[f][e]); the chosen epoch is the fewest e that the best-scoring epoch does not
-    beat by more than the 95 % interval of the paired difference (``selection.choose`` with e as the reference),
-    per fold or per window: the windows resolve a difference that three folds cannot. Returns (e, the rows)."""
+    curves' scale, their mean curves[f][e]); the chosen epoch is the fewest e that no other epoch beats by more
+    than the 95 % interval of the paired difference (``selection.choose``'s intervals with e as the reference),
+    per fold or per window: the windows resolve a difference that three folds cannot. Every epoch, not only the
+    best-scoring one: the best's interval is the widest (its windows spread most), so it alone would keep an
+    early epoch that a middle one beats beyond doubt. Returns (e, the rows, their intervals against e)."""
     import math
 
     from .selection import choose
@@ -129,9 +132,59 @@ def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | N
     for e in range(n):
         if not math.isfinite(rows[e]["score"]):
             continue
-        if choose(rows, e) is rows[e]:  # the rows keep their paired differences against this epoch
+        choose(rows, e)  # every row gets its paired difference against epoch e
+        if not any(r["significant"] for r in rows):
             return e, rows
-    return min(range(n), key=lambda e: rows[e]["score"]), rows
+    e = min(range(n), key=lambda e: rows[e]["score"])
+    choose(rows, e)
+    return e, rows
+
+
+def train_folds(c: TrainConfig, folds: list, fit_of, label: str = "folds") -> list[tuple[FitResult, list]]:
+    """Train candidate c on every fold in lockstep, one epoch of each fold at a time (``fit_epochs``), and
+    stop them together: select_patience epochs after the best epoch of the fold rule's score (``choose_epoch``'s:
+    the mean over every fold's validation windows of their closed-loop cost relative to the fold's epoch 0),
+    or when one fold's own rule ends it (region.max_epochs, the plateau, divergence). A fold's own validation
+    patience is off: the folds' mean decides, so every fold reaches the same epochs (a fold whose own score
+    turned earlier would otherwise cut the range the epoch rule compares). Returns per fold (its FitResult, its
+    window costs at each epoch from 0, as ``select`` scored them)."""
+    import math
+
+    from tqdm import tqdm
+
+    from ..learning.fit import finish, fit_epochs
+
+    c_fold = replace(c, select_patience=0)
+    runs, per_windows = [], []
+    for fold in folds:
+        kwargs, per_window = fit_of(c_fold, fold)
+        runs.append(fit_epochs(c_fold, None, None, None, progress=False, **kwargs))
+        per_windows.append(per_window)
+    results: list = [None] * len(runs)
+    best, best_epoch, scored = math.inf, 0, 0
+    bar = tqdm(total=c.region.max_epochs, desc=label, unit="epoch")
+    while all(r is None for r in results):
+        for k, run in enumerate(runs):
+            try:
+                next(run)
+            except StopIteration as done:
+                results[k] = done.value
+        n = min(len(w) for w in per_windows)  # epochs 0 .. n - 1 are scored on every fold
+        for e in range(scored, n):
+            rel = [x / np.mean(w[0]) if np.mean(w[0]) > 0 else math.inf for w in per_windows for x in w[e]]
+            score = float(np.mean(rel))
+            if math.isfinite(score) and score < best:
+                best, best_epoch = score, e
+        scored = n
+        bar.update(n - 1 - bar.n)
+        bar.set_postfix(score=f"{best:.4g}", best_epoch=best_epoch, refresh=False)
+        if c.select_patience and n - 1 - best_epoch >= c.select_patience:
+            break
+    bar.close()
+    for k, run in enumerate(runs):
+        if results[k] is None:
+            results[k] = finish(run, "validation")
+    return list(zip(results, per_windows))
 
 
 def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: dict, overrides: list, fold_sets,
@@ -151,9 +204,8 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
         print(f"candidate {i} of data.model_candidates: {dict(over) or '(the model config)'}")
         t0 = time.time()
         curves, raws, epochs, diverged, windows = [], [], [], False, []
-        for fold in fold_sets(c):
-            kwargs, per_window = fit_of(c, fold)
-            r = fit(c, None, None, None, progress=False, **kwargs)
+        folds = fold_sets(c)
+        for fold, (r, per_window) in zip(folds, train_folds(c, folds, fit_of, f"folds of candidate {i}")):
             diverged |= r.stop_reason == "diverged"
             raw = [float(x) for x in r.history.get("select") or [math.inf]]
             raws.append(raw)
@@ -197,7 +249,7 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
 
     shutil.copy2(d / CHECKPOINT, out / CHECKPOINT)
     folds = len(pick["fold_scores"])
-    record = {"rule": FOLD_RULE.format(k=folds), "chosen": i, "folds": folds,
+    record = {"rule": FOLD_RULE.format(k=folds, patience=c.select_patience), "chosen": i, "folds": folds,
               "retrain": {"epochs": epochs, "wall_time_s": time.time() - t0, "stop_reason": result.stop_reason},
               "candidates": [{k: r[k] for k in ("model", "selected_epoch", "score", "score_phases", "fold_scores",
                                                  "diff_vs_reference", "diff_ci95", "significant", "fold_epochs",

@@ -294,7 +294,36 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         select: Optional[Callable[[LuGreMBNN, Stage], float]] = None,
         snapshot: Optional[Callable[[int, LuGreMBNN], None]] = None,
         initial: Optional["FitResult"] = None) -> FitResult:
-    """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules.
+    """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules and
+    ``fit_epochs`` for the arguments."""
+    return finish(fit_epochs(cfg, out, cfg_dict, on_epoch, progress, records, closed_loop, checkpoint_extra, select,
+                             snapshot, initial))
+
+
+def finish(run, stop: Optional[str] = None) -> FitResult:
+    """Drive a ``fit_epochs`` generator to its end, or with ``stop`` (a stop_reason) end it after the epoch it
+    last yielded; returns its FitResult."""
+    try:
+        if stop is not None:
+            run.send(stop)
+        while True:
+            next(run)
+    except StopIteration as done:
+        return done.value
+
+
+def fit_epochs(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] = None,
+               on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
+               records: Optional[tuple[Records, Records]] = None,
+               closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
+               checkpoint_extra: Optional[dict] = None,
+               select: Optional[Callable[[LuGreMBNN, Stage], float]] = None,
+               snapshot: Optional[Callable[[int, LuGreMBNN], None]] = None,
+               initial: Optional["FitResult"] = None):
+    """``fit`` one epoch at a time: a generator that yields the number of epochs done after each epoch whose
+    own stop rules let training go on, and returns the FitResult (``finish`` drives it). Sending it a
+    stop_reason ends it after that epoch, as its own rules would (the best-scoring epoch's weights, the final
+    checkpoint): what trains several runs in lockstep (the folds of a log, stopped on their mean score).
 
     out: directory for ``checkpoint.pt`` (None: no checkpoint; ``cfg.resume`` needs one).
     cfg_dict: the resolved config stored in the checkpoint (default ``asdict(cfg)``).
@@ -376,6 +405,8 @@ def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] =
         if (epoch + 1) % cfg.checkpoint_every == 0:
             save(epoch + 1)
         reason = _stop_rule(cfg, epoch + 1, e, history["cost"], best.get("epoch"))
+        if not reason and epoch + 1 < cfg.region.max_epochs:
+            reason = yield epoch + 1
         if reason:
             stop_reason = reason
             break

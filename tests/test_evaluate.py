@@ -40,7 +40,8 @@ def run(script: str, *args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("emps") / "train"
-    proc = run("train.py", "data=emps", "region=all", *TINY, f"hydra.run.dir={out}")
+    # data.folds=0: the single validation part's rule, checked below (the folds' rule: tests/test_folds.py)
+    proc = run("train.py", "data=emps", "region=all", "data.folds=0", *TINY, f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr
     return out
 

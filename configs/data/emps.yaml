@@ -24,23 +24,19 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
   saturation: 10.0         # V
 # The model is chosen on this log by code (experiments/train.py, train_candidates_folds): blocked cross-validation
 # over data.folds contiguous folds of the training span (never the held-out span). Each candidate (model.* fields
-# over the model config; anchors: data.anchors) is trained on the other folds' windows and scored by the record's
-# closed loop over each fold, relative to the fold's identified analytic LuGre; its epoch is the fewest that the
-# best epoch does not beat beyond the 95 % interval of the paired per-fold difference, and the first (simpler)
-# candidate is kept unless another is better beyond that interval. The chosen one is retrained on the whole
-# training span. The candidates: the velocity-input MBNN (the paper's inputs), and the MBNN whose additive net
-# a_nn also reads the direction and the encoder position over the 0.25 m stroke (the force along the ball screw:
-# docs/recorded-data.md). Both keep the least-squares J, B (identify_plant: false): on the 3 folds the prior
-# with the re-identified plant scored 0.08302 against the least-squares plant's 0.08348 (mm/s)^2, a difference of
-# -0.0005 +- 0.076 (inside its interval), so the simpler plant (no joint fit of J, B) stands, and the plant rule's
-# 6 identifications (~60 s) are spared.
+# over the model config; anchors: data.anchors) is trained on the other folds' windows, the folds in lockstep, and
+# scored by the record's closed loop over each fold, relative to the fold's identified analytic LuGre; the folds
+# stop together select_patience epochs after their mean score's best. Its epoch is the fewest that no other epoch
+# beats beyond the 95 % interval of the paired per-window difference, and the first (simpler) candidate is kept
+# unless the best-scoring one is better beyond that interval. The chosen one is retrained on the whole training
+# span for its epochs. The candidates: the velocity-input MBNN (the paper's inputs), and the MBNN whose additive
+# net a_nn also reads the direction and the encoder position over the 0.25 m stroke (the force along the ball
+# screw: docs/recorded-data.md). Both keep the least-squares J, B (identify_plant: false): on the 3 folds the
+# prior with the re-identified plant scored 0.08302 against the least-squares plant's 0.08348 (mm/s)^2, a
+# difference of -0.0005 +- 0.076 (inside its interval), so the simpler plant (no joint fit of J, B) stands.
 # data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
-# validation part alone, as before.
-# folds: 0, kept before the folds' held-out figure was taken: with data.folds=3 the per-window epoch rule picks the
-# position-input candidate at epoch 12 (held-out sim force error 2.759 %), with folds 0 the single validation part
-# gives 2.562 % (epoch 92), both against coulomb_viscous's 4.367 % (docs/recorded-data.md, item 6). data.folds=3
-# runs the folds.
-folds: 0
+# last data.validation_fraction of the training span's windows as the one validation part (its best epoch), no folds.
+folds: 3
 model_candidates:
   - {identify_plant: false}
   - {identify_plant: false, inputs: [direction, position], x_scale: 0.25, hidden_additive: 20}

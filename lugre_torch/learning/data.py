@@ -120,9 +120,9 @@ class DataConfig:
     # blocked cross-validation: K >= 2 cuts the training span into K contiguous folds; each fold is the validation
     # part once (the record's closed loop re-run over its windows), the model trained on the other folds' windows;
     # every choice (the plant's J, B, the candidate, its epoch) is made on the mean over the folds, the simpler
-    # setting kept unless another is better by more than the 95 % interval of the paired per-fold difference, and
-    # the chosen setting is retrained on the whole training span (experiments/train.py). 0: the validation part
-    # (validation_fraction) alone, as before
+    # setting kept unless another is better by more than the 95 % interval of the paired per-window difference,
+    # and the chosen setting is retrained on the whole training span (experiments/train.py, FOLD_RULE). 0: the
+    # validation part (validation_fraction) alone (configs/data/emps.yaml sets 3)
     folds: int = 0
     # regularisation toward the reference model where the record has no data (log_training.anchor_records): this
     # many sets of three synthetic windows (faster than the training span's peak speed each way, and a long

@@ -286,18 +286,10 @@ class FitResult:
         return self.history.get("init_report", {})
 
 
-def fit(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[dict] = None,
-        on_epoch: Optional[Callable[[int, dict], None]] = None, progress: bool = True,
-        records: Optional[tuple[Records, Records]] = None,
-        closed_loop: Optional[tuple[Callable, LoopWindows, LoopWindows]] = None,
-        checkpoint_extra: Optional[dict] = None,
-        select: Optional[Callable[[LuGreMBNN, Stage], float]] = None,
-        snapshot: Optional[Callable[[int, LuGreMBNN], None]] = None,
-        initial: Optional["FitResult"] = None) -> FitResult:
-    """Train the MBNN of ``cfg`` on its region's records; see the module docstring for the stop rules and
-    ``fit_epochs`` for the arguments."""
-    return finish(fit_epochs(cfg, out, cfg_dict, on_epoch, progress, records, closed_loop, checkpoint_extra, select,
-                             snapshot, initial))
+def fit(cfg: TrainConfig, *args, **kwargs) -> FitResult:
+    """Train the MBNN of ``cfg`` on its region's records to the end; see the module docstring for the stop rules
+    and ``fit_epochs`` for the arguments (the same, in the same order)."""
+    return finish(fit_epochs(cfg, *args, **kwargs))
 
 
 def finish(run, stop: Optional[str] = None) -> FitResult:

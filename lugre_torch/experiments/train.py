@@ -118,7 +118,7 @@ def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | N
     than the 95 % interval of the paired difference (``selection.choose``'s intervals with e as the reference),
     per fold or per window: the windows resolve a difference that three folds cannot. Every epoch, not only the
     best-scoring one: the best's interval is the widest (its windows spread most), so it alone would keep an
-    early epoch that a middle one beats beyond doubt. Returns (e, the rows, their intervals against e)."""
+    early epoch that a middle one beats beyond doubt. Returns (e, the rows, each with its interval against e)."""
     import math
 
     from .selection import choose

@@ -153,7 +153,6 @@ class CoefficientNet(nn.Module):
         h = scaled_tanh(pre, self.c)
         return self.out_scale * torch.addmm(out.bias.unsqueeze(1), out.weight, h).reshape(lead)
 
-
     def weight_jacobians(self, u: Tensor, f: Tensor | None = None) -> dict[str, Tensor]:
         """dy/dw of ``forward`` at every sample, for each parameter w: {name: (..., *w.shape)}, what
         ``torch.func.jacfwd`` of the net in w gives, in closed form. With t = tanh(c pre), S = t / c and
@@ -783,7 +782,6 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev, f)))
         if f is not None:
             outputs["a_nn"] = model.a_nn(f)
-    with torch.no_grad():
         net_jacobians = {key: getattr(model, key).weight_jacobians(*inputs[key]) for key in inputs}
     offset = 0
     for name, p in model.named_parameters():

@@ -317,3 +317,22 @@ def test_docs_cite_only_files_that_exist():
                                                                    (ROOT / m.group(1)).read_text()):
                     missing.append(f"{doc.name}:{i}: {m.group(0)}")
     assert not missing, missing
+
+
+def test_memory_budget_counts_the_folds_trained_at_once(tmp_path):
+    """data.folds = K trains K folds in lockstep, (K - 1) trainings over the span's windows at once: a log whose
+    samples x (8 B x columns + LOG_BYTES_PER_SAMPLE) fit the budget loads with data.folds=0, and with data.folds=3
+    (twice the training bytes) it is refused before it is read, one line naming data.path and data.folds."""
+    n = 8000
+    log = closed_loop_log(n)
+    path = tmp_path / "log.npz"
+    np.savez(path, **{k: log[k] for k in ("t", "qm", "qg", "vir")}, gtau=GAIN, kp=KP, kv=KV)
+    one = n * (8 * 7 + D.LOG_BYTES_PER_SAMPLE) / 2 ** 30  # 7 variables, the longest n samples
+    two = n * (8 * 7 + 2 * D.LOG_BYTES_PER_SAMPLE) / 2 ** 30
+    budget = 0.5 * (one + two)
+    assert D.load_log(config(path, {"max_memory_gb": budget, "folds": 0})).q.size == n
+    with pytest.raises(ConfigError) as err:
+        D.load_log(config(path, {"max_memory_gb": budget, "folds": 3}))
+    msg = str(err.value)
+    assert msg.startswith("data.path:") and "3 folds' trainings held at once" in msg and "data.folds" in msg
+    assert "\n" not in msg

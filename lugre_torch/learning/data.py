@@ -129,8 +129,9 @@ class DataConfig:
     # standstill) join the training windows, their force the prior LuGre of the reference model's Coulomb level;
     # 0: none. A candidate may set it ({anchors: 1}), so the folds decide
     anchors: int = 0
-    # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE)), checked
-    # from the file's header or size before it is read; null: half of this machine's memory
+    # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE x
+    # max(1, folds - 1)): the folds train at once), checked from the file's header or size before it is read;
+    # null: half of this machine's memory
     max_memory_gb: Optional[float] = None
 
     @property
@@ -276,25 +277,29 @@ def memory_budget_gb(max_memory_gb: float | None) -> float:
     return max_memory_gb or 0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
 
 
-def check_log_size(path: Path, max_memory_gb: float | None, field_name: str = "data.path") -> None:
-    """Refuse, before it is read, a log whose samples x (8 B per column + LOG_BYTES_PER_SAMPLE) exceed the budget."""
+def check_log_size(path: Path, max_memory_gb: float | None, field_name: str = "data.path", trainings: int = 1) -> None:
+    """Refuse, before it is read, a log whose samples x (8 B per column + trainings x LOG_BYTES_PER_SAMPLE) exceed
+    the budget. trainings: how many trainings over the whole span's windows are held at once (data.folds = K >= 2:
+    K - 1, the K folds train in lockstep, each on (K - 1) / K of the span)."""
     try:
         samples, columns = log_samples(path)
     except Exception as exc:  # noqa: BLE001 - a header that cannot be parsed is an unreadable file
         raise ConfigError(f"{field_name}: {str(path)!r} could not be read as {path.suffix.lower()} "
                           f"({type(exc).__name__})") from None
-    need = samples * (8 * columns + LOG_BYTES_PER_SAMPLE) / 2 ** 30
+    need = samples * (8 * columns + trainings * LOG_BYTES_PER_SAMPLE) / 2 ** 30
     budget = memory_budget_gb(max_memory_gb)
+    folds = f", with the {trainings + 1} folds' trainings held at once" if trainings > 1 else ""
     require(need <= budget, field_name, f"a log that fits the memory budget: {path.name} holds {samples:.3g} samples "
-            f"x {columns} variables, ~{need:.3g} GiB once loaded, more than data.max_memory_gb = {budget:.3g} GiB "
-            "(cut the log, or raise data.max_memory_gb)", str(path))
+            f"x {columns} variables, ~{need:.3g} GiB once loaded{folds}, more than data.max_memory_gb = "
+            f"{budget:.3g} GiB (cut the log, or raise data.max_memory_gb" + (", or lower data.folds" if folds else "")
+            + ")", str(path))
 
 
-def _read(path: Path, field_name: str, max_memory_gb: float | None = None) -> dict:
+def _read(path: Path, field_name: str, max_memory_gb: float | None = None, trainings: int = 1) -> dict:
     """The file's variables as float arrays (or scalars), by name; its size checked first (``check_log_size``)."""
     if not path.is_file():
         raise ConfigError(f"{field_name}: no such file {str(path)!r}")
-    check_log_size(path, max_memory_gb, field_name)
+    check_log_size(path, max_memory_gb, field_name, trainings)
     suffix = path.suffix.lower()
     try:
         if suffix == ".mat":
@@ -384,7 +389,7 @@ def load_log(cfg: DataConfig) -> Log:
     cfg.validate()
     require(cfg.is_file, "data.kind", "'file' to load a log", cfg.kind)
     path = cfg.resolved_path()
-    raw = _read(path, "data.path", cfg.max_memory_gb)
+    raw = _read(path, "data.path", cfg.max_memory_gb, max(1, cfg.folds - 1))
     U = UNITS
     signals = {"time": _variable(raw, cfg.time, "data.time", path) * U["time"][cfg.time_unit]}
     if cfg.position:

@@ -19,7 +19,7 @@ import torch
 
 from ..errors import require
 from ..physics.loop import MBNNStep
-from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop
+from ..physics.record_loop import RecordLoopResult, RecordPlant, run_record_loop, run_record_loop_mbnn
 from .data import Log
 from .mbnn import LuGreMBNN, lead_velocity
 from .records import MM2
@@ -107,14 +107,15 @@ def mbnn_friction(model: LuGreMBNN, warmup: Tensor, v0: Tensor, warmup_q: Tensor
 
 
 def simulate_windows(model: LuGreMBNN, plant: RecordPlant, w: LoopWindows, compiled: bool = False) -> RecordLoopResult:
-    """The windows re-run in the record's closed loop with the model's friction (``compiled``: ``mbnn_friction``'s,
-    on the CPU, without autograd)."""
+    """The windows re-run in the record's closed loop with the model's friction (``compiled``: the whole loop by
+    ``physics.record_loop.run_record_loop_mbnn``, on the CPU, without autograd; the bristle state's warm-up by the
+    module)."""
     if compiled:
-        with torch.no_grad():  # the warm-up on the model's device, the loop on the CPU
+        with torch.no_grad():  # the warm-up on the model's device, the loop compiled on the CPU
             wm = w.to(next(model.parameters()).device)
-            friction, state = mbnn_friction(model, wm.warmup, wm.v0, wm.warmup_q, wm.q_init[:, 2], compiled=True)
-            w = w.to("cpu")
-            return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
+            _, (z0, vin_prev) = mbnn_friction(model, wm.warmup, wm.v0, wm.warmup_q, wm.q_init[:, 2])
+            return run_record_loop_mbnn(plant, w.reference, w.q_init, w.v0, model.export(), model.cfg.input_lead,
+                                        z0, vin_prev, w.disturbance)
     friction, state = mbnn_friction(model, w.warmup, w.v0, w.warmup_q, w.q_init[:, 2])
     return run_record_loop(plant, w.reference, w.q_init, w.v0, friction, state, w.disturbance)
 

@@ -415,6 +415,36 @@ def mbnn_rows(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2
                                              ascale, fx, v[b], v_prev[b], z_prev[b], x[b])
 
 
+@njit(cache=True, parallel=True)
+def record_loop_mbnn(reference, q_init, v0, disturbance, J, B, offset, kp, kv, gain, saturation, dt, lead, z0,
+                     vin_prev0, W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale,
+                     o_q, o_v, o_u, o_f):
+    """``physics.record_loop.run_record_loop`` with ``learning.closed_loop.mbnn_friction``'s MBNN as the friction,
+    compiled, for a batch of windows (rows): the EMPS cascade dq[k] = (q[k] - q[k-2]) / (2 dt),
+    u[k] = gain sat(kv (kp (qg[k] - q[k]) - dq[k])) + d[k]; the MBNN's nets read vin = v + lead (v - v_prev)
+    and the loop's q[k]; the rigid body J dv/dt = u - B v - offset - F by its exact zero-order hold. Row b starts
+    from q_init[b] (q[k0-2..k0], m), v0[b] (m/s), the bristle state z0[b] (m) and the nets' previous input
+    vin_prev0[b] (m/s). Writes q, v (SI), the applied force u and the friction F (N) at every sample."""
+    nb, n = reference.shape
+    e = math.exp(-B * dt / J)
+    ce = (1.0 - e) * J / B
+    for b in prange(nb):  # windows are independent: one per thread
+        fx = np.zeros(W1.shape[2] - 4)
+        q_m2, q_m1, q = q_init[b, 0], q_init[b, 1], q_init[b, 2]
+        v, v_prev, z, vin_p = v0[b], v0[b], z0[b], vin_prev0[b]
+        for k in range(n):
+            dq = (q - q_m2) / (2.0 * dt)
+            vir = min(saturation, max(-saturation, kv * (kp * (reference[b, k] - q) - dq)))
+            u = gain * vir + disturbance[b, k]
+            vin = v + lead * (v - v_prev)
+            F, z = mbnn_model_step(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale,
+                                   fx, vin, vin_p, z, q)
+            vin_p = vin
+            o_q[b, k], o_v[b, k], o_u[b, k], o_f[b, k] = q, v, u, F
+            w = (u - offset - F) / B
+            q_m2, q_m1, q, v_prev, v = q_m1, q, q + w * dt + (v - w) * ce, v, e * v + (1.0 - e) * w
+
+
 @njit(cache=True, inline="always")
 def lead_velocity(v, v_prev, lead):
     """v advanced by ``lead`` samples, v + lead (v - v_prev): the scalar twin of learning.mbnn.lead_velocity."""

@@ -73,3 +73,27 @@ def run_record_loop(plant: RecordPlant, reference: Tensor, q_init: Tensor, v0: T
         w = (u - plant.offset - F) / B
         q_m2, q_m1, q, v_prev, v = q_m1, q, q + w * dt + (v - w) * ce, v, e * v + (1.0 - e) * w
     return RecordLoopResult(torch.stack(qs, -1), torch.stack(vs, -1), torch.stack(us, -1), torch.stack(fs, -1))
+
+
+def run_record_loop_mbnn(plant: RecordPlant, reference: Tensor, q_init: Tensor, v0: Tensor, arrays: dict,
+                         lead: float, z0: Tensor, vin_prev0: Tensor,
+                         disturbance: Tensor | None = None) -> RecordLoopResult:
+    """``run_record_loop`` with one MBNN (``learning.mbnn.LuGreMBNN.export``'s ``arrays``, its nets reading the
+    velocity advanced by ``lead`` samples and the loop's q[k]) as the friction, by the compiled
+    ``_kernels.record_loop_mbnn``: the same numbers to rounding, without autograd, on CPU tensors; for loops that
+    are scored (the validation windows), not differentiated. z0, vin_prev0: (batch,) the bristle state (m) and
+    the nets' previous input (m/s) at the windows' first sample."""
+    import numpy as np
+
+    from . import _kernels as K
+    from .loop import MBNNStep
+
+    f64 = lambda x: np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float64)  # noqa: E731
+    ref = f64(reference)
+    d = f64(disturbance) if disturbance is not None else np.zeros_like(ref)
+    out = [np.empty_like(ref) for _ in range(4)]
+    K.record_loop_mbnn(ref, f64(q_init), f64(v0), d, float(plant.J), float(plant.B), float(plant.offset),
+                       float(plant.kp), float(plant.kv), float(plant.gain), float(plant.saturation), float(plant.dt),
+                       float(lead), f64(z0), f64(vin_prev0), *MBNNStep(arrays).args, *out)
+    q, v, u, f = (torch.from_numpy(x) for x in out)
+    return RecordLoopResult(q, v, u, f)

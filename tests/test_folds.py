@@ -19,7 +19,7 @@ import torch
 
 import scriptrun
 from lugre_torch.errors import ConfigError
-from lugre_torch.experiments.train import choose_epoch
+from lugre_torch.experiments.train import choose_epoch, window_log_ratios
 from lugre_torch.learning import data as D
 from lugre_torch.learning import log_training as LT
 from lugre_torch.physics.record_loop import RecordPlant, run_record_loop
@@ -204,6 +204,35 @@ def test_epoch_rule_pairs_the_windows_of_every_fold():
     assert len(d) == 12 and d.mean() + stats.t.ppf(0.975, 11) * d.std(ddof=1) / np.sqrt(12) < 0
     assert e == 1 and rows[1]["fold_scores"] == pytest.approx(curves[0][1:] + curves[1][1:] + curves[2][1:])
     assert rows[1]["score"] == pytest.approx(np.mean([np.mean(w[1]) for w in windows]))
+
+
+def test_window_log_gains_resolve_a_gain_that_one_expensive_window_hides():
+    """One fold, six windows whose epoch-0 costs differ 10x (1, 1.5, 2, 1, 1.2, 15), each 20 % cheaper after
+    epoch 1 within +-2 %. Paired as costs over the fold's epoch-0 mean (the expensive window's difference is ten
+    times the others'), the interval straddles 0; paired as ln(cost / the window's epoch-0 cost), the gain is
+    resolved: both intervals as scipy's t gives them. The log gains do not change when a window's cost is scaled."""
+    from scipy import stats
+
+    def hw(d):
+        return stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)
+
+    level = np.array([1.0, 1.5, 2.0, 1.0, 1.2, 15.0])
+    gain = np.array([0.80, 0.82, 0.78, 0.81, 0.79, 0.80])
+    per_window = [list(level), list(level * gain)]
+    by_mean = np.array(per_window) / level.mean()
+    d = by_mean[1] - by_mean[0]
+    assert d.mean() + hw(d) > 0  # the fold-mean scale hides the gain
+    logs = window_log_ratios(per_window)
+    assert logs[0] == [0.0] * 6 and logs[1] == pytest.approx(np.log(gain), abs=1e-15)
+    dl = np.asarray(logs[1])
+    assert dl.mean() + hw(dl) < 0
+    curves = [[1.0, float(np.mean(level * gain) / np.mean(level))]]
+    assert choose_epoch(curves, [by_mean.tolist()])[0] == 0
+    e, rows = choose_epoch(curves, [logs])
+    assert e == 1 and rows[1]["score"] == pytest.approx(np.mean(np.log(gain)))
+    scaled = [list(np.array(w) * [1, 1, 1, 1, 1, 100.0]) for w in per_window]
+    assert np.allclose(window_log_ratios(scaled), logs, rtol=0, atol=1e-14)
+    assert window_log_ratios([[1.0, 2.0], [float("nan"), 0.0]])[1] == [float("inf")] * 2  # no gain to read
 
 
 def test_fold_blocks_and_windows_do_not_overlap(tmp_path):

@@ -237,6 +237,37 @@ def test_choose_keeps_the_reference_unless_better_beyond_the_interval():
     assert choose(rows, reference=2)["setting"] == "clear"
 
 
+
+def test_simplest_unbeaten_keeps_the_simplest_that_no_row_beats_beyond_the_interval():
+    """Three rows listed simplest first: C beats A beyond the interval, B is within the interval of C and not
+    beyond A's. The rule takes B (the simplest that nothing beats so), where ``choose`` with A as the reference
+    takes C, the lowest; the intervals are scipy's t on the paired differences. With two rows both rules agree."""
+    from scipy import stats
+
+    from lugre_torch.experiments.selection import simplest_unbeaten
+
+    A = [1.00, 1.10, 0.90, 1.05, 0.95, 1.02]
+    B = [0.75, 1.20, 0.70, 1.17, 0.73, 1.07]  # A + (-0.25, 0.10, -0.20, 0.12, -0.22, 0.05): lower, but noisy
+    C = [0.91, 1.00, 0.82, 0.96, 0.85, 0.93]  # A less 0.08-0.10 at every phase
+
+    def beats(x, y):  # x lower than y beyond the 95 % t-interval of the paired difference
+        d = np.subtract(x, y)
+        return d.mean() + stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / math.sqrt(d.size) < 0
+
+    assert beats(C, A) and not beats(B, A) and not beats(C, B) and not beats(A, B)
+    rows = [{"name": n, "score": float(np.mean(x)), "score_phases": x} for n, x in zip("ABC", (A, B, C))]
+    assert choose([dict(r) for r in rows])["name"] == "C"
+    i = simplest_unbeaten(rows)
+    assert rows[i]["name"] == "B" and not any(r["significant"] for r in rows)  # the rows are left against B
+    assert rows[0]["diff_vs_reference"] == pytest.approx(np.mean(A) - np.mean(B))
+    for pair, expect in (((A, C), 1), ((A, B), 0)):  # two rows: the second only if it beats the first
+        two = [{"score": float(np.mean(x)), "score_phases": x} for x in pair]
+        assert simplest_unbeaten([dict(r) for r in two]) == expect
+        assert choose([dict(r) for r in two])["score_phases"] is pair[expect]
+    inf = {"score": math.inf, "score_phases": [math.inf] * 6}
+    assert simplest_unbeaten([inf, dict(rows[0]), dict(rows[2])]) == 2  # a diverged row is skipped
+
+
 TINY = dict(n_train=2, n_heldout=1, duration=0.3)
 
 

@@ -25,10 +25,10 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # The model is chosen on this log by code (experiments/train.py, train_candidates_folds): blocked cross-validation
 # over data.folds contiguous folds of the training span (never the held-out span). Each candidate (model.* fields
 # over the model config; anchors: data.anchors) is trained on the other folds' windows, the folds in lockstep, and
-# scored by the record's closed loop over each fold, relative to the fold's identified analytic LuGre; the folds
-# stop together select_patience epochs after their mean score's best. Its epoch is the fewest that no other epoch
-# beats beyond the 95 % interval of the paired per-window difference, and the first (simpler) candidate is kept
-# unless the best-scoring one is better beyond that interval. The chosen one is retrained on the whole training
+# scored by the record's closed loop over each fold's windows, each window by ln(its cost / the identified analytic
+# LuGre's); the folds stop together select_patience epochs after their mean score's best. Its epoch is the fewest
+# that no other epoch beats beyond the 95 % interval of the paired per-window difference, and the candidate is the
+# first listed (simplest first) that no other beats beyond that interval. The chosen one is retrained on the whole training
 # span for its epochs. The candidates: the velocity-input MBNN (the paper's inputs), and the MBNN whose additive
 # net a_nn also reads the direction and the encoder position over the 0.25 m stroke (the force along the ball
 # screw: docs/recorded-data.md). Both keep the least-squares J, B (identify_plant: false): on the 3 folds the

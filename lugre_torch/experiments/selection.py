@@ -239,6 +239,23 @@ def choose(rows: list[dict[str, Any]], reference: int = 0) -> dict[str, Any]:
     return top if top["significant"] else ref
 
 
+def simplest_unbeaten(rows: list[dict[str, Any]]) -> int:
+    """The index of the first row (rows listed simplest first) that no other row beats by more than the 95 %
+    t-interval of the paired per-phase difference (``choose``'s ``significant`` with that row as the reference):
+    "the simpler unless another is better beyond the interval", for any number of rows. The best-scoring row is
+    beaten by none (its differences are >= 0), so a finite row is always found. Rows of non-finite score are
+    skipped. Every row is left with its difference to the chosen one."""
+    for i, r in enumerate(rows):
+        if not math.isfinite(r["score"]):
+            continue
+        choose(rows, i)
+        if not any(x["significant"] for x in rows):
+            return i
+    i = rows.index(best(rows))
+    choose(rows, i)
+    return i
+
+
 RULE = ("each stage keeps its reference candidate (the configured or simpler one, listed first) unless the candidate "
         "with the lowest validation score (mean over the validation cases' regions, the indices {indices} and "
         "{phases} encoder phases of E / E_none) is lower by more than the 95 % t-interval of the paired per-phase "

@@ -101,27 +101,40 @@ def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, o
 
 
 FOLD_RULE = ("blocked cross-validation over {k} contiguous folds of the training span: each setting is trained on "
-             "the other folds' windows and scored by the record's closed loop re-run over the fold's windows, relative "
-             "to the fold's cost at epoch 0 (the identified analytic LuGre); the score is the mean over every fold's "
-             "validation windows; the folds train in lockstep and stop together {patience} epochs after that "
+             "the other folds' windows and scored by the record's closed loop re-run over the fold's windows, each "
+             "window by the log of its cost over its cost at epoch 0 (the identified analytic LuGre); the score is "
+             "the mean over every fold's validation windows; the folds train in lockstep and stop together {patience} epochs after that "
              "score's best epoch; the simpler setting is kept unless another is lower by more than the 95 % "
-             "t-interval of the paired per-window difference (selection.choose): the epoch, the fewest that no "
-             "other epoch beats so; the candidate, the one listed first unless the best-scoring one beats it so; "
+             "t-interval of the paired per-window difference (selection.simplest_unbeaten): the epoch, the fewest that no "
+             "other epoch beats so; the candidate, the first listed (the simplest first) that no other candidate beats "
+             "so; "
              "the chosen candidate is then retrained on the whole training span for its chosen epochs")
+
+
+def window_log_ratios(per_window: list[list[float]]) -> list[list[float]]:
+    """A fold's window scores: per_window[e][j] is window j's closed-loop validation cost after e epochs (epoch 0:
+    the identified analytic LuGre); the score is ln(cost[e][j] / cost[0][j]), the window's log gain over that
+    prior (0 at epoch 0, negative: better; +inf for a non-finite or non-positive cost). Each window is its own
+    scale: the windows' levels differ 10x on DATA_EMPS (0.17 to 1.46 of their fold's mean), and a difference of
+    costs paired over them is then as heavy-tailed as the levels, so one expensive window sets the t-interval;
+    the log ratio is scale-free and pairs the gains."""
+    import math
+
+    base = per_window[0] if per_window else []
+    return [[math.log(x / b) if (b > 0 and math.isfinite(b) and x > 0 and math.isfinite(x)) else math.inf
+             for x, b in zip(w, base)] for w in per_window]
 
 
 def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | None = None) -> tuple[int, list[dict]]:
     """The epoch rule over folds: curves[f][e] is fold f's closed-loop validation cost after e epochs (0: the
     identified analytic model). Over the epochs every fold reached, the score of e is the mean over the folds (with
-    ``windows``: over every fold's validation windows; windows[f][e] are fold f's window costs after e epochs on the
-    curves' scale, their mean curves[f][e]); the chosen epoch is the fewest e that no other epoch beats by more
-    than the 95 % interval of the paired difference (``selection.choose``'s intervals with e as the reference),
+    ``windows``: over every fold's validation windows; windows[f][e] are fold f's window scores after e epochs,
+    ``window_log_ratios`` in ``train_candidates_folds``); the chosen epoch is the fewest e that no other epoch beats
+    by more than the 95 % interval of the paired difference (``selection.simplest_unbeaten``, epochs listed fewest first),
     per fold or per window: the windows resolve a difference that three folds cannot. Every epoch, not only the
     best-scoring one: the best's interval is the widest (its windows spread most), so it alone would keep an
     early epoch that a middle one beats beyond doubt. Returns (e, the rows, each with its interval against e)."""
-    import math
-
-    from .selection import choose
+    from .selection import simplest_unbeaten
 
     n = min(len(c) for c in curves)
     rows = []
@@ -129,21 +142,13 @@ def choose_epoch(curves: list[list[float]], windows: list[list[list[float]]] | N
         per = [float(c[e]) for c in curves]
         paired = per if windows is None else [float(x) for w in windows for x in w[e]]
         rows.append({"epoch": e, "score": float(np.mean(paired)), "score_phases": paired, "fold_scores": per})
-    for e in range(n):
-        if not math.isfinite(rows[e]["score"]):
-            continue
-        choose(rows, e)  # every row gets its paired difference against epoch e
-        if not any(r["significant"] for r in rows):
-            return e, rows
-    e = min(range(n), key=lambda e: rows[e]["score"])
-    choose(rows, e)
-    return e, rows
+    return simplest_unbeaten(rows), rows
 
 
 def train_folds(c: TrainConfig, folds: list, fit_of, label: str = "folds") -> list[tuple[FitResult, list]]:
     """Train candidate c on every fold in lockstep, one epoch of each fold at a time (``fit_epochs``), and
     stop them together: select_patience epochs after the best epoch of the fold rule's score (``choose_epoch``'s:
-    the mean over every fold's validation windows of their closed-loop cost relative to the fold's epoch 0),
+    the mean over every fold's validation windows of ``window_log_ratios``),
     or when one fold's own rule ends it (region.max_epochs, the plateau, divergence). A fold's own validation
     patience is off: the folds' mean decides, so every fold reaches the same epochs (a fold whose own score
     turned earlier would otherwise cut the range the epoch rule compares). Returns per fold (its FitResult, its
@@ -171,8 +176,7 @@ def train_folds(c: TrainConfig, folds: list, fit_of, label: str = "folds") -> li
                 results[k] = done.value
         n = min(len(w) for w in per_windows)  # epochs 0 .. n - 1 are scored on every fold
         for e in range(scored, n):
-            rel = [x / np.mean(w[0]) if np.mean(w[0]) > 0 else math.inf for w in per_windows for x in w[e]]
-            score = float(np.mean(rel))
+            score = float(np.mean([x for w in per_windows for x in window_log_ratios([w[0], w[e]])[1]]))
             if math.isfinite(score) and score < best:
                 best, best_epoch = score, e
         scored = n
@@ -197,7 +201,7 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     (its config, its FitResult, the record of the choice) or None if every candidate diverged on some fold."""
     import math
 
-    from .selection import choose
+    from .selection import choose, simplest_unbeaten
 
     rows = []
     for i, (c, over) in enumerate(zip(candidates, overrides)):
@@ -212,8 +216,9 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
             # each fold's costs relative to its epoch 0 (the identified analytic model, the same for every
             # candidate): the folds' levels differ (EMPS: 3x), their relative gains much less
             curves.append([x / raw[0] if raw[0] > 0 else math.inf for x in raw])
-            # its windows on that scale (their mean is the fold's curve), epoch by epoch as ``select`` scored them
-            windows.append([[x / raw[0] if raw[0] > 0 else math.inf for x in w] for w in per_window[:len(raw)]])
+            # its windows' log gains over their own epoch-0 cost, epoch by epoch as ``select`` scored them: what
+            # the rule's score averages and its intervals pair
+            windows.append(window_log_ratios(per_window[:len(raw)]))
             epochs.append(r.epochs)
             print(f"  {fold.label}: validation cost {raw[0]:.4g} (mm/s)^2 at epoch 0, best {min(raw):.4g} at epoch "
                   f"{int(np.argmin(raw))} of {r.epochs} ({r.stop_reason})")
@@ -227,15 +232,17 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
                      "epoch_rule": [{k: r_[k] for k in ("epoch", "score", "diff_vs_reference", "diff_ci95",
                                                           "significant")} for r_ in epoch_rows],
                      "wall_time_s": time.time() - t0})
-        print(f"  candidate {i}: epoch {e} by the fold rule, mean fold score {rows[-1]['score']:.4g} (cost / epoch 0's)")
+        print(f"  candidate {i}: epoch {e} by the fold rule, mean window score {rows[-1]['score']:.4g} "
+              f"(ln of cost / epoch 0's; a geometric mean ratio of {math.exp(rows[-1]['score']):.4g})")
     if all(not math.isfinite(r["score"]) for r in rows):
         return None
-    pick = choose(rows, 0)
+    pick = rows[simplest_unbeaten(rows)]
+    choose(rows, 0)  # the record's differences are against the first listed (the reference)
     i = pick["candidate"]
     c = candidates[i]
     epochs = pick["selected_epoch"]
-    print(f"model by the fold rule: candidate {i} (mean fold scores "
-          + ", ".join(f"{r['score']:.4g}" for r in rows) + f", cost / epoch 0's), retrained on the whole training span for "
+    print(f"model by the fold rule: candidate {i} (mean window scores "
+          + ", ".join(f"{r['score']:.4g}" for r in rows) + f", ln of cost / epoch 0's), retrained on the whole training span for "
           f"{epochs} epochs")
     t0 = time.time()
     d = out / "candidates" / str(i)
@@ -255,11 +262,12 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
                                                  "diff_vs_reference", "diff_ci95", "significant", "fold_epochs",
                                                  "epoch_rule", "fold_costs", "fold_curves", "wall_time_s")}
                              for r in rows],
-              "units": "fold_scores (per fold), window_scores (per validation window of every fold, what the "
-                       "intervals pair), mean_window_score (their mean: the rule's score), mean_fold_score (the "
-                       "folds' mean), diff_*: the closed-loop validation cost relative to the fold's epoch-0 cost "
-                       "(the identified analytic LuGre), dimensionless; fold_costs, fold_curves (each epoch): the "
-                       "costs, (mm/s)^2"}
+              "units": "fold_scores (per fold: its closed-loop validation cost over its epoch-0 cost, the "
+                       "identified analytic LuGre's), mean_fold_score (their mean), dimensionless; window_scores "
+                       "(per validation window of every fold, what the intervals pair: ln of the window's cost over "
+                       "its epoch-0 cost), mean_window_score (their mean: the rule's score), diff_* (paired "
+                       "differences of window_scores against the first candidate), in ln units; fold_costs, "
+                       "fold_curves (each epoch): the costs, (mm/s)^2"}
     for r in record["candidates"]:
         r["window_scores"] = r.pop("score_phases")
         r["mean_window_score"] = r.pop("score")

@@ -200,34 +200,6 @@ def test_closed_loop_objective_gradient_matches_finite_differences(emps_or_synth
             assert g.view(-1)[i].item() == pytest.approx(fd, rel=1e-4, abs=1e-9 * max(1.0, abs(loss.item())))
 
 
-@pytest.mark.parametrize("inputs", [[], ["direction", "position"]])
-def test_compiled_record_loop_equals_the_torch_loop(emps_or_synthetic, inputs):
-    """The scores' compiled loop (``_kernels.record_loop_mbnn``) re-runs the windows as ``run_record_loop`` with
-    the torch module's step does, with an input lead and the bristle state warmed up: q, v, the applied force and
-    the friction at every sample, to rounding."""
-    from lugre_torch.learning.closed_loop import loop_windows, simulate_windows
-    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
-    from lugre_torch.physics.params import LuGre
-
-    log = emps_or_synthetic
-    w = loop_windows(log, np.array([2500, 6000, 11000]), 400, 0.05)
-    lugre = LuGre(Fs=20.0, Fc=20.0, vs=1e-3, sigma0=2e6, sigma1=2.8e4)
-    torch.manual_seed(1)
-    model = LuGreMBNN(MBNNConfig(hidden=4, input_lead=0.5, inputs=inputs, x_scale=0.25), lugre, log.dt, False)
-    model.use_prior(lugre)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(0.001 * torch.randn_like(p))
-    plant = RecordPlant(95.0, 203.0, -3.0, 160.18, 243.45, 35.15, 10.0, log.dt)
-    with torch.no_grad():
-        ref = simulate_windows(model, plant, w)
-    got = simulate_windows(model, plant, w, compiled=True)
-    for name, scale in (("q", 0.25), ("v", 0.1), ("force", 350.0), ("friction", 20.0)):
-        a, b = getattr(got, name), getattr(ref, name)
-        assert a.shape == b.shape == (3, 400) and bool(torch.isfinite(b).all())
-        assert torch.allclose(a, b, rtol=0, atol=1e-10 * scale), (name, float((a - b).abs().max()))
-
-
 @pytest.fixture(scope="module")
 def emps_or_synthetic(tmp_path_factory):
     """The EMPS log, or a synthetic closed-loop log with its variables where the file is absent."""

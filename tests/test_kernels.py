@@ -713,6 +713,43 @@ def test_state_blend_step_equals_the_blend_rule():
     assert (rs == 1.0).any() and (rs[300:360] == 0).all() and 0 < rs[-1]  # ramped, re-armed, ramped again
 
 
+@pytest.mark.parametrize("inputs", ([], ["direction", "position"]), ids=("velocity_only", "position_inputs"))
+def test_record_loop_mbnn_equals_the_torch_record_loop(inputs):
+    """The validation scores' compiled record loop (``physics.record_loop.run_record_loop_mbnn``) re-runs windows
+    of an EMPS-like axis (95 kg, the EMPS cascade's gains, a 0.254 m stroke) as ``run_record_loop`` with the torch
+    module's step does, with an input lead of 0.5, a disturbance and the bristle state warmed up over 50 samples:
+    q, v, the applied force and the friction at every sample, to 1e-10 of each signal's scale."""
+    from lugre_torch.learning.closed_loop import LoopWindows, simulate_windows
+    from lugre_torch.physics.record_loop import RecordPlant
+
+    dt, n, warm = 1e-3, 400, 50
+    k0 = np.array([500, 1700, 2900])
+    k = k0[:, None] + np.arange(-warm - 2, n)[None, :]
+    qg = 0.127 * (1 - np.cos(2 * np.pi * k * dt / 3.12))
+    vg = 0.127 * 2 * np.pi / 3.12 * np.sin(2 * np.pi * k * dt / 3.12)
+    f = lambda x: torch.as_tensor(np.ascontiguousarray(x), dtype=F64)  # noqa: E731
+    zeros = f(np.zeros((3, n)))
+    w = LoopWindows(f(qg[:, warm + 2:]), f(qg[:, warm:warm + 3]), f(vg[:, warm + 2]), zeros, zeros, zeros,
+                    f(2.0 * np.sin(2 * np.pi * 7.0 * np.arange(n) * dt)[None].repeat(3, 0)),
+                    f(vg[:, 2:warm + 2]), f(qg[:, 2:warm + 2]), k0)
+    lugre = LuGre(Fs=20.0, Fc=20.0, vs=1e-3, sigma0=2e6, sigma1=2.8e4)
+    torch.manual_seed(1)
+    model = LuGreMBNN(MBNNConfig(hidden=4, input_lead=0.5, inputs=inputs, x_scale=0.25), lugre, dt, False)
+    model.use_prior(lugre)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.001 * torch.randn_like(p))
+    plant = RecordPlant(95.0, 203.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
+    with torch.no_grad():
+        ref = simulate_windows(model, plant, w)
+    got = simulate_windows(model, plant, w, compiled=True)
+    for name, scale in (("q", 0.25), ("v", 0.1), ("force", 350.0), ("friction", 20.0)):
+        a, b = getattr(got, name), getattr(ref, name)
+        assert a.shape == b.shape == (3, n) and bool(torch.isfinite(b).all())
+        assert torch.allclose(a, b, rtol=0, atol=1e-10 * scale), (name, float((a - b).abs().max()))
+    assert float(ref.friction.abs().max()) > 10.0  # N: the friction acts (the axis slides)
+
+
 def test_every_kernel_has_its_parity_test():
     """Each compiled function of _kernels has exactly one test named test_<kernel>_equal(s)_... in this file."""
     import inspect

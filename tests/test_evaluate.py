@@ -19,6 +19,7 @@ import pytest
 
 import scriptrun
 import torch
+from omegaconf import OmegaConf
 from scipy.io import loadmat
 from scipy.signal import butter, decimate, filtfilt
 
@@ -64,10 +65,11 @@ def test_train_on_emps_writes_the_log_metrics(trained):
     assert len(scores) == m["epochs"] + 1
     assert log["selected_epoch"] == ck["history"]["selected_epoch"] == int(np.argmin(scores))
     assert log["validation_closed_loop_cost"] == pytest.approx(min(scores), rel=1e-10)
-    # data.model_candidates (configs/data/emps.yaml's two): the run's model is the lowest-cost candidate's
+    # data.model_candidates (configs/data/emps.yaml's list): the run's model is the lowest-cost candidate's
     sel = log["model_selection"]
     costs = [c["validation_closed_loop_cost"] for c in sel["candidates"]]
-    assert len(costs) == 2 and sel["chosen"] == int(np.argmin(costs))
+    listed = OmegaConf.load(ROOT / "configs" / "data" / "emps.yaml").model_candidates
+    assert len(costs) == len(listed) >= 2 and sel["chosen"] == int(np.argmin(costs))
     assert log["validation_closed_loop_cost"] == pytest.approx(min(costs), rel=1e-10)
     assert ck["model"]["inputs"] == sel["candidates"][sel["chosen"]]["model"].get("inputs", [])
 

@@ -31,7 +31,8 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # first listed (simplest first) that no other beats beyond that interval. The chosen one is retrained on the whole training
 # span for its epochs. The candidates: the velocity-input MBNN (the paper's inputs), and the MBNN whose additive
 # net a_nn also reads the direction and the encoder position over the 0.25 m stroke (the force along the ball
-# screw: docs/recorded-data.md). Both keep the least-squares J, B (identify_plant: false): on the 3 folds the
+# screw: docs/recorded-data.md), with a_nn's hidden layer at 10 and at 20 neurons (the hidden size is the folds'
+# choice; more neurons were not listed: each 20-neuron candidate costs ~110 s of the 5-minute budget). All keep the least-squares J, B (identify_plant: false): on the 3 folds the
 # prior with the re-identified plant scored 0.08302 against the least-squares plant's 0.08348 (mm/s)^2, a
 # difference of -0.0005 +- 0.076 (inside its interval), so the simpler plant (no joint fit of J, B) stands.
 # data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
@@ -39,4 +40,5 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 folds: 3
 model_candidates:
   - {identify_plant: false}
+  - {identify_plant: false, inputs: [direction, position], x_scale: 0.25}
   - {identify_plant: false, inputs: [direction, position], x_scale: 0.25, hidden_additive: 20}

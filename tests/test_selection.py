@@ -237,7 +237,6 @@ def test_choose_keeps_the_reference_unless_better_beyond_the_interval():
     assert choose(rows, reference=2)["setting"] == "clear"
 
 
-
 def test_simplest_unbeaten_keeps_the_simplest_that_no_row_beats_beyond_the_interval():
     """Three rows listed simplest first: C beats A beyond the interval, B is within the interval of C and not
     beyond A's. The rule takes B (the simplest that nothing beats so), where ``choose`` with A as the reference

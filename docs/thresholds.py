@@ -4,6 +4,7 @@
     python docs/thresholds.py start_phases [K]                       # the default start region's phase-mean cost
     python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
+    python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
 
 ``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
 the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
@@ -14,6 +15,11 @@ encoder phase 0), then scores its prior (the re-identified LuGre, i.e. the netwo
 the trained network on the same 16 training and 4 held-out commands recorded at K stratified encoder phases
 (``sensors.position_offset`` = (i + u_i) / K counts, phase.seed 0): the phase mean of eq 25's cost with the
 95 % t-interval, and the paired difference trained - prior with its interval.
+
+``reverse_phases`` scores the trained reversal networks of two sets of train.py runs (A and B, the same seeds in
+the same order, e.g. two model configurations) on region=reverse's 16 training and 4 held-out commands recorded at
+K stratified encoder phases: each run's phase mean of eq 25's cost, each set's mean over its runs with the 95 %
+t-interval over the runs, and the paired difference B - A (run by run, each the phase mean) with its interval.
 """
 from __future__ import annotations
 
@@ -128,6 +134,47 @@ def reverse_prior_phases(k: int, overrides: list[str]) -> None:
     print(f"{integ}: initial cost over {k} phases {m:.5f} +- {h:.5f} (min {min(vals):.5f}, max {max(vals):.5f})")
 
 
+def reverse_phases(k: int, a_dirs: list[str], b_dirs: list[str]) -> None:
+    from lugre_torch.experiments.compensate import PhaseConfig
+    from lugre_torch.learning.checkpoint import load_checkpoint, model_from_checkpoint
+    from lugre_torch.learning.fit import TrainConfig
+    from lugre_torch.learning.objective import cost
+    from lugre_torch.learning.records import RegionConfig, record
+    from lugre_torch.physics.metrics import mean_ci95, paired
+
+    torch.set_num_threads(1)
+    if len(a_dirs) != len(b_dirs) or not a_dirs:
+        raise SystemExit("reverse_phases: A and B need the same number of run directories (>= 1)")
+    cfg = TrainConfig(region=RegionConfig.preset("reverse"), tensorboard=False)
+    runs = []
+    for d in a_dirs + b_dirs:
+        ck = load_checkpoint(Path(d) / "checkpoint.pt")
+        nominal = replace(cfg.plant.nominal, J=ck["nominal_plant"]["J"], B=ck["nominal_plant"]["B"])
+        runs.append((model_from_checkpoint(ck), nominal))
+    scores = {part: [[] for _ in runs] for part in ("train", "heldout")}  # [run][phase]
+    for frac in PhaseConfig(count=k).fractions():
+        sensors = replace(cfg.sensors, position_offset=float(frac) * cfg.sensors.blu)
+        lp = cfg.plant.loop(sensors, cfg.controller)
+        recs = {"train": record(lp, cfg.region), "heldout": record(lp, cfg.region, heldout=True)}
+        with torch.no_grad():
+            for part, rec in recs.items():
+                for i, (model, nominal) in enumerate(runs):
+                    scores[part][i].append(float(cost(model, nominal, rec)))
+        print(f"phase {frac:.4f} counts done", flush=True)
+    n = len(a_dirs)
+    print(f"\n{k} encoder phases, eq 25's cost (mm/s)^2; each run's phase mean, then mean +- 95 % half-width "
+          f"over the {n} runs:\n")
+    print("| commands | A | B | B - A (paired by run) |")
+    print("|---|---|---|---|")
+    for part in ("train", "heldout"):
+        means = [sum(v) / len(v) for v in scores[part]]
+        a, b = means[:n], means[n:]
+        (ma, ha), (mb, hb), (md, hd) = mean_ci95(a), mean_ci95(b), paired(b, a)
+        print(f"| {part} | {ma:.5f} +- {ha:.5f} | {mb:.5f} +- {hb:.5f} | {md:+.5f} +- {hd:.5f} |")
+        print(f"|   per run | {' '.join(f'{x:.5f}' for x in a)} | {' '.join(f'{x:.5f}' for x in b)} | |")
+    print("\nper run and phase:", json.dumps(scores))
+
+
 def literal_init_fit(joint_iters: int) -> None:
     """The friction RMS (N) with which plain nets (model.residual=false) hold the analytic LuGre after
     ``fit_analytic``: nets of v alone (experiment=paper_literal) and with |v| (model.abs_input), 10 and 20
@@ -158,6 +205,9 @@ if __name__ == "__main__":
         start_phases(int(sys.argv[2]) if len(sys.argv) > 2 else 8)
     elif sys.argv[1] == "reverse_prior_phases":
         reverse_prior_phases(int(sys.argv[2]), sys.argv[3:])
+    elif sys.argv[1] == "reverse_phases":
+        cut = sys.argv.index("--")
+        reverse_phases(int(sys.argv[2]), sys.argv[3:cut], sys.argv[cut + 1:])
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:

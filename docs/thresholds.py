@@ -5,6 +5,7 @@
     python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
     python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
+    python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR   # train.py region=reverse, records at P phases
 
 ``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
 the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
@@ -20,6 +21,10 @@ the trained network on the same 16 training and 4 held-out commands recorded at 
 the same order, e.g. two model configurations) on region=reverse's 16 training and 4 held-out commands recorded at
 K stratified encoder phases: each run's phase mean of eq 25's cost, each set's mean over its runs with the 95 %
 t-interval over the runs, and the paired difference B - A (run by run, each the phase mean) with its interval.
+
+``reverse_spread_phases`` trains train.py's reversal network (region=reverse, seed SEED) on the same 16 training
+commands, command i recorded at encoder phase (i mod P) / P counts instead of all at phase 0 (the held-out commands
+at phase 0, as train.py), and writes OUT_DIR/checkpoint.pt for ``reverse_phases``.
 """
 from __future__ import annotations
 
@@ -175,6 +180,28 @@ def reverse_phases(k: int, a_dirs: list[str], b_dirs: list[str]) -> None:
     print("\nper run and phase:", json.dumps(scores))
 
 
+def reverse_spread_phases(seed: int, p: int, out: str) -> None:
+    from lugre_torch.learning.fit import TrainConfig, fit
+    from lugre_torch.learning.records import RegionConfig, concat_records, record
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(region=RegionConfig.preset("reverse"), tensorboard=False, seed=seed)
+    parts = []
+    for j in range(p):
+        sensors = replace(cfg.sensors, position_offset=j / p * cfg.sensors.blu)
+        rec = record(cfg.plant.loop(sensors, cfg.controller), cfg.region)
+        idx = [i for i in range(cfg.region.n_train) if i % p == j]
+        parts.append(replace(rec, u=rec.u[idx], v_meas=rec.v_meas[idx], v=rec.v[idx], friction=rec.friction[idx],
+                             start=rec.start[idx], labels=[rec.labels[i] for i in idx],
+                             x_meas=None if rec.x_meas is None else rec.x_meas[idx]))
+    heldout = record(cfg.plant.loop(cfg.sensors, cfg.controller), cfg.region, heldout=True)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    r = fit(cfg, Path(out), records=(concat_records(*parts), heldout), progress=False)
+    h = r.history
+    print(f"seed {seed}, records at {p} phases: {h['initial_cost']:.5f} -> {h['cost'][-1]:.5f} (mm/s)^2 in "
+          f"{r.epochs} epochs ({r.stop_reason}), held-out {h['heldout_cost'][-1]:.5f}")
+
+
 def literal_init_fit(joint_iters: int) -> None:
     """The friction RMS (N) with which plain nets (model.residual=false) hold the analytic LuGre after
     ``fit_analytic``: nets of v alone (experiment=paper_literal) and with |v| (model.abs_input), 10 and 20
@@ -208,6 +235,8 @@ if __name__ == "__main__":
     elif sys.argv[1] == "reverse_phases":
         cut = sys.argv.index("--")
         reverse_phases(int(sys.argv[2]), sys.argv[3:cut], sys.argv[cut + 1:])
+    elif sys.argv[1] == "reverse_spread_phases":
+        reverse_spread_phases(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:

@@ -10,6 +10,7 @@ On a recorded log (``data`` a file config) also windows.png, the region's window
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -74,7 +75,6 @@ def train_candidates(candidates: list[TrainConfig], out: Path, cfg_dict: dict, o
     validation windows, part of the training span, never the held-out span) is the run's result; its checkpoint
     is copied to out/checkpoint.pt. Returns (its config, its FitResult, the record of the choice), or None if
     every candidate diverged."""
-    import math
     import shutil
 
     runs, scores = [], []
@@ -118,8 +118,6 @@ def window_log_ratios(per_window: list[list[float]]) -> list[list[float]]:
     scale: the windows' levels differ 10x on DATA_EMPS (0.17 to 1.46 of their fold's mean), and a difference of
     costs paired over them is then as heavy-tailed as the levels, so one expensive window sets the t-interval;
     the log ratio is scale-free and pairs the gains."""
-    import math
-
     base = per_window[0] if per_window else []
     return [[math.log(x / b) if (b > 0 and math.isfinite(b) and x > 0 and math.isfinite(x)) else math.inf
              for x, b in zip(w, base)] for w in per_window]
@@ -153,8 +151,6 @@ def train_folds(c: TrainConfig, folds: list, fit_of, label: str = "folds") -> li
     patience is off: the folds' mean decides, so every fold reaches the same epochs (a fold whose own score
     turned earlier would otherwise cut the range the epoch rule compares). Returns per fold (its FitResult, its
     window costs at each epoch from 0, as ``select`` scored them)."""
-    import math
-
     from tqdm import tqdm
 
     from ..learning.fit import finish, fit_epochs
@@ -199,8 +195,6 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     fold_sets(c): the folds of candidate c (log_training.make_folds); fit_of(c, fold): the keyword arguments of
     its fold's ``fit`` (records, select, closed_loop); retrain_of(c, epochs): those of the retrain. Returns
     (its config, its FitResult, the record of the choice) or None if every candidate diverged on some fold."""
-    import math
-
     from .selection import choose, simplest_unbeaten
 
     rows = []

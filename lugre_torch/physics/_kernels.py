@@ -436,7 +436,7 @@ def record_loop_mbnn(reference, q_init, v0, disturbance, J, B, offset, kp, kv, g
             dq = (q - q_m2) / (2.0 * dt)
             vir = min(saturation, max(-saturation, kv * (kp * (reference[b, k] - q) - dq)))
             u = gain * vir + disturbance[b, k]
-            vin = v + lead * (v - v_prev)
+            vin = lead_velocity(v, v_prev, lead)
             F, z = mbnn_model_step(W1, b1, w2, b2, scale, c, sigma1, prior, extra, aW1, ab1, aw2, ab2, alin, ascale,
                                    fx, vin, vin_p, z, q)
             vin_p = vin

@@ -223,7 +223,7 @@ def literal_init_fit(joint_iters: int) -> None:
                   f"({err['friction_rms_N_before_joint']:.2f} N before the joint fit)", flush=True)
 
 
-if __name__ == "__main__":
+def main() -> None:
     if len(sys.argv) < 2:
         raise SystemExit(__doc__)
     if sys.argv[1] == "curves":
@@ -233,11 +233,25 @@ if __name__ == "__main__":
     elif sys.argv[1] == "reverse_prior_phases":
         reverse_prior_phases(int(sys.argv[2]), sys.argv[3:])
     elif sys.argv[1] == "reverse_phases":
+        if "--" not in sys.argv[3:] or len(sys.argv) < 3 or not sys.argv[2].isdigit():
+            raise SystemExit("usage: python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]")
         cut = sys.argv.index("--")
         reverse_phases(int(sys.argv[2]), sys.argv[3:cut], sys.argv[cut + 1:])
     elif sys.argv[1] == "reverse_spread_phases":
+        if len(sys.argv) != 5 or not (sys.argv[2].isdigit() and sys.argv[3].isdigit() and int(sys.argv[3]) >= 1):
+            raise SystemExit("usage: python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR (SEED >= 0, P >= 1)")
         reverse_spread_phases(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:
         raise SystemExit(__doc__)
+
+
+if __name__ == "__main__":
+    from lugre_torch.errors import ConfigError
+
+    try:
+        main()
+    except ConfigError as exc:  # a missing or refused checkpoint: one line, exit 2
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

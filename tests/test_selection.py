@@ -361,6 +361,31 @@ def test_records_of_a_compensated_stage():
     assert float((comp.u - plain.u).abs().max()) > 10.0
 
 
+def test_the_union_of_records_keeps_each_records_position_for_a_position_input_model():
+    """training.round_data=union: the union of the plain and the compensated records holds every record's x_meas
+    beside its u and v_meas, so a position-input model's eq 25 cost on the union is the mean of its costs on
+    the two parts (equal batches and windows), and the compensated part's labels are marked."""
+    from lugre_torch.experiments.reproduce import _union
+    from lugre_torch.learning.objective import cost
+    from lugre_torch.learning.records import RegionConfig, record
+
+    plant = PlantConfig.preset("realistic")
+    loop = plant.loop(Sensors(), Controller())
+    region = RegionConfig.preset("start", **TINY)
+    plain = record(loop, region)
+    comp = record(loop, region, compensator=Compensator("true_friction"))
+    both = _union(plain, comp)
+    n = plain.u.shape[0]
+    assert both.x_meas.shape == both.u.shape == (2 * n, plain.u.shape[1])
+    assert torch.equal(both.x_meas[n:], comp.x_meas) and torch.equal(both.u[n:], comp.u)
+    assert both.labels[n:] == [f"{s} (compensated)" for s in comp.labels]
+    model = LuGreMBNN(MBNNConfig(hidden=3, inputs=["direction", "ripple", "position"]), plant.nominal.friction, DT,
+                      True)
+    with torch.no_grad():
+        parts = [float(cost(model, plant.nominal, r)) for r in (plain, comp)]
+        assert float(cost(model, plant.nominal, both)) == pytest.approx(sum(parts) / 2, rel=1e-12)
+
+
 def _commands(region):
     from lugre_torch.learning.records import sample_commands
 

@@ -22,22 +22,20 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Optional
 
-import torch
-
 from ..errors import require
 from ..files import write_text
 from ..learning.checkpoint import save_checkpoint
 from ..learning.fit import FitResult, TrainConfig
 from ..learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
 from ..learning.optim import OptimConfig
-from ..learning.records import Records, RegionConfig, record
+from ..learning.records import Records, RegionConfig, concat_records, record
 from ..physics.loop import Controller, PlantConfig
 from ..physics.sensors import Sensors
 from .baselines import BlendConfig, identified_prior, mbnn_compensator
 from ..report.tables import cell_reduction
 from .compensate import (CaseConfig, CompensateConfig, Networks, PhaseConfig, RobustnessConfig, _default_cases,
                          evaluate, lineup, write_outputs)
-from .selection import RoundsConfig, SelectionConfig, Validator, best, choose, rule_text
+from .selection import RoundsConfig, SelectionConfig, Validator, choose, rule_text
 from .train import run as train_run
 
 REGIONS = ("start", "reverse")
@@ -335,11 +333,9 @@ def _records(cfg: ReproduceConfig, loop, compensator=None, arrays=None) -> dict[
 
 
 def _union(a: Records, b: Records) -> Records:
-    """Two record sets of the same length as one (batch axis)."""
-    return dataclasses.replace(a, u=torch.cat([a.u, b.u]), v_meas=torch.cat([a.v_meas, b.v_meas]),
-                               v=torch.cat([a.v, b.v]), friction=torch.cat([a.friction, b.friction]),
-                               start=torch.cat([a.start, b.start]), labels=a.labels + [f"{s} (compensated)"
-                                                                                       for s in b.labels])
+    """Two record sets of the same length as one (batch axis; ``records.concat_records``, so a position-input
+    model's x_meas stays aligned with the rest), b's labels marked as compensated."""
+    return concat_records(a, dataclasses.replace(b, labels=[f"{s} (compensated)" for s in b.labels]))
 
 
 def _selected_checkpoint(path: Path, trained: Trained, epoch: int) -> None:

@@ -6,6 +6,7 @@
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
     python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
     python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR   # train.py region=reverse, records at P phases
+    python docs/thresholds.py round_records RUN_DIR  # docs/results.md: a realistic run's start nets on both records
 
 ``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
 the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
@@ -25,6 +26,16 @@ t-interval over the runs, and the paired difference B - A (run by run, each the 
 ``reverse_spread_phases`` trains train.py's reversal network (region=reverse, seed SEED) on the same 16 training
 commands, command i recorded at encoder phase (i mod P) / P counts instead of all at phase 0 (the held-out commands
 at phase 0, as train.py), and writes OUT_DIR/checkpoint.pt for ``reverse_phases``.
+
+``round_records`` (for docs/results.md's ``plant=realistic`` section) reads a ``python scripts/reproduce.py
+plant=realistic`` run directory: its inputs variant's start network before the round (inputs_train_start) and
+after round 1's training (inputs_round_1/train_start). It records region=start's 16 training commands on the
+realistic plant without compensation and with the pre-round pair (inputs_train_start, inputs_train_reverse) in the
+loop through the state blend at BlendConfig's defaults, and prints each network's eq 25 cost on each record set,
+with the residual v_n - v_meas (RMS, mm/s), the estimate minus the records' true friction (mean, N; that friction
+leaves out the motor's ripple, which the nets learn with it) and the mean speed over
+time windows. The compensated records' cost of the pre-round network is printed beside the run's own
+(inputs_round_1/train_start/metrics.json initial_cost): equal when the records are the round's.
 """
 from __future__ import annotations
 
@@ -202,6 +213,43 @@ def reverse_spread_phases(seed: int, p: int, out: str) -> None:
           f"{r.epochs} epochs ({r.stop_reason}), held-out {h['heldout_cost'][-1]:.5f}")
 
 
+def round_records(run: str) -> None:
+    import lugre_torch as lt
+    from lugre_torch.experiments.baselines import BlendConfig, mbnn_compensator
+    from lugre_torch.learning.mbnn import pair_arrays
+    from lugre_torch.learning.objective import nominal_response
+    from lugre_torch.learning.records import RegionConfig, record
+
+    d = Path(run)
+    before = lt.load_model(d / "inputs_train_start" / "checkpoint.pt")
+    after = lt.load_model(d / "inputs_round_1" / "train_start" / "checkpoint.pt")
+    reverse = lt.load_model(d / "inputs_train_reverse" / "checkpoint.pt")
+    plant = lt.PlantConfig.preset("realistic")
+    loop = plant.loop(lt.Sensors(), lt.Controller())
+    region = RegionConfig.preset("start")
+    comp = mbnn_compensator("mbnn_state", BlendConfig(), plant)
+    sets = {"uncompensated": record(loop, region),
+            "compensated": record(loop, region, compensator=comp, mbnn=pair_arrays(before, reverse))}
+    nominal = plant.nominal  # identify_plant false: the nets' nominal plant is the preset's
+    edges = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
+    own = json.loads((d / "inputs_round_1" / "train_start" / "metrics.json").read_text())["initial_cost"]
+    for rname, rec in sets.items():
+        t = torch.arange(rec.u.shape[1], dtype=torch.float64) * plant.dt
+        for mname, model in (("before the round", before), ("after round 1", after)):
+            with torch.no_grad():
+                v_n, friction = nominal_response(model, nominal, rec)
+            r, df = (v_n - rec.v_meas) * 1e3, friction - rec.friction
+            e = float(0.5 * r.pow(2).mean())
+            note = f" (the run's: {own:.4f})" if rname == "compensated" and model is before else ""
+            print(f"{rname} records, the start network {mname}: E = {e:.4f} (mm/s)^2{note}")
+            print("| window (s) | residual RMS (mm/s) | estimate - true friction, mean (N) | mean speed (mm/s) |")
+            print("|---|---|---|---|")
+            for a, b in zip(edges[:-1], edges[1:]):
+                s = (t >= a) & (t < b)
+                print(f"| {a:g}-{b:g} | {float(r[:, s].pow(2).mean().sqrt()):.3f} | {float(df[:, s].mean()):+.2f} | "
+                      f"{float(rec.v[:, s].abs().mean() * 1e3):.1f} |")
+
+
 def literal_init_fit(joint_iters: int) -> None:
     """The friction RMS (N) with which plain nets (model.residual=false) hold the analytic LuGre after
     ``fit_analytic``: nets of v alone (experiment=paper_literal) and with |v| (model.abs_input), 10 and 20
@@ -241,6 +289,10 @@ def main() -> None:
         if len(sys.argv) != 5 or not (sys.argv[2].isdigit() and sys.argv[3].isdigit() and int(sys.argv[3]) >= 1):
             raise SystemExit("usage: python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR (SEED >= 0, P >= 1)")
         reverse_spread_phases(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
+    elif sys.argv[1] == "round_records":
+        if len(sys.argv) != 3:
+            raise SystemExit("usage: python docs/thresholds.py round_records RUN_DIR (a reproduce.py plant=realistic run)")
+        round_records(sys.argv[2])
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:

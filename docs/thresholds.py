@@ -6,7 +6,7 @@
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
     python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
     python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR   # train.py region=reverse, records at P phases
-    python docs/thresholds.py round_records RUN_DIR  # docs/results.md: a realistic run's start nets on both records
+    python docs/thresholds.py round_records RUN_DIR [EPOCHS]  # docs/results.md: a realistic run's start nets
 
 ``curves`` reads each run directory's checkpoint.pt history and metrics.json and writes OUT.png (cost per epoch,
 the initial cost at epoch 0, the region's threshold dashed) and prints a Markdown table (per run: seed, initial
@@ -35,7 +35,10 @@ loop through the state blend at BlendConfig's defaults, and prints each network'
 with the residual v_n - v_meas (RMS, mm/s), the estimate minus the records' true friction (mean, N; that friction
 leaves out the motor's ripple, which the nets learn with it) and the mean speed over
 time windows. The compensated records' cost of the pre-round network is printed beside the run's own
-(inputs_round_1/train_start/metrics.json initial_cost): equal when the records are the round's.
+(inputs_round_1/train_start/metrics.json initial_cost): equal when the records are the round's. With EPOCHS, the
+pre-round network is also trained EPOCHS epochs (Levenberg-Marquardt, as the round; no plateau stop) on the
+compensated records alone and on both sets together (their held-out commands recorded the same way), and each
+result's eq 25 cost on each set's training and held-out commands is printed.
 """
 from __future__ import annotations
 
@@ -213,7 +216,7 @@ def reverse_spread_phases(seed: int, p: int, out: str) -> None:
           f"{r.epochs} epochs ({r.stop_reason}), held-out {h['heldout_cost'][-1]:.5f}")
 
 
-def round_records(run: str) -> None:
+def round_records(run: str, epochs: int = 0) -> None:
     import lugre_torch as lt
     from lugre_torch.experiments.baselines import BlendConfig, mbnn_compensator
     from lugre_torch.learning.mbnn import pair_arrays
@@ -248,6 +251,37 @@ def round_records(run: str) -> None:
                 s = (t >= a) & (t < b)
                 print(f"| {a:g}-{b:g} | {float(r[:, s].pow(2).mean().sqrt()):.3f} | {float(df[:, s].mean()):+.2f} | "
                       f"{float(rec.v[:, s].abs().mean() * 1e3):.1f} |")
+    if not epochs:
+        return
+    from types import SimpleNamespace
+
+    from lugre_torch.learning.checkpoint import load_checkpoint
+    from lugre_torch.learning.fit import TrainConfig, fit
+    from lugre_torch.learning.objective import cost
+    from lugre_torch.learning.optim import OptimConfig
+    from lugre_torch.learning.records import concat_records
+
+    ck = load_checkpoint(d / "inputs_train_start" / "checkpoint.pt")
+    held = {"uncompensated": record(loop, region, heldout=True),
+            "compensated": record(loop, region, heldout=True, compensator=comp, mbnn=pair_arrays(before, reverse))}
+    fits = {"the compensated records": (sets["compensated"], held["compensated"]),
+            "both sets": (concat_records(sets["uncompensated"], sets["compensated"]),
+                          concat_records(held["uncompensated"], held["compensated"]))}
+    print(f"| trained {epochs} epochs on | E after 10 / 25 / 50 / {epochs} epochs | uncompensated: training / held-out "
+          "| compensated: training / held-out |")
+    print("|---|---|---|---|")
+    for name, recs in fits.items():
+        cfg = TrainConfig(plant=plant, model=before.cfg,
+                          region=replace(region, max_epochs=epochs, min_epochs=epochs),
+                          optim=OptimConfig.preset("lm"), tensorboard=False, patience=0)
+        res = fit(cfg, records=recs, initial=SimpleNamespace(model=before, init_report=ck["history"]["init_report"]),
+                  progress=False)
+        h = res.history["cost"]
+        with torch.no_grad():
+            e = {k: [float(cost(res.model, res.nominal, r)) for r in (sets[k], held[k])] for k in sets}
+        print(f"| {name} | {' / '.join(f'{h[i - 1]:.4f}' for i in (10, 25, 50, epochs) if i <= len(h))} | "
+              f"{e['uncompensated'][0]:.4f} / {e['uncompensated'][1]:.4f} | "
+              f"{e['compensated'][0]:.4f} / {e['compensated'][1]:.4f} |")
 
 
 def literal_init_fit(joint_iters: int) -> None:
@@ -290,9 +324,10 @@ def main() -> None:
             raise SystemExit("usage: python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR (SEED >= 0, P >= 1)")
         reverse_spread_phases(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
     elif sys.argv[1] == "round_records":
-        if len(sys.argv) != 3:
-            raise SystemExit("usage: python docs/thresholds.py round_records RUN_DIR (a reproduce.py plant=realistic run)")
-        round_records(sys.argv[2])
+        if len(sys.argv) not in (3, 4) or (len(sys.argv) == 4 and not sys.argv[3].isdigit()):
+            raise SystemExit("usage: python docs/thresholds.py round_records RUN_DIR [EPOCHS] (RUN_DIR: a reproduce.py "
+                             "plant=realistic run; EPOCHS >= 0)")
+        round_records(sys.argv[2], int(sys.argv[3]) if len(sys.argv) == 4 else 0)
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:

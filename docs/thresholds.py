@@ -37,8 +37,9 @@ leaves out the motor's ripple, which the nets learn with it) and the mean speed 
 time windows. The compensated records' cost of the pre-round network is printed beside the run's own
 (inputs_round_1/train_start/metrics.json initial_cost): equal when the records are the round's. With EPOCHS, the
 pre-round network is also trained EPOCHS epochs (Levenberg-Marquardt, as the round; no plateau stop) on the
-compensated records alone and on both sets together (their held-out commands recorded the same way), and each
-result's eq 25 cost on each set's training and held-out commands is printed.
+compensated records alone and on both sets together (their held-out commands recorded the same way), and a network
+of its configuration is trained as long on both sets from the init train.py gives it (identified on those
+records); each result's eq 25 cost on each set's training and held-out commands is printed.
 """
 from __future__ import annotations
 
@@ -264,18 +265,19 @@ def round_records(run: str, epochs: int = 0) -> None:
     ck = load_checkpoint(d / "inputs_train_start" / "checkpoint.pt")
     held = {"uncompensated": record(loop, region, heldout=True),
             "compensated": record(loop, region, heldout=True, compensator=comp, mbnn=pair_arrays(before, reverse))}
-    fits = {"the compensated records": (sets["compensated"], held["compensated"]),
-            "both sets": (concat_records(sets["uncompensated"], sets["compensated"]),
-                          concat_records(held["uncompensated"], held["compensated"]))}
+    union = (concat_records(sets["uncompensated"], sets["compensated"]),
+             concat_records(held["uncompensated"], held["compensated"]))
+    fits = {"the compensated records": (sets["compensated"], held["compensated"], True),
+            "both sets": (*union, True), "both sets, from the identified init": (*union, False)}
     print(f"| trained {epochs} epochs on | E after 10 / 25 / 50 / {epochs} epochs | uncompensated: training / held-out "
           "| compensated: training / held-out |")
     print("|---|---|---|---|")
-    for name, recs in fits.items():
+    for name, (train, heldout, warm) in fits.items():
         cfg = TrainConfig(plant=plant, model=before.cfg,
                           region=replace(region, max_epochs=epochs, min_epochs=epochs),
                           optim=OptimConfig.preset("lm"), tensorboard=False, patience=0)
-        res = fit(cfg, records=recs, initial=SimpleNamespace(model=before, init_report=ck["history"]["init_report"]),
-                  progress=False)
+        initial = SimpleNamespace(model=before, init_report=ck["history"]["init_report"]) if warm else None
+        res = fit(cfg, records=(train, heldout), initial=initial, progress=False)
         h = res.history["cost"]
         with torch.no_grad():
             e = {k: [float(cost(res.model, res.nominal, r)) for r in (sets[k], held[k])] for k in sets}

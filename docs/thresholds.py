@@ -220,20 +220,21 @@ def reverse_spread_phases(seed: int, p: int, out: str) -> None:
 def round_records(run: str, epochs: int = 0) -> None:
     import lugre_torch as lt
     from lugre_torch.experiments.baselines import BlendConfig, mbnn_compensator
+    from lugre_torch.learning.checkpoint import load_checkpoint, model_from_checkpoint
     from lugre_torch.learning.mbnn import pair_arrays
     from lugre_torch.learning.objective import nominal_response
     from lugre_torch.learning.records import RegionConfig, record
 
     d = Path(run)
-    before = lt.load_model(d / "inputs_train_start" / "checkpoint.pt")
+    ck = load_checkpoint(d / "inputs_train_start" / "checkpoint.pt")  # its init report seeds the warm fits below
+    before = model_from_checkpoint(ck)
     after = lt.load_model(d / "inputs_round_1" / "train_start" / "checkpoint.pt")
     reverse = lt.load_model(d / "inputs_train_reverse" / "checkpoint.pt")
     plant = lt.PlantConfig.preset("realistic")
     loop = plant.loop(lt.Sensors(), lt.Controller())
     region = RegionConfig.preset("start")
-    comp = mbnn_compensator("mbnn_state", BlendConfig(), plant)
-    sets = {"uncompensated": record(loop, region),
-            "compensated": record(loop, region, compensator=comp, mbnn=pair_arrays(before, reverse))}
+    comp, arrays = mbnn_compensator("mbnn_state", BlendConfig(), plant), pair_arrays(before, reverse)
+    sets = {"uncompensated": record(loop, region), "compensated": record(loop, region, compensator=comp, mbnn=arrays)}
     nominal = plant.nominal  # identify_plant false: the nets' nominal plant is the preset's
     edges = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
     own = json.loads((d / "inputs_round_1" / "train_start" / "metrics.json").read_text())["initial_cost"]
@@ -256,15 +257,13 @@ def round_records(run: str, epochs: int = 0) -> None:
         return
     from types import SimpleNamespace
 
-    from lugre_torch.learning.checkpoint import load_checkpoint
     from lugre_torch.learning.fit import TrainConfig, fit
     from lugre_torch.learning.objective import cost
     from lugre_torch.learning.optim import OptimConfig
     from lugre_torch.learning.records import concat_records
 
-    ck = load_checkpoint(d / "inputs_train_start" / "checkpoint.pt")
     held = {"uncompensated": record(loop, region, heldout=True),
-            "compensated": record(loop, region, heldout=True, compensator=comp, mbnn=pair_arrays(before, reverse))}
+            "compensated": record(loop, region, heldout=True, compensator=comp, mbnn=arrays)}
     union = (concat_records(sets["uncompensated"], sets["compensated"]),
              concat_records(held["uncompensated"], held["compensated"]))
     fits = {"the compensated records": (sets["compensated"], held["compensated"], True),

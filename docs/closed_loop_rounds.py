@@ -1,8 +1,7 @@
 """Two closed-loop objectives for a realistic run's start network, scored on reproduce's validation set
 (docs/results.md, ``plant=realistic``; run from the repository root):
 
-    python docs/closed_loop_rounds.py RUN_DIR               # RUN_DIR: a ``python scripts/reproduce.py plant=realistic`` run
-    python docs/closed_loop_rounds.py RUN_DIR gauss_newton  # the tracking residuals by Levenberg-Marquardt
+    python docs/closed_loop_rounds.py RUN_DIR   # RUN_DIR: a ``python scripts/reproduce.py plant=realistic`` run
 
 Each objective retrains the inputs variant's start network of RUN_DIR with Adam, from the network before the
 round (inputs_train_start, beside inputs_train_reverse) and from the chosen one (selected_start.pt, beside
@@ -30,14 +29,8 @@ sigma1 v, ~1.8e4 N s/m against the loop's Kp of ~2.3e2, as an unstable positive 
     E = 1/2 mean((v_ref - v_meas - dv_meas)^2)   (mm/s)^2, over the first 0.5 s.
 Rounds of 5 Adam steps, re-recorded after each, at learning rates 3e-6 and 1e-5.
 
-``gauss_newton``: the same residuals, v_ref - v_meas - dv_meas (mm/s) over 0-0.5 s of the 16 records, to first
-order in the network's change: the network on the recorded v_meas, so dv_meas = S[(1 - r)(F_theta - F_theta0)] with
-S the linear closed loop above from a force to v_meas (the F_theta0 response cancels at first order). Their Jacobian
-is eq 25's (``mbnn.coefficient_jacobian``) pushed through S instead of the nominal plant, and Levenberg-Marquardt
-takes 2 steps a round (damping 1e-2 times diag(J^T J) at the round's start, plus 1e-9 for the columns without effect, /3 on an accepted step, x4 on a rejected
-one); 4 rounds, the commands re-recorded with the new pair in the loop before each. Printed per round: the
-validation score, E before and after the round's steps, and the recorded stage's tracking cost 1/2 mean(v_ref -
-v)^2 of the true velocity at the round's start.
+The same residuals to first order in the network, fitted by Levenberg-Marquardt, are what reproduce's
+``training.tracking_rounds`` run (``lugre_torch/learning/tracking.py``).
 """
 from __future__ import annotations
 
@@ -51,7 +44,7 @@ import numpy as np
 import torch
 
 
-def main(run: Path, mode: str = "adam") -> None:
+def main(run: Path) -> None:
     from scipy import stats
 
     import lugre_torch as lt
@@ -91,7 +84,7 @@ def main(run: Path, mode: str = "adam") -> None:
         res = run_closed_loop(loop, V, A, X, [comp] * len(cmds) if compensated else None,
                               pair_arrays(start, reverse) if compensated else None)
         return dict(v_ref=t64(V), a_ref=t64(A), x_ref=t64(X), u=t64(res.u), vm=t64(res.v_meas), xm=t64(res.x_meas),
-                    comp=t64(res.compensation), r=t64(res.blend), v=t64(res.v))  # v: the true velocity, reported only
+                    comp=t64(res.compensation), r=t64(res.blend))
 
     def step(model, vm, vprev, vprev2, z, xm):  # the network on v_meas(k), advanced by its lead, as the loop runs it
         lead = model.cfg.input_lead
@@ -143,9 +136,6 @@ def main(run: Path, mode: str = "adam") -> None:
             dx, dv = dx + cx * dv + (dt - cx) / B * du, ea * dv + eb * du
         return 0.5e6 * torch.stack(err).pow(2).mean()
 
-    if mode == "gauss_newton":
-        return gauss_newton(run, record, score, versus, V, dt, KP, KI, KX, AL, BE, B, cx, ea, eb)
-
     pairs = {"before the round (inputs_train_*)": (lt.load_model(run / "inputs_train_start" / "checkpoint.pt"),
                                                    lt.load_model(run / "inputs_train_reverse" / "checkpoint.pt")),
              "chosen (selected_*.pt)": (lt.load_model(run / "selected_start.pt"),
@@ -193,93 +183,12 @@ def main(run: Path, mode: str = "adam") -> None:
             print(f"| tracking | {name} | 2 rounds of 5 steps, lr {lr:g} | {'; '.join(cells)} |", flush=True)
 
 
-def gauss_newton(run, record, score, versus, V, dt, KP, KI, KX, AL, BE, B, cx, ea, eb) -> None:
-    import lugre_torch as lt
-    from lugre_torch.learning.mbnn import coefficient_jacobian, previous
-    from lugre_torch.learning.scan import linear_recurrence
-
-    n = int(round(0.5 / dt))
-    vref = torch.as_tensor(V, dtype=torch.float64)
-
-    def S(dF):  # dv_meas (..., batch, n) of the linear closed loop driven by the force dF
-        dx = dv = dxh = dvh = dint = torch.zeros_like(dF[..., 0])
-        out = []
-        for k in range(n):
-            if k:
-                xp = dxh + dt * dvh
-                dxh, dvh = xp + AL * (dx - xp), dvh + BE / dt * (dx - xp)
-            out.append(dvh)
-            de = -KX * dxh - dvh
-            dint = dint + KI * dt * de
-            du = KP * de + dint + dF[..., k]
-            dx, dv = dx + cx * dv + (dt - cx) / B * du, ea * dv + eb * du
-        return torch.stack(out, -1)
-
-    def residuals_now(model, d, F0):
-        with torch.no_grad():
-            F, _ = model(d["vm"], x_meas=d["xm"] if model.cfg.needs_position else None)
-            return ((vref - d["vm"])[:, :n] - S(((1 - d["r"]) * (F - F0))[..., :n])).reshape(-1) * 1e3
-
-    def set_flat(model, flat):
-        i = 0
-        with torch.no_grad():
-            for p in model.parameters():
-                p.copy_(flat[i:i + p.numel()].reshape(p.shape))
-                i += p.numel()
-
-    pairs = {"before the round (inputs_train_*)": ("inputs_train_start/checkpoint.pt", "inputs_train_reverse/checkpoint.pt"),
-             "chosen (selected_*.pt)": ("selected_start.pt", "selected_reverse.pt")}
-    print("| from | round | validation score (paired difference to round 0) | E before -> after the round's steps | "
-          "recorded tracking cost 1/2 mean (v_ref - v)^2 |")
-    print("|---|---|---|---|---|")
-    for name, (fs, fr) in pairs.items():
-        model, reverse = lt.load_model(run / fs), lt.load_model(run / fr)
-        s0, ph0 = score(model, reverse)
-        print(f"| {name} | 0 | {s0:.4f} | | |", flush=True)
-        for rnd in range(1, 5):
-            d = record(model, reverse, True)
-            with torch.no_grad():
-                F0, _ = model(d["vm"], x_meas=d["xm"] if model.cfg.needs_position else None)
-            v = model._input_velocity(d["vm"])
-            v_prev, w, base = previous(v), 1 - d["r"], (vref - d["vm"])[:, :n]
-
-            def residuals(theta, varphi, phi, sigma1, additive=None):
-                z = linear_recurrence(varphi, theta * (v + v_prev), 0.0, "scan")
-                F = phi * z + sigma1 * v + (0.0 if additive is None else additive)
-                return ((base - S((w * (F - F0))[..., :n])) * 1e3).reshape(*F.shape[:-2], -1)
-
-            flat = torch.cat([p.detach().reshape(-1) for p in model.parameters()])
-            lam, e_first = 1e-2, None
-            for _ in range(2):
-                r, jac = coefficient_jacobian(model, v, residuals, d["xm"])
-                e = float(0.5 * r.pow(2).mean())
-                e_first = e if e_first is None else e_first
-                g, H = jac.T @ r, jac.T @ jac
-                while True:
-                    step = torch.linalg.solve(H + lam * torch.diag(torch.diag(H)) + 1e-9 * torch.eye(H.shape[0], dtype=H.dtype), g)
-                    set_flat(model, flat - step)
-                    e_new = float(0.5 * residuals_now(model, d, F0).pow(2).mean())
-                    if e_new < e:
-                        flat, lam = flat - step, lam / 3
-                        break
-                    lam *= 4
-                    if lam > 1e6:  # no step lowers E: keep the weights
-                        set_flat(model, flat)
-                        e_new = e
-                        break
-            s, ph = score(model, reverse)
-            track = float(0.5e6 * (vref - d["v"])[:, :n].pow(2).mean())
-            print(f"| {name} | {rnd} | {s:.4f} ({versus(ph, ph0)}) | {e_first:.4f} -> {e_new:.4f} | {track:.4f} |",
-                  flush=True)
-
-
 if __name__ == "__main__":
-    if len(sys.argv) not in (2, 3) or sys.argv[2:] not in ([], ["gauss_newton"]):
-        raise SystemExit("usage: python docs/closed_loop_rounds.py RUN_DIR [gauss_newton] (RUN_DIR: a reproduce.py "
-                         "plant=realistic run)")
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python docs/closed_loop_rounds.py RUN_DIR (a reproduce.py plant=realistic run)")
     run_dir = Path(sys.argv[1])
     if not (run_dir / "summary.json").is_file():
         print(f"error: RUN_DIR: no summary.json in {run_dir} (a reproduce.py plant=realistic run directory)",
               file=sys.stderr)
         raise SystemExit(2)
-    main(run_dir, sys.argv[2] if len(sys.argv) == 3 else "adam")
+    main(run_dir)

@@ -77,6 +77,7 @@ def test_train_bad_input(tmp_path, override, field):
     ("start_region.duration=1e6", "start_region.duration"),
     ("reverse_region.frequency_hz=[1,2000]", "reverse_region.frequency_hz"),
     ("training.rounds=-1", "training.rounds: must be >= 0"),  # the selection's other fields: test_selection.py
+    ("training.tracking_window_s=nan", "training.tracking_window_s"),
     ("selection.input_lead=0.5", "selection.input_lead: must be a list, written [a, b, ...] (got 0.5)"),  # a scalar
     ("blend.t1=-1", "blend.t1"), ("blend.exit_velocity=-0.01", "blend.exit_velocity"),
     ("blend.standstill_velocity=-1", "blend.standstill_velocity"), ("blend.rearm_time=-1", "blend.rearm_time"),

@@ -318,6 +318,7 @@ def test_reproduce_tiny(tmp_path):
     run("reproduce.py", "plant=realistic", "max_epochs=1", "robustness.enabled=false", "plots=false", *tiny,
         "selection.input_lead=[0.5]", "phase.count=2", "selection.phase_count=2", "training.rounds=1",
         "training.round_data=new", "selection.blend_t1=[0.3,0.4]", "selection.blend_ramp=[0.2]",
+        "training.tracking_rounds=1", "training.tracking_steps=[0,1]", "training.tracking_window_s=0.2",
         f"hydra.run.dir={out}")
     for name in ("results.json", "results.md", "summary.json", "train_start/checkpoint.pt",
                  "train_reverse/metrics.json", "selected_start.pt", "selected_reverse.pt", "round_1/train_start/metrics.json",
@@ -343,14 +344,34 @@ def test_reproduce_tiny(tmp_path):
     assert [r["identify_plant"] for r in flags] == [True, False]
     rule_holds(flags, next(r for r in flags if r["identify_plant"] == sel["chosen"]["identify_plant"]))
     assert flags[0]["score"] == sel["scores"]["input_lead"][0]["score"]
-    rounds = sel["scores"]["rounds"]
-    assert sel["chosen"]["rounds"] in (r["round"] for r in rounds) and len(rounds) == 2
-    rule_holds(rounds, rounds[sel["chosen"]["rounds"]] if sel["chosen"]["rounds"] in (0, 1) else None)
+    rounds = sel["scores"]["rounds"]  # 0, the eq 25 round, then the tracking round (learning.tracking)
+    assert [r["round"] for r in rounds] == [0, 1, 2] and rounds[2]["objective"] == "tracking"
+    tracking = json.loads((out / "round_2" / "train_start" / "metrics.json").read_text())
+    assert tracking["objective"] == "tracking" and tracking["epochs"] == 1
+    assert tracking["cost"] <= tracking["initial_cost"] == rounds[2]["tracking_cost"][0]
+
+    def kept_by_the_rule(rows):
+        """Each round in turn is kept when it beats the last kept one by more than its paired interval; the first
+        that does not ends its kind's rounds (eq 25's, then the tracking ones from the round kept)."""
+        kept, stopped = 0, set()
+        for i in range(1, len(rows)):
+            kind = rows[i].get("objective", "paper")
+            assert kind not in stopped  # no round of a kind runs after one of its kind was not kept
+            d = np.subtract(rows[i]["score_phases"], rows[kept]["score_phases"])
+            if d.mean() + t975 * d.std(ddof=1) / np.sqrt(d.size) >= 0:
+                stopped.add(kind)
+            else:
+                kept = i
+        return kept
+
+    inputs_rounds = sel["scores"]["inputs_rounds"]
+    assert [r["round"] for r in inputs_rounds] == [0, 1, 2] and inputs_rounds[2]["objective"] == "tracking"
     pairs = sel["scores"]["inputs"]  # 'mbnn': the variant only when better than the velocity-only pair by its interval
     assert [p["inputs"] for p in pairs] == [[], ["direction", "ripple", "position"]]
     chosen_pair = next(p for p in pairs if p["inputs"] == sel["chosen"]["inputs"])
     rule_holds(pairs, chosen_pair)
     assert sel["chosen"]["rounds"] == chosen_pair["rounds"]
+    assert [p["rounds"] for p in pairs] == [kept_by_the_rule(rounds), kept_by_the_rule(inputs_rounds)]
     conds = sel["scores"]["inputs_start_conditions"]  # the variant's start records: its own, then the plant's
     plants = sel["candidates"]["inputs_start_conditions"]
     assert [{k: r[k] for k in ("start_positions", "dwell_s")} for r in conds] == plants

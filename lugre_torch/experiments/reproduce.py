@@ -365,9 +365,9 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     blend = cfg.blend
     inputs = None  # the 'mbnn_inputs' pair, when cfg.inputs_variant() names one
     if not cfg.selection.enabled:
-        if cfg.training.rounds:
-            print(f"(training.rounds = {cfg.training.rounds} not run: rounds are kept on the validation score, and "
-                  "selection.enabled=false)")
+        if cfg.training.rounds or cfg.training.tracking_rounds:
+            print(f"(training.rounds = {cfg.training.rounds}, tracking_rounds = {cfg.training.tracking_rounds} not "
+                  "run: rounds are kept on the validation score, and selection.enabled=false)")
         trained = {}
         for name in REGIONS:
             region = cfg.start_region if name == "start" else cfg.reverse_region
@@ -469,7 +469,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
         score = {"score": top["score"], "score_phases": top["score_phases"]}
         # stage 4: rounds of learning from compensated records
         kept_round = 0
-        if cfg.training.rounds:
+        if cfg.training.rounds or cfg.training.tracking_rounds:
             t1 = time.time()
             trained, epochs, kept_round, score = _rounds(cfg, chooser, loop, records, trained, epochs, lead, out,
                                                          score)
@@ -513,7 +513,9 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
                            "blend_default": list(sel.blend_default), "blend_t1": list(sel.blend_t1),
                            "blend_t2": f"t1 + {list(sel.blend_ramp)}",
                            "rounds": f"0 .. {cfg.training.rounds} ({cfg.training.round_data}, epochs "
-                                     f"{_capped(cfg.training.round_epochs, cap)} in each)",
+                                     f"{_capped(cfg.training.round_epochs, cap)} in each), then "
+                                     f"{cfg.training.tracking_rounds} tracking (steps "
+                                     f"{sorted(set(cfg.training.tracking_steps))} in each)",
                            "inputs": [[]] + ([cfg.inputs_variant()] if cfg.inputs_variant() else []),
                            **({"inputs_start_conditions": conditions["candidates"]} if conditions else {})},
             "hand_picked": HAND_PICKED,
@@ -607,7 +609,7 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, 
         chooser.scores.setdefault(f"{sub}round_epochs", []).extend(pairs)
         rows.append({"setting": f"{r} rounds", "round": r, "score": top["score"], "score_phases": top["score_phases"],
                      "start_epochs": top["start_epochs"], "reverse_epochs": top["reverse_epochs"],
-                     "blend": top["blend"]})
+                     "blend": top["blend"], "objective": "paper"})
         print(f"   round {r}: validation score {top['score']:.4f} (epochs {top['start_epochs']} / "
               f"{top['reverse_epochs']}, blend {top['blend']}; before {rows[kept]['score']:.4f}; "
               f"{time.time() - t0:.0f} s)")
@@ -617,11 +619,73 @@ def _rounds(cfg, chooser: Selection, loop, records, trained, epochs, lead, out, 
         kept = r
         current = {"trained": runs, "epochs": {"start": top["start_epochs"], "reverse": top["reverse_epochs"]},
                    "blend": chooser.blend}
+    for _ in range(rc.tracking_rounds):
+        r = len(rows)  # this round's number (after every eq 25 round run, kept or not)
+        if not _tracking_round(cfg, chooser, loop, current, rows, kept, out / f"{sub}round_{r}", r, sub):
+            break
+        kept = r
     chooser.scores[f"{sub}rounds"] = rows
     chooser.blend = current["blend"]
     print(f"== rounds kept: {kept} of {len(rows) - 1} run")
     return current["trained"], current["epochs"], kept, {"score": rows[kept]["score"],
                                                          "score_phases": rows[kept]["score_phases"]}
+
+
+def _tracking_round(cfg, chooser: Selection, loop, current: dict, rows: list, kept: int, out: Path, r: int,
+                    sub: str = "") -> bool:
+    """One round of ``RoundsConfig.tracking_rounds``: the start region's commands recorded with the current pair
+    and blend, the start network fitted to the tracking error (``learning.tracking.fit_tracking``, snapshots at
+    ``tracking_steps``; run directory ``out/train_start/``: metrics.json), the pair (the reversal network as it
+    is) and blend chosen on the validation score. Appends the round's row to ``rows``; when ``choose`` prefers it
+    to ``rows[kept]``, updates ``current`` and returns True."""
+    from ..learning.tracking import fit_tracking, tracking_records
+
+    rc, t0 = cfg.training, time.time()
+    start, reverse = (current["trained"][n] for n in REGIONS)
+    model = start.model(current["epochs"]["start"])
+    comp = mbnn_compensator("mbnn_time" if current["blend"].default == "time" else "mbnn_state", current["blend"],
+                            cfg.plant)
+    arrays = pair_arrays(model, reverse.model(current["epochs"]["reverse"]))
+    print(f"== round {r}: recording the start commands with the MBNN in the loop; the start network fits their "
+          f"tracking error -> {out / 'train_start'}")
+    rec = tracking_records(loop, cfg.start_region, comp, arrays)
+    held = tracking_records(loop, cfg.start_region, comp, arrays, heldout=True)
+    steps = sorted({int(s) for s in rc.tracking_steps})
+    states: dict[int, dict] = {}
+
+    def snapshot(k: int, m: LuGreMBNN) -> None:
+        if k in steps:
+            states[k] = {key: v.detach().cpu().clone() for key, v in m.state_dict().items()}
+
+    hist = fit_tracking(model, loop, rec, max(steps), rc.tracking_window_s, snapshot, heldout=held)
+    run_dir = out / "train_start"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    history = {**hist, "objective": "tracking", "init_report": start.result.history.get("init_report")}
+    metrics = {**json.loads((start.out / "metrics.json").read_text()), "objective": "tracking",
+               "initial_cost": hist["initial_cost"], "cost": hist["cost"][-1] if hist["cost"] else hist["initial_cost"],
+               "heldout_cost": hist["heldout_cost"][-1] if hist["cost"] else hist["initial_heldout_cost"],
+               "epochs": max(steps), "stop_reason": "max_epochs", "wall_time_s": time.time() - t0,
+               "tracking_window_s": rc.tracking_window_s,
+               "units": "cost, heldout_cost, initial_cost: (mm/s)^2, 1/2 mean (v_ref - v_meas)^2 of the compensated "
+                        "loop to first order in the network (learning.tracking), over tracking_window_s; epochs: "
+                        "Levenberg-Marquardt steps"}
+    write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2))
+    fitted = Trained(dataclasses.replace(start.result, model=model, history=history), start.cfg, run_dir, states)
+    chooser.blend = current["blend"]
+    top, pairs, _ = chooser.joint(fitted, reverse, steps, [current["epochs"]["reverse"]], label=f"round {r}: ")
+    chooser.scores.setdefault(f"{sub}round_epochs", []).extend(pairs)
+    rows.append({"setting": f"{r} rounds (tracking)", "round": r, "score": top["score"],
+                 "score_phases": top["score_phases"], "start_epochs": top["start_epochs"],
+                 "reverse_epochs": top["reverse_epochs"], "blend": top["blend"], "objective": "tracking",
+                 "tracking_cost": [hist["initial_cost"], *hist["cost"]]})
+    print(f"   round {r}: tracking cost {hist['initial_cost']:.4f} -> "
+          f"{' -> '.join(f'{c:.4f}' for c in hist['cost'])} (mm/s)^2; validation score {top['score']:.4f} (steps "
+          f"{top['start_epochs']}, blend {top['blend']}; before {rows[kept]['score']:.4f}; {time.time() - t0:.0f} s)")
+    if choose([rows[kept], rows[-1]], 0) is not rows[-1]:
+        return False
+    current.update(trained={"start": fitted, "reverse": reverse}, blend=chooser.blend,
+                   epochs={"start": top["start_epochs"], "reverse": top["reverse_epochs"]})
+    return True
 
 
 def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConfig, loop, out: Path,
@@ -664,7 +728,7 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
     chooser.scores["inputs_epochs"], chooser.scores["inputs_blend"] = pairs, rows
     epochs = {"start": top["start_epochs"], "reverse": top["reverse_epochs"]}
     score, kept = {"score": top["score"], "score_phases": top["score_phases"]}, 0
-    if cfg.training.rounds:
+    if cfg.training.rounds or cfg.training.tracking_rounds:
         runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
                                             sub="inputs_")
     return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score["score"],
@@ -718,6 +782,10 @@ def _print_summary(summary: dict, results: dict) -> None:
             f"{k} {vs[k]:.4f}" for k in ("mbnn", "identified_lugre", "mbnn_inputs", "oracle", "oracle_lead",
                                          "true_friction") if k in vs))
     for name, m in summary["training"].items():
+        if m.get("objective") == "tracking":  # its cost is the tracking error's, not eq 25's
+            print(f"training {name:8s}: tracking error E = {m['cost']:.4g} (mm/s)^2 after {m['epochs']} of "
+                  f"{m['trained_epochs']} Levenberg-Marquardt steps (a tracking round)")
+            continue
         print(f"training {name:8s}: E = {m['cost']:.4g} (mm/s)^2 (threshold {m['threshold']:g}) at epoch "
               f"{m['epochs']} of {m['trained_epochs']}")
     print("test (Tables 2-5), reductions %:")

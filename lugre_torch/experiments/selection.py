@@ -152,16 +152,32 @@ class RoundsConfig:
     Measured (docs/measurements.md): one round on the new records lowers the validation score by 22 %, a second by
     1.4 % more (less than the score's spread between two encoder phases), on the union by 3 % and 6 %; so the
     default is 1 round, 'new', its epochs up to 10 (round 1 chose 1 and 10 among 0-30 and 0-20). They need the
-    validation set: with selection.enabled=false no round runs.
+    validation set: with selection.enabled=false no round runs. The tracking rounds (``tracking_rounds``, after
+    those; ``learning.tracking``) retrain the start network alone on the compensated loop's tracking error; on
+    plant=realistic two are kept (validation 0.1418 -> 0.1246), on Table 1's plant none (docs/results.md).
     """
 
     rounds: int = 1
     round_data: str = "new"  # new | union
     round_epochs: list[int] = field(default_factory=lambda: [0, 1, 2, 5, 10])  # each round's snapshots, both nets
+    # after those: rounds whose start network fits the compensated loop's tracking error (learning.tracking,
+    # Levenberg-Marquardt; the reversal network held), each kept as the rounds are; tracking_steps: each one's
+    # snapshots (LM steps; 0 = the round's starting network); tracking_window_s: the error's span from each
+    # command's start (s; at most the records' length)
+    tracking_rounds: int = 3
+    tracking_steps: list[int] = field(default_factory=lambda: [0, 1, 2])
+    tracking_window_s: float = 0.5
 
     def validate(self, path: str = "training") -> "RoundsConfig":
         require(isinstance(self.rounds, int) and self.rounds >= 0, f"{path}.rounds", ">= 0 (0: no rounds)",
                 self.rounds)
+        require(isinstance(self.tracking_rounds, int) and self.tracking_rounds >= 0, f"{path}.tracking_rounds",
+                ">= 0 (0: none)", self.tracking_rounds)
+        require(len(self.tracking_steps) >= 1, f"{path}.tracking_steps", "a non-empty list")
+        for i, e in enumerate(self.tracking_steps):
+            require(int(e) == e and e >= 0, f"{path}.tracking_steps.{i}", "an integer >= 0", e)
+        require(math.isfinite(self.tracking_window_s) and self.tracking_window_s > 0, f"{path}.tracking_window_s",
+                "> 0 s", self.tracking_window_s)
         require(self.round_data in ("union", "new"), f"{path}.round_data", "one of 'new', 'union'", self.round_data)
         require(len(self.round_epochs) >= 1, f"{path}.round_epochs", "a non-empty list")
         for i, e in enumerate(self.round_epochs):
@@ -266,7 +282,9 @@ RULE = ("each stage keeps its reference candidate (the configured or simpler one
         "one run each; 0 = the identified analytic model); 3. the blend among {blends} (time: t1 in {t1}, "
         "t2 = t1 + {ramp}); "
         "4. training rounds on compensated records, up to training.rounds = {rounds} ({data}; epochs {round_epochs} "
-        "in each), stopping when the score stops falling{inputs}")
+        "in each), then up to training.tracking_rounds = {tracking} rounds of the start network on the compensated "
+        "loop's tracking error (Levenberg-Marquardt steps {tracking_steps} in each), stopping when the score stops "
+        "falling{inputs}")
 
 
 def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | None = None, phases: int = 8,
@@ -279,4 +297,5 @@ def rule_text(sel: SelectionConfig, rounds: RoundsConfig, inputs: list[str] | No
     return RULE.format(inputs=more, indices=list(sel.indices), phases=phases, leads=list(sel.input_lead),
                        lead_epochs=sel.lead_epochs, flags=[bool(f) for f in sel.identify_plant], start=list(sel.start_epochs), reverse=list(sel.reverse_epochs),
                        t1=list(sel.blend_t1), ramp=list(sel.blend_ramp), blends=list(sel.blend_default), rounds=rounds.rounds, data=rounds.round_data,
-                       round_epochs=list(rounds.round_epochs))
+                       round_epochs=list(rounds.round_epochs), tracking=rounds.tracking_rounds,
+                       tracking_steps=list(rounds.tracking_steps))

@@ -1,0 +1,122 @@
+"""The tracking objective of ``training.tracking_rounds`` (learning.tracking): its linear loop against the sampled
+loop's state matrix (``Loop.sampled_loop_matrix``, built separately for the stability check), its Jacobian against
+central differences, and the Levenberg-Marquardt fit."""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import residual_model
+from lugre_torch.experiments.baselines import BlendConfig, mbnn_compensator
+from lugre_torch.learning import tracking as TR
+from lugre_torch.learning.mbnn import MBNNConfig, pair_arrays
+from lugre_torch.learning.records import RegionConfig
+from lugre_torch.physics import params
+from lugre_torch.physics.loop import Loop, PlantConfig
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # conftest: the nets are tiny
+
+
+@pytest.fixture(scope="module")
+def loop() -> Loop:
+    return Loop(plant=params.drifted_table1(), nominal=params.Stage()).validate()
+
+
+@pytest.fixture(scope="module")
+def case(loop):
+    """Two tiny start networks (one as the reversal network), 2 motion starts of 0.1 s recorded with the pair in
+    the loop through the state blend."""
+    nominal = params.Stage()
+    cfg = MBNNConfig(hidden=3, input_lead=0.5)
+    start = residual_model(cfg, nominal, nominal.friction, True, seed=1)
+    reverse = residual_model(cfg, nominal, nominal.friction, False, seed=2)
+    comp = mbnn_compensator("mbnn_state", BlendConfig(default="state"), PlantConfig())
+    region = RegionConfig.preset("start", n_train=2, n_heldout=1, duration=0.1)
+    rec = TR.tracking_records(loop, region, comp, pair_arrays(start, reverse))
+    held = TR.tracking_records(loop, region, comp, pair_arrays(start, reverse), heldout=True)
+    return start, rec, held
+
+
+def test_loop_sensitivity_is_the_sampled_loop_matrix_driven_at_the_plant_input(loop):
+    """s[k+1] = A s[k] + b f[k] from rest, b the force's entry into x and v over one held sample, and the output the
+    filter's v_hat_k, A's row 3 applied to s[k]: what ``loop_sensitivity`` computes by its own recurrence."""
+    A = loop.sampled_loop_matrix()
+    J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt
+    a = math.exp(-B * dt / J)
+    cx = J / B * (1.0 - a)
+    b = np.array([(dt - cx) / B, (1.0 - a) / B, 0.0, 0.0, 0.0])
+    f = np.random.default_rng(0).normal(0.0, 5.0, (2, 400))
+    want = np.zeros_like(f)
+    for row in range(f.shape[0]):
+        s = np.zeros(5)
+        for k in range(f.shape[1]):
+            want[row, k] = A[3] @ s
+            s = A @ s + b * f[row, k]
+    got = TR.loop_sensitivity(loop, torch.as_tensor(f)).numpy()
+    assert np.abs(want).max() > 1e-3  # m/s: the force moves the estimate
+    assert np.abs(got - want).max() <= 1e-10 * np.abs(want).max()
+
+
+def test_tracking_residuals_are_the_recorded_error_at_the_recorded_network(case, loop):
+    start, rec, _ = case
+    n = int(round(0.05 / loop.dt))
+    e = TR.tracking_residuals(start, loop, rec, 0.05).reshape(2, n)
+    assert torch.allclose(e, (rec.v_ref - rec.v_meas)[:, :n] * 1e3, rtol=0, atol=1e-12)
+    assert float((1.0 - rec.share).abs().max()) == 0.0  # the state blend is on the start network from rest
+
+
+def test_tracking_jacobian_matches_central_differences(case, loop):
+    start, rec, _ = case
+    with torch.no_grad():
+        reference = start(rec.v_meas)[0]
+    model = copy.deepcopy(start)
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(1.0 + 0.05 * torch.randn(p.shape, generator=g, dtype=p.dtype))
+    r, jac = TR.tracking_jacobian(model, loop, rec, 0.05, reference)
+    assert torch.allclose(r, TR.tracking_residuals(model, loop, rec, 0.05, reference), rtol=0, atol=1e-10)
+    flat = torch.cat([p.detach().reshape(-1) for p in model.parameters()])
+    cols = torch.randperm(flat.numel(), generator=g)[:12]
+    for j in cols.tolist():
+        h = 1e-6 * max(1.0, abs(float(flat[j])))
+        e = torch.zeros_like(flat)
+        e[j] = h
+        TR._set_flat(model, flat + e)
+        plus = TR.tracking_residuals(model, loop, rec, 0.05, reference)
+        TR._set_flat(model, flat - e)
+        minus = TR.tracking_residuals(model, loop, rec, 0.05, reference)
+        TR._set_flat(model, flat)
+        fd = (plus - minus) / (2 * h)
+        # 1e-8 mm/s: the differences' rounding, |e| ~ 10 mm/s x 1e-16 / h
+        assert float((fd - jac[:, j]).abs().max()) <= 1e-5 * float(jac[:, j].abs().max()) + 1e-8, j
+    assert float(jac.abs().max()) > 1e-3  # the columns checked are not all empty
+
+
+def test_fit_tracking_lowers_its_cost_and_keeps_its_snapshots(case, loop):
+    start, rec, held = case
+    model = copy.deepcopy(start)
+    states = {}
+    hist = TR.fit_tracking(model, loop, rec, 2, 0.1, lambda k, m: states.update({k: copy.deepcopy(m.state_dict())}),
+                           heldout=held)
+    assert sorted(states) == [0, 1, 2]
+    assert all(torch.equal(states[0][k], v) for k, v in start.state_dict().items())
+    costs = [hist["initial_cost"], *hist["cost"]]
+    assert costs[1] < 0.9 * costs[0] and costs[2] <= costs[1]  # the recorded error is what the steps cut
+    with torch.no_grad():
+        reference = start(rec.v_meas)[0]
+    assert hist["cost"][-1] == pytest.approx(TR.tracking_cost(model, loop, rec, 0.1, reference), rel=1e-12)
+    assert all(math.isfinite(c) for c in hist["heldout_cost"])
+
+
+def test_tracking_window_is_at_most_the_records_and_at_least_one_sample(case, loop):
+    from lugre_torch.errors import ConfigError
+
+    start, rec, _ = case
+    assert TR.tracking_residuals(start, loop, rec, 5.0).numel() == rec.v_meas.numel()  # 0.1 s records
+    with pytest.raises(ConfigError, match="training.tracking_window_s"):
+        TR.tracking_cost(start, loop, rec, 1e-5)

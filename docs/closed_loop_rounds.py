@@ -1,7 +1,8 @@
 """Two closed-loop objectives for a realistic run's start network, scored on reproduce's validation set
 (docs/results.md, ``plant=realistic``; run from the repository root):
 
-    python docs/closed_loop_rounds.py RUN_DIR   # RUN_DIR: a ``python scripts/reproduce.py plant=realistic`` run
+    python docs/closed_loop_rounds.py RUN_DIR   # RUN_DIR: a ``python scripts/reproduce.py plant=realistic
+                                                # training.tracking_rounds=0`` run (its chosen pair: eq 25's round)
 
 Each objective retrains the inputs variant's start network of RUN_DIR with Adam, from the network before the
 round (inputs_train_start, beside inputs_train_reverse) and from the chosen one (selected_start.pt, beside

@@ -154,7 +154,7 @@ class RoundsConfig:
     default is 1 round, 'new', its epochs up to 10 (round 1 chose 1 and 10 among 0-30 and 0-20). They need the
     validation set: with selection.enabled=false no round runs. The tracking rounds (``tracking_rounds``, after
     those; ``learning.tracking``) retrain the start network alone on the compensated loop's tracking error; on
-    plant=realistic two are kept (validation 0.1418 -> 0.1246), on Table 1's plant none (docs/results.md).
+    plant=realistic two are kept (validation 0.1418 -> 0.0879), on Table 1's plant none (docs/results.md).
     """
 
     rounds: int = 1
@@ -165,7 +165,7 @@ class RoundsConfig:
     # snapshots (LM steps; 0 = the round's starting network); tracking_window_s: the error's span from each
     # command's start (s; at most the records' length)
     tracking_rounds: int = 3
-    tracking_steps: list[int] = field(default_factory=lambda: [0, 1, 2])
+    tracking_steps: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 5])
     tracking_window_s: float = 0.5
 
     def validate(self, path: str = "training") -> "RoundsConfig":

@@ -86,11 +86,11 @@ def test_tracking_jacobian_matches_central_differences(case, loop):
         h = 1e-6 * max(1.0, abs(float(flat[j])))
         e = torch.zeros_like(flat)
         e[j] = h
-        TR._set_flat(model, flat + e)
+        torch.nn.utils.vector_to_parameters(flat + e, model.parameters())
         plus = TR.tracking_residuals(model, loop, rec, 0.05, reference)
-        TR._set_flat(model, flat - e)
+        torch.nn.utils.vector_to_parameters(flat - e, model.parameters())
         minus = TR.tracking_residuals(model, loop, rec, 0.05, reference)
-        TR._set_flat(model, flat)
+        torch.nn.utils.vector_to_parameters(flat, model.parameters())
         fd = (plus - minus) / (2 * h)
         # 1e-8 mm/s: the differences' rounding, |e| ~ 10 mm/s x 1e-16 / h
         assert float((fd - jac[:, j]).abs().max()) <= 1e-5 * float(jac[:, j].abs().max()) + 1e-8, j

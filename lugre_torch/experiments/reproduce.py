@@ -643,8 +643,8 @@ def _tracking_round(cfg, chooser: Selection, loop, current: dict, rows: list, ke
     rc, t0 = cfg.training, time.time()
     start, reverse = (current["trained"][n] for n in REGIONS)
     model = start.model(current["epochs"]["start"])
-    comp = mbnn_compensator("mbnn_time" if current["blend"].default == "time" else "mbnn_state", current["blend"],
-                            cfg.plant)
+    chooser.blend = current["blend"]
+    comp = mbnn_compensator(chooser._kind(), chooser.blend, cfg.plant)
     arrays = pair_arrays(model, reverse.model(current["epochs"]["reverse"]))
     print(f"== round {r}: recording the start commands with the MBNN in the loop; the start network fits their "
           f"tracking error -> {out / 'train_start'}")
@@ -671,7 +671,6 @@ def _tracking_round(cfg, chooser: Selection, loop, current: dict, rows: list, ke
                         "Levenberg-Marquardt steps"}
     write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2))
     fitted = Trained(dataclasses.replace(start.result, model=model, history=history), start.cfg, run_dir, states)
-    chooser.blend = current["blend"]
     top, pairs, _ = chooser.joint(fitted, reverse, steps, [current["epochs"]["reverse"]], label=f"round {r}: ")
     chooser.scores.setdefault(f"{sub}round_epochs", []).extend(pairs)
     rows.append({"setting": f"{r} rounds (tracking)", "round": r, "score": top["score"],

@@ -200,6 +200,19 @@ def measured_peak(v_meas: np.ndarray, command_peak: int, half_period: int) -> in
     return command_peak + int(np.argmax(v_meas[command_peak:max(end, command_peak + 1)]))
 
 
+def run_commands(loop: Loop, region: RegionConfig, heldout: bool = False, compensator: Optional[Compensator] = None,
+                 mbnn: Optional[MBNNArrays] = None):
+    """The region's training (or held-out) commands run in the closed loop, each from its start condition: (the
+    commands, their window starts, the ``ClosedLoopResult``). ``record``'s draw; ``compensator``: as there."""
+    n = region.n_heldout if heldout else region.n_train
+    cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
+    x0 = np.array([start_condition(region, i)[0] for i in range(n)])
+    res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
+                          np.stack([c.x for c in cmds]), None if compensator is None else [compensator] * n, mbnn,
+                          x0=x0)
+    return cmds, starts, res
+
+
 def record(loop: Loop, region: RegionConfig, heldout: bool = False, compensator: Optional[Compensator] = None,
            mbnn: Optional[MBNNArrays] = None) -> Records:
     """Run the region's commands on the real plant (closed loop, without compensation by default).
@@ -208,12 +221,7 @@ def record(loop: Loop, region: RegionConfig, heldout: bool = False, compensator:
     compensator (and mbnn, the networks an MBNN compensator runs): the compensator in the loop while the
     commands are recorded (records of a compensated stage); u is then the whole force the stage was given.
     """
-    n = region.n_heldout if heldout else region.n_train
-    cmds, starts = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
-    x0 = np.array([start_condition(region, i)[0] for i in range(n)])
-    res = run_closed_loop(loop, np.stack([c.v for c in cmds]), np.stack([c.a for c in cmds]),
-                          np.stack([c.x for c in cmds]), None if compensator is None else [compensator] * n, mbnn,
-                          x0=x0)
+    cmds, starts, res = run_commands(loop, region, heldout, compensator, mbnn)
     if region.window == "after_measured_peak":  # the command's quarter period is its first peak
         starts = [measured_peak(res.v_meas[b], k, 2 * k) for b, k in enumerate(starts)]
     f64 = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731

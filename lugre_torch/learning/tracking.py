@@ -25,9 +25,9 @@ import torch
 
 from ..errors import require
 from ..physics import layout as L
-from ..physics.loop import Compensator, Loop, MBNNArrays, run_closed_loop
+from ..physics.loop import Compensator, Loop, MBNNArrays
 from .mbnn import LuGreMBNN, coefficient_jacobian, previous
-from .records import RegionConfig, sample_commands, start_condition
+from .records import RegionConfig, run_commands
 from .scan import linear_recurrence
 
 Tensor = torch.Tensor
@@ -46,15 +46,12 @@ class TrackingRecords:
 
 def tracking_records(loop: Loop, region: RegionConfig, compensator: Compensator, mbnn: MBNNArrays,
                      heldout: bool = False) -> TrackingRecords:
-    """``records.record``'s commands (the same draw, start positions and standstills) run with ``compensator``."""
-    n = region.n_heldout if heldout else region.n_train
-    cmds, _ = sample_commands(region, loop.dt, n, region.seed + (7919 if heldout else 0))
-    x0 = np.array([start_condition(region, i)[0] for i in range(n)])
-    v_ref = np.stack([c.v for c in cmds])
-    res = run_closed_loop(loop, v_ref, np.stack([c.a for c in cmds]), np.stack([c.x for c in cmds]),
-                          [compensator] * n, mbnn, x0=x0)
+    """``records.record``'s commands (``records.run_commands``: the same draw, start positions and standstills) run
+    with ``compensator``."""
+    cmds, _, res = run_commands(loop, region, heldout, compensator, mbnn)
     f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
-    return TrackingRecords(f64(v_ref), f64(res.v_meas), f64(res.x_meas), f64(1.0 - res.blend), f64(res.v))
+    return TrackingRecords(f64(np.stack([c.v for c in cmds])), f64(res.v_meas), f64(res.x_meas),
+                           f64(1.0 - res.blend), f64(res.v))
 
 
 def loop_sensitivity(loop: Loop, force: Tensor) -> Tensor:

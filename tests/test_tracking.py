@@ -120,3 +120,28 @@ def test_tracking_window_is_at_most_the_records_and_at_least_one_sample(case, lo
     assert TR.tracking_residuals(start, loop, rec, 5.0).numel() == rec.v_meas.numel()  # 0.1 s records
     with pytest.raises(ConfigError, match="training.tracking_window_s"):
         TR.tracking_cost(start, loop, rec, 1e-5)
+
+
+def test_levenberg_marquardt_with_a_ridge_reaches_least_squares_and_stops_at_its_damping_cap():
+    """``fit_tracking``'s settings of ``optim.LevenbergMarquardt`` (ridge 1e-9, lambda up to 1e6) on a linear
+    problem r = A w - y whose third column has no effect: the steps reach numpy's least-squares solution, the
+    column's weight stays 0; a cost that cannot fall leaves the weights and ends the tries past the cap."""
+    from lugre_torch.learning.optim import LevenbergMarquardt
+
+    rng = np.random.default_rng(3)
+    A = np.c_[rng.normal(size=(40, 2)), np.zeros(40), rng.normal(size=(40, 1))]
+    y = rng.normal(size=40)
+    w = torch.zeros(4, dtype=torch.float64, requires_grad=True)
+    At, yt = torch.as_tensor(A), torch.as_tensor(y)
+    resid = lambda: (At @ w.detach() - yt, At)
+    cost = lambda: float(0.5 * (At @ w.detach() - yt).pow(2).sum())
+    opt = LevenbergMarquardt([w], 1e-2, ridge=1e-9, max_lam=1e6)
+    for _ in range(12):
+        opt.step(resid, cost)
+    want = np.linalg.lstsq(A, y, rcond=None)[0]  # minimum norm: 0 for the empty column
+    assert np.abs(w.detach().numpy() - want).max() <= 1e-8 * np.abs(want).max()
+    before = w.detach().clone()
+    opt.lam = 1e-2
+    e0, e1 = opt.step(resid, lambda: 1.0)  # nothing is ever lower: every try is rejected
+    assert e0 == e1 == 1.0 and torch.equal(w.detach(), before)
+    assert 1e6 < opt.lam <= 4e6  # x4 from 1e-2 until past the cap, then no more tries

@@ -24,9 +24,14 @@ class LevenbergMarquardt:
     (Marquardt's diagonal scaling).
     """
 
-    def __init__(self, params, lam: float = 1e-2):
+    def __init__(self, params, lam: float = 1e-2, ridge: Optional[float] = None, max_lam: Optional[float] = None):
+        """``ridge``: None damps by lam diag(J^T J), its diagonal clamped to 1e-12 of its largest entry; a number
+        damps by lam diag(J^T J) + ridge I instead (the ridge keeps columns without effect solvable). ``max_lam``:
+        None tries ``max_tries`` times a step; a number tries while lam <= max_lam (the weights stay after)."""
         self.params = list(params)
         self.lam = lam
+        self.ridge = ridge
+        self.max_lam = max_lam
 
     def state_dict(self) -> dict:
         """Plain data (a checkpoint holds nothing else): the damping as a Python float."""
@@ -50,16 +55,24 @@ class LevenbergMarquardt:
                 i += p.numel()
 
     def step(self, residual_jacobian_fn, cost_fn, max_tries: int = 30) -> tuple[float, float]:
-        """One iteration; returns (cost before, cost after) in the cost's units."""
+        """One iteration: solve (J^T J + damping) d = -J^T r, take d when the cost falls (lam / 3), else lam x 4
+        and again (see ``__init__`` for the damping and how long it tries); returns (cost before, cost after)."""
         r, J = residual_jacobian_fn()
         e0 = float(cost_fn())
         g = J.T @ r
         H = J.T @ J
-        d = torch.diagonal(H).clamp_min(1e-12 * float(torch.diagonal(H).max()) + 1e-300)
+        if self.ridge is None:
+            d = torch.diagonal(H).clamp_min(1e-12 * float(torch.diagonal(H).max()) + 1e-300)
+            damped = lambda: H + self.lam * torch.diag(d)
+        else:
+            eye = torch.eye(H.shape[0], dtype=H.dtype, device=H.device)
+            damped = lambda: H + self.lam * torch.diag(torch.diagonal(H)) + self.ridge * eye
         x0 = self._flat()
-        for _ in range(max_tries):
+        tries = 0
+        while self.lam <= self.max_lam if self.max_lam is not None else tries < max_tries:
+            tries += 1
             try:
-                step = torch.linalg.solve(H + self.lam * torch.diag(d), -g)
+                step = torch.linalg.solve(damped(), -g)
             except RuntimeError:  # singular even with damping: damp more
                 self.lam *= 4.0
                 continue

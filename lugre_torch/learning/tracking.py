@@ -27,6 +27,7 @@ from ..errors import require
 from ..physics import layout as L
 from ..physics.loop import Compensator, Loop, MBNNArrays
 from .mbnn import LuGreMBNN, coefficient_jacobian, previous
+from .optim import LevenbergMarquardt
 from .records import RegionConfig, run_commands
 from .scan import linear_recurrence
 
@@ -124,50 +125,31 @@ def tracking_jacobian(model: LuGreMBNN, loop: Loop, rec: TrackingRecords, window
     return coefficient_jacobian(model, v, residuals, rec.x_meas if model.cfg.needs_position else None)
 
 
-def _set_flat(model: LuGreMBNN, flat: Tensor) -> None:
-    i = 0
-    with torch.no_grad():
-        for p in model.parameters():
-            p.copy_(flat[i:i + p.numel()].reshape(p.shape))
-            i += p.numel()
-
-
 def fit_tracking(model: LuGreMBNN, loop: Loop, rec: TrackingRecords, steps: int, window_s: float,
                  snapshot: Callable[[int, LuGreMBNN], None], damping: float = 1e-2,
                  heldout: Optional[TrackingRecords] = None) -> dict:
     """``steps`` Levenberg-Marquardt steps on the tracking residuals of ``rec`` (``model`` changed in place).
 
-    Each step solves (J^T J + lambda diag(J^T J) + 1e-9 I) d = J^T e (1e-9: the columns of weights without
-    effect) and is taken when E falls (lambda / 3), else lambda x 4 and again, up to lambda = 1e6 (then the
-    weights stay and so do the later snapshots). ``snapshot(k, model)`` after k steps (k = 0 first). Returns the
-    history: initial_cost, cost (per step), heldout_cost (the held-out records' E, None without them), damping."""
+    ``optim.LevenbergMarquardt`` with ridge 1e-9 (the columns of weights without effect) and lambda up to 1e6:
+    each step solves (J^T J + lambda diag(J^T J) + 1e-9 I) d = -J^T e and is taken when E falls (lambda / 3),
+    else lambda x 4 and again; past 1e6 the weights stay, and so do the later snapshots. ``snapshot(k, model)``
+    after k steps (k = 0 first). Returns the history: initial_cost, cost (per step), heldout_cost (the held-out
+    records' E, None without them), damping."""
     with torch.no_grad():
         x = rec.x_meas if model.cfg.needs_position else None
         reference = model(rec.v_meas, x_meas=x)[0]
         ref_h = None if heldout is None else model(heldout.v_meas, x_meas=heldout.x_meas if x is not None else None)[0]
     held = (lambda: tracking_cost(model, loop, heldout, window_s, ref_h)) if heldout is not None else (lambda: None)
-    hist = {"initial_cost": tracking_cost(model, loop, rec, window_s, reference), "cost": [], "heldout_cost": [],
-            "damping": []}
+    cost = lambda: tracking_cost(model, loop, rec, window_s, reference)
+    hist = {"initial_cost": cost(), "cost": [], "heldout_cost": [], "damping": []}
     hist["initial_heldout_cost"] = held()
     snapshot(0, model)
-    flat = torch.cat([p.detach().reshape(-1) for p in model.parameters()])
-    lam, e = damping, hist["initial_cost"]
+    opt = LevenbergMarquardt(model.parameters(), damping, ridge=1e-9, max_lam=1e6)
     for k in range(1, steps + 1):
-        r, jac = tracking_jacobian(model, loop, rec, window_s, reference)
-        g, H = jac.T @ r, jac.T @ jac
-        eye = torch.eye(H.shape[0], dtype=H.dtype, device=H.device)
-        while lam <= 1e6:
-            trial = flat - torch.linalg.solve(H + lam * torch.diag(torch.diag(H)) + 1e-9 * eye, g)
-            _set_flat(model, trial)
-            e_new = tracking_cost(model, loop, rec, window_s, reference)
-            if e_new < e:
-                flat, e, lam = trial, e_new, lam / 3
-                break
-            lam *= 4
-        _set_flat(model, flat)
+        _, e = opt.step(lambda: tracking_jacobian(model, loop, rec, window_s, reference), cost)
         hist["cost"].append(e)
         hist["heldout_cost"].append(held())
-        hist["damping"].append(lam)
+        hist["damping"].append(opt.lam)
         snapshot(k, model)
     return hist
 

@@ -22,7 +22,8 @@ EXPORT = shutil.which("cc") is not None and all(importlib.util.find_spec(m) for 
 TINY = ["command.duration=0.05", "batch=3", "train_commands=2", "train_steps=64", "repeats=2", "batch_repeats=2",
         "scan_repeats=3", "step_repeats=2", "export.c_calls=1000", "export.onnx_calls=5", "export.torch_calls=3",
         f"export.enabled={str(EXPORT).lower()}", "recorded_samples=64",
-        "evaluate_samples=20", "recorded_repeats=2", "phase_count=3"]
+        "evaluate_samples=20", "recorded_repeats=2", "phase_count=3", "tracking_samples=30", "tracking_directions=4",
+        "tracking_repeats=2"]
 HAVE_JOBLIB = bench_sweep.plugin_installed(bench_sweep.JOBLIB)
 # the sweep figure: two tiny one-epoch trainings per launcher; without the sweep extra the sweep stays enabled
 # and the benchmark notes it skipped
@@ -30,7 +31,7 @@ SWEEP = (["sweep.jobs=2", 'sweep.overrides=["region.n_train=2","region.n_heldout
           '"model.hidden=3","model.v_max=0.06","patience=0","tensorboard=false"]'] if HAVE_JOBLIB else [])
 FIGURES = ("closed_loop_realtime_factor", "closed_loop_realtime_factor_batch3", "train_step_speedup",
            "train_step_speedup_best", "train_samples_per_s", "recorded_train_samples_per_s", "recorded_train_linearity",
-           "evaluate_realtime_factor", "closed_loop_speedup_vs_fixed20", "phase_tables_s")
+           "evaluate_realtime_factor", "closed_loop_speedup_vs_fixed20", "phase_tables_s", "tracking_jvp_speedup")
 EXPORT_FIGURES = ("export_c_step_ns_median", "export_c_step_ns_p99", "export_c_step_ns_mean",
                   "export_c_timer_ns_median", "export_onnx_step_us", "torch_step_us")
 
@@ -85,6 +86,11 @@ def test_benchmark_writes_figures_that_are_ratios_of_its_timings(tmp_path):
     assert d["recorded_train_linearity"] == pytest.approx(
         (t["recorded_train_step"]["median"] / 64) / (t["recorded_train_step_quarter"]["median"] / 16), rel=rel)
     assert d["evaluate_realtime_factor"] == pytest.approx(20 * 1e-3 / t["evaluate_rerun"]["median"], rel=rel)
+    assert (s["tracking_commands"], s["tracking_samples"], s["tracking_directions"]) == (2, 30, 4)
+    assert len(t["tracking_jvp_dual"]["runs"]) == 2 and len(t["tracking_jvp_linear"]["runs"]) == 2
+    assert d["tracking_jvp_speedup"] == pytest.approx(
+        t["tracking_jvp_dual"]["median"] / t["tracking_jvp_linear"]["median"], rel=rel)
+    assert d["checks"]["tracking_jvp_max_abs_diff"] == 0.0  # the same float operations on the tangents
     # targets: the issue's three lower bounds (and the export's three upper bounds), each with a verdict
     speed = {"closed_loop_realtime_factor", "closed_loop_realtime_factor_batch256", "train_step_speedup",
              "closed_loop_speedup_vs_fixed20"}
@@ -151,7 +157,7 @@ def test_sweep_benchmark_without_the_joblib_launcher_returns_the_note(tmp_path, 
                                         ("batch=abc", "batch"), ("scan_repeats=1", "scan_repeats"),
                                         ("export.c_calls=0", "export.c_calls"),
                                         ("sweep.jobs=1", "sweep.jobs"), ("sweep.n_jobs=0", "sweep.n_jobs"),
-                                        ("phase_count=0", "phase_count")])
+                                        ("phase_count=0", "phase_count"), ("tracking_directions=0", "tracking_directions")])
 def test_benchmark_bad_input_is_one_line_and_writes_nothing(tmp_path, arg, field):
     out = tmp_path / "run"
     proc = run([*TINY, arg, f"hydra.run.dir={out}"])

@@ -61,6 +61,33 @@ def test_loop_sensitivity_is_the_sampled_loop_matrix_driven_at_the_plant_input(l
     assert np.abs(got - want).max() <= 1e-10 * np.abs(want).max()
 
 
+def test_loop_sensitivity_derivatives_are_the_sampled_loop_matrix_and_its_transpose(loop):
+    """The forward derivative (jvp, batched by vmap, as the tracking Jacobian takes it) is the loop applied to the
+    tangent, and the gradient is the transpose: both against the (n x n) response matrix T[k, j] = A[3] A^(k-j-1) b
+    built from ``Loop.sampled_loop_matrix``."""
+    A = loop.sampled_loop_matrix()
+    J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt
+    a = math.exp(-B * dt / J)
+    cx = J / B * (1.0 - a)
+    b = np.array([(dt - cx) / B, (1.0 - a) / B, 0.0, 0.0, 0.0])
+    n = 120
+    h = np.zeros(n)  # h[m]: the output m samples after a unit force
+    s = b.copy()
+    for m in range(1, n):
+        h[m] = A[3] @ s
+        s = A @ s
+    T = np.array([[h[k - j] if k >= j else 0.0 for j in range(n)] for k in range(n)])
+    rng = np.random.default_rng(1)
+    f, tangents, g = (torch.as_tensor(rng.normal(0.0, 5.0, shape)) for shape in ((2, n), (3, 2, n), (2, n)))
+    fn = lambda z: TR.loop_sensitivity(loop, z)
+    jvps = torch.func.vmap(lambda t: torch.func.jvp(fn, (f,), (t,))[1])(tangents).numpy()
+    scale = np.abs(h).max() * 5.0
+    assert np.abs(jvps - tangents.numpy() @ T.T).max() <= 1e-10 * scale
+    x = f.clone().requires_grad_(True)
+    (fn(x) * g).sum().backward()
+    assert np.abs(x.grad.numpy() - g.numpy() @ T).max() <= 1e-10 * scale
+
+
 def test_tracking_residuals_are_the_recorded_error_at_the_recorded_network(case, loop):
     start, rec, _ = case
     n = int(round(0.05 / loop.dt))

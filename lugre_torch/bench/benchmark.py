@@ -23,6 +23,11 @@
 - train_step_speedup_best: the same ratio of the fastest runs (a diagnostic;
   the target is judged on the medians);
 - train_samples_per_s: commands x steps per wall s of the 'scan' step;
+- tracking_jvp_speedup: wall time of the tracking Jacobian's loop pass (``learning.tracking.loop_sensitivity``'s
+  forward derivative along ``tracking_directions`` tangents, vmapped, on ``train_commands`` records of
+  ``tracking_samples``) with dual numbers through the loop's recurrence over that with the linear loop as one
+  operation (its jvp the loop on the tangents), medians of ``tracking_repeats`` interleaved runs; the two agree
+  to ``checks.tracking_jvp_max_abs_diff``;
 - sweep_parallel_speedup: wall time of a training sweep under Hydra's basic
   launcher over the same sweep under the joblib launcher (``bench_sweep``;
   ``sweep.enabled=false`` skips it; without the joblib launcher it is
@@ -94,11 +99,15 @@ class BenchmarkConfig:
     evaluate_samples: int = 5000  # samples of the closed-loop re-run of evaluate_realtime_factor
     recorded_repeats: int = 3  # timed runs of each recorded-data figure
     phase_count: Optional[int] = None  # encoder phases of phase_tables_s (null: compensate.py's phase.count)
+    tracking_samples: int = 1000  # samples per record of tracking_jvp_speedup (0.5 s: training.tracking_window_s)
+    tracking_directions: int = 64  # tangents (network weights) of tracking_jvp_speedup
+    tracking_repeats: int = 3  # timed runs of each of its two passes
 
     def validate(self) -> "BenchmarkConfig":
         for name, lo in (("repeats", 1), ("batch", 1), ("batch_repeats", 1), ("train_commands", 1),
                          ("train_steps", 2), ("scan_repeats", 1), ("step_repeats", 1), ("recorded_samples", 8),
-                         ("evaluate_samples", 2), ("recorded_repeats", 1)):
+                         ("evaluate_samples", 2), ("recorded_repeats", 1), ("tracking_samples", 1),
+                         ("tracking_directions", 1), ("tracking_repeats", 1)):
             val = getattr(self, name)
             require(val >= lo, name, f"an integer >= {lo}", val)
         require(self.scan_repeats >= self.step_repeats, "scan_repeats",
@@ -303,6 +312,34 @@ def train_step_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, di
     return timings, sizes, checks
 
 
+def tracking_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict]:
+    """Raw timings (s) of the tracking Jacobian's loop pass, by dual numbers and by the linear operation."""
+    import torch
+
+    from ..learning.tracking import _loop_constants, _loop_response, loop_sensitivity
+
+    gen = torch.Generator().manual_seed(cfg.seed)
+    shape = (cfg.train_commands, cfg.tracking_samples)
+    force = torch.randn(shape, generator=gen, dtype=torch.float64)
+    tangents = torch.randn((cfg.tracking_directions, *shape), generator=gen, dtype=torch.float64)
+    k = _loop_constants(loop)
+    passes = {"tracking_jvp_dual": lambda z: _loop_response(k, z), "tracking_jvp_linear": lambda z: loop_sensitivity(loop, z)}
+    out, times = {}, {name: [] for name in passes}
+    print(f"tracking Jacobian: {cfg.tracking_directions} tangents x {shape[0]} x {shape[1]} samples, dual numbers "
+          f"and the linear operation, {cfg.tracking_repeats} runs each", flush=True)
+
+    def run(name):
+        fn = passes[name]
+        out[name] = torch.func.vmap(lambda t: torch.func.jvp(fn, (force,), (t,))[1])(tangents)
+
+    for _ in range(cfg.tracking_repeats):  # interleaved: the machine's load falls on both alike
+        for name in passes:
+            times[name] += _timed(lambda: run(name), 1)
+    diff = float((out["tracking_jvp_dual"] - out["tracking_jvp_linear"]).abs().max())
+    sizes = {"tracking_commands": shape[0], "tracking_samples": shape[1], "tracking_directions": cfg.tracking_directions}
+    return {name: _summary(t) for name, t in times.items()}, sizes, {"tracking_jvp_max_abs_diff": diff}
+
+
 def environment() -> dict:
     import numba
     import torch
@@ -335,6 +372,7 @@ def figures_from(timings: dict, sizes: dict) -> dict:
         # the fast path's two-thread ops far more than the reference's one-thread small ops)
         "train_step_speedup_best": timings["train_step_step"]["min"] / timings["train_step_scan"]["min"],
         "train_samples_per_s": sizes["train_samples"] / timings["train_step_scan"]["median"],
+        "tracking_jvp_speedup": timings["tracking_jvp_dual"]["median"] / timings["tracking_jvp_linear"]["median"],
     }
 
 
@@ -351,7 +389,9 @@ def main(cfg: BenchmarkConfig, out: Path) -> dict:
     t_cl, s_cl = closed_loop_timings(cfg, loop)
     t_ph, s_ph = phase_tables_timing(cfg)
     t_tr, s_tr, checks = train_step_timings(cfg, loop)
-    timings, sizes = {**t_cl, **t_ph, **t_tr}, {**s_cl, **s_ph, **s_tr}
+    t_tk, s_tk, c_tk = tracking_timings(cfg, loop)
+    checks.update(c_tk)
+    timings, sizes = {**t_cl, **t_ph, **t_tr, **t_tk}, {**s_cl, **s_ph, **s_tr, **s_tk}
     figures = figures_from(timings, sizes)
     sweep = sweep_benchmark(cfg.sweep, out) if cfg.sweep.enabled else None
     sweep_note = {}

@@ -55,30 +55,64 @@ def tracking_records(loop: Loop, region: RegionConfig, compensator: Compensator,
                            f64(1.0 - res.blend), f64(res.v))
 
 
-def loop_sensitivity(loop: Loop, force: Tensor) -> Tensor:
-    """dv_meas (..., batch, n) of the sampled loop on the nominal plant driven by ``force`` (..., batch, n) N at the
-    plant input, from rest: the loop of ``Loop.sampled_loop_matrix`` with the force added to u over each sample
-    (its state s[k] = (x_k, v_k, xh_{k-1}, vh_{k-1}, I_{k-1}); the output vh_k, zero at k = 0 as the filter starts)."""
-    c = loop.controller_vector()
-    kp, ki, kx, alpha, beta = (float(c[i]) for i in (L.C_KP, L.C_KI, L.C_KX, L.C_ALPHA, L.C_BETA))
-    J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt
-    a = float(np.exp(-B * dt / J))
-    b, cx = (1.0 - a) / B, J / B * (1.0 - a)
-    true_estimate = c[L.C_ESTIMATOR] <= 0.5
+def _loop_response(k: tuple, force: Tensor) -> Tensor:
+    """The sampled loop's recurrence of ``loop_sensitivity`` on ``force`` (..., n), with its constants ``k``
+    (``_loop_constants``)."""
+    kp, ki, kx, alpha, beta, J, B, dt, a, b, cx, true_estimate = k
     x = v = xh = vh = integ = torch.zeros_like(force[..., 0])
     out = []
-    for k in range(force.shape[-1]):
+    for i in range(force.shape[-1]):
         if true_estimate:
             xh, vh = x, v
-        elif k:
+        elif i:
             xp = xh + dt * vh
             xh, vh = xp + alpha * (x - xp), vh + beta / dt * (x - xp)
         out.append(vh)
         e = -kx * xh - vh
         integ = integ + ki * dt * e
-        u = kp * e + integ + force[..., k]
+        u = kp * e + integ + force[..., i]
         x, v = x + cx * v + (dt - cx) / B * u, a * v + b * u
     return torch.stack(out, -1)
+
+
+def _loop_constants(loop: Loop) -> tuple:
+    c = loop.controller_vector()
+    kp, ki, kx, alpha, beta = (float(c[i]) for i in (L.C_KP, L.C_KI, L.C_KX, L.C_ALPHA, L.C_BETA))
+    J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt
+    a = float(np.exp(-B * dt / J))
+    return kp, ki, kx, alpha, beta, J, B, dt, a, (1.0 - a) / B, J / B * (1.0 - a), bool(c[L.C_ESTIMATOR] <= 0.5)
+
+
+class _LoopSensitivity(torch.autograd.Function):
+    """``_loop_response`` as one operation: it is linear, so its forward derivative is itself applied to the
+    tangent (the same float operations a dual number would take, one batched pass instead of ~15 dual operations
+    a sample), and its adjoint, the loop being time-invariant from rest, is itself on the time-reversed signal."""
+
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(force, k):
+        return _loop_response(k, force)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        ctx.k = inputs[1]
+
+    @staticmethod
+    def jvp(ctx, force_t, _):
+        return _loop_response(ctx.k, force_t)
+
+    @staticmethod
+    def backward(ctx, grad):
+        return _loop_response(ctx.k, grad.flip(-1)).flip(-1), None
+
+
+def loop_sensitivity(loop: Loop, force: Tensor) -> Tensor:
+    """dv_meas (..., batch, n) of the sampled loop on the nominal plant driven by ``force`` (..., batch, n) N at the
+    plant input, from rest: the loop of ``Loop.sampled_loop_matrix`` with the force added to u over each sample
+    (its state s[k] = (x_k, v_k, xh_{k-1}, vh_{k-1}, I_{k-1}); the output vh_k, zero at k = 0 as the filter starts).
+    Linear in ``force``; differentiable forward (jvp, vmap) and backward."""
+    return _LoopSensitivity.apply(force, _loop_constants(loop))
 
 
 def _window(loop: Loop, window_s: float, n_samples: int) -> int:

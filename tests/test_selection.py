@@ -448,3 +448,52 @@ def test_a_case_from_elsewhere_on_the_guide_starts_there():
         assert there.x[0, 0] == pytest.approx(0.033, abs=1e-15)
         shift = np.abs(there.x[0] - 0.033 - home.x[0]).max()
         assert (shift < 5 * Sensors().blu) if same else (shift > 1e-5), (name, shift)
+
+
+@pytest.mark.parametrize("best_blend", [("time", 0.2, 0.3), ("state", 0.4, 0.6)])
+def test_joint_descends_to_the_scripted_optimum_and_scores_each_blend_set_once(monkeypatch, best_blend):
+    """``Selection.joint`` on scripted scores (a bowl in the epochs, lowest at start 2 / reverse 1 and at
+    ``best_blend``, each phase's score the mean plus a fixed jitter): it reaches that optimum from the largest
+    epochs and the state blend, and scores the blend candidates once per (epochs, current blend). With the state
+    blend best, the last pass, which changes nothing, meets the epochs and blend of the pass before."""
+    from lugre_torch.experiments.reproduce import Selection
+
+    cands = [("state", 0.4, 0.6), ("time", 0.2, 0.3), ("time", 0.4, 0.6)]
+    jitter = [0.001 * math.sin(i) for i in range(8)]
+
+    def score(es, er, blend):
+        return 1.0 + 0.1 * (es - 2) ** 2 + 0.1 * (er - 1) ** 2 - (0.05 if blend == best_blend else 0.0)
+
+    def current(sel):
+        return (sel.blend.default, float(sel.blend.t1), float(sel.blend.t2))
+
+    def pair_scores(sel, start, reverse, pairs, label=""):
+        b = current(sel) if sel.blend.default == "time" else cands[0]
+        return [{"start_epochs": es, "reverse_epochs": er, "blend": sel._blend_label(), "score": score(es, er, b),
+                 "score_phases": [score(es, er, b) + j for j in jitter]} for es, er in pairs]
+
+    calls = []
+
+    def blend_scores(sel, start_model, reverse_model):
+        calls.append((start_model, reverse_model, current(sel)))
+        rows = [{"blend_default": d, "blend_t1": t1, "blend_t2": t2, "score": score(start_model, reverse_model, (d, t1, t2)),
+                 "score_phases": [score(start_model, reverse_model, (d, t1, t2)) + j for j in jitter]}
+                for d, t1, t2 in cands]
+        now = current(sel)
+        ref = next(i for i, c in enumerate(cands) if c == now or (c[0] == "state" and now[0] == "state"))
+        return [rows[ref]] + rows[:ref] + rows[ref + 1:]
+
+    monkeypatch.setattr(Selection, "pair_scores", pair_scores)
+    monkeypatch.setattr(Selection, "blend_scores", blend_scores)
+    sel = object.__new__(Selection)
+    sel.blend = BlendConfig(default="state", t1=0.4, t2=0.6)
+
+    class Run:
+        def model(self, epoch):
+            return epoch
+
+    top, _, _ = sel.joint(Run(), Run(), [0, 1, 2, 5], [0, 1, 2])
+    assert (top["start_epochs"], top["reverse_epochs"]) == (2, 1)
+    assert (top["blend_default"], top["blend_t1"], top["blend_t2"]) == best_blend
+    # one blend set per (epochs, current blend), none scored twice: the time blend's pass 2 starts from a new blend
+    assert len(calls) == len(set(calls)) == (2 if best_blend[0] == "time" else 1)

@@ -294,6 +294,7 @@ class Selection:
         leaves the chosen blend in ``self.blend``."""
         es, er = max(start_epochs), max(reverse_epochs)
         seen: dict[tuple, dict[str, Any]] = {}  # (es, er, blend) -> row
+        blends_seen: dict[tuple, list[dict[str, Any]]] = {}  # (es, er, the current blend) -> blend_scores' rows
         epoch_rows: list[dict[str, Any]] = []
         blends: list[dict[str, Any]] = []
 
@@ -311,8 +312,11 @@ class Selection:
             es = choose(rows, [r["start_epochs"] for r in rows].index(es))["start_epochs"]
             rows = scored([(es, e) for e in reverse_epochs])
             er = choose(rows, [r["reverse_epochs"] for r in rows].index(er))["reverse_epochs"]
-            if tune_blend:
-                blends = self.blend_scores(start.model(es), reverse.model(er))
+            if tune_blend:  # a last pass that changes nothing meets the rows of the pass before
+                key = (es, er, self.blend.default, float(self.blend.t1), float(self.blend.t2))
+                if key not in blends_seen:
+                    blends_seen[key] = self.blend_scores(start.model(es), reverse.model(er))
+                blends = blends_seen[key]
                 chosen = choose(blends, 0)
                 self.blend = dataclasses.replace(self.blend, default=chosen["blend_default"], t1=chosen["blend_t1"],
                                                  t2=chosen["blend_t2"])

@@ -476,9 +476,9 @@ def test_joint_descends_to_the_scripted_optimum_and_scores_each_blend_set_once(m
 
     def blend_scores(sel, start_model, reverse_model):
         calls.append((start_model, reverse_model, current(sel)))
-        rows = [{"blend_default": d, "blend_t1": t1, "blend_t2": t2, "score": score(start_model, reverse_model, (d, t1, t2)),
-                 "score_phases": [score(start_model, reverse_model, (d, t1, t2)) + j for j in jitter]}
-                for d, t1, t2 in cands]
+        values = [score(start_model, reverse_model, c) for c in cands]
+        rows = [{"blend_default": d, "blend_t1": t1, "blend_t2": t2, "score": x, "score_phases": [x + j for j in jitter]}
+                for (d, t1, t2), x in zip(cands, values)]
         now = current(sel)
         ref = next(i for i, c in enumerate(cands) if c == now or (c[0] == "state" and now[0] == "state"))
         return [rows[ref]] + rows[:ref] + rows[ref + 1:]

@@ -323,7 +323,8 @@ def tracking_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict
     force = torch.randn(shape, generator=gen, dtype=torch.float64)
     tangents = torch.randn((cfg.tracking_directions, *shape), generator=gen, dtype=torch.float64)
     k = _loop_constants(loop)
-    passes = {"tracking_jvp_dual": lambda z: _loop_response(k, z), "tracking_jvp_linear": lambda z: loop_sensitivity(loop, z)}
+    passes = {"tracking_jvp_dual": lambda z: _loop_response(k, z),
+              "tracking_jvp_linear": lambda z: loop_sensitivity(loop, z)}
     out, times = {}, {name: [] for name in passes}
     print(f"tracking Jacobian: {cfg.tracking_directions} tangents x {shape[0]} x {shape[1]} samples, dual numbers "
           f"and the linear operation, {cfg.tracking_repeats} runs each", flush=True)
@@ -336,7 +337,8 @@ def tracking_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict
         for name in passes:
             times[name] += _timed(lambda: run(name), 1)
     diff = float((out["tracking_jvp_dual"] - out["tracking_jvp_linear"]).abs().max())
-    sizes = {"tracking_commands": shape[0], "tracking_samples": shape[1], "tracking_directions": cfg.tracking_directions}
+    sizes = {"tracking_commands": shape[0], "tracking_samples": shape[1],
+             "tracking_directions": cfg.tracking_directions}
     return {name: _summary(t) for name, t in times.items()}, sizes, {"tracking_jvp_max_abs_diff": diff}
 
 

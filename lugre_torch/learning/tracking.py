@@ -76,6 +76,8 @@ def _loop_response(k: tuple, force: Tensor) -> Tensor:
 
 
 def _loop_constants(loop: Loop) -> tuple:
+    """The constants of ``_loop_response``: the gains, the nominal plant's J (kg), B (N s/m), its exact one-sample
+    discretization a, b, cx, and whether the loop reads the true state instead of the alpha-beta filter."""
     c = loop.controller_vector()
     kp, ki, kx, alpha, beta = (float(c[i]) for i in (L.C_KP, L.C_KI, L.C_KX, L.C_ALPHA, L.C_BETA))
     J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt

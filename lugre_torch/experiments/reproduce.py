@@ -159,6 +159,11 @@ class ReproduceConfig:
 # ----------------------------------------------------------------------------------------------
 # training with snapshots
 # ----------------------------------------------------------------------------------------------
+def _cpu_state(model: LuGreMBNN) -> dict:
+    """A copy of ``model``'s weights on the CPU (a snapshot that later training steps leave as it is)."""
+    return {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+
+
 @dataclass
 class Trained:
     """One network's training run: its result, its run directory and its weights at the wanted epochs."""
@@ -198,7 +203,7 @@ def train_network(cfg: TrainConfig, out: Path, records: tuple[Records, Records],
 
     def snapshot(epoch: int, model: LuGreMBNN) -> None:
         if epoch in keep:
-            states[epoch] = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+            states[epoch] = _cpu_state(model)
 
     code, result = train_run(cfg, out, records=records, snapshot=snapshot, initial=initial)
     if code:
@@ -369,7 +374,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
     blend = cfg.blend
     inputs = None  # the 'mbnn_inputs' pair, when cfg.inputs_variant() names one
     if not cfg.selection.enabled:
-        if cfg.training.rounds or cfg.training.tracking_rounds:
+        if cfg.training.any_rounds:
             print(f"(training.rounds = {cfg.training.rounds}, tracking_rounds = {cfg.training.tracking_rounds} not "
                   "run: rounds are kept on the validation score, and selection.enabled=false)")
         trained = {}
@@ -377,7 +382,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
             region = cfg.start_region if name == "start" else cfg.reverse_region
             print(f"== training the '{name}' network -> {out / f'train_{name}'}")
             run = train_network(cfg.train_config(region), out / f"train_{name}", records[name], keep=set())
-            run.states[run.result.epochs] = {k: v.detach().cpu().clone() for k, v in run.result.model.state_dict().items()}
+            run.states[run.result.epochs] = _cpu_state(run.result.model)
             trained[name] = run
         epochs = {name: trained[name].result.epochs for name in REGIONS}
         times["training_s"] = time.time() - t0 - times["recording_s"]
@@ -473,7 +478,7 @@ def _main(cfg: ReproduceConfig, out: Path) -> int:
         score = {"score": top["score"], "score_phases": top["score_phases"]}
         # stage 4: rounds of learning from compensated records
         kept_round = 0
-        if cfg.training.rounds or cfg.training.tracking_rounds:
+        if cfg.training.any_rounds:
             t1 = time.time()
             trained, epochs, kept_round, score = _rounds(cfg, chooser, loop, records, trained, epochs, lead, out,
                                                          score)
@@ -659,7 +664,7 @@ def _tracking_round(cfg, chooser: Selection, loop, current: dict, rows: list, ke
 
     def snapshot(k: int, m: LuGreMBNN) -> None:
         if k in steps:
-            states[k] = {key: v.detach().cpu().clone() for key, v in m.state_dict().items()}
+            states[k] = _cpu_state(m)
 
     hist = fit_tracking(model, loop, rec, max(steps), rc.tracking_window_s, snapshot, heldout=held)
     run_dir = out / "train_start"
@@ -721,8 +726,7 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
         print(f"== mbnn_inputs ({', '.join(cfg.inputs_variant())}): training the '{name}' network -> {sub}")
         runs[name] = train_network(tc, sub, records[name], keep, previous=previous)
         if not keep:
-            runs[name].states[runs[name].result.epochs] = {k: v.detach().cpu().clone()
-                                                            for k, v in runs[name].result.model.state_dict().items()}
+            runs[name].states[runs[name].result.epochs] = _cpu_state(runs[name].result.model)
     if not sel.enabled:
         return {"trained": runs, "epochs": {name: runs[name].result.epochs for name in REGIONS}, "blend": blend,
                 "rounds": 0, "score": None, "score_phases": None}
@@ -731,7 +735,7 @@ def _inputs_variant(cfg: ReproduceConfig, records, lead: float, blend: BlendConf
     chooser.scores["inputs_epochs"], chooser.scores["inputs_blend"] = pairs, rows
     epochs = {"start": top["start_epochs"], "reverse": top["reverse_epochs"]}
     score, kept = {"score": top["score"], "score_phases": top["score_phases"]}, 0
-    if cfg.training.rounds or cfg.training.tracking_rounds:
+    if cfg.training.any_rounds:
         runs, epochs, kept, score = _rounds(variant, chooser, loop, records, runs, epochs, lead, out, score,
                                             sub="inputs_")
     return {"trained": runs, "epochs": epochs, "blend": chooser.blend, "rounds": kept, "score": score["score"],

@@ -168,6 +168,11 @@ class RoundsConfig:
     tracking_steps: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 5])
     tracking_window_s: float = 0.5
 
+    @property
+    def any_rounds(self) -> bool:
+        """True when a round of either kind is to run (eq 25's or the tracking error's)."""
+        return bool(self.rounds or self.tracking_rounds)
+
     def validate(self, path: str = "training") -> "RoundsConfig":
         require(isinstance(self.rounds, int) and self.rounds >= 0, f"{path}.rounds", ">= 0 (0: no rounds)",
                 self.rounds)

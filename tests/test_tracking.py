@@ -1,6 +1,7 @@
-"""The tracking objective of ``training.tracking_rounds`` (learning.tracking): its linear loop against the sampled
-loop's state matrix (``Loop.sampled_loop_matrix``, built separately for the stability check), its Jacobian against
-central differences, and the Levenberg-Marquardt fit."""
+"""The tracking objective of ``training.tracking_rounds`` (learning.tracking): its linear loop's recurrence against the
+sampled loop's state matrix (``Loop.sampled_loop_matrix``, the stability check's, built from the same constants
+``Loop.sampled_loop`` and checked against the plant's own map in test_closed_loop), its Jacobian against central
+differences, and the Levenberg-Marquardt fit."""
 from __future__ import annotations
 
 import copy

@@ -316,13 +316,13 @@ def tracking_timings(cfg: BenchmarkConfig, loop: Loop) -> tuple[dict, dict, dict
     """Raw timings (s) of the tracking Jacobian's loop pass, by dual numbers and by the linear operation."""
     import torch
 
-    from ..learning.tracking import _loop_constants, _loop_response, loop_sensitivity
+    from ..learning.tracking import _loop_response, loop_sensitivity
 
     gen = torch.Generator().manual_seed(cfg.seed)
     shape = (cfg.train_commands, cfg.tracking_samples)
     force = torch.randn(shape, generator=gen, dtype=torch.float64)
     tangents = torch.randn((cfg.tracking_directions, *shape), generator=gen, dtype=torch.float64)
-    k = _loop_constants(loop)
+    k = loop.sampled_loop()
     passes = {"tracking_jvp_dual": lambda z: _loop_response(k, z),
               "tracking_jvp_linear": lambda z: loop_sensitivity(loop, z)}
     out, times = {}, {name: [] for name in passes}

@@ -24,8 +24,7 @@ import numpy as np
 import torch
 
 from ..errors import require
-from ..physics import layout as L
-from ..physics.loop import Compensator, Loop, MBNNArrays
+from ..physics.loop import Compensator, Loop, MBNNArrays, SampledLoop
 from .mbnn import LuGreMBNN, coefficient_jacobian, previous
 from .optim import LevenbergMarquardt
 from .records import RegionConfig, run_commands
@@ -55,14 +54,14 @@ def tracking_records(loop: Loop, region: RegionConfig, compensator: Compensator,
                            f64(1.0 - res.blend), f64(res.v))
 
 
-def _loop_response(k: tuple, force: Tensor) -> Tensor:
+def _loop_response(k: SampledLoop, force: Tensor) -> Tensor:
     """The sampled loop's recurrence of ``loop_sensitivity`` on ``force`` (..., n), with its constants ``k``
-    (``_loop_constants``)."""
-    kp, ki, kx, alpha, beta, J, B, dt, a, b, cx, true_estimate = k
+    (``Loop.sampled_loop``)."""
+    kp, ki, kx, alpha, beta, B, dt, a, b, cx = k.kp, k.ki, k.kx, k.alpha, k.beta, k.B, k.dt, k.a, k.b, k.cx
     x = v = xh = vh = integ = torch.zeros_like(force[..., 0])
     out = []
     for i in range(force.shape[-1]):
-        if true_estimate:
+        if k.true_estimate:
             xh, vh = x, v
         elif i:
             xp = xh + dt * vh
@@ -73,16 +72,6 @@ def _loop_response(k: tuple, force: Tensor) -> Tensor:
         u = kp * e + integ + force[..., i]
         x, v = x + cx * v + (dt - cx) / B * u, a * v + b * u
     return torch.stack(out, -1)
-
-
-def _loop_constants(loop: Loop) -> tuple:
-    """The constants of ``_loop_response``: the gains, the nominal plant's J (kg), B (N s/m), its exact one-sample
-    discretization a, b, cx, and whether the loop reads the true state instead of the alpha-beta filter."""
-    c = loop.controller_vector()
-    kp, ki, kx, alpha, beta = (float(c[i]) for i in (L.C_KP, L.C_KI, L.C_KX, L.C_ALPHA, L.C_BETA))
-    J, B, dt = loop.nominal.J, loop.nominal.B, loop.dt
-    a = float(np.exp(-B * dt / J))
-    return kp, ki, kx, alpha, beta, J, B, dt, a, (1.0 - a) / B, J / B * (1.0 - a), bool(c[L.C_ESTIMATOR] <= 0.5)
 
 
 class _LoopSensitivity(torch.autograd.Function):
@@ -114,7 +103,7 @@ def loop_sensitivity(loop: Loop, force: Tensor) -> Tensor:
     plant input, from rest: the loop of ``Loop.sampled_loop_matrix`` with the force added to u over each sample
     (its state s[k] = (x_k, v_k, xh_{k-1}, vh_{k-1}, I_{k-1}); the output vh_k, zero at k = 0 as the filter starts).
     Linear in ``force``; differentiable forward (jvp, vmap) and backward."""
-    return _LoopSensitivity.apply(force, _loop_constants(loop))
+    return _LoopSensitivity.apply(force, loop.sampled_loop())
 
 
 def _window(loop: Loop, window_s: float, n_samples: int) -> int:

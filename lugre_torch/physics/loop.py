@@ -25,6 +25,26 @@ from .plant import check_steps, plant_vector
 from .sensors import Sensors, alpha_beta_gains
 
 
+@dataclass(frozen=True)
+class SampledLoop:
+    """The sampled loop's constants on the nominal plant 1/(Js+B) held over each sample (``Loop.sampled_loop``):
+    the gains Kp (N s/m), Ki (N/m), Kx (1/s), the alpha-beta filter's alpha, beta, J (kg), B (N s/m), dt (s), and
+    the exact one-sample discretization v' = a v + b u, x' = x + cx v + (dt - cx) / B u."""
+
+    kp: float
+    ki: float
+    kx: float
+    alpha: float
+    beta: float
+    J: float
+    B: float
+    dt: float
+    a: float  # exp(-B dt / J)
+    b: float  # (1 - a) / B, m/s per N
+    cx: float  # J / B (1 - a), s
+    true_estimate: bool  # the loop reads the true x, v instead of the alpha-beta filter
+
+
 @dataclass
 class Controller:
     """PI velocity loop designed on the nominal plant 1/(Js+B), optional P position loop.
@@ -243,6 +263,15 @@ class Loop:
             poles = np.delete(poles, int(np.argmin(np.abs(poles - 1.0))))
         return float(np.abs(poles).max())
 
+    def sampled_loop(self) -> "SampledLoop":
+        """The constants of the sampled loop on the nominal plant without friction (``SampledLoop``)."""
+        c = self.controller_vector()
+        kp, ki, kx, alpha, beta = (float(c[i]) for i in (L.C_KP, L.C_KI, L.C_KX, L.C_ALPHA, L.C_BETA))
+        J, B, dt = self.nominal.J, self.nominal.B, self.dt
+        a = math.exp(-B * dt / J)
+        return SampledLoop(kp, ki, kx, alpha, beta, J, B, dt, a, (1.0 - a) / B, J / B * (1.0 - a),
+                           bool(c[L.C_ESTIMATOR] <= 0.5))
+
     def sampled_loop_matrix(self) -> np.ndarray:
         """A of the sampled loop on the nominal plant without friction: s[k+1] = A s[k], zero command.
 
@@ -252,22 +281,19 @@ class Loop:
         the sample, then the exact ZOH of J v' = u - B v. With estimator 'true', xh_k = x_k and vh_k = v_k.
         The loop is stable iff every eigenvalue lies inside the unit circle.
         """
-        c = self.controller_vector()
-        kp, ki, kx, alpha, beta = c[L.C_KP], c[L.C_KI], c[L.C_KX], c[L.C_ALPHA], c[L.C_BETA]
-        J, B, dt = self.nominal.J, self.nominal.B, self.dt
-        a = math.exp(-B * dt / J)
-        b, cx = (1.0 - a) / B, J / B * (1.0 - a)  # v' = a v + b u; x' = x + cx v + (dt - cx) / B u
+        k = self.sampled_loop()
+        alpha, beta, dt, B, cx = k.alpha, k.beta, k.dt, k.B, k.cx
         # rows: xh_k, vh_k as combinations of s[k]
-        if c[L.C_ESTIMATOR] > 0.5:
+        if not k.true_estimate:
             xh = np.array([alpha, 0.0, 1.0 - alpha, (1.0 - alpha) * dt, 0.0])
             vh = np.array([beta / dt, 0.0, -beta / dt, 1.0 - beta, 0.0])
         else:
             xh, vh = np.array([1.0, 0, 0, 0, 0]), np.array([0, 1.0, 0, 0, 0])
-        e = -kx * xh - vh
-        integ = np.array([0, 0, 0, 0, 1.0]) + ki * dt * e
-        u = kp * e + integ
+        e = -k.kx * xh - vh
+        integ = np.array([0, 0, 0, 0, 1.0]) + k.ki * dt * e
+        u = k.kp * e + integ
         x_next = np.array([1.0, cx, 0, 0, 0]) + (dt - cx) / B * u
-        v_next = np.array([0, a, 0, 0, 0]) + b * u
+        v_next = np.array([0, k.a, 0, 0, 0]) + k.b * u
         return np.stack([x_next, v_next, xh, vh, integ])
 
     def controller_vector(self) -> np.ndarray:

@@ -4,6 +4,7 @@
     python docs/thresholds.py start_phases [K]                       # the default start region's phase-mean cost
     python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
+    python docs/thresholds.py reverse_true_lugre [K]                  # region=reverse: the plant's own LuGre's cost
     python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
     python docs/thresholds.py reverse_spread_phases SEED P OUT_DIR   # train.py region=reverse, records at P phases
     python docs/thresholds.py round_records RUN_DIR [EPOCHS]  # docs/results.md: a realistic run's start nets
@@ -152,6 +153,64 @@ def reverse_prior_phases(k: int, overrides: list[str]) -> None:
         print(f"phase {frac:.4f} counts: initial cost {vals[-1]:.5f}", flush=True)
     m, h = mean_ci95(vals)
     print(f"{integ}: initial cost over {k} phases {m:.5f} +- {h:.5f} (min {min(vals):.5f}, max {max(vals):.5f})")
+
+
+def reverse_true_lugre(k: int) -> None:
+    """region=reverse's records at K encoder phases: eq 25's cost of the plant's own LuGre (its true parameters and
+    J, B; the analytic coefficient functions, eqs 13-17, read on v_meas advanced by the model's input lead and by
+    none) beside the re-identified prior's, each phase's own records and identification, as train.py at that
+    phase. The true model is what a learner of the right family, with nothing left to identify, would score. At the
+    first phase it also prints the true LuGre's cost with its sigma1 scaled, and the identified parameters."""
+    from lugre_torch.experiments.compensate import PhaseConfig
+    from lugre_torch.learning.fit import TrainConfig, build_model, training_plant
+    from lugre_torch.learning.mbnn import lead_velocity, previous
+    from lugre_torch.learning.objective import _coefficient_residuals, cost
+    from lugre_torch.learning.records import RegionConfig, record
+    from lugre_torch.physics.friction import bilinear_coefficients
+    from lugre_torch.physics.metrics import mean_ci95, paired
+
+    torch.set_num_threads(1)
+    cfg = TrainConfig(region=RegionConfig.preset("reverse"), tensorboard=False)
+    true, T = cfg.plant.simulated_stage, cfg.plant.dt
+    names = ("prior", "true LuGre, lead 0", f"true LuGre, lead {cfg.model.input_lead:g}")
+    out = {name: {"train": [], "heldout": []} for name in names}
+    for frac in PhaseConfig(count=k).fractions() if k > 1 else [0.0]:
+        sensors = replace(cfg.sensors, position_offset=float(frac) * cfg.sensors.blu)
+        c = replace(cfg, sensors=sensors)
+        lp = c.plant.loop(sensors, c.controller)
+        recs = {"train": record(lp, c.region), "heldout": record(lp, c.region, heldout=True)}
+        model, report = build_model(c, recs["train"])
+        nominal = training_plant(c, report)
+        with torch.no_grad():
+            for part, rec in recs.items():
+                out["prior"][part].append(float(cost(model, nominal, rec)))
+                for name, lead in zip(names[1:], (0.0, cfg.model.input_lead)):
+                    v = lead_velocity(rec.v_meas, lead)
+                    coeffs = bilinear_coefficients(v, previous(v), T, true.friction, c.region.stribeck)
+                    r = _coefficient_residuals(true, rec, T, lead)(*coeffs, true.friction.sigma1)
+                    out[name][part].append(float(0.5 * r.pow(2).mean()))
+        print(f"phase {frac:.4f} counts:", {n: round(out[n]["train"][-1], 5) for n in names}, flush=True)
+        if len(out["prior"]["train"]) == 1:  # the first phase: the cost against sigma1 alone
+            lead = cfg.model.input_lead
+            v = lead_velocity(recs["train"].v_meas, lead)
+            scan = {}
+            for scale in (0.9, 0.95, 1.0, 1.05, 1.1):
+                law = replace(true.friction, sigma1=true.friction.sigma1 * scale)
+                coeffs = bilinear_coefficients(v, previous(v), T, law, c.region.stribeck)
+                with torch.no_grad():
+                    r = _coefficient_residuals(true, recs["train"], T, lead)(*coeffs, law.sigma1)
+                scan[scale] = round(float(0.5 * r.pow(2).mean()), 5)
+            print(f"  true LuGre, lead {lead:g}, sigma1 x scale (training commands): {scan}; identified: "
+                  f"{report['identified']}", flush=True)
+    print(f"\n{k} encoder phases, eq 25's cost (mm/s)^2, mean +- 95 % half-width (threshold "
+          f"{cfg.region.threshold}):\n")
+    print("| commands | " + " | ".join(names) + " | true (lead 0) - prior, paired |")
+    print("|---|" + "---|" * (len(names) + 1))
+    for part in ("train", "heldout"):
+        cells = [f"{m:.5f} +- {h:.5f}" for m, h in (mean_ci95(out[n][part]) for n in names)]
+        md, hd = paired(out[names[1]][part], out["prior"][part])
+        print(f"| {part} | " + " | ".join(cells) + f" | {md:+.5f} +- {hd:.5f} |")
+    print("\nper phase:", json.dumps(out))
 
 
 def reverse_phases(k: int, a_dirs: list[str], b_dirs: list[str]) -> None:
@@ -315,6 +374,8 @@ def main() -> None:
         start_phases(int(sys.argv[2]) if len(sys.argv) > 2 else 8)
     elif sys.argv[1] == "reverse_prior_phases":
         reverse_prior_phases(int(sys.argv[2]), sys.argv[3:])
+    elif sys.argv[1] == "reverse_true_lugre":
+        reverse_true_lugre(int(sys.argv[2]) if len(sys.argv) > 2 else 8)
     elif sys.argv[1] == "reverse_phases":
         if "--" not in sys.argv[3:] or len(sys.argv) < 3 or not sys.argv[2].isdigit():
             raise SystemExit("usage: python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]")

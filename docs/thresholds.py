@@ -3,6 +3,7 @@
     python docs/thresholds.py curves OUT.png RUN_DIR [RUN_DIR ...]   # learning curves + table of train.py runs
     python docs/thresholds.py start_phases [K]                       # the default start region's phase-mean cost
     python docs/thresholds.py reverse_prior_phases K [method=fixed substeps=20]  # region=reverse's initial cost
+    python docs/thresholds.py reverse_length_round RUN_DIR D[,D...] OUT  # docs/results.md: a reversal round per length
     python docs/thresholds.py literal_init_fit [JOINT_ITERS]          # how closely plain nets hold a LuGre at init
     python docs/thresholds.py reverse_true_lugre [K]                  # region=reverse: the plant's own LuGre's cost
     python docs/thresholds.py reverse_phases K A_DIR [A_DIR ...] -- B_DIR [B_DIR ...]  # two sets of reversal runs
@@ -27,6 +28,13 @@ t-interval over the runs, and the paired difference B - A (run by run, each the 
 ``reverse_spread_phases`` trains train.py's reversal network (region=reverse, seed SEED) on the same 16 training
 commands, command i recorded at encoder phase (i mod P) / P counts instead of all at phase 0 (the held-out commands
 at phase 0, as train.py), and writes OUT_DIR/checkpoint.pt for ``reverse_phases``.
+
+``reverse_true_lugre`` scores the plant's own LuGre (true parameters, J and B) in eq 25 on region=reverse's records
+at K phases, beside the re-identified prior (its function's docstring has the details).
+
+``reverse_length_round`` (docs/results.md) gives the chosen reversal network of a ``reproduce.py plant=realistic``
+run one eq 25 round on reversal records of each length D, recorded with the chosen pair in the loop, and scores
+each snapshot with the chosen start network on reproduce's validation set.
 
 ``round_records`` (for docs/results.md's ``plant=realistic`` section) reads a ``python scripts/reproduce.py
 plant=realistic`` run directory: its inputs variant's start network before the round (inputs_train_start) and
@@ -344,6 +352,61 @@ def round_records(run: str, epochs: int = 0) -> None:
               f"{e['compensated'][0]:.4f} / {e['compensated'][1]:.4f} |")
 
 
+def reverse_length_round(run: str, durations: list[float], out: str) -> None:
+    """An eq 25 round for the chosen reversal network of a ``reproduce.py plant=realistic`` run on region=reverse's
+    commands of each duration D (s), recorded with the chosen pair in the loop (the chosen blend), 10 epochs of
+    Levenberg-Marquardt from that network (reproduce's budget for a network of the chosen settings); each snapshot
+    (1, 2, 3, 5, 10 epochs) is paired with the chosen start network and scored on reproduce's validation set, with
+    the paired difference to the chosen pair and its 95 % t-interval. The runs go to OUT/D<D>/."""
+    import dataclasses
+    import math
+    from types import SimpleNamespace
+
+    import numpy as np
+    from hydra import compose, initialize_config_dir
+    from scipy import stats
+
+    import lugre_torch as lt
+    from lugre_torch.cli.config import to_schema
+    from lugre_torch.cli.store import register
+    from lugre_torch.experiments.baselines import mbnn_compensator
+    from lugre_torch.experiments.reproduce import ReproduceConfig, Selection, _budget, train_network
+    from lugre_torch.learning.checkpoint import load_checkpoint
+    from lugre_torch.learning.mbnn import pair_arrays
+    from lugre_torch.learning.records import record
+
+    torch.set_num_threads(2)
+    register()  # the schemas compose() needs
+    d = Path(run)
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "configs"), version_base="1.3"):
+        cfg = to_schema(compose("reproduce", overrides=["plant=realistic"]), ReproduceConfig)
+    ch = json.loads((d / "results.json").read_text())["selection"]["chosen"]
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, inputs=ch["inputs"],
+                                                             identify_plant=ch["identify_plant"]))
+    start, reverse = lt.load_model(d / "selected_start.pt"), lt.load_model(d / "selected_reverse.pt")
+    init_report = load_checkpoint(d / "selected_reverse.pt")["history"].get("init_report", {})
+    blend = dataclasses.replace(cfg.blend, default=ch["blend_default"], t1=ch["blend_t1"], t2=ch["blend_t2"])
+    comp = mbnn_compensator("mbnn_state" if blend.default == "state" else "mbnn_time", blend, cfg.plant)
+    loop = cfg.plant.loop(cfg.sensors, cfg.controller)
+    validator = Selection(cfg).validator
+    score, phases = validator.scores({"chosen": (comp, pair_arrays(start, reverse))}, by_phase=True)
+    ref = np.array(phases["chosen"])
+    print(f"the chosen pair: {score['chosen']:.4f}", flush=True)
+    keep = [1, 2, 3, 5, 10]
+    for dur in durations:
+        region = dataclasses.replace(cfg.reverse_region, duration=dur)
+        arrays = pair_arrays(start, reverse)
+        recs = tuple(record(loop, region, heldout=h, compensator=comp, mbnn=arrays) for h in (False, True))
+        tc = _budget(dataclasses.replace(cfg, reverse_region=region), "reverse", ch["input_lead"], max(keep), False)
+        run_ = train_network(tc, Path(out) / f"D{dur:g}", recs, set(keep),
+                             initial=SimpleNamespace(model=reverse, init_report=init_report))
+        scores, phases = validator.scores({e: (comp, pair_arrays(start, run_.model(e))) for e in keep}, by_phase=True)
+        for e in keep:
+            diff = np.array(phases[e]) - ref
+            h = stats.t.ppf(0.975, diff.size - 1) * diff.std(ddof=1) / math.sqrt(diff.size)
+            print(f"D = {dur:g} s, epoch {e}: {scores[e]:.4f} ({diff.mean():+.4f} +- {h:.4f})", flush=True)
+
+
 def literal_init_fit(joint_iters: int) -> None:
     """The friction RMS (N) with which plain nets (model.residual=false) hold the analytic LuGre after
     ``fit_analytic``: nets of v alone (experiment=paper_literal) and with |v| (model.abs_input), 10 and 20
@@ -390,6 +453,11 @@ def main() -> None:
             raise SystemExit("usage: python docs/thresholds.py round_records RUN_DIR [EPOCHS] (RUN_DIR: a reproduce.py "
                              "plant=realistic run; EPOCHS >= 0)")
         round_records(sys.argv[2], int(sys.argv[3]) if len(sys.argv) == 4 else 0)
+    elif sys.argv[1] == "reverse_length_round":
+        if len(sys.argv) != 5:
+            raise SystemExit("usage: python docs/thresholds.py reverse_length_round RUN_DIR D[,D...] OUT_DIR (RUN_DIR: a "
+                             "reproduce.py plant=realistic run; D: reversal record lengths, s)")
+        reverse_length_round(sys.argv[2], [float(x) for x in sys.argv[3].split(",")], sys.argv[4])
     elif sys.argv[1] == "literal_init_fit":
         literal_init_fit(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
     else:

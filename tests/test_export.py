@@ -29,9 +29,10 @@ from lugre_torch.experiments.baselines import BlendParams, mbnn_compensator
 from lugre_torch.learning.checkpoint import load_model, save_checkpoint
 from lugre_torch.deploy import BLENDS, STEPS, StepSpec, c_header, c_source, onnx_model, single_arrays
 from lugre_torch.learning.fit import TrainConfig
-from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, pair_arrays
+from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, lead_velocity, pair_arrays, previous
 from lugre_torch.learning.records import RegionConfig
 from lugre_torch.physics.commands import make_command, time_grid
+from lugre_torch.physics.friction import bilinear_coefficients
 from lugre_torch.physics.loop import Compensator, Controller, PlantConfig, run_closed_loop
 from lugre_torch.physics.metrics import indices
 from lugre_torch.physics.params import LuGre
@@ -229,22 +230,58 @@ def test_c_step_equals_the_torch_step_and_the_compiled_loop(tmp_path, models, re
 @needs_onnx
 @needs_cc
 def test_diverging_networks_restart_and_clip_as_in_the_compiled_loop(tmp_path, models):
-    """varphi corrections 1e4x: the estimates hit the clip and both z recurrences overflow (torch: non-finite)."""
+    """The start network's phi corrections 1e4x: its estimates hit the clip. The reversal network's theta and phi
+    corrections 1e300x: its T_f = phi z overflows (torch: non-finite), so the loop restarts it."""
     wild = tuple(copy.deepcopy(m) for m in models)
     with torch.no_grad():
-        for m in wild:
-            m.varphi_nn.output_layer.weight.mul_(1e4)
+        wild[0].phi_nn.output_layer.weight.mul_(1e4)
+        wild[1].theta_nn.output_layer.weight.mul_(1e300)
+        wild[1].phi_nn.output_layer.weight.mul_(1e300)
     spec = spec_for(wild, "time")
     t = time_grid(1.5, PLANT.dt)
     cmd = make_command("sin_2pi", t)
     res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
     vm, comp = res.v_meas[0], res.compensation[0]
     with torch.no_grad():
-        z_rev = wild[1](torch.tensor(vm), method="step")[1].numpy()
-    assert not np.isfinite(z_rev).all()  # so the loop restarted the network
+        tf_rev = wild[1](torch.tensor(vm), method="step")[0].numpy()
+    assert not np.isfinite(tf_rev).all()  # so the loop restarted the network
     assert (np.abs(comp) == spec.compensator.estimate_limit).sum() > 100  # and clipped
     f = CStep(c_header(spec), c_source(spec), tmp_path).run(vm, res.t)
     assert rel_err(f, comp) < 1e-14
+    assert rel_err(onnx_run(onnx_model(spec).SerializeToString(), "time", vm, res.t), comp) < 1e-9
+
+
+@needs_cc
+@needs_onnx
+def test_varphi_below_eq_16s_bound_is_clipped_alike_and_keeps_z_bounded(tmp_path, models):
+    """varphi corrections of -10 put varphi far below -1: unclipped, z would grow tenfold a sample, flipping sign.
+    Every twin clips it at eq 16's lower bound -1, so z stays within |z(k)| <= sum_j<=k |theta (v_j + v_{j-1})|, no
+    network restarts, and the compiled loop, C and ONNX give the torch step's force."""
+    wild = tuple(copy.deepcopy(m) for m in models)
+    with torch.no_grad():
+        for m in wild:
+            m.varphi_nn.output_layer.bias.fill_(-10.0)
+    spec = spec_for(wild, "time")
+    t = time_grid(1.5, PLANT.dt)
+    cmd = make_command("sin_2pi", t)
+    res = run_closed_loop(loop(), cmd.v, cmd.a, cmd.x, [spec.compensator], spec.arrays)
+    vm, comp = res.v_meas[0], res.compensation[0]
+    friction = []
+    for m in wild:
+        with torch.no_grad():
+            vi = lead_velocity(torch.tensor(vm), m.cfg.input_lead)
+            vp = previous(vi)
+            theta, varphi, _ = m._coefficients(vi, vp)
+            unclipped = m.varphi_nn(torch.stack([vi, vp], -1))
+            if m.cfg.residual:
+                unclipped = unclipped + bilinear_coefficients(vi, vp, m.T, m.prior_lugre(), m.stribeck)[1]
+            tf, z = (x.numpy() for x in m(torch.tensor(vm), method="step"))
+        assert float(unclipped.max()) < -5.0 and float(varphi.min()) == -1.0 == float(varphi.max())
+        assert np.all(np.abs(z) <= np.cumsum(np.abs((theta * (vi + vp)).numpy())) * (1 + 1e-12))
+        friction.append(tf)
+    ref = torch_force("time", friction, (vm, res.t), spec)
+    assert np.isfinite(comp).all() and rel_err(comp, ref) < 1e-9
+    assert rel_err(CStep(c_header(spec), c_source(spec), tmp_path).run(vm, res.t), comp) < 1e-12
     assert rel_err(onnx_run(onnx_model(spec).SerializeToString(), "time", vm, res.t), comp) < 1e-9
 
 

@@ -88,6 +88,7 @@ def test_folds_pick_the_candidate_with_the_true_friction_law_and_evaluate_record
     assert metrics["inputs"] == ["ripple"]  # the retrained checkpoint is the chosen candidate's
     assert sel["retrain"]["epochs"] == right["selected_epoch"]
     ck = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert len(ck["history"]["cost"]) == max(right["selected_epoch"], 1)  # the retrain runs exactly the chosen epochs
     assert ck["history"].get("selected_epoch", 0) == right["selected_epoch"] or right["selected_epoch"] == 0
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
     proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={run_dir / 'checkpoint.pt'}",

@@ -655,9 +655,13 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
     v_ref = 0.035 * np.sin(2 * math.pi * 2.0 * t)  # breaks away, slides, reverses
     a_ref = 0.035 * 2 * math.pi * 2.0 * np.cos(2 * math.pi * 2.0 * t)
     x_ref = 0.035 / (2 * math.pi * 2.0) * (1 - np.cos(2 * math.pi * 2.0 * t))
-    comps = [Compensator("mbnn_start"), Compensator("mbnn_reverse")]
-    # the nets' small random corrections need not make a stable loop: this compares arithmetic, so no divergence stop
-    # (and equal sub-steps: a diverging loop would need an ever finer error-controlled integration)
+    # the nets' small random corrections need not make a stable loop (the reversal network alone from rest runs
+    # away): this compares arithmetic, so no divergence stop (and equal sub-steps: a diverging loop would need an ever
+    # finer error-controlled integration); the estimates clipped at 3 Fs (the compensator's estimate_limit, the
+    # blend's default) keep the runaway finite; the clip acts on the output only, so each unclipped sample still
+    # checks the whole recurrence up to it
+    lim = 3.0 * drifted_table1().friction.Fs
+    comps = [Compensator("mbnn_start", estimate_limit=lim), Compensator("mbnn_reverse", estimate_limit=lim)]
     arith = dataclasses.replace(loop, divergence_factor=1e300, integrator=IntegratorConfig.fixed(20))
     res = run_closed_loop(arith, np.stack([v_ref] * 2), np.stack([a_ref] * 2), np.stack([x_ref] * 2),
                                   comps, arr)
@@ -672,7 +676,8 @@ def test_closed_loop_equals_the_torch_sensing_and_model(lead, inputs, loop, nomi
             if inputs:  # the extra inputs change the estimate (by more than rounding)
                 plain, _ = model._friction_of(model._prepare(vt, previous(vt), torch.zeros(len(vm), model.cfg.n_extra, dtype=F64)))
                 assert np.abs(plain.numpy() - f.numpy()).max() > 0.1  # N
-        np.testing.assert_allclose(res.compensation[row], f.numpy(), rtol=0, atol=1e-9 * np.abs(f.numpy()).max())
+        f_clip = np.clip(f.numpy(), -lim, lim)
+        np.testing.assert_allclose(res.compensation[row], f_clip, rtol=0, atol=1e-9 * np.abs(f_clip).max())
         np.testing.assert_allclose(f_lead.numpy(), f.numpy(), rtol=0, atol=1e-12 * np.abs(f.numpy()).max())
     if lead:  # the lead changes the estimate (by more than rounding)
         with torch.no_grad():

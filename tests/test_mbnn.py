@@ -359,6 +359,7 @@ def paper_dTf_dw(model: LuGreMBNN, v: float, v_prev: float, z_prev: float):
       net 3 (phi):    dT_f/dLW3_j = p_n3 out3 S3_j, dIW3_j: p_n3 out3 LW3_j S3'_j u_n3/in3,
                       dbo_n3: p_n3 out3, dbi_j: p_n3 out3 LW3_j S3'_j          (eqs 34-37)
       sigma_f = sigma1_nominal * gain: dT_f/dgain = sigma1_nominal v_k.
+    Where the varphi net's output lies below -1 the code clips it (eq 16's lower bound), and its chain is zero.
     Returns ({parameter name: array of its shape}, T_f, z(k)).
     """
     def features(u, sin, net):  # the net's input: u / in_scale, and |u / in_scale| with abs_input
@@ -378,6 +379,8 @@ def paper_dTf_dw(model: LuGreMBNN, v: float, v_prev: float, z_prev: float):
     y2, S2, dS2 = forward(n2, u2, model.varphi_nn)
     y3, S3, dS3 = forward(n3, u3, model.phi_nn)
     p1, p2 = v + v_prev, z_prev
+    clipped = y2 < -1.0  # the code keeps varphi at or above eq 16's lower bound; its chain is zero where clipped
+    y2 = max(-1.0, y2)
     z = y2 * p2 + y1 * p1  # SN, eq 15
     p3 = z
     sigma1 = float(model.sigma1)
@@ -385,7 +388,7 @@ def paper_dTf_dw(model: LuGreMBNN, v: float, v_prev: float, z_prev: float):
     out = {}
     for key, (IW, bi, LW, bo, sin, sout, c), u, S, dS, outer in (
         ("theta_nn", n1, u1, S1, dS1, y3 * p1),
-        ("varphi_nn", n2, u2, S2, dS2, y3 * p2),
+        ("varphi_nn", n2, u2, S2, dS2, 0.0 if clipped else y3 * p2),
         ("phi_nn", n3, u3, S3, dS3, p3),
     ):
         x = features(u, sin, getattr(model, key))
@@ -434,7 +437,8 @@ def test_single_step_gradients_equal_paper_eqs_26_37(point, init, fitted):
     for name, g in zip(names, grads):
         r = ref[name]
         assert g.shape == r.shape, name
-        err = float(np.max(np.abs(g.numpy() - r))) / float(np.max(np.abs(r)))
+        scale = float(np.max(np.abs(r)))  # 0 for the varphi net where its output is clipped: g must be 0 too
+        err = float(np.max(np.abs(g.numpy() - r))) / scale if scale else float(np.max(np.abs(g.numpy())))
         assert err <= 1e-12, (name, err)
 
 

@@ -191,14 +191,14 @@ def test_a_failed_job_is_reported_and_the_others_run(tmp_path, launcher):
 
 @pytest.mark.slow
 def test_a_diverged_job_is_reported_with_its_exit_status(tmp_path):
-    """A job that stops with a non-zero status of its own (a training whose cost went NaN: exit 3) is reported
+    """A job that stops with a non-zero status of its own (a training whose cost overflowed: exit 3) is reported
     like a refused one, with the line it printed; the next job still trains; the sweep exits 3."""
     out = tmp_path / "sweep"
-    proc = run("train.py", "-m", "optim.lr=1e6,1e-3", "region=start", "optim=sgd", "optim.grad_clip=0",
+    proc = run("train.py", "-m", "optim.lr=1e100,1e-3", "region=start", "optim=sgd", "optim.grad_clip=0",
                "region.max_epochs=1", *TINY_TRAIN, f"hydra.sweep.dir={out}", check=False)
     assert proc.returncode == 3 and "Traceback" not in proc.stderr, proc.stderr
     last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith("error: sweep: 1 job(s) failed: job 0 (optim.lr=1000000.0 ") and \
+    assert last.startswith("error: sweep: 1 job(s) failed: job 0 (optim.lr=1e+100 ") and \
         ": training diverged at epoch 1" in last, last
     assert json.loads((out / "0" / "error.json").read_text())["code"] == 3 and not (out / "0" / "metrics.json").exists()
     assert json.loads((out / "1" / "metrics.json").read_text())["epochs"] == 1

@@ -240,6 +240,7 @@ static double lm_mbnn(const double W1[3][{H}][{NC}], const double b1[3][{H}], co
         varphi += (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
         phi += pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
     }}
+    if (varphi < -1.0) varphi = -1.0;  /* eq 16's lower bound: below it z would grow, flipping sign each sample */
     zn = varphi * *z + theta * (v + v_prev);
     f = phi * zn + sigma1 * v;
 {add_line}    if (!isfinite(zn) || !isfinite(f)) {{

@@ -129,6 +129,7 @@ def _onnx_networks(g: _Graph, spec: StepSpec) -> tuple[str, str]:
     analytic = op("Mul", op("Concat", op("Div", const("half_t", col(half_t)), den), op("Div", op("Sub", one, r_p), den),
                             a_phi, axis=1), const("prior_on", col(on.astype(float))))
     theta, varphi, phi = split(op("Add", net, analytic), 3)  # (M, 1) each
+    varphi = op("Max", varphi, const("varphi_min", -1.0))  # eq 16's lower bound: below it z would grow, flipping sign
     zn = op("Add", op("Mul", varphi, op("Unsqueeze", "z", iconst("axes1", [1]))), op("Mul", theta, op("Add", vi, vp)))
     f = op("Add", op("Mul", phi, zn), op("Mul", const("sigma1", col(a.sigma1[slots])), vi))
     if E:  # + a_nn(F): a_scale (aw2 . tanh(a_c (aW1 F + ab1)) / a_c + ab2 + alin . F), zero for a network without

@@ -9,6 +9,7 @@ compensator kinds mbnn_start, mbnn_reverse, mbnn_time and mbnn_state:
     v_i(k)    = v_meas(k) + lead (v_meas(k) - v_meas(k-1))        the nets' input (model.input_lead)
     v_i(k-1)  = v_meas(k-1) + lead (v_meas(k-1) - v_meas(k-2))    v_meas(-1) = v_meas(-2) = v_meas(0)
     theta, varphi, phi = nets (eqs 18-20, activation eq 41) [+ eqs 17, 16, 14 of the prior]
+    varphi    = max(-1, varphi)                                   eq 16's lower bound
     z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))            eq 15, m
     T_f(k) = phi z(k) + sigma1 v_i(k)                             eqs 13/24, N
     a non-finite z or T_f restarts that network at z = 0, T_f = 0
@@ -228,6 +229,7 @@ def _comment(spec: StepSpec, title: str) -> str:
         "    g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta) (Fc without Stribeck), h = T/2,",
         "    den = 1 + h sigma0 |v_i(k)| / g(v_i(k)),  theta += h / den,",
         "    varphi += (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,  phi += sigma0 (1 - sigma1 |v_i(k)| / g(v_i(k)))",
+        "  varphi = max(-1, varphi) (eq 16's lower bound: below it z would grow, flipping sign each sample)",
         "  z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))                              eq 15, m",
         "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
         "  a non-finite z(k) or T_f(k) restarts that network: z = 0, T_f = 0",

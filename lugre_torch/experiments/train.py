@@ -241,7 +241,8 @@ def train_candidates_folds(candidates: list[TrainConfig], out: Path, cfg_dict: d
     t0 = time.time()
     d = out / "candidates" / str(i)
     d.mkdir(parents=True, exist_ok=True)
-    c_re = replace(c, region=replace(c.region, max_epochs=max(epochs, 1)))
+    n = max(epochs, 1)  # exactly the chosen epochs: neither the plateau nor the threshold stops the retrain earlier
+    c_re = replace(c, region=replace(c.region, max_epochs=n, min_epochs=n))
     result = fit(c_re, d, {**cfg_dict, "model": {**cfg_dict.get("model", {}), **asdict(c.model)},
                            "region": {**cfg_dict.get("region", {}), "max_epochs": c_re.region.max_epochs},
                            "data": {**cfg_dict.get("data", {}), "anchors": c.data.anchors}},

@@ -7,7 +7,10 @@ bilinear-discretized LuGre model:
     phi_nn(v_k)              ~ eq 14,   r hidden neurons
 and the bristle state and friction follow eqs 15 and 13/24:
     z(k) = varphi_nn z(k-1) + theta_nn (v_k + v_{k-1}),
-    T_f(k) = phi_nn z(k) + sigma1 v_k.
+    T_f(k) = phi_nn z(k) + sigma1 v_k,
+with varphi kept at or above -1, eq 16's lower bound (for a(v) >= 0 the analytic function lies in (-1, 1]; a
+net below -1 makes z grow geometrically, flipping sign each sample, wherever the stage dwells at that speed).
+Every twin (the compiled loop, C, ONNX) clips it alike.
 With ``model.residual`` each net instead adds a learned correction to its
 analytic function for fixed LuGre parameters (the prior, a buffer).
 The input is the measured velocity (m/s). Each net has fixed input and
@@ -431,7 +434,14 @@ class LuGreMBNN(nn.Module):
         return NetInputs(v, v_prev, extra, features, prior)
 
     def _coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
-        """``_coefficients`` from prepared inputs: the three nets one by one, or as one stacked map on long ones."""
+        """``_coefficients`` from prepared inputs, varphi kept at or above -1 (eq 16's lower bound), as every twin
+        keeps it: below it z grows geometrically, flipping sign each sample, wherever the stage dwells at that speed.
+        The upper side (at rest the analytic varphi is 1) is left to training; ``friction_physicality`` checks it."""
+        theta, varphi, phi = self._unclipped_coefficients_of(inp)
+        return theta, varphi.clamp(min=-1.0), phi
+
+    def _unclipped_coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
+        """The nets (plus the prior): one by one, or as one stacked map on long records; varphi not yet clipped."""
         v, v_prev, f = inp.v, inp.v_prev, inp.extra
         if inp.features is None:
             coefs = (self.theta_nn(v.unsqueeze(-1), f), self.varphi_nn(torch.stack([v, v_prev], dim=-1), f),
@@ -779,7 +789,10 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}
     d_sigma1 = torch.zeros(P, *([1] * v.ndim), dtype=v.dtype, device=v.device)
     with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
-        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._coefficients(v, v_prev, f)))
+        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"),
+                           model._unclipped_coefficients_of(model._prepare(v, v_prev, f))))
+        inside = outputs["varphi_nn"] >= -1.0  # where the clip passes derivatives
+        outputs["varphi_nn"] = outputs["varphi_nn"].clamp(min=-1.0)
         if f is not None:
             outputs["a_nn"] = model.a_nn(f)
         net_jacobians = {key: getattr(model, key).weight_jacobians(*inputs[key]) for key in inputs}
@@ -793,6 +806,7 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         elif name == "sigma1_gain":
             d_sigma1[offset] = model.sigma1_nominal
         offset += k
+    tangents["varphi_nn"] = tangents["varphi_nn"] * inside
     primals = tuple(outputs[n] for n in ("theta_nn", "varphi_nn", "phi_nn"))
     primals = primals + (model.sigma1.detach().reshape([1] * v.ndim),)
     dirs = (tangents["theta_nn"], tangents["varphi_nn"], tangents["phi_nn"], d_sigma1)

@@ -316,6 +316,8 @@ def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
         theta += a_theta
         varphi += a_varphi
         phi += a_phi
+    if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
+        varphi = -1.0
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v, z
 
@@ -387,6 +389,8 @@ def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, a
         theta += a_theta
         varphi += a_varphi
         phi += a_phi
+    if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
+        varphi = -1.0
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v + additive_force(aW1, ab1, aw2, ab2, alin, ascale, f), z
 

@@ -68,6 +68,9 @@ def scaled_tanh(x: Tensor, c: float) -> Tensor:
 INPUTS = ("direction", "ripple", "position")  # model.inputs, in the order their features are stacked
 
 
+VARPHI_MIN = -1.0  # eq 16's lower bound for a(v) >= 0: every twin clips varphi there (_coefficients_of)
+
+
 def input_features(cfg: "MBNNConfig", v: Tensor, x: Tensor | None) -> Tensor | None:
     """The extra inputs' features f (..., n) of ``cfg.inputs`` at each sample, dimensionless; None for [].
 
@@ -438,7 +441,7 @@ class LuGreMBNN(nn.Module):
         keeps it: below it z grows geometrically, flipping sign each sample, wherever the stage dwells at that speed.
         The upper side (at rest the analytic varphi is 1) is left to training; ``friction_physicality`` checks it."""
         theta, varphi, phi = self._unclipped_coefficients_of(inp)
-        return theta, varphi.clamp(min=-1.0), phi
+        return theta, varphi.clamp(min=VARPHI_MIN), phi
 
     def _unclipped_coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
         """The nets (plus the prior): one by one, or as one stacked map on long records; varphi not yet clipped."""
@@ -791,8 +794,8 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
     with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
         outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"),
                            model._unclipped_coefficients_of(model._prepare(v, v_prev, f))))
-        inside = outputs["varphi_nn"] >= -1.0  # where the clip passes derivatives
-        outputs["varphi_nn"] = outputs["varphi_nn"].clamp(min=-1.0)
+        inside = outputs["varphi_nn"] >= VARPHI_MIN  # where the clip passes derivatives
+        outputs["varphi_nn"] = outputs["varphi_nn"].clamp(min=VARPHI_MIN)
         if f is not None:
             outputs["a_nn"] = model.a_nn(f)
         net_jacobians = {key: getattr(model, key).weight_jacobians(*inputs[key]) for key in inputs}

@@ -127,6 +127,27 @@ def test_a_checkpoint_is_plain_data_and_loads_with_weights_only(base):
     assert net.cfg.hidden == 2 and net.stribeck
 
 
+def test_a_checkpoint_saved_before_the_correction_span_loads_without_one(base, tmp_path):
+    """A residual network's prior of 9 fields (no correction span, physics.layout.PRIOR before R_SPAN) loads with
+    span 0, and the friction is that of the same weights with the span field zeroed."""
+    from lugre_torch.physics import layout as L
+
+    ck = torch.load(base / "start.pt", weights_only=True)
+    new = load_model(base / "start.pt")
+    assert ck["state_dict"]["prior"].numel() == L.N_PRIOR and new.correction_span == 0.0
+    ck["state_dict"]["prior"] = ck["state_dict"]["prior"][:L.R_SPAN].clone()
+    torch.save(ck, tmp_path / "old.pt")
+    old = load_model(tmp_path / "old.pt")
+    assert old.correction_span == 0.0 and old.prior.numel() == L.N_PRIOR
+    v = torch.linspace(-0.05, 0.05, 300, dtype=torch.float64)
+    with torch.no_grad():
+        assert torch.equal(old(v)[0], new(v)[0])
+    ck["state_dict"]["prior"] = ck["state_dict"]["prior"][:5].clone()  # any other length is refused, named
+    torch.save(ck, tmp_path / "short.pt")
+    with pytest.raises(ConfigError, match="checkpoint: weights do not match"):
+        load_model(tmp_path / "short.pt")
+
+
 def test_plain_converts_numpy_tuples_dataclasses_and_refuses_the_rest():
     out = _plain({"a": np.int64(3), "b": (np.bool_(True), np.float32(0.5)), "c": RegionConfig.preset("start"),
                   1: np.arange(2), "t": torch.nn.Parameter(torch.ones(2))})

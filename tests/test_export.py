@@ -51,9 +51,10 @@ PLANT = PlantConfig()
 
 
 def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None, log: dict | None = None,
-                    **model) -> Path:
+                    span: float = 0.0, **model) -> Path:
     """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it
-    (at sample time ``dt``, default plant.dt; ``log``: as a run on a recorded log saves it, data kind 'file')."""
+    (at sample time ``dt``, default plant.dt; ``log``: as a run on a recorded log saves it, data kind 'file';
+    ``span``: its correction span, m/s)."""
     from lugre_torch.learning.data import DataConfig
 
     cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig.preset(region),
@@ -64,6 +65,7 @@ def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None,
     n = cfg.plant.nominal.friction
     net.use_prior(LuGre(Fs=n.Fs * 1.2, Fc=n.Fc * 1.2, vs=n.vs * 0.9, sigma0=n.sigma0 * 0.7, sigma1=n.sigma1 * 1.1,
                         sigma2=0.0, stribeck_exponent=n.stribeck_exponent))
+    net.set_correction_span(span)
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for layer in (net.theta_nn, net.varphi_nn, net.phi_nn):
@@ -82,9 +84,10 @@ def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None,
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
-    """A motion-start network (Stribeck prior, lead 0.5) and a reversal network (lead 0.25, 6 varphi neurons)."""
+    """A motion-start network (Stribeck prior, lead 0.5, its correction fading from 30 mm/s to 60 mm/s: the
+    recorded 70 mm/s sine crosses every part) and a reversal network (lead 0.25, 6 varphi neurons)."""
     base = tmp_path_factory.mktemp("ck")
-    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 1),
+    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 1, span=0.03),
             make_checkpoint(base / "reverse" / "checkpoint.pt", "reverse", 2, hidden_varphi=6, input_lead=0.25))
 
 
@@ -260,6 +263,7 @@ def test_varphi_below_eq_16s_bound_is_clipped_alike_and_keeps_z_bounded(tmp_path
     wild = tuple(copy.deepcopy(m) for m in models)
     with torch.no_grad():
         for m in wild:
+            m.set_correction_span(0.0)  # the correction at every speed
             m.varphi_nn.output_layer.bias.fill_(-10.0)
     spec = spec_for(wild, "time")
     t = time_grid(1.5, PLANT.dt)
@@ -313,7 +317,8 @@ def extra_checkpoints(tmp_path_factory):
     """Networks with extra inputs (model.inputs): the start one reads the ripple (3 harmonics) and the
     position, the reversal one the direction only (other feature counts: zero-padded columns)."""
     base = tmp_path_factory.mktemp("ck_extra")
-    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 3, inputs=["ripple", "position"], harmonics=3),
+    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 3, inputs=["ripple", "position"], harmonics=3,
+                            span=0.03),
             make_checkpoint(base / "reverse" / "checkpoint.pt", "reverse", 4, hidden_varphi=6, input_lead=0.25,
                             inputs=["direction"], hidden_additive=5))
 
@@ -394,6 +399,7 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
         assert info["checkpoints"][name]["sha256"] == sha
         assert sha in (out / "lugre_mbnn.c").read_text() and sha in (out / "lugre_mbnn.h").read_text()
     assert info["networks"]["reverse"]["hidden"] == [10, 6, 10] and info["networks"]["start"]["input_lead_samples"] == 0.5
+    assert info["networks"]["start"]["correction_span_m_s"] == 0.03 and info["networks"]["reverse"]["correction_span_m_s"] == 0
     for name in ("lugre_mbnn.h", "lugre_mbnn.c", "lugre_mbnn.onnx"):
         assert info["sha256"][name] == hashlib.sha256((out / name).read_bytes()).hexdigest()
     # C99 with <math.h> only, no allocation, no mutable globals (nothing in .data or .bss)

@@ -22,6 +22,7 @@ from lugre_torch.errors import ConfigError
 from lugre_torch.experiments.train import choose_epoch, window_log_ratios
 from lugre_torch.learning import data as D
 from lugre_torch.learning import log_training as LT
+from lugre_torch.physics import layout as L
 from lugre_torch.physics.record_loop import RecordPlant, run_record_loop
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,8 +88,12 @@ def test_folds_pick_the_candidate_with_the_true_friction_law_and_evaluate_record
     assert all(a < b for a, b in zip(right["fold_scores"], plain["fold_scores"]))  # fold by fold
     assert metrics["inputs"] == ["ripple"]  # the retrained checkpoint is the chosen candidate's
     assert sel["retrain"]["epochs"] == right["selected_epoch"]
-    ck = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    ck = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     assert len(ck["history"]["cost"]) == max(right["selected_epoch"], 1)  # the retrain runs exactly the chosen epochs
+    # the correction holds up to the training span's peak speed (data.correction_span 1), as the log measures it
+    prep = LT.prepare(data_config(log), "all")
+    peak = float(np.max(np.abs(prep.log.v[slice(*prep.train_span)])))
+    assert float(ck["state_dict"]["prior"][L.R_SPAN]) == pytest.approx(peak, rel=1e-12) and peak > 0.05
     assert ck["history"].get("selected_epoch", 0) == right["selected_epoch"] or right["selected_epoch"] == 0
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
     proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={run_dir / 'checkpoint.pt'}",
@@ -292,6 +297,35 @@ def test_anchor_windows_cost_nothing_for_their_prior_and_something_for_another(t
     assert float(an.v_meas.max()) == pytest.approx(2 * vmax) and float(an.v_meas.min()) == pytest.approx(-2 * vmax)
     assert torch.all(an.v_meas[-1, -900:] == 0) and float(an.v_meas[-1, 0]) > 0  # stopped, then 0.9 s at rest
     assert torch.all(an.start == 1100 - 100)  # eq 25 counts the last 0.1 s
+
+
+def test_correction_span_makes_the_friction_its_prior_past_twice_the_span():
+    """A residual MBNN whose theta correction is a constant -0.3 of its scale: in steady sliding its friction grows
+    from 23.7 N at |v|max to 57 N at 3 |v|max, which the physicality check refuses (growth > 2). With the correction
+    span at |v|max: the same friction up to |v|max (bit for bit), and from 2 |v|max on exactly the prior's steady
+    friction, its Coulomb level Fc (closed form: phi z_ss + sigma1 v = g(v) for the analytic coefficients)."""
+    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig
+    from lugre_torch.physics.params import LuGre
+
+    dt, vmax, fc = 1e-3, 0.1, 20.0
+    prior = LuGre(Fs=fc, Fc=fc, vs=1e-3, sigma0=1e5, sigma1=300.0, sigma2=0.0)
+    model = LuGreMBNN(MBNNConfig(hidden=4), prior, dt, False)
+    model.use_prior(prior)
+    with torch.no_grad():
+        model.theta_nn.output_layer.bias.fill_(-0.3)
+    speeds = torch.tensor([0.05, 0.1, 0.2, 0.25, 0.3], dtype=torch.float64)
+    steady = lambda: model(speeds[:, None].expand(-1, 2000).contiguous())[0][:, -1].detach()  # noqa: E731
+    free = steady()
+    loose = LT.friction_physicality(model, vmax, (0.0, 0.2), dt, fc)
+    model.set_correction_span(vmax)
+    held = steady()
+    tight = LT.friction_physicality(model, vmax, (0.0, 0.2), dt, fc)
+    assert float(free[-1]) > 2.2 * fc and loose["growth"] > 2 and not loose["physical"], loose
+    assert torch.equal(held[:2], free[:2])
+    np.testing.assert_allclose(held[2:].numpy(), fc, rtol=1e-12)
+    assert tight["physical"] and tight["growth"] < 1.2 and tight["max_in_span_n"] == loose["max_in_span_n"], tight
+    with pytest.raises(ConfigError, match="correction_span"):
+        model.set_correction_span(-1.0)
 
 
 @pytest.mark.slow

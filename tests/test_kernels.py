@@ -391,12 +391,27 @@ def test_analytic_coefficients_equal_bilinear_coefficients(stribeck):
         np.testing.assert_allclose(g, r.numpy(), rtol=1e-13, atol=1e-13 * float(r.abs().max()))
 
 
+def test_correction_weight_equals_mbnn_correction_weight():
+    """The kernel's correction weight equals ``mbnn.correction_weight`` and the half cosine's closed form:
+    1 up to the span, 0.5 (1 + cos(pi/4)) at 1.25 span, 1/2 at 1.5 span, 0 from 2 span; 1 for span 0."""
+    from lugre_torch.learning.mbnn import correction_weight
+
+    span = 0.03
+    v = np.concatenate([RNG.uniform(-0.09, 0.09, 200), span * np.array([0.0, 1.0, -1.25, 1.5, -2.0, 3.0])])
+    got = np.array([K.correction_weight(span, a) for a in v])
+    np.testing.assert_allclose(got, correction_weight(torch.tensor(v), span).numpy(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[-6:], [1.0, 1.0, 0.5 * (1 + np.cos(np.pi / 4)), 0.5, 0.0, 0.0], atol=1e-15)
+    assert np.all(got[np.abs(v) <= span] == 1.0) and np.all(got[np.abs(v) >= 2 * span] == 0.0)
+    assert all(K.correction_weight(0.0, a) == 1.0 for a in v)
+
+
 def test_mbnn_step_equals_model_step(nominal):
     """The kernel's MBNN step for each slot of pair_arrays equals LuGreMBNN.step of that model (to 1e-12)."""
     torch.manual_seed(0)
     # the start model is a residual MBNN (its prior, the drifted plant's LuGre, is computed in the kernel too)
     start = residual_model(MBNNConfig(hidden=5, c=0.8, residual=True), nominal, drifted_table1().friction,
                             True, seed=5)
+    start.set_correction_span(0.025)  # m/s: the draws below reach inside it, the fade and beyond
     reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03, residual=False),
                         nominal.friction, T, False)
     reverse.reset_random(4)
@@ -507,6 +522,7 @@ def test_mbnn_step_features_equal_model_step_with_position(nominal):
     """The kernel's MBNN step with extra inputs equals LuGreMBNN.step(v, v_prev, z, x) (to 1e-12); paired
     with a velocity-only model (zero-padded W1 columns), that one's slot still equals its own step."""
     start = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
+    start.set_correction_span(0.025)  # m/s: the draws below reach inside it, the fade and beyond
     plain = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
     arr = pair_arrays(start, plain)
     assert arr.W1.shape[-1] == 4 + EXTRA.n_extra and arr.extra[1, L.X_COUNT] == 0

@@ -38,6 +38,9 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
 # last data.validation_fraction of the training span's windows as the one validation part (its best epoch), no folds.
 folds: 3
+# data.correction_span (the schema's default, 1): the residual MBNN's correction holds up to the training span's
+# peak speed and fades to the identified LuGre by twice it, so the friction past the record's speeds is that
+# LuGre's (docs/recorded-data.md, item 8); 0: the nets' correction at every speed
 model_candidates:
   - {identify_plant: false}
   - {identify_plant: false, inputs: [direction, position], x_scale: 0.25}

@@ -213,6 +213,17 @@ static double lm_g(const double *pr, double v)
     return pr[R_FC] + (pr[R_FS] - pr[R_FC]) * exp(-p);
 }}
 
+/* the weight of a residual network's correction: 1 up to the span (m/s), a half cosine to 0 at twice it; 1 for 0 */
+static double lm_weight(double span, double v)
+{{
+    double s;
+    if (!(span > 0.0)) return 1.0;
+    s = (fabs(v) - span) / span;
+    if (s <= 0.0) return 1.0;
+    if (s >= 1.0) return 0.0;
+    return 0.5 * (1.0 + cos({_lit(math.pi)} * s));
+}}
+
 {net_doc}
 {net_sig}
 {{
@@ -233,12 +244,12 @@ static double lm_mbnn(const double W1[3][{H}][{NC}], const double b1[3][{H}], co
     double varphi = lm_net(W1[1], b1[1], w2[1], b2[1], scale[1], c[1], hidden[1], v, v_prev{net_args});
     double phi = lm_net(W1[2], b1[2], w2[2], b2[2], scale[2], c[2], hidden[2], v, 0.0{net_args});
     double zn, f;
-    if (pr[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14 */
+    if (pr[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14, the nets' part weighted */
         double g_k = lm_g(pr, v), g_p = lm_g(pr, v_prev), half_t = 0.5 * pr[R_T];
-        double den = 1.0 + half_t * pr[R_S0] * fabs(v) / g_k;
-        theta += half_t / den;
-        varphi += (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
-        phi += pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
+        double den = 1.0 + half_t * pr[R_S0] * fabs(v) / g_k, w = lm_weight(pr[R_SPAN], v);
+        theta = w * theta + half_t / den;
+        varphi = w * varphi + (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
+        phi = w * phi + pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
     }}
     if (varphi < -1.0) varphi = -1.0;  /* eq 16's lower bound: below it z would grow, flipping sign each sample */
     zn = varphi * *z + theta * (v + v_prev);
@@ -299,7 +310,7 @@ def c_source(spec: StepSpec) -> str:
     With extra inputs (spec.n_extra > 0 feature columns) the nets, lm_mbnn and the step take the features
     too (``_kernels.mbnn_step_features``); without, the text is the velocity-only step's."""
     R = {name: getattr(L, name) for name in ("R_FS", "R_FC", "R_VS", "R_S0", "R_S1", "R_DELTA", "R_STRIBECK",
-                                              "R_ON", "R_T")}
+                                              "R_ON", "R_T", "R_SPAN")}
     models = "".join(_model_arrays(spec, slot) for slot in spec.slots)
     enum = ", ".join(f"{k} = {v}" for k, v in R.items())
     parts = _c_net_parts(spec)
@@ -312,7 +323,7 @@ def c_source(spec: StepSpec) -> str:
 #define LM_MIN(a, b) ((b) < (a) ? (b) : (a))
 #define LM_MAX(a, b) ((b) > (a) ? (b) : (a))
 
-/* the prior vector: the analytic LuGre a residual network corrects */
+/* the prior vector: the analytic LuGre a residual network corrects, and its correction's span (m/s) */
 enum {{ {enum} }};
 
 {models}

@@ -29,6 +29,7 @@ import torch
 
 from ..errors import ConfigError, require
 from ..files import atomic
+from ..physics import layout as L
 from ..physics.params import LuGre, Stage
 from .mbnn import LuGreMBNN, MBNNConfig
 from .records import REGIONS  # the command families a network is trained on (region.name)
@@ -334,8 +335,12 @@ def model_from_checkpoint(ck: dict, field_name: str = "checkpoint") -> LuGreMBNN
         model = LuGreMBNN(mcfg, LuGre(**ck["nominal_friction"]), ck["dt"], ck["region"] == "start")
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{field_name}: the checkpoint's model does not build ({str(exc).splitlines()[0]})") from None
+    state = dict(ck["state_dict"])
+    prior = state.get("prior")
+    if isinstance(prior, torch.Tensor) and prior.ndim == 1 and prior.numel() == L.N_PRIOR - 1:
+        state["prior"] = torch.cat([prior, prior.new_zeros(1)])  # saved before the correction span: none
     try:
-        model.load_state_dict(ck["state_dict"])
+        model.load_state_dict(state)
     except RuntimeError as exc:
         raise ConfigError(f"{field_name}: weights do not match the model config ({str(exc).splitlines()[0]})") from None
     return model

@@ -129,6 +129,10 @@ class DataConfig:
     # standstill) join the training windows, their force the prior LuGre of the reference model's Coulomb level;
     # 0: none. A candidate may set it ({anchors: 1}), so the folds decide
     anchors: int = 0
+    # a residual MBNN's correction holds up to this multiple of the training span's peak speed |v|max and fades
+    # (a half cosine in |v|) to the identified LuGre prior by twice it (mbnn.correction_weight): where the record
+    # has no data the model is that LuGre, whose friction stays at its Coulomb level. 0: the correction at every speed
+    correction_span: float = 1.0
     # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE x
     # max(1, folds - 1)): the folds train at once), checked from the file's header or size before it is read;
     # null: half of this machine's memory
@@ -198,6 +202,10 @@ class DataConfig:
                 f"{path}.folds", "0 (the validation part alone) or an integer >= 2", self.folds)
         require(isinstance(self.anchors, int) and not isinstance(self.anchors, bool) and self.anchors >= 0,
                 f"{path}.anchors", "an integer >= 0", self.anchors)
+        require(isinstance(self.correction_span, (int, float)) and not isinstance(self.correction_span, bool)
+                and math.isfinite(self.correction_span) and self.correction_span >= 0,
+                f"{path}.correction_span", "a number >= 0 (a multiple of the training span's peak speed; 0: none)",
+                self.correction_span)
         return self
 
 

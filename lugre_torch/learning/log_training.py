@@ -48,6 +48,13 @@ class LogTraining:
     train_span: tuple[int, int]  # samples [k0, k1)
     validation_start: int
 
+    @property
+    def peak_speed(self) -> float:
+        """|v|max over the training span (m/s): what the anchors, the correction span and the physicality
+        check measure speeds by."""
+        k0, k1 = self.train_span
+        return float(np.max(np.abs(self.log.v[k0:k1])))
+
     def record_plant(self, nominal: Stage) -> RecordPlant:
         g = self.log.gains
         return RecordPlant(nominal.J, nominal.B, self.reference.offset, g["kp"], g["kv"], self.log.drive_gain,
@@ -208,7 +215,7 @@ def anchor_records(prep: LogTraining, L: int, W: int) -> Records:
     log, (k0, k1) = prep.log, prep.train_span
     dt, N = log.dt, W + L
     m = min(max(int(round(ANCHOR_COST_S / dt)), 2), L)
-    vmax = float(np.max(np.abs(log.v[k0:k1])))
+    vmax = prep.peak_speed
     qlo, qhi = float(np.min(log.q[k0:k1])), float(np.max(log.q[k0:k1]))
     rise = N - m
     up = 0.5 * (1 - np.cos(np.pi * np.minimum(np.arange(N), rise) / max(rise, 1)))  # 0 -> 1 before the cost window

@@ -12,7 +12,12 @@ with varphi kept at or above -1, eq 16's lower bound (for a(v) >= 0 the analytic
 net below -1 makes z grow geometrically, flipping sign each sample, wherever the stage dwells at that speed).
 Every twin (the compiled loop, C, ONNX) clips it alike.
 With ``model.residual`` each net instead adds a learned correction to its
-analytic function for fixed LuGre parameters (the prior, a buffer).
+analytic function for fixed LuGre parameters (the prior, a buffer). Where the
+prior carries a correction span v_c (``set_correction_span``: a log's training
+span's peak speed), the correction is weighted by w(|v_k|) (``correction_weight``):
+1 up to v_c, a half cosine down to 0 at 2 v_c, 0 beyond, so that at speeds the
+training record never reached the model is its identified LuGre; every twin
+weights it alike.
 The input is the measured velocity (m/s). Each net has fixed input and
 output scales (buffers) so its weights are O(1) although phi ~ 1e8 N/m and
 theta ~ 1e-4 s.
@@ -69,6 +74,18 @@ INPUTS = ("direction", "ripple", "position")  # model.inputs, in the order their
 
 
 VARPHI_MIN = -1.0  # eq 16's lower bound for a(v) >= 0: every twin clips varphi there (_coefficients_of)
+
+
+SPAN_FLOOR = 1e-300  # m/s: what correction_weight divides by where the span is 0 (its weight is then unused)
+
+
+def correction_weight(v: Tensor, span: Tensor | float) -> Tensor:
+    """w(|v|) of a residual MBNN's correction, shape of v: 1 for |v| <= span, 0.5 (1 + cos(pi s)) with
+    s = (|v| - span) / span in (0, 1), 0 for |v| >= 2 span (span in m/s, > 0). C1 in v, so the friction stays
+    continuous; why: past the speeds a record excited, the nets' bounded corrections (constants of v there)
+    break the cancellation of phi z against sigma1 v, and the friction then grows with v^2."""
+    s = ((v.abs() - span) / span).clamp(0.0, 1.0)
+    return 0.5 * (1.0 + torch.cos(math.pi * s))
 
 
 def input_features(cfg: "MBNNConfig", v: Tensor, x: Tensor | None) -> Tensor | None:
@@ -236,6 +253,7 @@ class NetInputs:
     extra: Tensor | None  # (..., N, n) the extra inputs' features (input_features), None without model.inputs
     features: Tensor | None  # (features, samples) for the stacked map of long records (_stacked_maps), else None
     prior: tuple[Tensor, Tensor, Tensor] | None  # the prior's (theta, varphi, phi) (residual MBNN), else None
+    weight: Tensor | None = None  # the correction's weight at each sample (correction_weight; residual MBNN), else None
 
 
 @dataclass
@@ -431,10 +449,12 @@ class LuGreMBNN(nn.Module):
                 cols += [extra[..., i] for i in self.cfg.net_features]
             cols.append(torch.ones_like(v))
             features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
-        prior = None
+        prior = weight = None
         if self.cfg.residual:
             prior = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
-        return NetInputs(v, v_prev, extra, features, prior)
+            span = self.prior[L.R_SPAN]  # a tensor: no device sync (1 where span is 0, so such a model is unchanged)
+            weight = torch.where(span > 0, correction_weight(v, span.clamp(min=SPAN_FLOOR)), 1.0)
+        return NetInputs(v, v_prev, extra, features, prior, weight)
 
     def _coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
         """``_coefficients`` from prepared inputs, varphi kept at or above -1 (eq 16's lower bound), as every twin
@@ -454,6 +474,8 @@ class LuGreMBNN(nn.Module):
             h = torch.tanh_(W1.flatten(0, 1) @ inp.features).view(3, W1.shape[1], -1)  # in place: one 15 MB pass fewer
             out = torch.baddbmm(b2.unsqueeze(-1), w2, h).squeeze(1)
             coefs = tuple(row.reshape(v.shape) for row in out)
+        if inp.weight is not None:
+            coefs = tuple(c * inp.weight for c in coefs)
         if inp.prior is not None:
             coefs = tuple(c + a for c, a in zip(coefs, inp.prior))
         return coefs
@@ -505,6 +527,19 @@ class LuGreMBNN(nn.Module):
         p = self.prior
         return LuGre(Fs=p[L.R_FS], Fc=p[L.R_FC], vs=p[L.R_VS], sigma0=p[L.R_S0], sigma1=p[L.R_S1], sigma2=0.0,
                      stribeck_exponent=p[L.R_DELTA])
+
+    @property
+    def correction_span(self) -> float:
+        """v_c (m/s): the nets' correction holds up to it and fades to the prior by 2 v_c; 0: at every speed."""
+        return float(self.prior[L.R_SPAN])
+
+    def set_correction_span(self, span: float) -> None:
+        """Weight a residual MBNN's correction by ``correction_weight`` of ``span`` (m/s, >= 0; 0: no weight)."""
+        require(self.cfg.residual or span == 0, "model.residual", "true for a correction span (a plain MBNN "
+                "has no prior to fade to)", self.cfg.residual)
+        require(math.isfinite(span) and span >= 0, "correction_span", ">= 0 m/s", span)
+        with torch.no_grad():
+            self.prior[L.R_SPAN] = float(span)
 
     def use_prior(self, friction: LuGre) -> None:
         """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.
@@ -792,8 +827,8 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
     tangents = {key: torch.zeros((P,) + v.shape, dtype=v.dtype, device=v.device) for key in inputs}
     d_sigma1 = torch.zeros(P, *([1] * v.ndim), dtype=v.dtype, device=v.device)
     with torch.no_grad():  # the coefficients (prior included); only the nets' parts have tangents
-        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"),
-                           model._unclipped_coefficients_of(model._prepare(v, v_prev, f))))
+        prepared = model._prepare(v, v_prev, f)
+        outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._unclipped_coefficients_of(prepared)))
         inside = outputs["varphi_nn"] >= VARPHI_MIN  # where the clip passes derivatives
         outputs["varphi_nn"] = outputs["varphi_nn"].clamp(min=VARPHI_MIN)
         if f is not None:
@@ -809,6 +844,9 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         elif name == "sigma1_gain":
             d_sigma1[offset] = model.sigma1_nominal
         offset += k
+    if prepared.weight is not None:  # the correction's weight scales the nets' derivatives alike
+        for key in ("theta_nn", "varphi_nn", "phi_nn"):
+            tangents[key] = tangents[key] * prepared.weight
     tangents["varphi_nn"] = tangents["varphi_nn"] * inside
     primals = tuple(outputs[n] for n in ("theta_nn", "varphi_nn", "phi_nn"))
     primals = primals + (model.sigma1.detach().reshape([1] * v.ndim),)

@@ -26,7 +26,7 @@ from .layout import (C_ALPHA, C_BETA, C_BLU, C_ESTIMATOR, C_FFB, C_FFJ, C_KI, C_
                      I_METHOD, I_ORDER, I_SAFETY, I_SUBSTEPS, I_TOL, N_RIPPLE, P_B, P_CVAR, P_CWAVE, P_DELTA,
                      P_DRIFT, P_FC, P_FS, P_J, P_MODE, P_NEGC, P_NEGS, P_PITCH, P_REARM, P_RIPPLE, P_RIPPLE_PHASE,
                      P_S0, P_S1, P_S2, P_VEXIT, P_VS, P_VSTILL, Q_BLEND, Q_CLIP, Q_LEAD, Q_REARM, Q_T1, Q_T2,
-                     Q_VEXIT, Q_VSTILL, R_DELTA, R_FC, R_FS, R_ON, R_S0, R_S1, R_STRIBECK, R_T, R_VS, X_COUNT,
+                     Q_VEXIT, Q_VSTILL, R_DELTA, R_FC, R_FS, R_ON, R_S0, R_S1, R_SPAN, R_STRIBECK, R_T, R_VS, X_COUNT,
                      X_DIRECTION, X_HARMONICS, X_PITCH, X_POSITION, X_RIPPLE, X_VEPS, X_XSCALE)
 
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
@@ -301,21 +301,36 @@ def analytic_coefficients(pr, v, v_prev):
 
 
 @njit(cache=True)
+def correction_weight(span, v):
+    """The weight of a residual MBNN's correction at v (learning.mbnn.correction_weight): 1 for |v| <= span,
+    0.5 (1 + cos(pi (|v| - span) / span)) up to 2 span, 0 beyond; 1 for span 0 (no span)."""
+    if span <= 0.0:
+        return 1.0
+    s = (abs(v) - span) / span
+    if s <= 0.0:
+        return 1.0
+    if s >= 1.0:
+        return 0.0
+    return 0.5 * (1.0 + math.cos(math.pi * s))
+
+
+@njit(cache=True)
 def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
     """LuGre MBNN, eqs 13-24: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}); T_f = phi z(k) + sigma1 v_k.
 
     Nets 0, 1, 2 are theta_nn(v_k), varphi_nn(v_k, v_{k-1}), phi_nn(v_k); a
     one-input net has its second input column zero. A residual MBNN adds the
-    prior's analytic coefficient functions to the nets' outputs.
+    prior's analytic coefficient functions to the nets' outputs, weighted by ``correction_weight``.
     """
     theta = _mlp(W1, b1, w2, b2, scale, c, 0, v, 0.0)
     varphi = _mlp(W1, b1, w2, b2, scale, c, 1, v, v_prev)
     phi = _mlp(W1, b1, w2, b2, scale, c, 2, v, 0.0)
     if prior[R_ON] > 0.5:
+        w = correction_weight(prior[R_SPAN], v)
         a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
-        theta += a_theta
-        varphi += a_varphi
-        phi += a_phi
+        theta = w * theta + a_theta
+        varphi = w * varphi + a_varphi
+        phi = w * phi + a_phi
     if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
         varphi = -1.0
     z = varphi * z_prev + theta * (v + v_prev)
@@ -385,10 +400,11 @@ def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, a
     varphi = _mlp_features(W1, b1, w2, b2, scale, c, 1, v, v_prev, f)
     phi = _mlp_features(W1, b1, w2, b2, scale, c, 2, v, 0.0, f)
     if prior[R_ON] > 0.5:
+        w = correction_weight(prior[R_SPAN], v)
         a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
-        theta += a_theta
-        varphi += a_varphi
-        phi += a_phi
+        theta = w * theta + a_theta
+        varphi = w * varphi + a_varphi
+        phi = w * phi + a_phi
     if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
         varphi = -1.0
     z = varphi * z_prev + theta * (v + v_prev)

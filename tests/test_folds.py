@@ -263,8 +263,9 @@ def test_fold_blocks_and_windows_do_not_overlap(tmp_path):
         LT.make_folds(prep, data_config(log_path, folds=7), "all")
 
 
-def test_bad_folds_and_anchors_are_one_line_errors(tmp_path):
-    for key, value in (("data.folds", "1"), ("data.folds", "-2"), ("data.anchors", "-1")):
+def test_bad_folds_anchors_and_correction_span_are_one_line_errors(tmp_path):
+    for key, value in (("data.folds", "1"), ("data.folds", "-2"), ("data.anchors", "-1"),
+                       ("data.correction_span", "-0.5"), ("data.correction_span", "inf")):
         run_dir = tmp_path / f"{key}{value}"
         proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "train.py"), "data=emps", "region=all",
                               f"{key}={value}", f"hydra.run.dir={run_dir}"], cwd=ROOT,

@@ -105,6 +105,8 @@ def test_folds_pick_the_candidate_with_the_true_friction_law_and_evaluate_record
     assert folds["chosen"] == 1 and [c["fold_scores"] for c in folds["candidates"]] == \
         [c["fold_scores"] for c in sel["candidates"]]
     assert ev["physicality"]["mbnn"]["finite"]
+    md = (tmp_path / "ev" / "evaluation.md").read_text()
+    assert "Physicality" in md and ("mbnn physical" in md) == ev["physicality"]["mbnn"]["physical"]
 
 
 @pytest.mark.slow
@@ -321,10 +323,11 @@ def test_correction_span_makes_the_friction_its_prior_past_twice_the_span():
     model.set_correction_span(vmax)
     held = steady()
     tight = LT.friction_physicality(model, vmax, (0.0, 0.2), dt, fc)
-    assert float(free[-1]) > 2.2 * fc and loose["growth"] > 2 and not loose["physical"], loose
+    assert float(free[-1]) > 2.2 * fc and loose["growth"] > 2 and loose["failed"] == ["growth"], loose
     assert torch.equal(held[:2], free[:2])
     np.testing.assert_allclose(held[2:].numpy(), fc, rtol=1e-12)
-    assert tight["physical"] and tight["growth"] < 1.2 and tight["max_in_span_n"] == loose["max_in_span_n"], tight
+    assert tight["physical"] and tight["failed"] == [] and tight["growth"] < 1.2, tight
+    assert tight["max_in_span_n"] == loose["max_in_span_n"]
     with pytest.raises(ConfigError, match="correction_span"):
         model.set_correction_span(-1.0)
 
@@ -357,11 +360,11 @@ def test_friction_stays_physical_beyond_the_record_and_the_check_can_fail(tmp_pa
     with torch.no_grad():
         bad.varphi_nn.output_layer.bias.fill_(0.01)  # varphi = 1.01 at rest: z grows 1 % a sample
     worse = LT.friction_physicality(bad, vmax, stroke, prep.log.dt, prep.reference.Fc)
-    assert not worse["physical"], worse
+    assert not worse["physical"] and "standstill_drift_n" in worse["failed"], worse
 
     class Sign(torch.nn.Module):
         def forward(self, v, x_meas=None):
             return 20.0 * torch.sign(v), v
 
     jump = LT.friction_physicality(Sign(), vmax, stroke, prep.log.dt, 20.0)
-    assert jump["max_step_n"] >= 39.0 and not jump["physical"]
+    assert jump["max_step_n"] >= 39.0 and not jump["physical"] and "max_step_n" in jump["failed"]

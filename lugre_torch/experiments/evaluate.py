@@ -366,6 +366,11 @@ def main(cfg: EvaluateConfig, out: Path) -> dict:
              "| model | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]
     for name, m in metrics.items():
         lines.append(f"| {name} | " + " | ".join(f"{m[k]:.4g}" for k in METRICS) + " |")
+    if result["physicality"]:  # friction_physicality: beyond the span's speeds and at rest
+        lines += ["", "Physicality (up to 3x the training span's peak speed, and 10 s at rest; evaluation.json "
+                  "`physicality`): " + "; ".join(
+                      f"{name} " + ("physical" if p["physical"] else "not physical (" + ", ".join(p["failed"]) + ")")
+                      for name, p in result["physicality"].items())]
     (out / "evaluation.md").write_text("\n".join(lines) + "\n")
     if cfg.plots:
         from ..report.plots_recorded import plot_friction_maps, plot_simulations

@@ -270,7 +270,8 @@ def friction_physicality(model, vmax: float, stroke: tuple[float, float], dt: fl
     - ``still_s`` at rest after a move at vmax / 4 (reached and left in 0.5 s and 0.2 s): ``standstill_drift_n``, how far the friction moves after the
       first 0.1 s at rest, and ``standstill_max_n``, the largest |F| at rest.
     ``physical`` is all of: finite, max_step_n <= 0.25 (2 fc), growth <= 2, standstill_drift_n <= 0.1 fc,
-    standstill_max_n <= 1.5 (the largest |F| within the span) (``fc``: the log's Coulomb level)."""
+    standstill_max_n <= 1.5 (the largest |F| within the span) (``fc``: the log's Coulomb level); ``failed``
+    names the ones that do not hold."""
     import torch
 
     n, m = int(round(sweep_s / dt)), int(round(1.0 / dt))
@@ -301,8 +302,11 @@ def friction_physicality(model, vmax: float, stroke: tuple[float, float], dt: fl
            "standstill_drift_n": float(np.max(np.abs(rest[settle:] - rest[settle]))) if finite else math.inf,
            "standstill_max_n": float(np.max(np.abs(rest))) if finite else math.inf,
            "max_in_span_n": big_in, "vmax": vmax, "ratio": ratio, "fc": fc}
-    out["physical"] = bool(finite and out["max_step_n"] <= 0.5 * fc and out["growth"] <= 2.0
-                           and out["standstill_drift_n"] <= 0.1 * fc and out["standstill_max_n"] <= 1.5 * big_in)
+    checks = {"finite": finite, "max_step_n": out["max_step_n"] <= 0.5 * fc, "growth": out["growth"] <= 2.0,
+              "standstill_drift_n": out["standstill_drift_n"] <= 0.1 * fc,
+              "standstill_max_n": out["standstill_max_n"] <= 1.5 * big_in}
+    out["failed"] = [name for name, ok in checks.items() if not ok]
+    out["physical"] = not out["failed"]
     return out
 
 

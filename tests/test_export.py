@@ -400,6 +400,8 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
         assert sha in (out / "lugre_mbnn.c").read_text() and sha in (out / "lugre_mbnn.h").read_text()
     assert info["networks"]["reverse"]["hidden"] == [10, 6, 10] and info["networks"]["start"]["input_lead_samples"] == 0.5
     assert info["networks"]["start"]["correction_span_m_s"] == 0.03 and info["networks"]["reverse"]["correction_span_m_s"] == 0
+    text = (out / "lugre_mbnn.c").read_text()
+    assert "residual yes, v_c 0.03 m/s" in text and "theta = w theta + h / den" in text  # the comment's equations
     for name in ("lugre_mbnn.h", "lugre_mbnn.c", "lugre_mbnn.onnx"):
         assert info["sha256"][name] == hashlib.sha256((out / name).read_bytes()).hexdigest()
     # C99 with <math.h> only, no allocation, no mutable globals (nothing in .data or .bss)

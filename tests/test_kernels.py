@@ -405,6 +405,33 @@ def test_correction_weight_equals_mbnn_correction_weight():
     assert all(K.correction_weight(0.0, a) == 1.0 for a in v)
 
 
+def test_mbnn_coefficients_equal_the_models_coefficients(nominal):
+    """The kernel's coefficients from the nets' outputs equal ``LuGreMBNN._coefficients`` (to 1e-12): for a residual
+    MBNN with a correction span (the draws cross it and its fade) and varphi pushed below -1 in part of the draws
+    (the clip acts), and for a plain MBNN (no prior: the nets' outputs, clipped)."""
+    residual = residual_model(MBNNConfig(hidden=5, residual=True), nominal, drifted_table1().friction, True, seed=3)
+    residual.set_correction_span(0.02)
+    plain = LuGreMBNN(MBNNConfig(hidden=4, residual=False), nominal.friction, T, False)
+    plain.reset_random(2)
+    rng = np.random.default_rng(3)
+    v = rng.uniform(-0.06, 0.06, 200)
+    vp = v + rng.uniform(-2e-3, 2e-3, 200)
+    clipped = 0
+    for model in (residual, plain):
+        with torch.no_grad():
+            model.varphi_nn.output_layer.bias.add_(-0.6)  # below -1 where the prior's varphi is near 0
+            tv, tp = torch.tensor(v, dtype=F64), torch.tensor(vp, dtype=F64)
+            nets = (model.theta_nn(tv.unsqueeze(-1)), model.varphi_nn(torch.stack([tv, tp], -1)),
+                    model.phi_nn(tv.unsqueeze(-1)))
+            want = [x.numpy() for x in model._coefficients(tv, tp)]
+        prior = model.export()["prior"]
+        got = np.array([K.mbnn_coefficients(prior, *(float(n[i]) for n in nets), v[i], vp[i]) for i in range(v.size)]).T
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * np.abs(w).max())
+        clipped += int(np.sum(got[1] == -1.0))
+    assert clipped > 10 and np.any(np.abs(v) > 0.04)  # the clip and the span's far side were reached
+
+
 def test_mbnn_step_equals_model_step(nominal):
     """The kernel's MBNN step for each slot of pair_arrays equals LuGreMBNN.step of that model (to 1e-12)."""
     torch.manual_seed(0)

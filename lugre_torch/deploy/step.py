@@ -225,10 +225,13 @@ def _comment(spec: StepSpec, title: str) -> str:
         "  net(u0, u1) = out_scale (sum_j w2_j tanh(c pre_j) / c + b2)                    eqs 18-20, 41",
         "    pre_j = W1_j . [u0/in_scale, u1/in_scale, |u0/in_scale|, |u1/in_scale|] + b1_j",
         "  theta = net_theta(v_i(k), 0), varphi = net_varphi(v_i(k), v_i(k-1)), phi = net_phi(v_i(k), 0)",
-        "  residual networks add the analytic functions of their prior LuGre (eqs 14, 16, 17):",
+        "  residual networks weight those by w and add the analytic functions of their prior LuGre (eqs 14, 16, 17):",
+        "    w = 1 for |v_i(k)| <= v_c, 0.5 (1 + cos(pi (|v_i(k)| - v_c) / v_c)) up to 2 v_c, 0 beyond",
+        "      (v_c: the network's correction span; w = 1 for v_c = 0),",
         "    g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta) (Fc without Stribeck), h = T/2,",
-        "    den = 1 + h sigma0 |v_i(k)| / g(v_i(k)),  theta += h / den,",
-        "    varphi += (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,  phi += sigma0 (1 - sigma1 |v_i(k)| / g(v_i(k)))",
+        "    den = 1 + h sigma0 |v_i(k)| / g(v_i(k)),  theta = w theta + h / den,",
+        "    varphi = w varphi + (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,",
+        "    phi = w phi + sigma0 (1 - sigma1 |v_i(k)| / g(v_i(k)))",
         "  varphi = max(-1, varphi) (eq 16's lower bound: below it z would grow, flipping sign each sample)",
         "  z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))                              eq 15, m",
         "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
@@ -242,7 +245,9 @@ def _comment(spec: StepSpec, title: str) -> str:
     body += ["", "Networks (hidden rows per net: theta, varphi, phi; input lead in samples):"]
     for slot in nets:
         body.append(f"  {spec.name(slot)}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
-                    f"residual {'yes' if spec.arrays.prior[slot, L.R_ON] > 0.5 else 'no'}")
+                    f"residual {'yes' if spec.arrays.prior[slot, L.R_ON] > 0.5 else 'no'}"
+                    + (f", v_c {_lit(spec.arrays.prior[slot, L.R_SPAN])} m/s"
+                       if spec.arrays.prior[slot, L.R_ON] > 0.5 and spec.arrays.prior[slot, L.R_SPAN] > 0 else ""))
     body += ["", "Checkpoints:", *_provenance_lines(spec)]
     for line in body:
         if any(bad in line for bad in ("*/", "/*", "??", "\\")) or not all(" " <= ch <= "~" for ch in line):

@@ -315,24 +315,32 @@ def correction_weight(span, v):
 
 
 @njit(cache=True)
-def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
-    """LuGre MBNN, eqs 13-24: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}); T_f = phi z(k) + sigma1 v_k.
-
-    Nets 0, 1, 2 are theta_nn(v_k), varphi_nn(v_k, v_{k-1}), phi_nn(v_k); a
-    one-input net has its second input column zero. A residual MBNN adds the
-    prior's analytic coefficient functions to the nets' outputs, weighted by ``correction_weight``.
-    """
-    theta = _mlp(W1, b1, w2, b2, scale, c, 0, v, 0.0)
-    varphi = _mlp(W1, b1, w2, b2, scale, c, 1, v, v_prev)
-    phi = _mlp(W1, b1, w2, b2, scale, c, 2, v, 0.0)
+def mbnn_coefficients(prior, theta, varphi, phi, v, v_prev):
+    """(theta, varphi, phi) of an MBNN from its nets' outputs (learning.mbnn.LuGreMBNN._coefficients_of): a
+    residual MBNN weights them by ``correction_weight`` and adds the prior's analytic functions; varphi is kept
+    at or above -1, eq 16's lower bound (below it z would grow, flipping sign each sample; a NaN passes, as in C)."""
     if prior[R_ON] > 0.5:
         w = correction_weight(prior[R_SPAN], v)
         a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
         theta = w * theta + a_theta
         varphi = w * varphi + a_varphi
         phi = w * phi + a_phi
-    if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
+    if varphi < -1.0:
         varphi = -1.0
+    return theta, varphi, phi
+
+
+@njit(cache=True)
+def mbnn_step(W1, b1, w2, b2, scale, c, sigma1, prior, v, v_prev, z_prev):
+    """LuGre MBNN, eqs 13-24: z(k) = varphi z(k-1) + theta (v_k + v_{k-1}); T_f = phi z(k) + sigma1 v_k.
+
+    Nets 0, 1, 2 are theta_nn(v_k), varphi_nn(v_k, v_{k-1}), phi_nn(v_k); a
+    one-input net has its second input column zero; ``mbnn_coefficients`` adds a residual MBNN's prior and
+    clips varphi.
+    """
+    theta, varphi, phi = mbnn_coefficients(prior, _mlp(W1, b1, w2, b2, scale, c, 0, v, 0.0),
+                                           _mlp(W1, b1, w2, b2, scale, c, 1, v, v_prev),
+                                           _mlp(W1, b1, w2, b2, scale, c, 2, v, 0.0), v, v_prev)
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v, z
 
@@ -396,17 +404,9 @@ def additive_force(aW1, ab1, aw2, ab2, alin, ascale, f):
 def mbnn_step_features(W1, b1, w2, b2, scale, c, sigma1, prior, aW1, ab1, aw2, ab2, alin, ascale, f, v, v_prev, z_prev):
     """``mbnn_step`` with the extra inputs' features f (``mbnn_features`` of v_k and x_k) in every net and
     the additive force: T_f = phi z(k) + sigma1 v_k + a_nn(f) (learning.mbnn.LuGreMBNN.step)."""
-    theta = _mlp_features(W1, b1, w2, b2, scale, c, 0, v, 0.0, f)
-    varphi = _mlp_features(W1, b1, w2, b2, scale, c, 1, v, v_prev, f)
-    phi = _mlp_features(W1, b1, w2, b2, scale, c, 2, v, 0.0, f)
-    if prior[R_ON] > 0.5:
-        w = correction_weight(prior[R_SPAN], v)
-        a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
-        theta = w * theta + a_theta
-        varphi = w * varphi + a_varphi
-        phi = w * phi + a_phi
-    if varphi < -1.0:  # eq 16's lower bound: below it z would grow, flipping sign each sample (a NaN passes, as in C)
-        varphi = -1.0
+    theta, varphi, phi = mbnn_coefficients(prior, _mlp_features(W1, b1, w2, b2, scale, c, 0, v, 0.0, f),
+                                           _mlp_features(W1, b1, w2, b2, scale, c, 1, v, v_prev, f),
+                                           _mlp_features(W1, b1, w2, b2, scale, c, 2, v, 0.0, f), v, v_prev)
     z = varphi * z_prev + theta * (v + v_prev)
     return phi * z + sigma1 * v + additive_force(aW1, ab1, aw2, ab2, alin, ascale, f), z
 

@@ -35,7 +35,7 @@ from lugre_torch.physics import _kernels, friction, params, plant
 from lugre_torch.physics import layout as L
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
-from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, previous, scaled_tanh
+from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, correction_weight, previous, scaled_tanh
 from lugre_torch.physics.sensors import Sensors, alpha_beta_pole
 
 from conftest import residual_model as _residual_model
@@ -639,8 +639,10 @@ def _residuals_reference(model, nominal, rec):
     return torch.stack(out)
 
 
-@pytest.mark.parametrize("learn_sigma1, residual", ((True, False), (False, False), (True, True)))
-def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, nominal, rec_reverse):
+@pytest.mark.parametrize("learn_sigma1, residual, span", ((True, False, False), (False, False, False),
+                                                         (True, True, False), (True, True, True)))
+def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, span, nominal, rec_reverse):
+    """J against autograd's; with ``span`` the correction span lies within the record's speeds (its fade acts)."""
     torch.manual_seed(2)
     cfg = MBNNConfig(hidden=4, hidden_phi=3, learn_sigma1=learn_sigma1, residual=residual)
     if residual:  # the prior (a constant of the coefficients) must not leak into J
@@ -652,6 +654,11 @@ def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, nominal,
     rec = R.Records(rec_reverse.u[:, 120:150].clone(), rec_reverse.v_meas[:, 120:150].clone(),
                            rec_reverse.v[:, 120:150].clone(), rec_reverse.friction[:, 120:150].clone(),
                            torch.tensor([3, 11]), ["a", "b"])
+    if span:
+        peak = float(rec.v_meas.abs().max())
+        model.set_correction_span(0.4 * peak)  # |v| from 0 to 2.5 span: all three parts of the weight
+        w = correction_weight(model._input_velocity(rec.v_meas), 0.4 * peak)
+        assert bool((w == 1).any() and (w == 0).any() and ((w > 0) & (w < 1)).any())
     r, J = objective.residual_jacobian(model, nominal, rec)
     names = [n for n, _ in model.named_parameters()]
     shapes = [p.shape for p in model.parameters()]

@@ -844,7 +844,7 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         elif name == "sigma1_gain":
             d_sigma1[offset] = model.sigma1_nominal
         offset += k
-    if prepared.weight is not None:  # the correction's weight scales the nets' derivatives alike
+    if prepared.weight is not None and model.correction_span > 0:  # the weight scales the nets' derivatives alike
         for key in ("theta_nn", "varphi_nn", "phi_nn"):
             tangents[key] = tangents[key] * prepared.weight
     tangents["varphi_nn"] = tangents["varphi_nn"] * inside

@@ -130,9 +130,8 @@ def _onnx_networks(g: _Graph, spec: StepSpec) -> tuple[str, str]:
                             a_phi, axis=1), const("prior_on", col(on.astype(float))))
     span = np.where(on, prior[:, L.R_SPAN], 0.0)
     if np.any(span > 0):  # the nets' part weighted by correction_weight(|v_k|): a half cosine from span to 2 span
-        span_1 = col(np.where(span > 0, span, 1.0))
-        s_w = op("Min", op("Max", op("Div", op("Sub", av_k, const("weight_span", span_1)),
-                                     const("weight_span_div", span_1)), zero), one)
+        span_c = const("weight_span", col(np.where(span > 0, span, 1.0)))
+        s_w = op("Min", op("Max", op("Div", op("Sub", av_k, span_c), span_c), zero), one)
         w = op("Mul", const("weight_half", [0.5]),
                op("Add", one, op("Cos", op("Mul", const("weight_pi", [math.pi]), s_w))))
         net = op("Mul", net, op("Max", w, const("weight_no_span", col((span <= 0).astype(float)))))  # 1 without a span

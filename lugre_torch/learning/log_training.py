@@ -50,8 +50,8 @@ class LogTraining:
 
     @property
     def peak_speed(self) -> float:
-        """|v|max over the training span (m/s): what the anchors, the correction span and the physicality
-        check measure speeds by."""
+        """|v|max over the training span (m/s): what the anchors and the correction span measure speeds by
+        (evaluate.py's physicality check takes the same |v|max of the log's training span)."""
         k0, k1 = self.train_span
         return float(np.max(np.abs(self.log.v[k0:k1])))
 

@@ -43,6 +43,28 @@ def synthetic_log(path: Path, n: int = 9000, ripple: float = 3.0, dt: float = 1e
              kv=243.45)
 
 
+def lugre_log(path: Path, presliding: float, n: int = 15000, dt: float = 1e-3) -> None:
+    """``synthetic_log``'s loop and kinematics with a LuGre friction (Fc = Fs = 20 N, sigma1 = 0) whose bristle
+    stiffness puts the pre-sliding range Fc / sigma0 at ``presliding`` (m), discretized as the model is (eqs 13-17)."""
+    from lugre_torch.physics.friction import bilinear_coefficients
+    from lugre_torch.physics.params import LuGre
+
+    t = np.arange(n) * dt
+    qg = 0.127 * (1 - np.cos(2 * np.pi * t / 3.12))
+    plant = RecordPlant(95.0, 200.0, -3.0, 160.18, 243.45, 35.15, 10.0, dt)
+    p = LuGre(Fs=20.0, Fc=20.0, vs=1e-3, sigma0=20.0 / presliding, sigma1=0.0, sigma2=0.0)
+
+    def law(v, vp, z, q):
+        theta, varphi, phi = bilinear_coefficients(v, vp, dt, p, False)
+        z = varphi * z + theta * (v + vp)
+        return phi * z, z
+
+    zero = torch.zeros(1, dtype=torch.float64)
+    res = run_record_loop(plant, torch.as_tensor(qg[None]), torch.zeros(1, 3, dtype=torch.float64), zero, law, zero)
+    np.savez(path, t=t, qm=res.q[0].numpy(), qg=qg, vir=res.force[0].numpy() / 35.15, gtau=35.15, kp=160.18,
+             kv=243.45)
+
+
 def data_config(path: Path, **kw) -> D.DataConfig:
     from omegaconf import OmegaConf
 
@@ -121,6 +143,39 @@ def test_folds_keep_the_simpler_model_when_the_other_is_not_better(tmp_path):
     sel = json.loads((tmp_path / "run" / "metrics.json").read_text())["log"]["model_selection"]
     assert sel["chosen"] == 0, json.dumps(sel, indent=1)[:3000]
     assert not sel["candidates"][1]["significant"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("presliding, identified", [(3e-4, True), (1e-5, False)])
+def test_sigma0_rule_identifies_sigma0_only_where_the_folds_resolve_it(tmp_path, presliding, identified):
+    """The prior rule on a log with a known LuGre: with 0.3 mm of pre-sliding (the nominal sigma0 assumes 10 um,
+    30x too stiff) the identified sigma0 must win beyond the paired interval over the folds' 11 validation
+    windows; with 10 um (the nominal's own) the nominal must be kept. Measured: -0.67 +- 0.43 and +1.06 +- 0.69
+    (ln of window cost, identified minus nominal); with 10 um identify_lugre puts sigma0 at 9e4 N/m, 21x too soft."""
+    from dataclasses import replace
+
+    from lugre_torch.experiments.train import _PlantRules
+    from lugre_torch.learning.fit import TrainConfig
+    from lugre_torch.learning.records import RegionConfig
+
+    log = tmp_path / "lugre.npz"
+    lugre_log(log, presliding)
+    d = data_config(log, folds=3)
+    prep = LT.prepare(d, "all")
+    cfg = TrainConfig()
+    cfg = LT.training_config(replace(cfg, data=d, region=RegionConfig.preset("all"),
+                                     model=replace(cfg.model, identify_plant=False)), prep)
+    c, record = _PlantRules(prep).by_folds(cfg)
+    rule = record["sigma0"]
+    assert c.model.identify_sigma0 is identified and rule["identify_sigma0"] is identified, rule
+    assert len(rule["sigma0_identified"]) == 3 and sum(map(len, rule["window_costs_nominal_sigma0"])) >= 9
+    assert rule["sigma0_nominal"] == pytest.approx(prep.reference.Fc / 1e-5, rel=1e-12)
+    if identified:
+        assert rule["diff_vs_reference"] + rule["diff_ci95"] < 0
+    else:
+        assert rule["diff_vs_reference"] + rule["diff_ci95"] >= 0
+    off = replace(cfg, model=replace(cfg.model, identify_sigma0=False))
+    assert _PlantRules(prep).by_folds(off) == (off, None)  # false: no rule, the nominal
 
 
 def test_epoch_rule_takes_the_fewest_epochs_the_best_does_not_beat_beyond_the_interval():

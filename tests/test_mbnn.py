@@ -953,6 +953,22 @@ def test_identify_lugre_recovers_the_drifted_plant(region, records, nominal):
     assert p.Fs >= p.Fc  # the parametrization keeps g(v) >= Fc
 
 
+def test_identify_lugre_without_sigma0_holds_it_at_the_nominal_and_fits_the_rest(records, nominal):
+    """identify_sigma0=False: sigma0 is the nominal's exactly (not a parameter), the others are still fitted.
+    Independent reference: the real plant's Coulomb level (params.drifted_table1, Fc +25 % from Table 1), which
+    the fit must still find with sigma0 held 1/0.6 x too stiff, at a cost far below the nominal parameters'
+    but above the fit with sigma0 free (one parameter fewer cannot do better)."""
+    rec = records["reverse"]
+    true = params.drifted_table1().friction
+    free, r_free = identify.identify_lugre(nominal, rec, T, False)
+    held, report = identify.identify_lugre(nominal, rec, T, False, identify_sigma0=False)
+    assert sorted(report["identified"]) == ["Fc", "sigma1"]
+    assert held.friction.sigma0 == nominal.friction.sigma0 != pytest.approx(true.sigma0, rel=0.2)
+    assert held.friction.Fc == pytest.approx(true.Fc, rel=0.05)
+    assert report["cost_identified_params"] < 0.1 * report["cost_nominal_params"]
+    assert report["cost_identified_params"] >= r_free["cost_identified_params"] * (1 - 1e-9)
+
+
 def test_identify_lugre_with_the_plant_recovers_the_drifted_mass_and_damping(records, nominal):
     """identify_plant: J and B of the nominal plant come out near the real plant's (J +1 %, B +3 % from Table 1),
     and the cost falls far below what the friction parameters alone reach. Measured on the 1-1.5 Hz sliding

@@ -35,6 +35,10 @@ controller:                # vir = kv (kp (qg - qm) - dq), dq the backward diffe
 # choice; more neurons were not listed: each 20-neuron candidate costs ~110 s of the 5-minute budget). All keep the least-squares J, B (identify_plant: false): on the 3 folds the
 # prior with the re-identified plant scored 0.08302 against the least-squares plant's 0.08348 (mm/s)^2, a
 # difference of -0.0005 +- 0.076 (inside its interval), so the simpler plant (no joint fit of J, B) stands.
+# The prior's sigma0 is chosen the same way before the candidates (model.identify_sigma0, true by default, lets
+# the rule choose): the nominal Fc / 10 um unless the identified sigma0's analytic LuGre scores lower over the
+# folds' validation windows beyond the paired interval. On DATA_EMPS the identified one scores +0.12 +- 0.135
+# (ln of window cost) and scatters from 1e4 to 4e8 N/m from fold to fold, so the nominal is kept.
 # data.model_candidates=[] trains the model config alone (its epoch still chosen by the folds); data.folds=0: the
 # last data.validation_fraction of the training span's windows as the one validation part (its best epoch), no folds.
 folds: 3

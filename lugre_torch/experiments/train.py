@@ -338,13 +338,49 @@ def run(cfg: TrainConfig, out: Path, raw_cfg=None, **fit_extra) -> tuple[int, "F
     return 0, result
 
 
+SIGMA0_RULE = ("the nominal sigma0 (Fc / 10 um) unless the identified sigma0's analytic LuGre scores lower beyond the "
+               "95 % t-interval of the per-window difference of ln(closed-loop validation cost), over {where}")
+
+
 class _PlantRules:
-    """The nominal plant's J, B of a log's training, chosen on validation once per set of the model fields the
-    identified analytic LuGre depends on (the nets start at zero correction): ``single`` by the validation part
-    (log_training.select_plant), ``by_folds`` by the folds; each returns (the config with its choice, the record)."""
+    """The nominal plant's J, B and then the prior's sigma0 of a log's training, chosen on validation once per set
+    of the model fields the identified analytic LuGre depends on (the nets start at zero correction): ``single``
+    by the validation part (log_training.select_plant), ``by_folds`` by the folds; each returns (the config with
+    its choices, the record: the plant rule's, with the sigma0 rule's under "sigma0")."""
 
     def __init__(self, prep):
-        self.prep, self.plants, self.folds = prep, {}, {}
+        self.prep, self.plants, self.folds, self.sigma0s = prep, {}, {}, {}
+
+    def _sigma0(self, c: TrainConfig, record: dict | None, parts, where: str) -> tuple[TrainConfig, dict | None]:
+        """model.identify_sigma0 on a log: the nominal sigma0 (the simpler: one parameter fewer) unless the
+        identified one is better beyond the interval, each window's score ln(its cost). Why a rule: a record
+        sampled at 1 kHz with 50 nm counts may not resolve the pre-sliding range, and then sigma0 is not
+        identifiable (EMPS: 1e4 to 4e8 N/m from fold to fold) while it sets the friction's step at reversals."""
+        from ..learning import log_training
+        from .selection import choose
+
+        if not (c.model.init == "identified" and c.model.identify_sigma0):
+            return c, record
+        m = c.model
+        key = (where, m.residual, m.input_lead, m.learn_sigma1, m.identify_plant, m.identify_ripple,
+               tuple(m.ripple_features), c.data.anchors)
+        if key not in self.sigma0s:
+            costs, reports = log_training.prior_window_costs(c, [{"identify_sigma0": False}, {"identify_sigma0": True}],
+                                                             parts, self.prep)
+            ln = [[math.log(x) if x > 0 and math.isfinite(x) else math.inf for part in v for x in part]
+                  for v in costs]
+            rows = [{"score": float(np.mean(v)), "score_phases": v, "flag": f} for v, f in zip(ln, (False, True))]
+            flag = choose(rows, 0)["flag"]
+            self.sigma0s[key] = flag, {
+                "rule": SIGMA0_RULE.format(where=where), "identify_sigma0": flag,
+                "sigma0_nominal": float(self.prep.nominal.friction.sigma0),
+                "sigma0_identified": [float(r.get("identified", {}).get("sigma0", math.nan)) for r in reports[1]],
+                "window_costs_nominal_sigma0": costs[0], "window_costs_identified_sigma0": costs[1],
+                "diff_vs_reference": rows[1]["diff_vs_reference"], "diff_ci95": rows[1]["diff_ci95"]}
+            print(f"sigma0 by the validation rule ({where}): {'identified' if flag else 'nominal'} (identified minus "
+                  f"nominal, mean ln window cost {rows[1]['diff_vs_reference']:+.3g} +- {rows[1]['diff_ci95']:.3g})")
+        flag, choice = self.sigma0s[key]
+        return replace(c, model=replace(c.model, identify_sigma0=flag)), {**(record or {}), "sigma0": choice}
 
     def fold_sets(self, c: TrainConfig):
         """The folds of data.anchors (their training records carry the anchors), made once."""
@@ -355,6 +391,15 @@ class _PlantRules:
         return self.folds[c.data.anchors]
 
     def single(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+        c, record = self._plant_single(c)
+        return self._sigma0(c, record, [(self.prep.train, self.prep.validation_windows)], "the validation part")
+
+    def by_folds(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+        c, record = self._plant_by_folds(c)
+        return self._sigma0(c, record, [(f.train, f.validation_windows) for f in self.fold_sets(c)],
+                            "every fold's validation windows")
+
+    def _plant_single(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
         from ..learning import log_training
 
         if not (c.model.init == "identified" and c.model.identify_plant):  # false: the least-squares J, B
@@ -369,7 +414,7 @@ class _PlantRules:
         flag, choice = self.plants[key]
         return replace(c, model=replace(c.model, identify_plant=flag)), choice
 
-    def by_folds(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
+    def _plant_by_folds(self, c: TrainConfig) -> tuple[TrainConfig, dict | None]:
         """With data.folds: the least-squares J, B (the simpler) unless the re-identified plant's mean fold cost is
         lower by more than the paired interval (selection.choose)."""
         from ..learning import log_training

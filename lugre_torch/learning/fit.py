@@ -143,7 +143,7 @@ def build_model(cfg: TrainConfig, records: Records | None = None) -> tuple[LuGre
         identified, report = identify_lugre(replace(cfg.plant.nominal, friction=nominal), records, cfg.plant.dt,
                                             cfg.region.stribeck,
                                             input_lead=cfg.model.input_lead, identify_plant=cfg.model.identify_plant,
-                                            ripple=ripple)
+                                            ripple=ripple, identify_sigma0=cfg.model.identify_sigma0)
         target = identified.friction
     if cfg.model.residual:  # the analytic functions stay as the prior; the nets start at zero correction
         model.use_prior(target)

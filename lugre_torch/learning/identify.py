@@ -16,7 +16,7 @@ from .records import Records
 
 def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters: int = 20,
                    input_lead: float = 0.0, identify_plant: bool = False,
-                   ripple: torch.Tensor | None = None) -> tuple[Stage, dict]:
+                   ripple: torch.Tensor | None = None, identify_sigma0: bool = True) -> tuple[Stage, dict]:
     """LuGre parameters of the analytic bilinear model (eqs 13-17) that minimize the cost (eq 25) on ``rec``.
 
     With the nets replaced by their analytic forms the cost is a least-squares problem in 3 parameters (Fc, sigma0,
@@ -26,7 +26,8 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     long way for nets through a badly conditioned landscape (docs/design.md, init identified).
 
     With ``identify_plant`` the nominal plant's J and B are identified too (2 more log-ratios): the nets cannot
-    represent an inertia error.
+    represent an inertia error. Without ``identify_sigma0`` the bristle stiffness stays the nominal one (one
+    log-ratio fewer): where the records do not resolve the pre-sliding range, sigma0 is not identifiable.
 
     With ``ripple`` (batch, N, n: the 'ripple' features sin, cos (2 pi j x / pitch) of ``mbnn.input_features`` on
     the records) an additive force Fc_nominal * sum_l a_l ripple_l is identified too (n more parameters, linear,
@@ -37,7 +38,8 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
     from torch.func import jvp
 
     p0 = nominal.friction
-    names = ["Fc", "sigma0", "sigma1"] + (["Fs", "vs"] if stribeck else []) + (["J", "B"] if identify_plant else [])
+    names = (["Fc"] + (["sigma0"] if identify_sigma0 else []) + ["sigma1"] + (["Fs", "vs"] if stribeck else [])
+             + (["J", "B"] if identify_plant else []))
     n_log = len(names)  # the log-ratio parameters; the ripple's amplitudes follow, linear
     n_ripple = 0 if ripple is None else ripple.shape[-1]
     coefficient_residuals = _coefficient_residuals(nominal, rec, T, input_lead)
@@ -51,8 +53,8 @@ def identify_lugre(nominal: Stage, rec: Records, T: float, stribeck: bool, iters
         Fs = Fc + (p0.Fs - p0.Fc) * torch.exp(col["Fs"]) if stribeck else Fc  # keeps Fs >= Fc
         vs = p0.vs * torch.exp(col["vs"]) if stribeck else torch.full_like(Fc, p0.vs)
         plant = {n: getattr(nominal, n) * torch.exp(col[n]) for n in ("J", "B")} if identify_plant else {}
-        return replace(p0, Fc=Fc, Fs=Fs, vs=vs, sigma0=p0.sigma0 * torch.exp(col["sigma0"]),
-                       sigma1=p0.sigma1 * torch.exp(col["sigma1"])), plant
+        sigma0 = p0.sigma0 * torch.exp(col["sigma0"]) if identify_sigma0 else torch.full_like(Fc, p0.sigma0)
+        return replace(p0, Fc=Fc, Fs=Fs, vs=vs, sigma0=sigma0, sigma1=p0.sigma1 * torch.exp(col["sigma1"])), plant
 
     def additive(q: torch.Tensor) -> torch.Tensor | None:
         """Fc_nominal * sum_l a_l ripple_l (k, batch, N), N; None without the ripple."""

@@ -310,24 +310,37 @@ def friction_physicality(model, vmax: float, stroke: tuple[float, float], dt: fl
     return out
 
 
+def prior_window_costs(cfg, variants: list[dict], parts: list[tuple[Records, LoopWindows]],
+                       prep: LogTraining) -> tuple[list[list[list[float]]], list[list[dict]]]:
+    """The identified analytic LuGre of ``cfg`` with each of ``variants`` (model.* fields over cfg.model), identified
+    on each part's training records and re-run in the record's closed loop over that part's validation windows
+    (the nets start at zero correction, so this is the prior alone). Returns (costs[variant][part][window] in
+    (mm/s)^2, reports[variant][part]: identify_lugre's report)."""
+    import torch
+
+    from .closed_loop import closed_loop_window_costs
+    from .fit import build_model, training_plant
+
+    costs: list = [[] for _ in variants]
+    reports: list = [[] for _ in variants]
+    for train, windows in parts:
+        for i, fields_ in enumerate(variants):
+            c = replace(cfg, model=replace(cfg.model, **fields_))
+            model, report = build_model(c, train)
+            with torch.no_grad():
+                w = closed_loop_window_costs(model, prep.record_plant(training_plant(c, report)), windows)
+            costs[i].append([float(x) for x in w])
+            reports[i].append(report)
+    return costs, reports
+
+
 def fold_plant_costs(cfg, folds: list[Fold], prep: LogTraining) -> dict:
     """The plant rule's costs on every fold: for identify_plant false (the least-squares J, B) and true, the
     identified analytic LuGre (identified on the fold's training windows) re-run in the record's closed loop
-    over the fold's validation windows; {flag: [cost of fold i]}, (mm/s)^2."""
-    import torch
-
-    from .closed_loop import closed_loop_cost
-    from .fit import build_model, training_plant
-
-    costs: dict = {False: [], True: []}
-    for fold in folds:
-        for flag in (False, True):
-            c = replace(cfg, model=replace(cfg.model, identify_plant=flag))
-            model, report = build_model(c, fold.train)
-            with torch.no_grad():
-                costs[flag].append(float(closed_loop_cost(model, prep.record_plant(training_plant(c, report)),
-                                                          fold.validation_windows, compiled=True)))
-    return costs
+    over the fold's validation windows; {flag: [cost of fold i]}, (mm/s)^2 (the mean of its windows' costs)."""
+    costs, _ = prior_window_costs(cfg, [{"identify_plant": False}, {"identify_plant": True}],
+                                  [(f.train, f.validation_windows) for f in folds], prep)
+    return {flag: [float(np.mean(w)) for w in costs[i]] for i, flag in enumerate((False, True))}
 
 
 def training_config(cfg, prep: LogTraining):

@@ -285,6 +285,10 @@ class MBNNConfig:
     # with init 'identified': the nominal plant 1/(Js+B) the cost runs through gets J and B
     # re-identified on the training records too (learning.identify.identify_lugre); false: the plant config's
     identify_plant: bool = True
+    # with init 'identified': sigma0 is identified too; false: it stays the nominal one. On a log, true leaves it
+    # to the prior rule (experiments/train.py): the nominal sigma0 unless the identified one scores lower on
+    # validation beyond the paired interval (a sampled record may not resolve the pre-sliding range)
+    identify_sigma0: bool = True
     # beyond the paper's inputs (input_features): any of 'direction', 'ripple', 'position'; []: the
     # velocity alone, the paper's architecture exactly. Each enters every coefficient net as extra
     # hidden-layer columns and the additive net a_nn of T_f = phi z + sigma1 v + a_nn (AdditiveNet)

@@ -127,18 +127,19 @@ def test_a_checkpoint_is_plain_data_and_loads_with_weights_only(base):
     assert net.cfg.hidden == 2 and net.stribeck
 
 
-def test_a_checkpoint_saved_before_the_correction_span_loads_without_one(base, tmp_path):
-    """A residual network's prior of 9 fields (no correction span, physics.layout.PRIOR before R_SPAN) loads with
-    span 0, and the friction is that of the same weights with the span field zeroed."""
+@pytest.mark.parametrize("fields", ("R_SPAN", "R_REST"))
+def test_a_checkpoint_saved_before_the_correction_span_or_rest_speed_loads_without_them(base, tmp_path, fields):
+    """A residual network's prior of 9 fields (no correction span: physics.layout.PRIOR before R_SPAN) or 10 (no
+    rest speed: before R_REST) loads with those 0, and the friction is that of the same weights with them zeroed."""
     from lugre_torch.physics import layout as L
 
     ck = torch.load(base / "start.pt", weights_only=True)
     new = load_model(base / "start.pt")
-    assert ck["state_dict"]["prior"].numel() == L.N_PRIOR and new.correction_span == 0.0
-    ck["state_dict"]["prior"] = ck["state_dict"]["prior"][:L.R_SPAN].clone()
+    assert ck["state_dict"]["prior"].numel() == L.N_PRIOR and new.correction_span == 0.0 == new.rest_speed
+    ck["state_dict"]["prior"] = ck["state_dict"]["prior"][:getattr(L, fields)].clone()
     torch.save(ck, tmp_path / "old.pt")
     old = load_model(tmp_path / "old.pt")
-    assert old.correction_span == 0.0 and old.prior.numel() == L.N_PRIOR
+    assert old.correction_span == 0.0 == old.rest_speed and old.prior.numel() == L.N_PRIOR
     v = torch.linspace(-0.05, 0.05, 300, dtype=torch.float64)
     with torch.no_grad():
         assert torch.equal(old(v)[0], new(v)[0])

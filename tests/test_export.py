@@ -51,10 +51,10 @@ PLANT = PlantConfig()
 
 
 def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None, log: dict | None = None,
-                    span: float = 0.0, **model) -> Path:
+                    span: float = 0.0, rest: float = 0.0, **model) -> Path:
     """A residual MBNN on a prior away from Table 1, with small random corrections, saved as training saves it
     (at sample time ``dt``, default plant.dt; ``log``: as a run on a recorded log saves it, data kind 'file';
-    ``span``: its correction span, m/s)."""
+    ``span``: its correction span, ``rest``: its rest speed, m/s)."""
     from lugre_torch.learning.data import DataConfig
 
     cfg = TrainConfig(model=MBNNConfig(**model), region=RegionConfig.preset(region),
@@ -66,6 +66,7 @@ def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None,
     net.use_prior(LuGre(Fs=n.Fs * 1.2, Fc=n.Fc * 1.2, vs=n.vs * 0.9, sigma0=n.sigma0 * 0.7, sigma1=n.sigma1 * 1.1,
                         sigma2=0.0, stribeck_exponent=n.stribeck_exponent))
     net.set_correction_span(span)
+    net.set_rest_speed(rest)
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for layer in (net.theta_nn, net.varphi_nn, net.phi_nn):
@@ -84,10 +85,11 @@ def make_checkpoint(path: Path, region: str, seed: int, dt: float | None = None,
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
-    """A motion-start network (Stribeck prior, lead 0.5, its correction fading from 30 mm/s to 60 mm/s: the
-    recorded 70 mm/s sine crosses every part) and a reversal network (lead 0.25, 6 varphi neurons)."""
+    """A motion-start network (Stribeck prior, lead 0.5, its correction fading from 30 mm/s to 60 mm/s and its
+    varphi correction off below 2 mm/s, full from 4 mm/s: the recorded 70 mm/s sine crosses every part) and a
+    reversal network (lead 0.25, 6 varphi neurons)."""
     base = tmp_path_factory.mktemp("ck")
-    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 1, span=0.03),
+    return (make_checkpoint(base / "start" / "checkpoint.pt", "start", 1, span=0.03, rest=0.002),
             make_checkpoint(base / "reverse" / "checkpoint.pt", "reverse", 2, hidden_varphi=6, input_lead=0.25))
 
 
@@ -256,15 +258,19 @@ def test_diverging_networks_restart_and_clip_as_in_the_compiled_loop(tmp_path, m
 
 @needs_cc
 @needs_onnx
-def test_varphi_below_eq_16s_bound_is_clipped_alike_and_keeps_z_bounded(tmp_path, models):
-    """varphi corrections of -10 put varphi far below -1: unclipped, z would grow tenfold a sample, flipping sign.
-    Every twin clips it at eq 16's lower bound -1, so z stays within |z(k)| <= sum_j<=k |theta (v_j + v_{j-1})|, no
-    network restarts, and the compiled loop, C and ONNX give the torch step's force."""
+@pytest.mark.parametrize("bias, rest", ((-10.0, 0.0), (10.0, 0.002)))
+def test_varphi_beyond_eq_16s_bounds_is_clipped_alike_and_keeps_z_bounded(tmp_path, models, bias, rest):
+    """varphi corrections of -10 put varphi far below -1: unclipped, z would grow tenfold a sample, flipping sign;
+    of +10 (networks with a rest speed) far above 1: z would grow tenfold a sample. Every twin clips varphi at eq
+    16's lower bound -1, and with a rest speed at its upper bound 1 too, so z stays within
+    |z(k)| <= sum_j<=k |theta (v_j + v_{j-1})|, no network restarts, and the compiled loop, C and ONNX give the
+    torch step's force."""
     wild = tuple(copy.deepcopy(m) for m in models)
     with torch.no_grad():
         for m in wild:
             m.set_correction_span(0.0)  # the correction at every speed
-            m.varphi_nn.output_layer.bias.fill_(-10.0)
+            m.set_rest_speed(rest if m.cfg.residual else 0.0)
+            m.varphi_nn.output_layer.bias.fill_(bias)
     spec = spec_for(wild, "time")
     t = time_grid(1.5, PLANT.dt)
     cmd = make_command("sin_2pi", t)
@@ -280,7 +286,12 @@ def test_varphi_below_eq_16s_bound_is_clipped_alike_and_keeps_z_bounded(tmp_path
             if m.cfg.residual:
                 unclipped = unclipped + bilinear_coefficients(vi, vp, m.T, m.prior_lugre(), m.stribeck)[1]
             tf, z = (x.numpy() for x in m(torch.tensor(vm), method="step"))
-        assert float(unclipped.max()) < -5.0 and float(varphi.min()) == -1.0 == float(varphi.max())
+        if bias < 0:
+            assert float(unclipped.max()) < -5.0 and float(varphi.min()) == -1.0 == float(varphi.max())
+        elif m.cfg.residual:  # +10 but where the rest weight holds the correction off (|v_i| < 2 v_r)
+            moving = vi.abs() >= 2 * rest
+            assert float(unclipped[moving].min()) > 5.0 and bool(torch.all(varphi[moving] == 1.0))
+            assert bool(torch.all(varphi <= 1.0)) and bool((varphi[~moving] < 1.0).any())
         assert np.all(np.abs(z) <= np.cumsum(np.abs((theta * (vi + vp)).numpy())) * (1 + 1e-12))
         friction.append(tf)
     ref = torch_force("time", friction, (vm, res.t), spec)
@@ -401,7 +412,9 @@ def test_export_script_and_table5_closed_loop_with_the_c_step(tmp_path, checkpoi
     assert info["networks"]["reverse"]["hidden"] == [10, 6, 10] and info["networks"]["start"]["input_lead_samples"] == 0.5
     assert info["networks"]["start"]["correction_span_m_s"] == 0.03 and info["networks"]["reverse"]["correction_span_m_s"] == 0
     text = (out / "lugre_mbnn.c").read_text()
-    assert "residual yes, v_c 0.03 m/s" in text and "theta = w theta + h / den" in text  # the comment's equations
+    assert info["networks"]["start"]["rest_speed_m_s"] == 0.002 and info["networks"]["reverse"]["rest_speed_m_s"] == 0
+    assert "residual yes, v_c 0.03 m/s, v_r 0.002 m/s" in text and "theta = w theta + h / den" in text  # the equations
+    assert "varphi = w r varphi" in text
     for name in ("lugre_mbnn.h", "lugre_mbnn.c", "lugre_mbnn.onnx"):
         assert info["sha256"][name] == hashlib.sha256((out / name).read_bytes()).hexdigest()
     # C99 with <math.h> only, no allocation, no mutable globals (nothing in .data or .bss)

@@ -116,6 +116,10 @@ def test_folds_pick_the_candidate_with_the_true_friction_law_and_evaluate_record
     prep = LT.prepare(data_config(log), "all")
     peak = float(np.max(np.abs(prep.log.v[slice(*prep.train_span)])))
     assert float(ck["state_dict"]["prior"][L.R_SPAN]) == pytest.approx(peak, rel=1e-12) and peak > 0.05
+    # the varphi correction is off below one position step per sample (data.rest_counts 1), the log's smallest
+    steps = np.abs(np.diff(prep.log.q[slice(*prep.train_span)]))
+    count = float(np.min(steps[steps > 0]))
+    assert float(ck["state_dict"]["prior"][L.R_REST]) == pytest.approx(count / prep.log.dt, rel=1e-12) and count > 0
     assert ck["history"].get("selected_epoch", 0) == right["selected_epoch"] or right["selected_epoch"] == 0
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
     proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"checkpoint={run_dir / 'checkpoint.pt'}",
@@ -320,9 +324,10 @@ def test_fold_blocks_and_windows_do_not_overlap(tmp_path):
         LT.make_folds(prep, data_config(log_path, folds=7), "all")
 
 
-def test_bad_folds_anchors_and_correction_span_are_one_line_errors(tmp_path):
+def test_bad_folds_anchors_correction_span_and_rest_counts_are_one_line_errors(tmp_path):
     for key, value in (("data.folds", "1"), ("data.folds", "-2"), ("data.anchors", "-1"),
-                       ("data.correction_span", "-0.5"), ("data.correction_span", "inf")):
+                       ("data.correction_span", "-0.5"), ("data.correction_span", "inf"), ("data.rest_counts", "-1"),
+                       ("data.rest_counts", "nan")):
         run_dir = tmp_path / f"{key}{value}"
         proc = scriptrun.run([sys.executable, str(ROOT / "scripts" / "train.py"), "data=emps", "region=all",
                               f"{key}={value}", f"hydra.run.dir={run_dir}"], cwd=ROOT,
@@ -385,6 +390,41 @@ def test_correction_span_makes_the_friction_its_prior_past_twice_the_span():
     assert tight["max_in_span_n"] == loose["max_in_span_n"]
     with pytest.raises(ConfigError, match="correction_span"):
         model.set_correction_span(-1.0)
+
+
+def test_rest_speed_holds_the_bristle_state_at_rest():
+    """A residual MBNN whose varphi correction is a constant -0.005: at rest varphi = 0.995, so after a stop the
+    bristle state, and the friction with it, relaxes to zero (tau 0.2 s), which the physicality check refuses
+    (standstill drift > 0.1 Fc). With a rest speed v_r: varphi is the analytic 1 at rest, so the friction holds
+    its value at the stop exactly (eq 15 with v = 0: z(k) = z(k-1)), the check passes, and wherever |v| >= 2 v_r
+    the coefficients are those of the model without it, bit for bit."""
+    from lugre_torch.learning.mbnn import LuGreMBNN, MBNNConfig, previous
+    from lugre_torch.physics.params import LuGre
+
+    dt, vmax, fc, v_r = 1e-3, 0.1, 20.0, 5e-5
+    prior = LuGre(Fs=fc, Fc=fc, vs=1e-3, sigma0=1e5, sigma1=300.0, sigma2=0.0)
+    model = LuGreMBNN(MBNNConfig(hidden=4), prior, dt, False)
+    model.use_prior(prior)
+    with torch.no_grad():
+        model.varphi_nn.output_layer.bias.fill_(-0.005 / float(model.varphi_nn.out_scale))
+    up = 0.02 * np.sin(np.linspace(0.0, np.pi / 2, 300)) ** 2
+    v = torch.tensor(np.concatenate([up, np.full(300, 0.02), up[::-1], np.zeros(2000)]), dtype=torch.float64)
+    moving = v.abs() >= 2 * v_r
+    with torch.no_grad():
+        free, coefs_free = model(v[None])[0][0], model._coefficients(v, previous(v))
+        loose = LT.friction_physicality(model, vmax, (0.0, 0.2), dt, fc)
+        model.set_rest_speed(v_r)
+        held, coefs_held = model(v[None])[0][0], model._coefficients(v, previous(v))
+    tight = LT.friction_physicality(model, vmax, (0.0, 0.2), dt, fc)
+    rest = held[900:]
+    assert loose["failed"] == ["standstill_drift_n"], loose
+    assert abs(float(free[-1])) < 0.01 * abs(float(free[900])) and abs(float(held[900])) > 1.0
+    assert float(rest.max() - rest.min()) <= 1e-12 * float(rest.abs().max())  # held (to the scan's rounding)
+    assert all(torch.equal(a[moving], b[moving]) for a, b in zip(coefs_held, coefs_free))
+    assert not torch.equal(coefs_held[1], coefs_free[1]) and torch.all(coefs_held[1][(v == 0) & (previous(v) == 0)] == 1.0)
+    assert tight["physical"] and tight["standstill_drift_n"] == 0.0, tight
+    with pytest.raises(ConfigError, match="rest_speed"):
+        model.set_rest_speed(-1.0)
 
 
 @pytest.mark.slow

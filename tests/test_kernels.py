@@ -7,6 +7,7 @@ the list complete: a new kernel without a test here fails it.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -405,19 +406,38 @@ def test_correction_weight_equals_mbnn_correction_weight():
     assert all(K.correction_weight(0.0, a) == 1.0 for a in v)
 
 
+def test_rest_weight_equals_mbnn_rest_weight():
+    """The kernel's rest weight equals ``mbnn.rest_weight`` and the half cosine's closed form: 0 up to the rest
+    speed, 0.5 (1 - cos(pi/4)) at 1.25 of it, 1/2 at 1.5, 1 from 2; 1 for a rest speed of 0."""
+    from lugre_torch.learning.mbnn import rest_weight
+
+    rest = 5e-5
+    v = np.concatenate([RNG.uniform(-1.5e-4, 1.5e-4, 200), rest * np.array([0.0, 1.0, -1.25, 1.5, -2.0, 3.0])])
+    got = np.array([K.rest_weight(rest, a) for a in v])
+    np.testing.assert_allclose(got, rest_weight(torch.tensor(v), rest).numpy(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[-6:], [0.0, 0.0, 0.5 * (1 - np.cos(np.pi / 4)), 0.5, 1.0, 1.0], atol=1e-15)
+    assert np.all(got[np.abs(v) <= rest] == 0.0) and np.all(got[np.abs(v) >= 2 * rest] == 1.0)
+    assert all(K.rest_weight(0.0, a) == 1.0 for a in v)
+
+
 def test_mbnn_coefficients_equal_the_models_coefficients(nominal):
     """The kernel's coefficients from the nets' outputs equal ``LuGreMBNN._coefficients`` (to 1e-12): for a residual
-    MBNN with a correction span (the draws cross it and its fade) and varphi pushed below -1 in part of the draws
-    (the clip acts), and for a plain MBNN (no prior: the nets' outputs, clipped)."""
+    MBNN with a correction span and a rest speed (the draws cross both and their fades) and varphi pushed below -1
+    in part of the draws (the clip acts), the same pushed above 1 (its upper clip, with a rest speed), and for a
+    plain MBNN (no prior: the nets' outputs, clipped)."""
     residual = residual_model(MBNNConfig(hidden=5, residual=True), nominal, drifted_table1().friction, True, seed=3)
     residual.set_correction_span(0.02)
+    residual.set_rest_speed(0.004)
     plain = LuGreMBNN(MBNNConfig(hidden=4, residual=False), nominal.friction, T, False)
     plain.reset_random(2)
     rng = np.random.default_rng(3)
     v = rng.uniform(-0.06, 0.06, 200)
     vp = v + rng.uniform(-2e-3, 2e-3, 200)
-    clipped = 0
-    for model in (residual, plain):
+    above = copy.deepcopy(residual)
+    with torch.no_grad():
+        above.varphi_nn.output_layer.bias.add_(1.2)  # with the -0.6 below: +0.6, above 1 where the prior's is > 0.4
+    clipped, capped = 0, 0
+    for model in (residual, plain, above):
         with torch.no_grad():
             model.varphi_nn.output_layer.bias.add_(-0.6)  # below -1 where the prior's varphi is near 0
             tv, tp = torch.tensor(v, dtype=F64), torch.tensor(vp, dtype=F64)
@@ -429,7 +449,10 @@ def test_mbnn_coefficients_equal_the_models_coefficients(nominal):
         for g, w in zip(got, want):
             np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * np.abs(w).max())
         clipped += int(np.sum(got[1] == -1.0))
+        capped += int(np.sum(got[1] == 1.0)) if model is above else 0
     assert clipped > 10 and np.any(np.abs(v) > 0.04)  # the clip and the span's far side were reached
+    assert capped > 10  # and the upper clip
+    assert np.sum(np.abs(v) < 0.004) > 5 and np.sum((np.abs(v) > 0.004) & (np.abs(v) < 0.008)) > 5  # and the rest band
 
 
 def test_mbnn_step_equals_model_step(nominal):
@@ -439,6 +462,7 @@ def test_mbnn_step_equals_model_step(nominal):
     start = residual_model(MBNNConfig(hidden=5, c=0.8, residual=True), nominal, drifted_table1().friction,
                             True, seed=5)
     start.set_correction_span(0.025)  # m/s: the draws below reach inside it, the fade and beyond
+    start.set_rest_speed(0.005)  # and inside the rest band and its fade
     reverse = LuGreMBNN(MBNNConfig(hidden=10, hidden_varphi=7, hidden_phi=3, c=1.4, v_scale=0.03, residual=False),
                         nominal.friction, T, False)
     reverse.reset_random(4)
@@ -550,6 +574,7 @@ def test_mbnn_step_features_equal_model_step_with_position(nominal):
     with a velocity-only model (zero-padded W1 columns), that one's slot still equals its own step."""
     start = _with_extra(residual_model(EXTRA, nominal, drifted_table1().friction, True, seed=7), seed=8)
     start.set_correction_span(0.025)  # m/s: the draws below reach inside it, the fade and beyond
+    start.set_rest_speed(0.005)  # and inside the rest band and its fade
     plain = residual_model(MBNNConfig(hidden=6), nominal, drifted_table1().friction, False, seed=9)
     arr = pair_arrays(start, plain)
     assert arr.W1.shape[-1] == 4 + EXTRA.n_extra and arr.extra[1, L.X_COUNT] == 0

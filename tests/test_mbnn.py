@@ -35,7 +35,7 @@ from lugre_torch.physics import _kernels, friction, params, plant
 from lugre_torch.physics import layout as L
 from lugre_torch.physics import loop as control
 from lugre_torch.errors import ConfigError
-from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, correction_weight, previous, scaled_tanh
+from lugre_torch.learning.mbnn import CoefficientNet, LuGreMBNN, MBNNConfig, correction_weight, previous, rest_weight, scaled_tanh
 from lugre_torch.physics.sensors import Sensors, alpha_beta_pole
 
 from conftest import residual_model as _residual_model
@@ -642,7 +642,8 @@ def _residuals_reference(model, nominal, rec):
 @pytest.mark.parametrize("learn_sigma1, residual, span", ((True, False, False), (False, False, False),
                                                          (True, True, False), (True, True, True)))
 def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, span, nominal, rec_reverse):
-    """J against autograd's; with ``span`` the correction span lies within the record's speeds (its fade acts)."""
+    """J against autograd's; with ``span`` the correction span and the rest speed lie within the record's speeds
+    (both fades act)."""
     torch.manual_seed(2)
     cfg = MBNNConfig(hidden=4, hidden_phi=3, learn_sigma1=learn_sigma1, residual=residual)
     if residual:  # the prior (a constant of the coefficients) must not leak into J
@@ -659,6 +660,15 @@ def test_residual_jacobian_exact_on_tiny_record(learn_sigma1, residual, span, no
         model.set_correction_span(0.4 * peak)  # |v| from 0 to 2.5 span: all three parts of the weight
         w = correction_weight(model._input_velocity(rec.v_meas), 0.4 * peak)
         assert bool((w == 1).any() and (w == 0).any() and ((w > 0) & (w < 1)).any())
+        model.set_rest_speed(0.15 * peak)  # varphi's rest weight: 0, its fade and 1 within the record
+        vi = model._input_velocity(rec.v_meas)
+        r = rest_weight(vi, 0.15 * peak)
+        assert bool((r == 1).any() and (r == 0).any() and ((r > 0) & (r < 1)).any())
+        with torch.no_grad():  # varphi above 1 (its upper clip, with a rest speed) in part of the record
+            model.varphi_nn.output_layer.bias.add_(0.75 / float(model.varphi_nn.out_scale))
+            varphi = model._coefficients(vi, previous(vi))[1]
+            raw = model._unclipped_coefficients_of(model._prepare(vi, previous(vi)))[1]
+        assert bool((raw > 1).any() and (varphi == 1).any() and (varphi < 1).any())
     r, J = objective.residual_jacobian(model, nominal, rec)
     names = [n for n, _ in model.named_parameters()]
     shapes = [p.shape for p in model.parameters()]

@@ -45,6 +45,8 @@ folds: 3
 # data.correction_span (the schema's default, 1): the residual MBNN's correction holds up to the training span's
 # peak speed and fades to the identified LuGre by twice it, so the friction past the record's speeds is that
 # LuGre's (docs/recorded-data.md, item 8); 0: the nets' correction at every speed
+# data.rest_counts (the schema's default, 1): below one encoder count per sample (0.05 mm/s here) the varphi net's
+# correction is off, and varphi is kept at or below 1, so the bristle state holds at rest (item 10); 0: neither
 model_candidates:
   - {identify_plant: false}
   - {identify_plant: false, inputs: [direction, position], x_scale: 0.25}

@@ -213,7 +213,8 @@ static double lm_g(const double *pr, double v)
     return pr[R_FC] + (pr[R_FS] - pr[R_FC]) * exp(-p);
 }}
 
-/* the weight of a residual network's correction: 1 up to the span (m/s), a half cosine to 0 at twice it; 1 for 0 */
+/* the weight of a residual network's correction: 1 up to the span (m/s), a half cosine to 0 at twice it; 1 for 0
+   (1 minus it, for a rest speed > 0, is the varphi correction's rest weight) */
 static double lm_weight(double span, double v)
 {{
     double s;
@@ -247,11 +248,13 @@ static double lm_mbnn(const double W1[3][{H}][{NC}], const double b1[3][{H}], co
     if (pr[R_ON] > 0.5) {{  /* residual: the analytic functions of eqs 17, 16, 14, the nets' part weighted */
         double g_k = lm_g(pr, v), g_p = lm_g(pr, v_prev), half_t = 0.5 * pr[R_T];
         double den = 1.0 + half_t * pr[R_S0] * fabs(v) / g_k, w = lm_weight(pr[R_SPAN], v);
+        double r = pr[R_REST] > 0.0 ? 1.0 - lm_weight(pr[R_REST], v) : 1.0;  /* varphi's rest weight */
         theta = w * theta + half_t / den;
-        varphi = w * varphi + (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
+        varphi = w * varphi * r + (1.0 - half_t * pr[R_S0] * fabs(v_prev) / g_p) / den;
         phi = w * phi + pr[R_S0] * (1.0 - pr[R_S1] * fabs(v) / g_k);
     }}
     if (varphi < -1.0) varphi = -1.0;  /* eq 16's lower bound: below it z would grow, flipping sign each sample */
+    if (pr[R_ON] > 0.5 && pr[R_REST] > 0.0 && varphi > 1.0) varphi = 1.0;  /* its upper bound, with a rest speed */
     zn = varphi * *z + theta * (v + v_prev);
     f = phi * zn + sigma1 * v;
 {add_line}    if (!isfinite(zn) || !isfinite(f)) {{
@@ -310,7 +313,7 @@ def c_source(spec: StepSpec) -> str:
     With extra inputs (spec.n_extra > 0 feature columns) the nets, lm_mbnn and the step take the features
     too (``_kernels.mbnn_step_features``); without, the text is the velocity-only step's."""
     R = {name: getattr(L, name) for name in ("R_FS", "R_FC", "R_VS", "R_S0", "R_S1", "R_DELTA", "R_STRIBECK",
-                                              "R_ON", "R_T", "R_SPAN")}
+                                              "R_ON", "R_T", "R_SPAN", "R_REST")}
     models = "".join(_model_arrays(spec, slot) for slot in spec.slots)
     enum = ", ".join(f"{k} = {v}" for k, v in R.items())
     parts = _c_net_parts(spec)

@@ -135,8 +135,19 @@ def _onnx_networks(g: _Graph, spec: StepSpec) -> tuple[str, str]:
         w = op("Mul", const("weight_half", [0.5]),
                op("Add", one, op("Cos", op("Mul", const("weight_pi", [math.pi]), s_w))))
         net = op("Mul", net, op("Max", w, const("weight_no_span", col((span <= 0).astype(float)))))  # 1 without a span
+    rest = np.where(on, prior[:, L.R_REST], 0.0)
+    if np.any(rest > 0):  # varphi's part weighted by rest_weight(|v_k|): 0 up to rest, a half cosine to 1 at 2 rest
+        rest_c = const("rest_speed", col(np.where(rest > 0, rest, 1.0)))
+        s_r = op("Min", op("Max", op("Div", op("Sub", av_k, rest_c), rest_c), zero), one)
+        r = op("Mul", const("rest_half", [0.5]), op("Sub", one, op("Cos", op("Mul", const("rest_pi", [math.pi]), s_r))))
+        r = op("Max", r, const("rest_none", col((rest <= 0).astype(float))))  # 1 without a rest speed
+        # (M, 3): 1, r, 1 for theta, varphi, phi
+        net = op("Mul", net, op("Add", op("Mul", r, const("rest_varphi", [[0.0, 1.0, 0.0]])),
+                                const("rest_others", [[1.0, 0.0, 1.0]])))
     theta, varphi, phi = split(op("Add", net, analytic), 3)  # (M, 1) each
     varphi = op("Max", varphi, const("varphi_min", -1.0))  # eq 16's lower bound: below it z would grow, flipping sign
+    if np.any(rest > 0):  # its upper bound 1 for a network with a rest speed (+inf: none)
+        varphi = op("Min", varphi, const("varphi_max", col(np.where(rest > 0, 1.0, np.inf))))
     zn = op("Add", op("Mul", varphi, op("Unsqueeze", "z", iconst("axes1", [1]))), op("Mul", theta, op("Add", vi, vp)))
     f = op("Add", op("Mul", phi, zn), op("Mul", const("sigma1", col(a.sigma1[slots])), vi))
     if E:  # + a_nn(F): a_scale (aw2 . tanh(a_c (aW1 F + ab1)) / a_c + ab2 + alin . F), zero for a network without

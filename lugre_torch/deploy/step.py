@@ -228,11 +228,14 @@ def _comment(spec: StepSpec, title: str) -> str:
         "  residual networks weight those by w and add the analytic functions of their prior LuGre (eqs 14, 16, 17):",
         "    w = 1 for |v_i(k)| <= v_c, 0.5 (1 + cos(pi (|v_i(k)| - v_c) / v_c)) up to 2 v_c, 0 beyond",
         "      (v_c: the network's correction span; w = 1 for v_c = 0),",
+        "    r = 0 for |v_i(k)| <= v_r, 0.5 (1 - cos(pi (|v_i(k)| - v_r) / v_r)) up to 2 v_r, 1 beyond",
+        "      (v_r: the network's rest speed; r = 1 for v_r = 0),",
         "    g(v) = Fc + (Fs - Fc) exp(-(|v|/vs)^delta) (Fc without Stribeck), h = T/2,",
         "    den = 1 + h sigma0 |v_i(k)| / g(v_i(k)),  theta = w theta + h / den,",
-        "    varphi = w varphi + (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,",
+        "    varphi = w r varphi + (1 - h sigma0 |v_i(k-1)| / g(v_i(k-1))) / den,",
         "    phi = w phi + sigma0 (1 - sigma1 |v_i(k)| / g(v_i(k)))",
-        "  varphi = max(-1, varphi) (eq 16's lower bound: below it z would grow, flipping sign each sample)",
+        "  varphi = max(-1, varphi) (eq 16's lower bound: below it z would grow, flipping sign each sample),",
+        "    and min(1, varphi) where v_r > 0 (its upper bound: above it z would grow wherever the stage stays)",
         "  z(k)   = varphi z(k-1) + theta (v_i(k) + v_i(k-1))                              eq 15, m",
         "  T_f(k) = phi z(k) + sigma_f v_i(k)                                              eqs 13, 24, N",
         "  a non-finite z(k) or T_f(k) restarts that network: z = 0, T_f = 0",
@@ -246,8 +249,9 @@ def _comment(spec: StepSpec, title: str) -> str:
     for slot in nets:
         body.append(f"  {spec.name(slot)}: hidden {spec.hidden(slot)}, lead {_lit(spec.arrays.lead[slot])}, "
                     f"residual {'yes' if spec.arrays.prior[slot, L.R_ON] > 0.5 else 'no'}"
-                    + (f", v_c {_lit(spec.arrays.prior[slot, L.R_SPAN])} m/s"
-                       if spec.arrays.prior[slot, L.R_ON] > 0.5 and spec.arrays.prior[slot, L.R_SPAN] > 0 else ""))
+                    + "".join(f", {name} {_lit(spec.arrays.prior[slot, field])} m/s"
+                              for name, field in (("v_c", L.R_SPAN), ("v_r", L.R_REST))
+                              if spec.arrays.prior[slot, L.R_ON] > 0.5 and spec.arrays.prior[slot, field] > 0))
     body += ["", "Checkpoints:", *_provenance_lines(spec)]
     for line in body:
         if any(bad in line for bad in ("*/", "/*", "??", "\\")) or not all(" " <= ch <= "~" for ch in line):

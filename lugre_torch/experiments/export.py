@@ -250,6 +250,7 @@ def build(cfg: ExportConfig) -> tuple[StepSpec, dict[str, bytes]]:
             "input_lead_samples": float(spec.arrays.lead[s]), "residual": bool(spec.arrays.prior[s, L.R_ON] > 0.5),
             "stribeck_prior": bool(spec.arrays.prior[s, L.R_STRIBECK] > 0.5), "sigma1_N_s_per_m": float(spec.arrays.sigma1[s]),
             "correction_span_m_s": float(spec.arrays.prior[s, L.R_SPAN]),
+            "rest_speed_m_s": float(spec.arrays.prior[s, L.R_REST]),
             "abs_input": bool(n.model.cfg.abs_input), "activation_c": [float(x) for x in spec.arrays.c[s]],
             "inputs": list(n.model.cfg.inputs),
         } for s, n in networks.items()},

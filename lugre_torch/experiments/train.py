@@ -497,18 +497,19 @@ def _plan_log(cfg: TrainConfig) -> _LogPlan:
     train_records = log_training.with_anchors(prep.train, prep, cfg.data.anchors)
     fit_kwargs = {"records": (train_records, prep.validation), "checkpoint_extra": info, "select": select,
                   "closed_loop": (prep.record_plant, prep.train_windows, prep.validation_windows),
-                  "correction_span": _correction_span(cfg, prep)}
+                  **_correction(cfg, prep)}
     print(f"log {prep.log.path}: {prep.train.u.shape[0]} training + {prep.validation.u.shape[0]} validation "
           f"'{cfg.region.name}' windows of {prep.train.u.shape[1] * prep.log.dt:g} s; objective "
           f"{cfg.resolved_objective}")
     return _LogPlan(cfg, prep, use_folds, candidates, plant_choice, info, select, rules.fold_sets, fit_kwargs)
 
 
-def _correction_span(c: TrainConfig, prep) -> float:
-    """The residual MBNN's correction span for a log (m/s): data.correction_span x the training span's peak speed
-    (the whole span's for every fold: the folds judge the model that is retrained on it; ``fit`` sets it on a
-    residual MBNN only)."""
-    return c.data.correction_span * prep.peak_speed
+def _correction(c: TrainConfig, prep) -> dict:
+    """``fit``'s correction_span and rest_speed for a log (m/s): data.correction_span x the training span's peak
+    speed, data.rest_counts x its encoder count per sample (the whole span's for every fold: the folds judge the
+    model that is retrained on it; ``fit`` sets them on a residual MBNN only)."""
+    return {"correction_span": c.data.correction_span * prep.peak_speed,
+            "rest_speed": c.data.rest_counts * prep.encoder_count / prep.log.dt}
 
 
 def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
@@ -529,7 +530,7 @@ def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
 
         return {"records": (fold.train, fold.validation), "checkpoint_extra": info, "select": select_fold,
                 "closed_loop": (prep.record_plant, fold.train_windows, fold.validation_windows),
-                "correction_span": _correction_span(c, prep)}, per_window
+                **_correction(c, prep)}, per_window
 
     def retrain_of(c: TrainConfig, epochs: int) -> dict:
         whole, starts = log_training.whole_span(prep, c.data, c.region.name)
@@ -546,7 +547,7 @@ def _fold_fits(plan: _LogPlan) -> tuple[Callable, Callable]:
                 "snapshot": mark, "closed_loop": (prep.record_plant, loop_windows(prep.log, starts, n,
                                                                                   c.data.warmup_s),
                                                   prep.validation_windows),
-                "correction_span": _correction_span(c, prep)}
+                **_correction(c, prep)}
 
     return fit_of, retrain_of
 

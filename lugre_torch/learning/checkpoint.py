@@ -337,8 +337,9 @@ def model_from_checkpoint(ck: dict, field_name: str = "checkpoint") -> LuGreMBNN
         raise ConfigError(f"{field_name}: the checkpoint's model does not build ({str(exc).splitlines()[0]})") from None
     state = dict(ck["state_dict"])
     prior = state.get("prior")
-    if isinstance(prior, torch.Tensor) and prior.ndim == 1 and prior.numel() == L.N_PRIOR - 1:
-        state["prior"] = torch.cat([prior, prior.new_zeros(1)])  # saved before the correction span: none
+    if isinstance(prior, torch.Tensor) and prior.ndim == 1 and L.R_SPAN <= prior.numel() < L.N_PRIOR:
+        # saved before the correction span (9 fields) or the rest speed (10): none
+        state["prior"] = torch.cat([prior, prior.new_zeros(L.N_PRIOR - prior.numel())])
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:

@@ -133,6 +133,10 @@ class DataConfig:
     # (a half cosine in |v|) to the identified LuGre prior by twice it (mbnn.correction_weight): where the record
     # has no data the model is that LuGre, whose friction stays at its Coulomb level. 0: the correction at every speed
     correction_span: float = 1.0
+    # a residual MBNN's varphi correction is off below this many encoder counts per sample (the log's smallest
+    # position step over dt) and full from twice it on (mbnn.rest_weight): below it the record cannot tell motion
+    # from rest, and at rest the model's bristle state then holds as LuGre's does. 0: the correction at every speed
+    rest_counts: float = 1.0
     # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE x
     # max(1, folds - 1)): the folds train at once), checked from the file's header or size before it is read;
     # null: half of this machine's memory
@@ -206,6 +210,9 @@ class DataConfig:
                 and math.isfinite(self.correction_span) and self.correction_span >= 0,
                 f"{path}.correction_span", "a number >= 0 (a multiple of the training span's peak speed; 0: none)",
                 self.correction_span)
+        require(isinstance(self.rest_counts, (int, float)) and not isinstance(self.rest_counts, bool)
+                and math.isfinite(self.rest_counts) and self.rest_counts >= 0,
+                f"{path}.rest_counts", "a number >= 0 (encoder counts per sample; 0: none)", self.rest_counts)
         return self
 
 

@@ -311,7 +311,7 @@ def fit_epochs(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[
                checkpoint_extra: Optional[dict] = None,
                select: Optional[Callable[[LuGreMBNN, Stage], float]] = None,
                snapshot: Optional[Callable[[int, LuGreMBNN], None]] = None,
-               initial: Optional["FitResult"] = None, correction_span: float = 0.0):
+               initial: Optional["FitResult"] = None, correction_span: float = 0.0, rest_speed: float = 0.0):
     """``fit`` one epoch at a time: a generator that yields the number of epochs done after each epoch whose
     own stop rules let training go on, and returns the FitResult (``finish`` drives it). Sending it a
     stop_reason ends it after that epoch, as its own rules would (the best-scoring epoch's weights, the final
@@ -330,6 +330,8 @@ def fit_epochs(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[
     initial: start from this result's trained model and nominal plant instead of ``build_model``'s init.
     correction_span: for a new model, its ``LuGreMBNN.set_correction_span`` (m/s; a log's: data.correction_span
     times the training span's peak speed; a residual model's only); 0: none. A resumed or initial model keeps its own.
+    rest_speed: likewise its ``LuGreMBNN.set_rest_speed`` (m/s; a log's: data.rest_counts encoder counts per
+    sample); 0: none.
     """
     cfg.validate()
     t0 = time.time()
@@ -342,8 +344,11 @@ def fit_epochs(cfg: TrainConfig, out: Optional[Path] = None, cfg_dict: Optional[
     say = print if progress else (lambda *a, **k: None)
     train, heldout = records if records is not None else _region_records(cfg, loop, say)
     model, init_report = _starting_model(cfg, train, ck, initial, say)
-    if correction_span and ck is None and initial is None and cfg.model.residual:  # a plain MBNN has no prior
-        model.set_correction_span(correction_span)
+    if ck is None and initial is None and cfg.model.residual:  # a plain MBNN has no prior
+        if correction_span:
+            model.set_correction_span(correction_span)
+        if rest_speed:
+            model.set_rest_speed(rest_speed)
     nominal = training_plant(cfg, init_report)
     opt = make_optimizer(cfg.optim, model)
     history, epoch0 = {"cost": [], "heldout_cost": [], "lr": [], "grad_norm": []}, 0

@@ -55,6 +55,15 @@ class LogTraining:
         k0, k1 = self.train_span
         return float(np.max(np.abs(self.log.v[k0:k1])))
 
+    @property
+    def encoder_count(self) -> float:
+        """The smallest nonzero step of the recorded position over the training span (m): the encoder's count
+        on a quantized log (EMPS: 5e-8 m); 0 if the position never moves."""
+        k0, k1 = self.train_span
+        steps = np.abs(np.diff(self.log.q[k0:k1]))
+        steps = steps[steps > 0]
+        return float(np.min(steps)) if steps.size else 0.0
+
     def record_plant(self, nominal: Stage) -> RecordPlant:
         g = self.log.gains
         return RecordPlant(nominal.J, nominal.B, self.reference.offset, g["kp"], g["kv"], self.log.drive_gain,

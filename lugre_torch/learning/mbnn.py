@@ -9,15 +9,20 @@ and the bristle state and friction follow eqs 15 and 13/24:
     z(k) = varphi_nn z(k-1) + theta_nn (v_k + v_{k-1}),
     T_f(k) = phi_nn z(k) + sigma1 v_k,
 with varphi kept at or above -1, eq 16's lower bound (for a(v) >= 0 the analytic function lies in (-1, 1]; a
-net below -1 makes z grow geometrically, flipping sign each sample, wherever the stage dwells at that speed).
-Every twin (the compiled loop, C, ONNX) clips it alike.
+net below -1 makes z grow geometrically, flipping sign each sample, wherever the stage dwells at that speed),
+and for a network with a rest speed (below) at or below 1, the upper bound. Every twin (the compiled loop, C,
+ONNX) clips it alike.
 With ``model.residual`` each net instead adds a learned correction to its
 analytic function for fixed LuGre parameters (the prior, a buffer). Where the
 prior carries a correction span v_c (``set_correction_span``: a log's training
 span's peak speed), the correction is weighted by w(|v_k|) (``correction_weight``):
 1 up to v_c, a half cosine down to 0 at 2 v_c, 0 beyond, so that at speeds the
-training record never reached the model is its identified LuGre; every twin
-weights it alike.
+training record never reached the model is its identified LuGre. Where it carries
+a rest speed v_r (``set_rest_speed``: a log's encoder count per sample), the varphi
+correction is also weighted by r(|v_k|) (``rest_weight``): 0 up to v_r, a half cosine
+up to 1 at 2 v_r, so that at rest varphi is the analytic 1 and the bristle state
+holds, as LuGre's does; such a network's varphi is also clipped at 1. Every twin
+weights them alike.
 The input is the measured velocity (m/s). Each net has fixed input and
 output scales (buffers) so its weights are O(1) although phi ~ 1e8 N/m and
 theta ~ 1e-4 s.
@@ -74,6 +79,7 @@ INPUTS = ("direction", "ripple", "position")  # model.inputs, in the order their
 
 
 VARPHI_MIN = -1.0  # eq 16's lower bound for a(v) >= 0: every twin clips varphi there (_coefficients_of)
+VARPHI_MAX = 1.0  # its upper bound: every twin clips a network with a rest speed there
 
 
 SPAN_FLOOR = 1e-300  # m/s: what correction_weight divides by where the span is 0 (its weight is then unused)
@@ -86,6 +92,14 @@ def correction_weight(v: Tensor, span: Tensor | float) -> Tensor:
     break the cancellation of phi z against sigma1 v, and the friction then grows with v^2."""
     s = ((v.abs() - span) / span).clamp(0.0, 1.0)
     return 0.5 * (1.0 + torch.cos(math.pi * s))
+
+
+def rest_weight(v: Tensor, rest: Tensor | float) -> Tensor:
+    """r(|v|) of a residual MBNN's varphi correction, shape of v: 1 - correction_weight(v, rest), so 0 for
+    |v| <= rest, 0.5 (1 - cos(pi s)) with s = (|v| - rest) / rest in (0, 1), 1 for |v| >= 2 rest (rest in m/s,
+    > 0). Why: at rest the analytic varphi is 1 and z holds; a record without standstills leaves the net's
+    varphi there to interpolation, and any departure from 1 makes the friction drift or relax at rest."""
+    return 1.0 - correction_weight(v, rest)
 
 
 def input_features(cfg: "MBNNConfig", v: Tensor, x: Tensor | None) -> Tensor | None:
@@ -254,6 +268,7 @@ class NetInputs:
     features: Tensor | None  # (features, samples) for the stacked map of long records (_stacked_maps), else None
     prior: tuple[Tensor, Tensor, Tensor] | None  # the prior's (theta, varphi, phi) (residual MBNN), else None
     weight: Tensor | None = None  # the correction's weight at each sample (correction_weight; residual MBNN), else None
+    rest: Tensor | None = None  # the varphi correction's rest weight at each sample (rest_weight; residual), else None
 
 
 @dataclass
@@ -453,19 +468,26 @@ class LuGreMBNN(nn.Module):
                 cols += [extra[..., i] for i in self.cfg.net_features]
             cols.append(torch.ones_like(v))
             features = torch.stack([c.reshape(-1) for c in cols])  # the constant feature carries the biases
-        prior = weight = None
+        prior = weight = rest_w = None
         if self.cfg.residual:
             prior = bilinear_coefficients(v, v_prev, self.T, self.prior_lugre(), self.stribeck)
             span = self.prior[L.R_SPAN]  # a tensor: no device sync (1 where span is 0, so such a model is unchanged)
             weight = torch.where(span > 0, correction_weight(v, span.clamp(min=SPAN_FLOOR)), 1.0)
-        return NetInputs(v, v_prev, extra, features, prior, weight)
+            rest = self.prior[L.R_REST]  # 1 where the rest speed is 0
+            rest_w = torch.where(rest > 0, rest_weight(v, rest.clamp(min=SPAN_FLOOR)), 1.0)
+        return NetInputs(v, v_prev, extra, features, prior, weight, rest_w)
 
     def _coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
         """``_coefficients`` from prepared inputs, varphi kept at or above -1 (eq 16's lower bound), as every twin
         keeps it: below it z grows geometrically, flipping sign each sample, wherever the stage dwells at that speed.
-        The upper side (at rest the analytic varphi is 1) is left to training; ``friction_physicality`` checks it."""
+        A network with a rest speed (a log's: its record shows no standstill) is also kept at or below 1, the upper
+        bound, above which z grows wherever the stage stays; elsewhere that side is left to training (on the
+        simulated stages the clip changed plant=realistic's selection), and ``friction_physicality`` checks it."""
         theta, varphi, phi = self._unclipped_coefficients_of(inp)
-        return theta, varphi.clamp(min=VARPHI_MIN), phi
+        varphi = varphi.clamp(min=VARPHI_MIN)
+        if inp.rest is not None:  # a network with a rest speed (a tensor test: no device sync) also at or below 1
+            varphi = torch.where(self.prior[L.R_REST] > 0, varphi.clamp(max=VARPHI_MAX), varphi)
+        return theta, varphi, phi
 
     def _unclipped_coefficients_of(self, inp: "NetInputs") -> tuple[Tensor, Tensor, Tensor]:
         """The nets (plus the prior): one by one, or as one stacked map on long records; varphi not yet clipped."""
@@ -480,6 +502,8 @@ class LuGreMBNN(nn.Module):
             coefs = tuple(row.reshape(v.shape) for row in out)
         if inp.weight is not None:
             coefs = tuple(c * inp.weight for c in coefs)
+        if inp.rest is not None:
+            coefs = (coefs[0], coefs[1] * inp.rest, coefs[2])
         if inp.prior is not None:
             coefs = tuple(c + a for c, a in zip(coefs, inp.prior))
         return coefs
@@ -544,6 +568,19 @@ class LuGreMBNN(nn.Module):
         require(math.isfinite(span) and span >= 0, "correction_span", ">= 0 m/s", span)
         with torch.no_grad():
             self.prior[L.R_SPAN] = float(span)
+
+    @property
+    def rest_speed(self) -> float:
+        """v_r (m/s): the varphi net's correction is off up to it and full from 2 v_r on; 0: at every speed."""
+        return float(self.prior[L.R_REST])
+
+    def set_rest_speed(self, rest: float) -> None:
+        """Weight a residual MBNN's varphi correction by ``rest_weight`` of ``rest`` (m/s, >= 0; 0: no weight)."""
+        require(self.cfg.residual or rest == 0, "model.residual", "true for a rest speed (a plain MBNN has no "
+                "prior to hold at rest)", self.cfg.residual)
+        require(math.isfinite(rest) and rest >= 0, "rest_speed", ">= 0 m/s", rest)
+        with torch.no_grad():
+            self.prior[L.R_REST] = float(rest)
 
     def use_prior(self, friction: LuGre) -> None:
         """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.
@@ -835,6 +872,9 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
         outputs = dict(zip(("theta_nn", "varphi_nn", "phi_nn"), model._unclipped_coefficients_of(prepared)))
         inside = outputs["varphi_nn"] >= VARPHI_MIN  # where the clip passes derivatives
         outputs["varphi_nn"] = outputs["varphi_nn"].clamp(min=VARPHI_MIN)
+        if model.rest_speed > 0:  # and the upper clip of a network with a rest speed
+            inside &= outputs["varphi_nn"] <= VARPHI_MAX
+            outputs["varphi_nn"] = outputs["varphi_nn"].clamp(max=VARPHI_MAX)
         if f is not None:
             outputs["a_nn"] = model.a_nn(f)
         net_jacobians = {key: getattr(model, key).weight_jacobians(*inputs[key]) for key in inputs}
@@ -851,6 +891,8 @@ def coefficient_jacobian(model: "LuGreMBNN", v: Tensor, residuals, x: Tensor | N
     if prepared.weight is not None and model.correction_span > 0:  # the weight scales the nets' derivatives alike
         for key in ("theta_nn", "varphi_nn", "phi_nn"):
             tangents[key] = tangents[key] * prepared.weight
+    if prepared.rest is not None and model.rest_speed > 0:  # and varphi_nn's by its rest weight
+        tangents["varphi_nn"] = tangents["varphi_nn"] * prepared.rest
     tangents["varphi_nn"] = tangents["varphi_nn"] * inside
     primals = tuple(outputs[n] for n in ("theta_nn", "varphi_nn", "phi_nn"))
     primals = primals + (model.sigma1.detach().reshape([1] * v.ndim),)

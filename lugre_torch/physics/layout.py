@@ -19,8 +19,9 @@ Vectors (units SI):
 - ``CONTROLLER`` (C_*): PI gains, position-loop gain (1/s), feedforward J and B, force limit (N, 0: none),
   alpha-beta gains, estimator flag (1: alpha-beta, 0: the true velocity), encoder count (m, 0: no quantization).
 - ``PRIOR`` (R_*): the analytic LuGre a residual MBNN corrects (Fs, Fc, vs, sigma0, sigma1, delta, Stribeck flag,
-  on flag, sample time T), and the speed up to which the nets' correction holds (m/s; 0: at every speed), past
-  which it fades to that prior (``correction_weight``).
+  on flag, sample time T), the speed up to which the nets' correction holds (m/s; 0: at every speed), past
+  which it fades to that prior (``correction_weight``), and the rest speed (m/s; 0: none) below which the
+  varphi net's correction is off, so the bristle state holds at rest (``rest_weight``).
 - ``EXTRA`` (X_*): a model's extra inputs (model.inputs): the feature count, flags for direction, ripple and
   position, and their constants (velocity epsilon m/s, ripple harmonics, pitch m, position scale m).
 - ``INTEGRATOR`` (I_*): the plant's integration (``physics.integrate``): method code, tolerance, sub-steps, step
@@ -76,7 +77,7 @@ PLANT = Layout("PLANT", "P", ["J", "B", "FS", "FC", "VS", "S0", "S1", "S2", "DEL
                               ("RIPPLE", N_RIPPLE), ("RIPPLE_PHASE", N_RIPPLE)])
 COMPENSATOR = Layout("COMP", "Q", ["T1", "T2", "VEXIT", "VSTILL", "REARM", "BLEND", "CLIP", "LEAD"], start=PLANT.size)
 CONTROLLER = Layout("CTRL", "C", ["KP", "KI", "KX", "FFJ", "FFB", "UMAX", "ALPHA", "BETA", "ESTIMATOR", "BLU"])
-PRIOR = Layout("PRIOR", "R", ["FS", "FC", "VS", "S0", "S1", "DELTA", "STRIBECK", "ON", "T", "SPAN"])
+PRIOR = Layout("PRIOR", "R", ["FS", "FC", "VS", "S0", "S1", "DELTA", "STRIBECK", "ON", "T", "SPAN", "REST"])
 EXTRA = Layout("EXTRA", "X", ["COUNT", "DIRECTION", "RIPPLE", "POSITION", "VEPS", "HARMONICS", "PITCH", "XSCALE"])
 INTEGRATOR = Layout("INTEG", "I", ["METHOD", "TOL", "SUBSTEPS", "MAXSTEPS", "ERRX", "ERRV", "SAFETY", "FACMIN",
                                    "FACMAX", "KI", "KP", "FLOOR", "ORDER", "HALVINGS", "DFACMAX", "ERRZ"])

@@ -563,11 +563,8 @@ class LuGreMBNN(nn.Module):
 
     def set_correction_span(self, span: float) -> None:
         """Weight a residual MBNN's correction by ``correction_weight`` of ``span`` (m/s, >= 0; 0: no weight)."""
-        require(self.cfg.residual or span == 0, "model.residual", "true for a correction span (a plain MBNN "
-                "has no prior to fade to)", self.cfg.residual)
-        require(math.isfinite(span) and span >= 0, "correction_span", ">= 0 m/s", span)
-        with torch.no_grad():
-            self.prior[L.R_SPAN] = float(span)
+        self._set_prior_speed(L.R_SPAN, "correction_span", span, "a correction span (a plain MBNN has no prior to "
+                              "fade to)")
 
     @property
     def rest_speed(self) -> float:
@@ -576,11 +573,14 @@ class LuGreMBNN(nn.Module):
 
     def set_rest_speed(self, rest: float) -> None:
         """Weight a residual MBNN's varphi correction by ``rest_weight`` of ``rest`` (m/s, >= 0; 0: no weight)."""
-        require(self.cfg.residual or rest == 0, "model.residual", "true for a rest speed (a plain MBNN has no "
-                "prior to hold at rest)", self.cfg.residual)
-        require(math.isfinite(rest) and rest >= 0, "rest_speed", ">= 0 m/s", rest)
+        self._set_prior_speed(L.R_REST, "rest_speed", rest, "a rest speed (a plain MBNN has no prior to hold at rest)")
+
+    def _set_prior_speed(self, field: int, name: str, value: float, what: str) -> None:
+        """prior[field] = value (m/s): a residual MBNN's only (``what`` says why), finite and >= 0."""
+        require(self.cfg.residual or value == 0, "model.residual", f"true for {what}", self.cfg.residual)
+        require(math.isfinite(value) and value >= 0, name, ">= 0 m/s", value)
         with torch.no_grad():
-            self.prior[L.R_REST] = float(rest)
+            self.prior[field] = float(value)
 
     def use_prior(self, friction: LuGre) -> None:
         """Residual MBNN: the analytic functions for ``friction`` become the prior, the nets' outputs zero.

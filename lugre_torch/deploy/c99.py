@@ -326,7 +326,7 @@ def c_source(spec: StepSpec) -> str:
 #define LM_MIN(a, b) ((b) < (a) ? (b) : (a))
 #define LM_MAX(a, b) ((b) > (a) ? (b) : (a))
 
-/* the prior vector: the analytic LuGre a residual network corrects, and its correction's span (m/s) */
+/* the prior vector: the analytic LuGre a residual network corrects, its correction's span and its rest speed (m/s) */
 enum {{ {enum} }};
 
 {models}

@@ -128,19 +128,23 @@ def _onnx_networks(g: _Graph, spec: StepSpec) -> tuple[str, str]:
                op("Sub", one, op("Div", op("Mul", const("sigma1_prior", col(s1)), av_k), g_k)))
     analytic = op("Mul", op("Concat", op("Div", const("half_t", col(half_t)), den), op("Div", op("Sub", one, r_p), den),
                             a_phi, axis=1), const("prior_on", col(on.astype(float))))
+
+    def correction_weight(name: str, speed: np.ndarray) -> str:
+        """correction_weight(|v_k|) of each network (M, 1): 1 up to its speed, a half cosine to 0 at twice it (a
+        network of speed 0 gets a harmless 1 for its speed; the caller replaces its weight)."""
+        sc = const(f"{name}_speed", col(np.where(speed > 0, speed, 1.0)))
+        s = op("Min", op("Max", op("Div", op("Sub", av_k, sc), sc), zero), one)
+        cos = op("Cos", op("Mul", const(f"{name}_pi", [math.pi]), s))
+        return op("Mul", const(f"{name}_half", [0.5]), op("Add", one, cos))
+
     span = np.where(on, prior[:, L.R_SPAN], 0.0)
     if np.any(span > 0):  # the nets' part weighted by correction_weight(|v_k|): a half cosine from span to 2 span
-        span_c = const("weight_span", col(np.where(span > 0, span, 1.0)))
-        s_w = op("Min", op("Max", op("Div", op("Sub", av_k, span_c), span_c), zero), one)
-        w = op("Mul", const("weight_half", [0.5]),
-               op("Add", one, op("Cos", op("Mul", const("weight_pi", [math.pi]), s_w))))
+        w = correction_weight("weight", span)
         net = op("Mul", net, op("Max", w, const("weight_no_span", col((span <= 0).astype(float)))))  # 1 without a span
     rest = np.where(on, prior[:, L.R_REST], 0.0)
-    if np.any(rest > 0):  # varphi's part weighted by rest_weight(|v_k|): 0 up to rest, a half cosine to 1 at 2 rest
-        rest_c = const("rest_speed", col(np.where(rest > 0, rest, 1.0)))
-        s_r = op("Min", op("Max", op("Div", op("Sub", av_k, rest_c), rest_c), zero), one)
-        r = op("Mul", const("rest_half", [0.5]), op("Sub", one, op("Cos", op("Mul", const("rest_pi", [math.pi]), s_r))))
-        r = op("Max", r, const("rest_none", col((rest <= 0).astype(float))))  # 1 without a rest speed
+    if np.any(rest > 0):  # varphi's part weighted by rest_weight = 1 - correction_weight: 0 up to rest, 1 from 2 rest
+        r = op("Max", op("Sub", one, correction_weight("rest", rest)),
+               const("rest_none", col((rest <= 0).astype(float))))  # 1 without a rest speed
         # (M, 3): 1, r, 1 for theta, varphi, phi
         net = op("Mul", net, op("Add", op("Mul", r, const("rest_varphi", [[0.0, 1.0, 0.0]])),
                                 const("rest_others", [[1.0, 0.0, 1.0]])))

@@ -135,7 +135,8 @@ class DataConfig:
     correction_span: float = 1.0
     # a residual MBNN's varphi correction is off below this many encoder counts per sample (the log's smallest
     # position step over dt) and full from twice it on (mbnn.rest_weight): below it the record cannot tell motion
-    # from rest, and at rest the model's bristle state then holds as LuGre's does. 0: the correction at every speed
+    # from rest, and at rest the model's bristle state then holds as LuGre's does; such a network's varphi is also
+    # kept at or below 1, eq 16's upper bound. 0: neither (the correction at every speed, no upper clip)
     rest_counts: float = 1.0
     # GiB the log may take once loaded (its samples x (8 B per file column + LOG_BYTES_PER_SAMPLE x
     # max(1, folds - 1)): the folds train at once), checked from the file's header or size before it is read;

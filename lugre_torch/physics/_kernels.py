@@ -26,8 +26,8 @@ from .layout import (C_ALPHA, C_BETA, C_BLU, C_ESTIMATOR, C_FFB, C_FFJ, C_KI, C_
                      I_METHOD, I_ORDER, I_SAFETY, I_SUBSTEPS, I_TOL, N_RIPPLE, P_B, P_CVAR, P_CWAVE, P_DELTA,
                      P_DRIFT, P_FC, P_FS, P_J, P_MODE, P_NEGC, P_NEGS, P_PITCH, P_REARM, P_RIPPLE, P_RIPPLE_PHASE,
                      P_S0, P_S1, P_S2, P_VEXIT, P_VS, P_VSTILL, Q_BLEND, Q_CLIP, Q_LEAD, Q_REARM, Q_T1, Q_T2,
-                     Q_VEXIT, Q_VSTILL, R_DELTA, R_FC, R_FS, R_ON, R_REST, R_S0, R_S1, R_SPAN, R_STRIBECK, R_T, R_VS, X_COUNT,
-                     X_DIRECTION, X_HARMONICS, X_PITCH, X_POSITION, X_RIPPLE, X_VEPS, X_XSCALE)
+                     Q_VEXIT, Q_VSTILL, R_DELTA, R_FC, R_FS, R_ON, R_REST, R_S0, R_S1, R_SPAN, R_STRIBECK, R_T, R_VS,
+                     X_COUNT, X_DIRECTION, X_HARMONICS, X_PITCH, X_POSITION, X_RIPPLE, X_VEPS, X_XSCALE)
 
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)  # ROS2's L-stable choice
 TWO_PI = 2.0 * math.pi
@@ -327,8 +327,8 @@ def rest_weight(rest, v):
 def mbnn_coefficients(prior, theta, varphi, phi, v, v_prev):
     """(theta, varphi, phi) of an MBNN from its nets' outputs (learning.mbnn.LuGreMBNN._coefficients_of): a
     residual MBNN weights them by ``correction_weight`` (varphi's also by ``rest_weight``) and adds the prior's
-    analytic functions; varphi is kept
-    at or above -1, eq 16's lower bound (below it z would grow, flipping sign each sample; a NaN passes, as in C)."""
+    analytic functions; varphi is kept at or above -1, eq 16's lower bound (below it z would grow, flipping sign
+    each sample; a NaN passes, as in C), and for a residual MBNN with a rest speed at or below 1, its upper bound."""
     if prior[R_ON] > 0.5:
         w = correction_weight(prior[R_SPAN], v)
         a_theta, a_varphi, a_phi = analytic_coefficients(prior, v, v_prev)
